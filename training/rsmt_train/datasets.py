@@ -71,6 +71,7 @@ class DatasetConfig:
     hip_height: float | None = None  # offsets[0] = (0, hip_height, 0) cm; None = median of the data
     frame_cuts: str | None = None  # relative path of a 100STYLE-style Frame_Cuts.csv, if any
     licence: str = ""
+    ik_joints: tuple = ()  # limb joints re-derived from their child's position in post-processing (bundle.md §6.6)
 
     def describe(self) -> dict:
         """JSON-able description (callables by qualified name), for fingerprints and provenance."""
@@ -119,6 +120,8 @@ BANDAI = DatasetConfig(
                 "LowerLeg_L", "LowerLeg_R", "Foot_L", "Foot_R", "Toes_L", "Toes_R"),
     foot_joints=("Foot_L", "Toes_L", "Foot_R", "Toes_R"),
     facing=("UpperLeg_L", "UpperLeg_R"),
+    ik_joints=("UpperLeg_L", "LowerLeg_L", "Foot_L", "UpperLeg_R", "LowerLeg_R", "Foot_R", "UpperArm_L",
+               "LowerArm_L", "UpperArm_R", "LowerArm_R"),
     parse_name=parse_bandai_name,
     source_fps=30.0,
     hip_height=89.4,  # median hips height over all frames of the 530 files, cm
@@ -139,6 +142,8 @@ STYLE100 = DatasetConfig(
                 "LeftShoulder", "LeftElbow", "LeftWrist", "RightShoulder", "RightElbow", "RightWrist"),
     foot_joints=("LeftAnkle", "LeftToe", "RightAnkle", "RightToe"),
     facing=("LeftHip", "RightHip"),
+    ik_joints=("LeftHip", "LeftKnee", "LeftAnkle", "RightHip", "RightKnee", "RightAnkle", "LeftShoulder",
+               "LeftElbow", "RightShoulder", "RightElbow"),
     parse_name=parse_style100_name,
     source_fps=60.0,
     hip_height=97.7,  # median hips height of the 4 Neutral excerpts, cm
@@ -330,7 +335,8 @@ def build_skeleton(cfg: DatasetConfig, names, parents, offsets, hip_height: floa
     pos = tuple(sorted(idx(n) for n in cfg.pos_joints))
     foot = tuple(sorted(idx(n) for n in cfg.foot_joints))
     return Skeleton(names=names, parents=tuple(int(p) for p in parents), offsets=offsets, pos_joints=pos,
-                    foot_joints=foot, mirror=mirror, facing=(idx(cfg.facing[0]), idx(cfg.facing[1])))
+                    foot_joints=foot, mirror=mirror, facing=(idx(cfg.facing[0]), idx(cfg.facing[1])),
+                    ik_joints=tuple(sorted(idx(n) for n in cfg.ik_joints)))
 
 
 def load_dataset(cfg: DatasetConfig, data_dir=None, files=None) -> list:
