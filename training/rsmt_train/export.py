@@ -173,11 +173,14 @@ def to_f16_storage(onnx_bytes: bytes) -> bytes:
     return m.SerializeToString()
 
 
+F16_GRAPHS = ("style", "target", "step", "phase")  # the offline `pae` graph stays f32 (its DFT needs it)
+
+
 def round_weights_f16(model: Model):
     """Round every weight the f16 export stores to f16 (the reference the f16 bundle is held to)."""
     with torch.no_grad():
-        for p in list(model.parameters()) + [b for b in model.buffers() if b.dtype == torch.float32]:
-            if p.numel() >= 16:
+        for name, p in list(model.named_parameters()) + list(model.named_buffers()):
+            if p.dtype == torch.float32 and p.numel() >= 16 and not name.startswith("pae."):
                 p.copy_(p.half().float())
     return model
 
@@ -267,7 +270,7 @@ def export_all(model: Model, f16: bool) -> dict:
     graphs = {}
     for name in ("style", "target", "step", "phase", "pae"):
         data = export_graph(model, name)
-        graphs[name] = to_f16_storage(data) if f16 else data
+        graphs[name] = to_f16_storage(data) if f16 and name in F16_GRAPHS else data
     return graphs
 
 

@@ -48,9 +48,8 @@ Sd = dict  # dict[str, torch.Tensor]
 class _Link:
     """One official tensor: how to build it from our state dict, and how to write it back.
 
-    `get(ours) -> tensor`; `put(ours, tensor)` writes into our (working) state dict, in place.
-    `required`: whether loading needs it (dead or fixed official tensors are not required).
-    `shape`: the official shape at this model's sizes (checked on load).
+    `get(ours) -> tensor`; `put(ours, tensor)` writes into our (working) state dict, in place; None for
+    official tensors we never read (dead or fixed ones). `required`: whether a strict load needs the key.
     """
 
     module: str
@@ -62,7 +61,7 @@ class _Link:
 
 class LoadResult(NamedTuple):
     missing_keys: list  # our state-dict keys that the official dicts did not provide (left as they were)
-    unexpected_keys: list  # official keys we read but do not use (dead or fixed tensors, other nets)
+    unexpected_keys: list  # "module.key" of official tensors given but not used (dead, fixed, no counterpart)
 
 
 # --- link builders ------------------------------------------------------------------------------------
@@ -301,10 +300,6 @@ def _our_state(model: Model) -> Sd:
             if not (alias and k.startswith("sampler.decoder."))}
 
 
-def _extra_keys(model: Model) -> list:
-    return [k for k in _our_state(model) if k.startswith("phase_estimator.")]
-
-
 # --- public API ---------------------------------------------------------------------------------------
 
 def official_state_dict(model: Model, *, tta_rows: int = OFFICIAL_TTA_ROWS, extras: bool = True) -> dict:
@@ -318,22 +313,18 @@ def official_state_dict(model: Model, *, tta_rows: int = OFFICIAL_TTA_ROWS, extr
     result: dict = {m: {} for m in OFFICIAL_MODULES}
     for link in _links(model, tta_rows):
         result[link.module][link.key] = link.get(ours).detach().clone().contiguous()
+    std = ours["sampler.style_encoder.std"]
+    Jm = model.layout.joints - 1
+    exact_std = all(_constant(std[a * Jm:b * Jm]) for a, b in ((0, 3), (3, 6), (6, 12)))
+    if not exact_std:
+        warnings.warn("style std is not one value per channel group: the official pos/vel/rot_std hold the "
+                      "group means" + ("; the exact values are in rsmt_extra" if extras else ""))
     if extras:
-        extra = {k: ours[k] for k in _extra_keys(model)}
-        std = ours["sampler.style_encoder.std"]
-        Jm = model.layout.joints - 1
-        if not all(_constant(std[a * Jm:b * Jm]) for a, b in ((0, 3), (3, 6), (6, 12))):
-            warnings.warn("style std is not one value per channel group: the official pos/vel/rot_std hold the "
-                          "group means; the exact values are in rsmt_extra")
+        extra = {k: v for k, v in ours.items() if k.startswith("phase_estimator.")}
+        if not exact_std:
             extra["sampler.style_encoder.std"] = std
         result[EXTRA] = extra
     return result
-
-
-def official_shapes(model: Model, tta_rows: int = OFFICIAL_TTA_ROWS) -> dict:
-    """{module: {key: shape}} of the official tensors at this model's sizes."""
-    return {m: {k: tuple(v.shape) for k, v in sd.items()}
-            for m, sd in official_state_dict(model, tta_rows=tta_rows, extras=False).items()}
 
 
 def load_official_state_dict(model: Model, sd: dict, strict: bool = True) -> LoadResult:

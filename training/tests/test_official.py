@@ -149,7 +149,7 @@ def test_round_trip_with_a_per_channel_style_std_goes_through_the_extras():
 def test_loading_the_official_modules_alone_leaves_only_the_phase_estimator(paper):
     import torch
 
-    from rsmt_train.official import load_official_state_dict
+    from rsmt_train.official import INITIAL_STATE_PREDICTOR_KEYS, load_official_state_dict
 
     m, sd = paper
     only = {k: v for k, v in sd.items() if k != "rsmt_extra"}
@@ -161,6 +161,10 @@ def test_loading_the_official_modules_alone_leaves_only_the_phase_estimator(pape
     # the style normalisation comes back from the official per-joint means and per-group stds
     assert torch.equal(m.sampler.style_encoder.mean, b.sampler.style_encoder.mean)
     assert torch.equal(m.sampler.style_encoder.std, b.sampler.style_encoder.std)
+    # a published sampler also holds its initial-phase predictor: read past, reported as unexpected
+    full = dict(sd[T_NET], **{k: torch.zeros(1) for k in INITIAL_STATE_PREDICTOR_KEYS})
+    res = load_official_state_dict(b, {T_NET: full})
+    assert {f"{T_NET}.{k}" for k in INITIAL_STATE_PREDICTOR_KEYS} <= set(res.unexpected_keys)
     with pytest.raises(KeyError):
         load_official_state_dict(b, {T_NET: {k: v for k, v in sd[T_NET].items() if k != "LSTMCell.weight_ih"}})
     bad = dict(sd[VAE], **{"decoder.mlp.bias": torch.zeros(8, 181)})
@@ -204,7 +208,8 @@ def test_decoder_and_vae_encoder_in_official_order(paper):
         return torch.einsum("ne,eoi,ni->no", w, t[f"decoder.{k}.weight"], x) + w @ t[f"decoder.{k}.bias"]
 
     gate_in = torch.cat([phase, z], -1)
-    w = torch.softmax(lin(t, "decoder.gate.4", F.elu(lin(t, "decoder.gate.2", F.elu(lin(t, "decoder.gate.0", gate_in))))), -1)
+    hg = F.elu(lin(t, "decoder.gate.2", F.elu(lin(t, "decoder.gate.0", gate_in))))
+    w = torch.softmax(lin(t, "decoder.gate.4", hg), -1)
     y = F.elu(moe("linears.0", torch.cat([cond, z], -1), w))
     y = F.elu(moe("linears.1", torch.cat([y, z], -1), w))
     y = moe("mlp", y, w)
