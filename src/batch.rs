@@ -1,0 +1,558 @@
+//! Batched stepping (docs/DESIGN.md §4): characters grouped by model, one tract run per group.
+//!
+//! A group is the characters of one model (the same `Arc<Model>`) whose styles have the same
+//! key/value length T' (the step graph's `style_frames` is one size per run; built-in styles
+//! usually share it). Per group and call: one `target` run and one `phase` run for the
+//! characters with a new plan (when any need them), 8 warm-up `step` runs for those, and one
+//! `step` run for every character in a transition. Holding characters skip the networks.
+//! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
+//! arithmetic (within 1e-5).
+//!
+//! The caller keeps a [`BatchScratch`] and passes it to every call: it holds the tract states
+//! and input buffers per group, grown on demand and reused, so steady-state calls allocate
+//! nothing in rsmt's own code.
+
+use std::sync::{Arc, Weak};
+
+use crate::character::{Character, StepFlags, Transition};
+use crate::error::{Error, Result};
+use crate::features::{CONTEXT, Layout, WARMUP, noise_lambda, scaled_noise, tta_embedding};
+use crate::model::Model;
+use crate::nets::{GraphState, Sizes, io};
+use crate::style::Style;
+
+const STEP_INPUTS: usize = io::step::INPUTS;
+
+/// Input buffers of the `step` graph, `rows × per-row floats` each.
+#[derive(Debug)]
+struct StepInputs {
+    lens: [usize; STEP_INPUTS],
+    inp: Vec<Vec<f32>>,
+    /// T' the film buffers are laid out for, and the style each film row holds.
+    tp: usize,
+    film_rows: Vec<Option<Arc<Style>>>,
+    style_width: usize,
+}
+
+impl StepInputs {
+    fn new(l: &Layout) -> StepInputs {
+        let mut lens = [0usize; STEP_INPUTS];
+        let fixed = [
+            l.pos, l.pos, l.rot, l.phase, l.hidden, l.hidden, l.pos, l.rot, l.enc, l.enc, l.style,
+            l.noise,
+        ];
+        lens[..fixed.len()].copy_from_slice(&fixed);
+        StepInputs {
+            lens,
+            inp: vec![Vec::new(); STEP_INPUTS],
+            tp: 0,
+            film_rows: Vec::new(),
+            style_width: l.style,
+        }
+    }
+
+    /// Room for `rows` rows of style length `tp`.
+    fn ensure(&mut self, rows: usize, tp: usize) {
+        if tp != self.tp {
+            self.tp = tp;
+            for k in 0..8 {
+                self.lens[io::step::FILM_FIRST + k] = if k % 4 < 2 {
+                    self.style_width
+                } else {
+                    tp * self.style_width
+                };
+            }
+            self.film_rows.iter_mut().for_each(|r| *r = None);
+        }
+        if self.film_rows.len() < rows {
+            self.film_rows.resize(rows, None);
+        }
+        for (b, &len) in self.inp.iter_mut().zip(self.lens.iter()) {
+            if b.len() < rows * len {
+                b.resize(rows * len, 0.0);
+            }
+        }
+    }
+
+    fn row(&mut self, i: usize, r: usize) -> &mut [f32] {
+        let len = self.lens[i];
+        &mut self.inp[i][r * len..(r + 1) * len]
+    }
+
+    /// Writes row `r`: the state (pos, vel, rot) given, the rest from `tr` and the style.
+    #[allow(clippy::too_many_arguments)]
+    fn fill(
+        &mut self,
+        r: usize,
+        l: &Layout,
+        tr: &Transition,
+        pos: &[f32],
+        vel: Vel<'_>,
+        rot: &[f32],
+        tau: u32,
+        style: &Arc<Style>,
+    ) {
+        use io::step::*;
+        self.row(POS, r).copy_from_slice(pos);
+        match vel {
+            Vel::Given(v) => self.row(VEL, r).copy_from_slice(v),
+            Vel::Diff(prev) => {
+                for ((o, a), b) in self.row(VEL, r).iter_mut().zip(pos).zip(prev) {
+                    *o = a - b;
+                }
+            }
+        }
+        self.row(ROT, r).copy_from_slice(rot);
+        self.row(PHASE, r).copy_from_slice(&tr.phase);
+        self.row(H, r).copy_from_slice(&tr.h);
+        self.row(C, r).copy_from_slice(&tr.c);
+        self.row(TARGET_POS, r).copy_from_slice(&tr.target_pos);
+        self.row(TARGET_ROT, r).copy_from_slice(&tr.target_rot);
+        self.row(TARGET_LATENT, r).copy_from_slice(&tr.latent);
+        tta_embedding(tau, l.tta_max, self.row(TTA_ENC, r));
+        tta_embedding(tau, l.tta_max, self.row(TTA_STYLE, r));
+        let lam = noise_lambda(tau, l.t_zero, l.t_period);
+        scaled_noise(lam, &tr.eps, self.row(NOISE, r));
+        let same = matches!(&self.film_rows[r], Some(s) if Arc::ptr_eq(s, style));
+        if !same {
+            for (k, c) in style.caches().iter().enumerate() {
+                self.row(FILM_FIRST + k, r).copy_from_slice(c);
+            }
+            self.film_rows[r] = Some(style.clone());
+        }
+    }
+
+    fn inputs(&self, rows: usize) -> [&[f32]; STEP_INPUTS] {
+        std::array::from_fn(|i| &self.inp[i][..rows * self.lens[i]])
+    }
+}
+
+enum Vel<'a> {
+    Given(&'a [f32]),
+    /// `pos − prev`.
+    Diff(&'a [f32]),
+}
+
+fn check_out(what: &str, v: &[f32]) -> Result<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::Inference(format!(
+            "{what}[{i}] = {} is not finite",
+            v[i]
+        ))),
+    }
+}
+
+/// Tract states and buffers for stepping characters of one model.
+#[derive(Debug)]
+pub(crate) struct Engine {
+    model: Weak<Model>,
+    step: GraphState,
+    /// A separate state for warm-up runs (batches of another size), or `None` to share `step`.
+    warm: Option<GraphState>,
+    target: GraphState,
+    phase: GraphState,
+    bufs: StepInputs,
+    target_in: Vec<f32>,
+    phase_in: Vec<f32>,
+    pend: Vec<usize>,
+    need_phase: Vec<usize>,
+    rows: Vec<usize>,
+    state_len: usize,
+    phase_len: usize,
+}
+
+impl Engine {
+    pub(crate) fn new(
+        model: &Arc<Model>,
+        l: &Layout,
+        rows: usize,
+        separate_warmup: bool,
+    ) -> Result<Engine> {
+        let nets = model.nets();
+        let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * l.pae;
+        Ok(Engine {
+            model: Arc::downgrade(model),
+            step: nets.step.spawn()?,
+            warm: if separate_warmup {
+                Some(nets.step.spawn()?)
+            } else {
+                None
+            },
+            target: nets.target.spawn()?,
+            phase: nets.phase.spawn()?,
+            bufs: StepInputs::new(l),
+            target_in: vec![0.0; rows * l.state],
+            phase_in: vec![0.0; rows * phase_len],
+            pend: Vec::with_capacity(rows),
+            need_phase: Vec::with_capacity(rows),
+            rows: Vec::with_capacity(rows),
+            state_len: l.state,
+            phase_len,
+        })
+    }
+
+    /// Steps `chars[idx]` (all of this engine's model, all with a style of one T'), writing
+    /// pose `i` at `outs[i·stride..]` and its flags at `flags[i]`. On error, the characters of
+    /// this call keep their state from before the failing stage (a resolved plan stays resolved,
+    /// which is the same as having run it at `set_target`).
+    pub(crate) fn step_group(
+        &mut self,
+        chars: &mut [&mut Character],
+        idx: &[usize],
+        outs: &mut [f32],
+        stride: usize,
+        flags: &mut [StepFlags],
+    ) -> Result<()> {
+        let Some(tp) = self.resolve_pending(chars, idx)? else {
+            return Ok(());
+        };
+
+        self.rows.clear();
+        self.rows
+            .extend(idx.iter().copied().filter(|&i| chars[i].st.tr.active));
+        let n = self.rows.len();
+        if n > 0 {
+            self.bufs.ensure(n, tp);
+            for r in 0..n {
+                let ch = &*chars[self.rows[r]];
+                let (tr, l) = (&ch.st.tr, &ch.lay);
+                let style = ch.st.style.as_ref().expect("checked");
+                self.bufs.fill(
+                    r,
+                    l,
+                    tr,
+                    &tr.pos,
+                    Vel::Given(&tr.vel),
+                    &tr.rot,
+                    tr.len - tr.k,
+                    style,
+                );
+            }
+            let sizes = Sizes {
+                batch: n,
+                frames: 0,
+                style_frames: tp,
+            };
+            self.step.run(&sizes, &self.bufs.inputs(n))?;
+            use io::step::*;
+            for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
+                check_out("step graph output", self.step.output(o)?)?;
+            }
+            for r in 0..n {
+                let i = self.rows[r];
+                let lens = [
+                    self.bufs.lens[POS],
+                    self.bufs.lens[VEL],
+                    self.bufs.lens[ROT],
+                    self.bufs.lens[PHASE],
+                    self.bufs.lens[H],
+                    self.bufs.lens[C],
+                ];
+                let mut rows: [&[f32]; 6] = [&[]; 6];
+                for (k, o) in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT]
+                    .into_iter()
+                    .enumerate()
+                {
+                    rows[k] = &self.step.output(o)?[r * lens[k]..(r + 1) * lens[k]];
+                }
+                flags[i] = chars[i].commit_step(rows, &mut outs[i * stride..i * stride + stride]);
+            }
+        }
+        // `rows` is the in-order subsequence of `idx` that stepped; the rest hold.
+        let mut ri = 0;
+        for &i in idx {
+            if ri < n && self.rows[ri] == i {
+                ri += 1;
+            } else {
+                flags[i] = chars[i].hold(&mut outs[i * stride..i * stride + stride]);
+            }
+            let f = flags[i];
+            chars[i].finish_step(f, &outs[i * stride..i * stride + stride]);
+        }
+        Ok(())
+    }
+
+    /// Resolves the pending plans among `chars[idx]` (one style T'); returns that T', or `None`
+    /// for an empty `idx`.
+    pub(crate) fn resolve_pending(
+        &mut self,
+        chars: &mut [&mut Character],
+        idx: &[usize],
+    ) -> Result<Option<usize>> {
+        let Some(first) = idx.first() else {
+            return Ok(None);
+        };
+        let tp = match &chars[*first].st.style {
+            Some(s) => s.style_frames(),
+            None => return Err(Error::InvalidArgument("the character has no style".into())),
+        };
+        self.pend.clear();
+        self.pend
+            .extend(idx.iter().copied().filter(|&i| chars[i].st.plan.active));
+        if !self.pend.is_empty() {
+            self.resolve(chars, tp)?;
+        }
+        Ok(Some(tp))
+    }
+
+    /// Turns the plans of `self.pend` into transitions: target latents, initial phases, warm-up.
+    fn resolve(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
+        let np = self.pend.len();
+        let (sl, pl) = (self.state_len, self.phase_len);
+        if self.target_in.len() < np * sl {
+            self.target_in.resize(np * sl, 0.0);
+        }
+        self.need_phase.clear();
+        for r in 0..np {
+            let ch = &mut *chars[self.pend[r]];
+            if ch.prepare_plan(&mut self.target_in[r * sl..(r + 1) * sl]) {
+                self.need_phase.push(r);
+            }
+        }
+        self.target
+            .run(&Sizes::batch(np), &[&self.target_in[..np * sl]])?;
+        let lat = self.target.output(io::target::TARGET_LATENT)?;
+        check_out("target graph output", lat)?;
+        for r in 0..np {
+            let next = &mut chars[self.pend[r]].sc.next;
+            let e = next.latent.len();
+            next.latent.copy_from_slice(&lat[r * e..(r + 1) * e]);
+        }
+        let nph = self.need_phase.len();
+        if nph > 0 {
+            if self.phase_in.len() < nph * pl {
+                self.phase_in.resize(nph * pl, 0.0);
+            }
+            for q in 0..nph {
+                chars[self.pend[self.need_phase[q]]]
+                    .write_phase_context(&mut self.phase_in[q * pl..(q + 1) * pl]);
+            }
+            self.phase
+                .run(&Sizes::batch(nph), &[&self.phase_in[..nph * pl]])?;
+            let ph = self.phase.output(io::phase::PHASE)?;
+            check_out("phase graph output", ph)?;
+            for q in 0..nph {
+                let next = &mut chars[self.pend[self.need_phase[q]]].sc.next;
+                let e = next.phase.len();
+                next.phase.copy_from_slice(&ph[q * e..(q + 1) * e]);
+            }
+        }
+        // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c.
+        self.bufs.ensure(np, tp);
+        let sizes = Sizes {
+            batch: np,
+            frames: 0,
+            style_frames: tp,
+        };
+        for t in 1..=WARMUP {
+            for r in 0..np {
+                let ch = &*chars[self.pend[r]];
+                let (l, sc) = (&ch.lay, &ch.sc);
+                let style = ch.st.style.as_ref().expect("checked");
+                let tau = sc.next.len + (CONTEXT as u32 - 1) - t as u32;
+                let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
+                let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
+                let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
+                self.bufs
+                    .fill(r, l, &sc.next, pos, Vel::Diff(prev), rot, tau, style);
+            }
+            let st = self.warm.as_mut().unwrap_or(&mut self.step);
+            st.run(&sizes, &self.bufs.inputs(np))?;
+            let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);
+            check_out("step graph output (warm-up)", h)?;
+            check_out("step graph output (warm-up)", c)?;
+            for r in 0..np {
+                let next = &mut chars[self.pend[r]].sc.next;
+                let e = next.h.len();
+                next.h.copy_from_slice(&h[r * e..(r + 1) * e]);
+                next.c.copy_from_slice(&c[r * e..(r + 1) * e]);
+            }
+        }
+        for r in 0..np {
+            chars[self.pend[r]].commit_plan();
+        }
+        Ok(())
+    }
+}
+
+/// Reusable state of [`step_batch`]: per-(model, T') tract states and buffers. Keep one per
+/// thread that steps batches and pass it to every call. Engines of dropped models are freed
+/// at the next call.
+#[derive(Debug, Default)]
+pub struct BatchScratch {
+    engines: Vec<(usize, Engine)>,
+    order: Vec<usize>,
+    group: Vec<usize>,
+}
+
+impl BatchScratch {
+    pub fn new() -> BatchScratch {
+        BatchScratch::default()
+    }
+}
+
+fn group_key(ch: &Character) -> (usize, usize) {
+    (
+        Arc::as_ptr(&ch.model) as usize,
+        ch.st.style.as_ref().map_or(0, |s| s.style_frames()),
+    )
+}
+
+/// Steps every character one model frame, as [`Character::step`] would one by one: pose `i`
+/// (`10 + 4·J` floats of its model) goes to `outs[i·stride..]`, its flags to `flags[i]`.
+/// `stride` must fit the largest pose; `outs` holds `characters.len() · stride` floats.
+/// Sizes and styles are checked before anything runs. When a group's run fails, its characters
+/// are not advanced (flags 0), the others are, and the call returns [`Error::Partial`].
+pub fn step_batch(
+    scratch: &mut BatchScratch,
+    characters: &mut [&mut Character],
+    outs: &mut [f32],
+    stride: usize,
+    flags: &mut [StepFlags],
+) -> Result<()> {
+    let n = characters.len();
+    if flags.len() != n {
+        return Err(Error::WrongSize(format!(
+            "{} flags for {n} characters",
+            flags.len()
+        )));
+    }
+    if outs.len() != n * stride {
+        return Err(Error::WrongSize(format!(
+            "{} output floats for {n} characters × stride {stride}",
+            outs.len()
+        )));
+    }
+    for (i, ch) in characters.iter().enumerate() {
+        if stride < ch.pose_floats() {
+            return Err(Error::WrongSize(format!(
+                "stride {stride} < character {i}'s pose of {} floats",
+                ch.pose_floats()
+            )));
+        }
+        if ch.st.style.is_none() {
+            return Err(Error::InvalidArgument(format!(
+                "character {i} has no style"
+            )));
+        }
+    }
+    scratch.engines.retain(|(_, e)| e.model.strong_count() > 0);
+    scratch.order.clear();
+    scratch.order.extend(0..n);
+    scratch
+        .order
+        .sort_unstable_by_key(|&i| (group_key(characters[i]), i));
+    let mut failed = 0usize;
+    let mut first_err: Option<Error> = None;
+    let mut at = 0;
+    while at < n {
+        let key = group_key(characters[scratch.order[at]]);
+        let mut end = at;
+        while end < n && group_key(characters[scratch.order[end]]) == key {
+            end += 1;
+        }
+        scratch.group.clear();
+        scratch.group.extend_from_slice(&scratch.order[at..end]);
+        let r = run_group(scratch, characters, key, outs, stride, flags);
+        if let Err(e) = r {
+            for &i in &scratch.group {
+                flags[i] = StepFlags::NONE;
+            }
+            failed += end - at;
+            first_err.get_or_insert(e);
+        }
+        at = end;
+    }
+    match first_err {
+        None => Ok(()),
+        Some(e) if failed == n => Err(e),
+        Some(e) => Err(Error::Partial(format!(
+            "{failed} of {n} characters were not stepped: {e}"
+        ))),
+    }
+}
+
+fn run_group(
+    scratch: &mut BatchScratch,
+    chars: &mut [&mut Character],
+    key: (usize, usize),
+    outs: &mut [f32],
+    stride: usize,
+    flags: &mut [StepFlags],
+) -> Result<()> {
+    let ch = &*chars[scratch.group[0]];
+    let pos = match scratch
+        .engines
+        .iter()
+        .position(|(tp, e)| *tp == key.1 && e.model.as_ptr() as usize == key.0)
+    {
+        Some(p) => p,
+        None => {
+            let e = Engine::new(&ch.model, &ch.lay, scratch.group.len(), true)?;
+            scratch.engines.push((key.1, e));
+            scratch.engines.len() - 1
+        }
+    };
+    let BatchScratch { engines, group, .. } = scratch;
+    engines[pos].1.step_group(chars, group, outs, stride, flags)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::character::Start;
+
+    fn model() -> Arc<Model> {
+        let bytes = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/tiny.rsmt"
+        ))
+        .unwrap();
+        Arc::new(Model::from_bytes(&bytes).unwrap())
+    }
+
+    #[test]
+    fn a_batch_with_holding_and_planning_characters_equals_one_by_one() {
+        let m = model();
+        let make = |seed: u64| Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap();
+        let mut single: Vec<Character> = (0..4).map(make).collect();
+        let mut batch: Vec<Character> = (0..4).map(make).collect();
+        let n = single[0].pose_floats();
+        for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
+            if k == 3 {
+                continue; // holds
+            }
+            let mut t = a.current_pose().to_vec();
+            t[0] += 0.4 * k as f32;
+            t[2] += 1.5;
+            a.set_target(&t, None, Some([0.0, 0.0, 1.2]), 0.6 + 0.2 * k as f32)
+                .unwrap();
+            b.set_target(&t, None, Some([0.0, 0.0, 1.2]), 0.6 + 0.2 * k as f32)
+                .unwrap();
+        }
+        let mut scratch = BatchScratch::new();
+        let mut outs = vec![0.0; 4 * n];
+        let mut flags = vec![StepFlags::NONE; 4];
+        let mut one = vec![0.0; n];
+        let mut worst = 0.0f32;
+        for frame in 0..30 {
+            let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
+            step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
+            for (k, a) in single.iter_mut().enumerate() {
+                let f = a.step(&mut one).unwrap();
+                assert_eq!(f, flags[k], "frame {frame} character {k}");
+                let err = one
+                    .iter()
+                    .zip(&outs[k * n..(k + 1) * n])
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f32::max);
+                worst = worst.max(err);
+            }
+        }
+        assert!(
+            worst <= 1e-5,
+            "batch vs one-by-one: max abs difference {worst:e}"
+        );
+    }
+}

@@ -1,0 +1,323 @@
+//! The model part of the C API: load, query, destroy.
+
+use std::ffi::c_char;
+
+use super::RsmtModel;
+use super::handles::{HandleKind, Registry};
+use super::panic::ffi_boundary;
+use super::ptr;
+use super::status::RsmtStatus;
+use crate::error::{Error, Result};
+use crate::model::Model;
+
+/// Every live model. Characters and styles hold `Arc` clones, so destroying a model frees it
+/// only when the last of them goes.
+pub static MODELS: Registry<Model> = Registry::new(HandleKind::Model);
+
+/// The model behind `model`, or a handle error.
+pub fn get_model(model: RsmtModel) -> Result<std::sync::Arc<Model>> {
+    MODELS.get(model)
+}
+
+/// Facts about a model. Fill `struct_size` with `sizeof(rsmt_model_info)` before calling
+/// `rsmt_get_model_info`; the library writes at most `struct_size` bytes, so a caller built against
+/// an older, shorter version of this struct stays compatible.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RsmtModelInfo {
+    /// In: `sizeof(rsmt_model_info)`. Unchanged by the call.
+    pub struct_size: u32,
+    /// Joints J, in bundle order (see `rsmt_model_joint_name`); joint 0 is the hips.
+    pub joint_count: u32,
+    /// Joints whose positions the networks predict (Jp).
+    pub pos_joint_count: u32,
+    /// Floats per pose: `10 + 4*J` (root position 3, root rotation quaternion x y z w 4, hips
+    /// offset from the root 3, then one local rotation quaternion per joint).
+    pub pose_floats: u32,
+    /// Model frame rate, frames per second. One `rsmt_step` advances one model frame.
+    pub fps: f32,
+    /// Transition durations the sampler was trained on, model frames; longer or shorter
+    /// requests are clamped (and flagged).
+    pub min_duration_frames: u32,
+    pub max_duration_frames: u32,
+    /// Poses a style clip may have.
+    pub min_style_clip_frames: u32,
+    pub max_style_clip_frames: u32,
+    /// Built-in styles (`rsmt_model_style_name`).
+    pub style_count: u32,
+    /// Built-in start clips (`rsmt_model_start_name`).
+    pub start_count: u32,
+    /// Minimum poses in a start history (the context length).
+    pub min_start_frames: u32,
+    /// Phase channels P (a phase vector has 2*P floats).
+    pub phase_channels: u32,
+    /// 1 if the bundle carries the phase autoencoder (`graph.pae`), else 0.
+    pub has_pae: u32,
+}
+
+/// Size of the first published `rsmt_model_info`; smaller `struct_size` values are rejected.
+const MODEL_INFO_V1_SIZE: usize = std::mem::size_of::<RsmtModelInfo>();
+
+fn register(m: Model, out: *mut RsmtModel) -> Result<()> {
+    let h = MODELS.insert(m)?;
+    // SAFETY: `out` was validated (non-NULL, aligned) by the caller before loading.
+    unsafe { out.write(h) };
+    Ok(())
+}
+
+/// Loads a `.rsmt` bundle file, validates it, builds and dry-runs its networks, and returns a
+/// new model handle in `*out`. Takes tens to hundreds of milliseconds: call it off the game
+/// thread. Destroy the model with `rsmt_destroy_model` (or `rsmt_destroy_all`).
+///
+/// `path`: NUL-terminated; UTF-8 on Windows, bytes elsewhere. `*out` is unchanged on error.
+///
+/// # Safety
+/// `path` must be a NUL-terminated string; `out` must point to a writable `rsmt_model`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_model(path: *const c_char, out: *mut RsmtModel) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        let path = unsafe { ptr::in_cstr(path, "path") }?;
+        #[cfg(unix)]
+        let path = {
+            use std::os::unix::ffi::OsStrExt;
+            std::path::PathBuf::from(std::ffi::OsStr::from_bytes(path.to_bytes()))
+        };
+        #[cfg(not(unix))]
+        let path = std::path::PathBuf::from(
+            path.to_str()
+                .map_err(|e| Error::InvalidArgument(format!("`path` is not UTF-8: {e}")))?,
+        );
+        register(Model::from_file(&path)?, out)
+    })
+}
+
+/// As `rsmt_load_model`, from `len` bytes in memory (copied; the buffer may be freed after the
+/// call). `*out` is unchanged on error.
+///
+/// # Safety
+/// `bytes` must point to `len` readable bytes; `out` to a writable `rsmt_model`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_model_from_memory(
+    bytes: *const u8,
+    len: usize,
+    out: *mut RsmtModel,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        if bytes.is_null() {
+            return Err(Error::NullArgument("bytes"));
+        }
+        let data = unsafe { ptr::in_slice(bytes, len, "bytes") }?;
+        register(Model::from_bytes(data)?, out)
+    })
+}
+
+/// Loads the model embedded in the library at build time (cargo feature `embed-default-model`,
+/// on by default). Returns `RSMT_STATUS_UNSUPPORTED` when this build embeds none. `*out` is
+/// unchanged on error.
+///
+/// # Safety
+/// `out` must point to a writable `rsmt_model`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_default_model(out: *mut RsmtModel) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        register(Model::load_default()?, out)
+    })
+}
+
+/// Destroys a model handle. The handle is invalid at once; the model's memory is freed when
+/// the last style or character made from it is destroyed too. The null handle (0) is accepted
+/// and ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`.
+#[unsafe(no_mangle)]
+pub extern "C" fn rsmt_destroy_model(model: RsmtModel) -> RsmtStatus {
+    ffi_boundary!({
+        if model == 0 {
+            return Ok(());
+        }
+        drop(MODELS.remove(model)?);
+        Ok(())
+    })
+}
+
+/// Fills `*info` with facts about `model` (set `info->struct_size` first). `*info` is unchanged on error.
+///
+/// # Safety
+/// `info` must point to a writable `rsmt_model_info` of `info->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_get_model_info(
+    model: RsmtModel,
+    info: *mut RsmtModelInfo,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let info = ptr::out_ptr(info, "info")?;
+        let size = unsafe { info.cast::<u32>().read() } as usize;
+        if size < MODEL_INFO_V1_SIZE {
+            return Err(Error::WrongSize(format!(
+                "info->struct_size = {size}, expected sizeof(rsmt_model_info) = {MODEL_INFO_V1_SIZE}"
+            )));
+        }
+        let m = get_model(model)?;
+        let man = m.manifest();
+        let v = RsmtModelInfo {
+            struct_size: size as u32,
+            joint_count: man.joint_count() as u32,
+            pos_joint_count: man.pos_joint_count() as u32,
+            pose_floats: man.pose_floats() as u32,
+            fps: man.fps,
+            min_duration_frames: man.durations.min_frames,
+            max_duration_frames: man.durations.max_frames,
+            min_style_clip_frames: man.style_clip.min_frames,
+            max_style_clip_frames: man.style_clip.max_frames,
+            style_count: man.styles.len() as u32,
+            start_count: man.starts.len() as u32,
+            min_start_frames: crate::bundle::MIN_CONTEXT_FRAMES as u32,
+            phase_channels: man.dims.phase,
+            has_pae: man.graphs.contains_key("pae") as u32,
+        };
+        let n = size.min(std::mem::size_of::<RsmtModelInfo>());
+        // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.
+        unsafe {
+            std::ptr::copy_nonoverlapping(
+                (&v as *const RsmtModelInfo).cast::<u8>(),
+                info.cast::<u8>(),
+                n,
+            )
+        };
+        Ok(())
+    })
+}
+
+fn indexed_name<'a>(list: &'a [String], index: u32, what: &str) -> Result<&'a str> {
+    list.get(index as usize).map(String::as_str).ok_or_else(|| {
+        Error::InvalidArgument(format!(
+            "{what} index {index} is out of range (there are {})",
+            list.len()
+        ))
+    })
+}
+
+/// Copies the name of joint `index` (bundle order, 0 <= index < joint_count) into `buf`:
+/// UTF-8, NUL-terminated, two-call pattern (`*needed` gets the size with the NUL;
+/// `RSMT_STATUS_BUFFER_TOO_SMALL` if `len` is smaller; `buf` may be NULL when `len` is 0).
+///
+/// # Safety
+/// `buf` must point to `len` writable bytes; `needed`, if not NULL, to a writable `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        let name = indexed_name(&m.manifest().skeleton.joints, index, "joint")?;
+        unsafe { ptr::write_string(name, buf, len, needed) }
+    })
+}
+
+/// Copies the name of built-in style `index` (display order, 0 <= index < style_count); as
+/// `rsmt_model_joint_name`.
+///
+/// # Safety
+/// As `rsmt_model_joint_name`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_style_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        let name = indexed_name(&m.manifest().styles, index, "style")?;
+        unsafe { ptr::write_string(name, buf, len, needed) }
+    })
+}
+
+/// Copies the name of built-in start clip `index` (0 <= index < start_count); as
+/// `rsmt_model_joint_name`.
+///
+/// # Safety
+/// As `rsmt_model_joint_name`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_start_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        let name = indexed_name(&m.manifest().starts, index, "start")?;
+        unsafe { ptr::write_string(name, buf, len, needed) }
+    })
+}
+
+/// Copies the model's short name (manifest `name`); as `rsmt_model_joint_name`.
+///
+/// # Safety
+/// As `rsmt_model_joint_name`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_name(
+    model: RsmtModel,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        unsafe { ptr::write_string(&m.manifest().name, buf, len, needed) }
+    })
+}
+
+/// Copies the model's licence text (what its weights, styles and clips may be used for); as
+/// `rsmt_model_joint_name`.
+///
+/// # Safety
+/// As `rsmt_model_joint_name`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_licence(
+    model: RsmtModel,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        unsafe { ptr::write_string(&m.manifest().licence, buf, len, needed) }
+    })
+}
+
+/// Copies the parent index of every joint into `parents` (`count` >= joint_count entries;
+/// `parents[0] = -1`, otherwise `0 <= parents[j] < j`). With a smaller `count` returns
+/// `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing. `*needed` (may be NULL) gets joint_count.
+///
+/// # Safety
+/// `parents` must point to `count` writable `int32_t`; `needed`, if not NULL, to a `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_parents(
+    model: RsmtModel,
+    parents: *mut i32,
+    count: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let m = get_model(model)?;
+        let src = &m.manifest().skeleton.parents;
+        if !needed.is_null() {
+            unsafe { ptr::out_ptr(needed, "needed")?.write(src.len()) };
+        }
+        if count < src.len() {
+            return Err(Error::BufferTooSmall { needed: src.len() });
+        }
+        let out = unsafe { ptr::out_slice(parents, count, "parents") }?;
+        out[..src.len()].copy_from_slice(src);
+        Ok(())
+    })
+}

@@ -1,0 +1,95 @@
+//! A loaded model: the validated bundle plus its checked, dry-run graphs. Immutable and shared
+//! (behind `Arc`) by every style and character made from it.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use crate::bundle::{Bundle, Manifest};
+use crate::error::{Error, Result};
+use crate::nets::Nets;
+
+#[derive(Debug)]
+pub struct Model {
+    bundle: Bundle,
+    nets: Arc<Nets>,
+}
+
+impl Model {
+    /// Loads the graphs of a validated bundle, checks them against the manifest, and dry-runs
+    /// each once. Takes tens to hundreds of milliseconds: load off the game thread.
+    pub fn from_bundle(bundle: Bundle) -> Result<Model> {
+        let nets = Nets::from_bundle(&bundle)?;
+        nets.dry_run(bundle.manifest())?;
+        Ok(Model {
+            bundle,
+            nets: Arc::new(nets),
+        })
+    }
+
+    /// [`Bundle::from_bytes`] then [`Model::from_bundle`].
+    pub fn from_bytes(bytes: &[u8]) -> Result<Model> {
+        Model::from_bundle(Bundle::from_bytes(bytes)?)
+    }
+
+    /// [`Bundle::from_file`] then [`Model::from_bundle`].
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Model> {
+        let path = path.as_ref();
+        Model::from_bundle(Bundle::from_file(path)?).map_err(|e| e.context(path.display()))
+    }
+
+    /// The model embedded at build time (see [`default_bundle_source`]).
+    pub fn load_default() -> Result<Model> {
+        let bytes = default_bundle_bytes().ok_or_else(|| {
+            Error::Unsupported(
+                if cfg!(feature = "embed-default-model") {
+                    "no default model was embedded: neither models/default.rsmt nor \
+                     tests/fixtures/tiny.rsmt existed at build time; add one and rebuild"
+                } else {
+                    "this build has no embedded model (cargo feature `embed-default-model` is off)"
+                }
+                .to_string(),
+            )
+        })?;
+        Model::from_bytes(bytes).map_err(|e| e.context("embedded default model"))
+    }
+
+    pub fn bundle(&self) -> &Bundle {
+        &self.bundle
+    }
+
+    pub fn manifest(&self) -> &Manifest {
+        self.bundle.manifest()
+    }
+
+    pub fn nets(&self) -> &Arc<Nets> {
+        &self.nets
+    }
+}
+
+#[cfg(all(feature = "embed-default-model", rsmt_default_bundle))]
+static DEFAULT_BUNDLE: &[u8] = include_bytes!(env!("RSMT_DEFAULT_BUNDLE"));
+
+/// The bytes of the embedded default bundle, if this build has one.
+pub fn default_bundle_bytes() -> Option<&'static [u8]> {
+    #[cfg(all(feature = "embed-default-model", rsmt_default_bundle))]
+    {
+        Some(DEFAULT_BUNDLE)
+    }
+    #[cfg(not(all(feature = "embed-default-model", rsmt_default_bundle)))]
+    {
+        None
+    }
+}
+
+/// Where the embedded bundle came from: `"models/default.rsmt"`, `"tests/fixtures/tiny.rsmt"`
+/// (the tiny random test model, not for shipping), or `None` when nothing is embedded.
+pub fn default_bundle_source() -> Option<&'static str> {
+    #[cfg(all(feature = "embed-default-model", rsmt_default_bundle))]
+    {
+        Some(env!("RSMT_DEFAULT_BUNDLE_SOURCE"))
+    }
+    #[cfg(not(all(feature = "embed-default-model", rsmt_default_bundle)))]
+    {
+        None
+    }
+}

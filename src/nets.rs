@@ -1,0 +1,704 @@
+//! The bundle's ONNX graphs in tract (docs/bundle.md §4).
+//!
+//! A [`Graph`] is loaded and optimised once, with its symbolic dimensions (`batch`, and `frames`
+//! for the style clip) left symbolic, so one plan serves every batch size. It is immutable and
+//! shared (cheap to clone). Each user spawns a [`GraphState`], which owns tract's per-run state
+//! and reuses its input tensors between runs.
+//!
+//! Inputs and outputs are addressed in the **canonical order** of docs/bundle.md §4 (the
+//! constants in [`io`]), whatever order the ONNX file declares them in; the graph binds by name.
+//! All data is f32, C order, batch-major.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+
+use crate::bundle::{Bundle, Dim, GraphDesc, Manifest, STYLE_OUTPUTS, shape_string};
+use crate::error::{Error, Result};
+
+/// Canonical input/output indices of each graph (docs/bundle.md §4 table order).
+pub mod io {
+    /// `style`: clip → style caches.
+    pub mod style {
+        pub const CLIP: usize = 0;
+        // Outputs: bundle::STYLE_OUTPUTS order.
+        pub const FILM1_GAMMA: usize = 0;
+        pub const FILM1_BETA: usize = 1;
+        pub const FILM1_KEYS: usize = 2;
+        pub const FILM1_VALUES: usize = 3;
+        pub const FILM2_GAMMA: usize = 4;
+        pub const FILM2_BETA: usize = 5;
+        pub const FILM2_KEYS: usize = 6;
+        pub const FILM2_VALUES: usize = 7;
+    }
+    /// `target`: target features → target latent.
+    pub mod target {
+        pub const TARGET: usize = 0;
+        pub const TARGET_LATENT: usize = 0;
+    }
+    /// `step`: one model frame.
+    pub mod step {
+        pub const POS: usize = 0;
+        pub const VEL: usize = 1;
+        pub const ROT: usize = 2;
+        pub const PHASE: usize = 3;
+        pub const H: usize = 4;
+        pub const C: usize = 5;
+        pub const TARGET_POS: usize = 6;
+        pub const TARGET_ROT: usize = 7;
+        pub const TARGET_LATENT: usize = 8;
+        pub const TTA_ENC: usize = 9;
+        pub const TTA_STYLE: usize = 10;
+        pub const NOISE: usize = 11;
+        /// The eight style caches follow, in bundle::STYLE_OUTPUTS order.
+        pub const FILM_FIRST: usize = 12;
+        pub const INPUTS: usize = 20;
+        // Outputs.
+        pub const POS_NEXT: usize = 0;
+        pub const VEL_NEXT: usize = 1;
+        pub const ROT_NEXT: usize = 2;
+        pub const PHASE_NEXT: usize = 3;
+        pub const H_NEXT: usize = 4;
+        pub const C_NEXT: usize = 5;
+    }
+    /// `phase`: causal initial phase.
+    pub mod phase {
+        pub const CONTEXT: usize = 0;
+        pub const PHASE: usize = 0;
+    }
+    /// `pae`: phase autoencoder encoder.
+    pub mod pae {
+        pub const WINDOW: usize = 0;
+        pub const PHASE: usize = 0;
+        pub const AMPLITUDE: usize = 1;
+        pub const FREQUENCY: usize = 2;
+    }
+}
+
+/// Values of the symbolic dimensions for one run. Unused ones may stay 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Sizes {
+    /// Batch size n ≥ 1.
+    pub batch: usize,
+    /// `style` only: columns of the clip (`poses − 1`).
+    pub frames: usize,
+    /// `step` only: T' of the film keys/values.
+    pub style_frames: usize,
+}
+
+impl Sizes {
+    pub fn batch(n: usize) -> Sizes {
+        Sizes {
+            batch: n,
+            ..Sizes::default()
+        }
+    }
+    fn resolve(&self, d: &Dim) -> Result<usize> {
+        match d {
+            Dim::Fixed(n) => Ok(*n as usize),
+            Dim::Symbol(s) => {
+                let v = match s.as_str() {
+                    "batch" => self.batch,
+                    "frames" => self.frames,
+                    "style_frames" => self.style_frames,
+                    _ => 0,
+                };
+                if v == 0 {
+                    Err(Error::InvalidArgument(format!(
+                        "the size of `{s}` must be at least 1"
+                    )))
+                } else {
+                    Ok(v)
+                }
+            }
+        }
+    }
+}
+
+type Plan = TypedSimplePlan;
+type State = TypedSimpleState;
+
+#[derive(Debug)]
+struct GraphInner {
+    name: String,
+    plan: Arc<Plan>,
+    /// Canonical declarations (docs order, manifest shapes).
+    inputs: Vec<crate::bundle::TensorDesc>,
+    outputs: Vec<crate::bundle::TensorDesc>,
+    /// canonical index → ONNX index
+    input_to_onnx: Vec<usize>,
+    output_to_onnx: Vec<usize>,
+}
+
+/// One optimised graph, shared and immutable. `Clone` is an `Arc` clone.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    inner: Arc<GraphInner>,
+}
+
+fn tract_err(graph: &str, stage: &str, e: impl std::fmt::Display) -> Error {
+    Error::BundleFormat(format!("graph `{graph}`: {stage}: {e:#}"))
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "unknown panic".to_string()
+    }
+}
+
+impl Graph {
+    /// Loads ONNX `bytes`, checks its I/O against `declared` (the manifest's entry, ONNX order)
+    /// and `canonical` (the doc's I/O, `Manifest::expected_graph`), and optimises it.
+    pub fn from_onnx(
+        name: &str,
+        bytes: &[u8],
+        declared: &GraphDesc,
+        canonical: &GraphDesc,
+    ) -> Result<Graph> {
+        // tract may panic on malformed protobufs (it indexes by name); keep that inside.
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            Self::load(name, bytes, declared, canonical)
+        }));
+        match r {
+            Ok(r) => r,
+            Err(p) => Err(Error::BundleFormat(format!(
+                "graph `{name}`: tract panicked while loading: {}",
+                panic_message(&*p)
+            ))),
+        }
+    }
+
+    fn load(
+        name: &str,
+        bytes: &[u8],
+        declared: &GraphDesc,
+        canonical: &GraphDesc,
+    ) -> Result<Graph> {
+        // Output shapes are inferred by tract rather than read from value-info: dynamo exports
+        // name derived dims (`frames - 8`) in ways tract cannot always unify (stack-check §6b).
+        let model = tract_onnx::onnx()
+            .with_ignore_output_shapes(true)
+            .model_for_read(&mut &bytes[..])
+            .map_err(|e| tract_err(name, "not a loadable ONNX model", e))?;
+        let typed = model
+            .into_typed()
+            .map_err(|e| tract_err(name, "type and shape analysis", e))?;
+        check_onnx_io(name, &typed, declared)?;
+        let optimized = typed
+            .into_optimized()
+            .map_err(|e| tract_err(name, "optimisation", e))?;
+        let plan = optimized
+            .into_runnable()
+            .map_err(|e| tract_err(name, "planning", e))?;
+
+        let index = |side: &str, list: &[crate::bundle::TensorDesc], want: &str| -> Result<usize> {
+            list.iter().position(|t| t.name == want).ok_or_else(|| {
+                Error::BundleContract(format!("graph `{name}` declares no {side} `{want}`"))
+            })
+        };
+        let input_to_onnx = canonical
+            .inputs
+            .iter()
+            .map(|t| index("input", &declared.inputs, &t.name))
+            .collect::<Result<Vec<_>>>()?;
+        let output_to_onnx = canonical
+            .outputs
+            .iter()
+            .map(|t| index("output", &declared.outputs, &t.name))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Graph {
+            inner: Arc::new(GraphInner {
+                name: name.to_string(),
+                plan,
+                inputs: canonical.inputs.clone(),
+                outputs: canonical.outputs.clone(),
+                input_to_onnx,
+                output_to_onnx,
+            }),
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.inner.name
+    }
+    /// Inputs in canonical order (names and manifest shapes).
+    pub fn inputs(&self) -> &[crate::bundle::TensorDesc] {
+        &self.inner.inputs
+    }
+    /// Outputs in canonical order.
+    pub fn outputs(&self) -> &[crate::bundle::TensorDesc] {
+        &self.inner.outputs
+    }
+    pub fn input_index(&self, name: &str) -> Option<usize> {
+        self.inner.inputs.iter().position(|t| t.name == name)
+    }
+    pub fn output_index(&self, name: &str) -> Option<usize> {
+        self.inner.outputs.iter().position(|t| t.name == name)
+    }
+    /// Floats of canonical input `i` for the given sizes.
+    pub fn input_len(&self, i: usize, sizes: &Sizes) -> Result<usize> {
+        desc_len(self.inner.inputs.get(i), sizes, "input")
+    }
+    /// Floats of canonical output `i` for the given sizes; `style_frames` must be set for the
+    /// style graph's keys/values.
+    pub fn output_len(&self, i: usize, sizes: &Sizes) -> Result<usize> {
+        desc_len(self.inner.outputs.get(i), sizes, "output")
+    }
+
+    /// A fresh per-user run state.
+    pub fn spawn(&self) -> Result<GraphState> {
+        let state = self.inner.plan.spawn().map_err(|e| {
+            Error::Inference(format!("graph `{}`: spawning a state: {e:#}", self.name()))
+        })?;
+        Ok(GraphState {
+            graph: self.clone(),
+            state,
+            inputs: vec![None; self.inner.inputs.len()],
+            outputs: TVec::new(),
+            pending: Vec::with_capacity(self.inner.inputs.len()),
+        })
+    }
+}
+
+fn desc_len(d: Option<&crate::bundle::TensorDesc>, sizes: &Sizes, side: &str) -> Result<usize> {
+    let d = d.ok_or_else(|| Error::InvalidArgument(format!("no such {side}")))?;
+    let mut n = 1usize;
+    for dim in &d.shape {
+        n = n
+            .checked_mul(sizes.resolve(dim)?)
+            .ok_or_else(|| Error::InvalidArgument(format!("{side} `{}` is too large", d.name)))?;
+    }
+    Ok(n)
+}
+
+/// Checks the ONNX model's own I/O against the manifest: names in order, f32, ranks, and every
+/// fixed dimension; a dimension the manifest calls symbolic must not be fixed in the model.
+fn check_onnx_io(graph: &str, model: &TypedModel, declared: &GraphDesc) -> Result<()> {
+    let bad = |m: String| Error::BundleContract(format!("graph `{graph}`: {m}"));
+    let tr = |e: TractError| tract_err(graph, "reading I/O", e);
+    let ins = model.input_outlets().map_err(tr)?;
+    let outs = model.output_outlets().map_err(tr)?;
+    for (side, outlets, descs) in [
+        ("input", ins, &declared.inputs),
+        ("output", outs, &declared.outputs),
+    ] {
+        if outlets.len() != descs.len() {
+            let names: Vec<String> = outlets.iter().map(|o| io_name(model, side, *o)).collect();
+            return Err(bad(format!(
+                "the ONNX model has {} {side}s {names:?}, the manifest lists {}",
+                outlets.len(),
+                descs.len()
+            )));
+        }
+        for (k, (outlet, desc)) in outlets.iter().zip(descs.iter()).enumerate() {
+            let got_name = io_name(model, side, *outlet);
+            if got_name != desc.name {
+                return Err(bad(format!(
+                    "{side} {k} is `{got_name}` in the ONNX model, `{}` in the manifest",
+                    desc.name
+                )));
+            }
+            let fact = model.outlet_fact(*outlet).map_err(tr)?;
+            if fact.datum_type != f32::datum_type() {
+                return Err(bad(format!(
+                    "{side} `{got_name}` is {:?}, expected f32",
+                    fact.datum_type
+                )));
+            }
+            let shape: Vec<TDim> = fact.shape.iter().cloned().collect();
+            let shown = || {
+                format!(
+                    "({})",
+                    shape
+                        .iter()
+                        .map(|d| d.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            if shape.len() != desc.shape.len() {
+                return Err(bad(format!(
+                    "{side} `{got_name}` has rank {} {} in the ONNX model, the manifest says {}",
+                    shape.len(),
+                    shown(),
+                    shape_string(&desc.shape)
+                )));
+            }
+            for (a, (got, want)) in shape.iter().zip(desc.shape.iter()).enumerate() {
+                let ok = match (got.as_i64(), want) {
+                    (Some(g), Dim::Fixed(w)) => g >= 0 && g as u64 == *w,
+                    // A fixed size where the manifest needs a symbol (a batch fixed at 1, say).
+                    (Some(_), Dim::Symbol(_)) => false,
+                    // Symbolic where the manifest fixes it: tract resolves it at run time, but
+                    // the contract says fixed; reject so the two sides stay in step.
+                    (None, Dim::Fixed(_)) => false,
+                    (None, Dim::Symbol(_)) => true,
+                };
+                if !ok {
+                    return Err(bad(format!(
+                        "{side} `{got_name}` axis {a} is {} in the ONNX model ({}), the manifest says {}",
+                        got,
+                        shown(),
+                        shape_string(&desc.shape)
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn io_name(model: &TypedModel, side: &str, outlet: OutletId) -> String {
+    if side == "input" {
+        model.node(outlet.node).name.clone()
+    } else {
+        model
+            .outlet_label(outlet)
+            .map(str::to_string)
+            .unwrap_or_else(|| model.node(outlet.node).name.clone())
+    }
+}
+
+/// Per-user run state of one [`Graph`]: tract's state plus reusable input tensors.
+/// `Send`, not shared: one per character or per batch.
+#[derive(Debug)]
+pub struct GraphState {
+    graph: Graph,
+    state: State,
+    /// Input tensors by canonical index, reused when the shape repeats and tract let go of them.
+    inputs: Vec<Option<Arc<Tensor>>>,
+    /// The last run's outputs, ONNX order.
+    outputs: TVec<TValue>,
+    /// Scratch for ordering inputs, kept to avoid an allocation per run.
+    pending: Vec<Option<TValue>>,
+}
+
+impl GraphState {
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// Runs the graph. `inputs[i]` holds canonical input `i`, exactly `graph.input_len(i)` floats
+    /// for `sizes`. The outputs stay readable through [`GraphState::output`] until the next run.
+    pub fn run(&mut self, sizes: &Sizes, inputs: &[&[f32]]) -> Result<()> {
+        let g = &self.graph.inner;
+        if sizes.batch == 0 {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{}`: batch must be at least 1",
+                g.name
+            )));
+        }
+        if inputs.len() != g.inputs.len() {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{}` takes {} inputs, got {}",
+                g.name,
+                g.inputs.len(),
+                inputs.len()
+            )));
+        }
+        self.outputs.clear();
+        let mut onnx_inputs = std::mem::take(&mut self.pending);
+        onnx_inputs.clear();
+        onnx_inputs.resize(inputs.len(), None);
+        let mut shape: TVec<usize> = TVec::new();
+        for (i, data) in inputs.iter().enumerate() {
+            let desc = &g.inputs[i];
+            shape.clear();
+            for d in &desc.shape {
+                shape.push(sizes.resolve(d)?);
+            }
+            let len = shape
+                .iter()
+                .try_fold(1usize, |a, &b| a.checked_mul(b))
+                .ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "graph `{}` input `{}` is too large",
+                        g.name, desc.name
+                    ))
+                })?;
+            if data.len() != len {
+                return Err(Error::WrongSize(format!(
+                    "graph `{}` input `{}`: {} floats given, {} expected for shape {:?}",
+                    g.name,
+                    desc.name,
+                    data.len(),
+                    len,
+                    &shape[..]
+                )));
+            }
+            // Reuse the previous tensor when tract released it and the shape is the same.
+            let mut arc =
+                match self.inputs[i].take() {
+                    Some(t) if t.shape() == &shape[..] && Arc::strong_count(&t) == 1 => t,
+                    _ => Arc::new(Tensor::zero::<f32>(&shape).map_err(|e| {
+                        Error::Inference(format!("allocating `{}`: {e:#}", desc.name))
+                    })?),
+                };
+            let Some(target) = Arc::get_mut(&mut arc) else {
+                return Err(Error::Inference(format!(
+                    "input `{}`: tensor unexpectedly shared",
+                    desc.name
+                )));
+            };
+            let mut view = target
+                .try_as_plain_ram_mut()
+                .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", desc.name)))?;
+            view.as_slice_mut::<f32>()
+                .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", desc.name)))?
+                .copy_from_slice(data);
+            onnx_inputs[g.input_to_onnx[i]] = Some(TValue::from_const(arc.clone()));
+            self.inputs[i] = Some(arc);
+        }
+        // The one allocation of ours per run (tract takes its inputs as a TVec by value).
+        let tv: TVec<TValue> = onnx_inputs.iter_mut().filter_map(Option::take).collect();
+        self.pending = onnx_inputs;
+        if tv.len() != g.inputs.len() {
+            return Err(Error::Inference(format!(
+                "graph `{}`: input permutation is incomplete",
+                g.name
+            )));
+        }
+        let name = &g.name;
+        let r = catch_unwind(AssertUnwindSafe(|| self.state.run(tv)));
+        if !matches!(r, Ok(Ok(_))) {
+            // A failed run leaves values and resolved symbols behind (a later run at another
+            // batch size would clash with them): reset, or start afresh after a panic.
+            match &r {
+                Ok(Err(_)) => {
+                    let _ = self.state.reset_turn();
+                }
+                _ => {
+                    if let Ok(st) = g.plan.spawn() {
+                        self.state = st;
+                    }
+                }
+            }
+        }
+        self.outputs = match r {
+            Ok(Ok(o)) => o,
+            Ok(Err(e)) => return Err(Error::Inference(format!("graph `{name}`: {e:#}"))),
+            Err(p) => {
+                return Err(Error::Inference(format!(
+                    "graph `{name}`: tract panicked: {}",
+                    panic_message(&*p)
+                )));
+            }
+        };
+        if self.outputs.len() != g.outputs.len() {
+            let n = self.outputs.len();
+            self.outputs.clear();
+            return Err(Error::Inference(format!(
+                "graph `{name}` produced {n} outputs, expected {}",
+                g.outputs.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Canonical output `i` of the last successful run, C order.
+    pub fn output(&self, i: usize) -> Result<&[f32]> {
+        let t = self.output_tensor(i)?;
+        t.try_as_plain_ram()
+            .and_then(|v| v.as_slice::<f32>())
+            .map_err(|e| Error::Inference(format!("output {i}: {e:#}")))
+    }
+
+    /// Shape of canonical output `i` of the last successful run.
+    pub fn output_shape(&self, i: usize) -> Result<&[usize]> {
+        Ok(self.output_tensor(i)?.shape())
+    }
+
+    fn output_tensor(&self, i: usize) -> Result<&Tensor> {
+        let g = &self.graph.inner;
+        let k = *g.output_to_onnx.get(i).ok_or_else(|| {
+            Error::InvalidArgument(format!("graph `{}` has no output {i}", g.name))
+        })?;
+        self.outputs.get(k).map(|v| &**v).ok_or_else(|| {
+            Error::Inference(format!("graph `{}`: no outputs yet (run first)", g.name))
+        })
+    }
+
+    /// Runs and copies every output into `outputs` (canonical order, exact lengths).
+    pub fn run_into(
+        &mut self,
+        sizes: &Sizes,
+        inputs: &[&[f32]],
+        outputs: &mut [&mut [f32]],
+    ) -> Result<()> {
+        let name = self.graph.inner.name.clone();
+        if outputs.len() != self.graph.inner.outputs.len() {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{name}` has {} outputs, {} buffers given",
+                self.graph.inner.outputs.len(),
+                outputs.len()
+            )));
+        }
+        self.run(sizes, inputs)?;
+        for (i, out) in outputs.iter_mut().enumerate() {
+            let src = self.output(i)?;
+            if src.len() != out.len() {
+                return Err(Error::WrongSize(format!(
+                    "graph `{name}` output `{}`: {} floats produced, buffer holds {}",
+                    self.graph.inner.outputs[i].name,
+                    src.len(),
+                    out.len()
+                )));
+            }
+            out.copy_from_slice(src);
+        }
+        Ok(())
+    }
+}
+
+/// All graphs of a bundle, loaded and checked. Immutable; share through `Arc`.
+#[derive(Debug, Clone)]
+pub struct Nets {
+    pub style: Graph,
+    pub target: Graph,
+    pub step: Graph,
+    pub phase: Graph,
+    pub pae: Option<Graph>,
+}
+
+impl Nets {
+    /// Loads every graph of `bundle` and checks its I/O against the manifest. Does not dry-run.
+    pub fn from_bundle(bundle: &Bundle) -> Result<Nets> {
+        let m = bundle.manifest();
+        let load = |name: &str| -> Result<Graph> {
+            let bytes = bundle.graph_bytes(name).ok_or_else(|| {
+                Error::BundleContract(format!("the bundle has no graph `{name}`"))
+            })?;
+            let declared = m.graphs.get(name).ok_or_else(|| {
+                Error::BundleContract(format!("the manifest lists no graph `{name}`"))
+            })?;
+            let canonical = m
+                .expected_graph(name)
+                .ok_or_else(|| Error::BundleContract(format!("unknown graph `{name}`")))?;
+            Graph::from_onnx(name, bytes, declared, &canonical)
+        };
+        Ok(Nets {
+            style: load("style")?,
+            target: load("target")?,
+            step: load("step")?,
+            phase: load("phase")?,
+            pae: if m.graphs.contains_key("pae") {
+                Some(load("pae")?)
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Runs each graph once at batch 1 on zeros (the step graph on the style graph's own
+    /// caches) and checks that every output has the expected shape and is finite.
+    pub fn dry_run(&self, m: &Manifest) -> Result<()> {
+        let check = |st: &GraphState, sizes: &Sizes| -> Result<()> {
+            let g = st.graph();
+            for (i, d) in g.outputs().iter().enumerate() {
+                let shape = st.output_shape(i)?;
+                let want: Vec<usize> = d
+                    .shape
+                    .iter()
+                    .map(|x| sizes.resolve(x))
+                    .collect::<Result<_>>()?;
+                if shape != &want[..] {
+                    return Err(Error::BundleContract(format!(
+                        "dry run: graph `{}` output `{}` has shape {shape:?}, expected {want:?}",
+                        g.name(),
+                        d.name
+                    )));
+                }
+                let v = st.output(i)?;
+                if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                    return Err(Error::BundleContract(format!(
+                        "dry run: graph `{}` output `{}`[{k}] = {} on zero input",
+                        g.name(),
+                        d.name,
+                        v[k]
+                    )));
+                }
+            }
+            Ok(())
+        };
+        let zeros = |g: &Graph, sizes: &Sizes| -> Result<Vec<Vec<f32>>> {
+            (0..g.inputs().len())
+                .map(|i| Ok(vec![0.0f32; g.input_len(i, sizes)?]))
+                .collect()
+        };
+        let run = |g: &Graph, sizes: Sizes| -> Result<GraphState> {
+            let mut st = g.spawn()?;
+            let data = zeros(g, &sizes)?;
+            let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
+            st.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
+            Ok(st)
+        };
+
+        // style: a clip of the shortest accepted length.
+        let frames = (m.style_clip.min_frames as usize).saturating_sub(1).max(1);
+        let st = run(
+            &self.style,
+            Sizes {
+                batch: 1,
+                frames,
+                style_frames: 0,
+            },
+        )?;
+        let sf = st
+            .output_shape(io::style::FILM1_KEYS)?
+            .get(1)
+            .copied()
+            .unwrap_or(0);
+        if sf == 0 {
+            return Err(Error::BundleContract(format!(
+                "dry run: the style graph gives no key frames for a {frames}-column clip"
+            )));
+        }
+        let style_sizes = Sizes {
+            batch: 1,
+            frames,
+            style_frames: sf,
+        };
+        check(&st, &style_sizes)?;
+        let caches: Vec<Vec<f32>> = (0..STYLE_OUTPUTS.len())
+            .map(|i| st.output(i).map(<[f32]>::to_vec))
+            .collect::<Result<_>>()?;
+
+        for g in [&self.target, &self.phase]
+            .into_iter()
+            .chain(self.pae.as_ref())
+        {
+            let st = run(g, Sizes::batch(1))?;
+            check(&st, &Sizes::batch(1))?;
+        }
+
+        // step: zeros, with the style caches above.
+        let sizes = Sizes {
+            batch: 1,
+            frames: 0,
+            style_frames: sf,
+        };
+        let mut data = zeros(&self.step, &sizes)?;
+        for (k, c) in caches.into_iter().enumerate() {
+            data[io::step::FILM_FIRST + k] = c;
+        }
+        let mut st = self.step.spawn()?;
+        let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
+        st.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
+        check(&st, &sizes)
+    }
+}
+
+// Characters keep their states in a process-wide registry and models are shared across
+// threads: keep these properties from regressing silently.
+const _: () = {
+    const fn send<T: Send>() {}
+    const fn send_sync<T: Send + Sync>() {}
+    send::<GraphState>();
+    send_sync::<Graph>();
+    send_sync::<Nets>();
+};
