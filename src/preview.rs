@@ -526,6 +526,7 @@ fn draw_panel_frame(pm: &mut Pixmap, l: &Layout, p: Panel, label: &str, view: Vi
 }
 
 /// One stick figure in one view. `width` in pixels; left limbs lighter.
+#[allow(clippy::too_many_arguments)]
 fn draw_pose(pm: &mut Pixmap, scene: &Scene, l: &Layout, joints: &[Vec3], view: View, colour: Rgb, alpha: f32, width: f32) {
     let xy = |p: Vec3| match view {
         View::Side => l.side_xy(p),
@@ -688,10 +689,10 @@ fn fit_chars(s: &str, max_chars: usize) -> String {
     out
 }
 
-/// Subtitle lines as drawn (at most two).
+/// Subtitle lines as drawn (at most three).
 fn subtitle_lines(scene: &Scene, width: f32, margin: f32, scale: f32) -> Vec<String> {
     let max_chars = ((width - 2.0 * margin) / (8.0 * scale)).floor().max(4.0) as usize;
-    wrap(&scene.subtitle, max_chars, 2)
+    wrap(&scene.subtitle, max_chars, 3)
 }
 
 /// Title (with `extra`, a frame counter, right-aligned on its line) and the subtitle.

@@ -10,4 +10,4 @@ $PY -m rsmt_train.train phase "${COMMON[@]}" --steps ${PAE_STEPS:-3000}
 [ -f "$RUN/labels.npz" ] || $PY -m rsmt_train.train label "${COMMON[@]}"
 $PY -m rsmt_train.train phase-estimator "${COMMON[@]}" --steps ${EST_STEPS:-4000}
 $PY -m rsmt_train.train manifold "${COMMON[@]}" --steps ${MANIFOLD_STEPS:-8000}
-$PY -m rsmt_train.train sampler "${COMMON[@]}" --steps ${SAMPLER_STEPS:-30000}
+$PY -m rsmt_train.train sampler "${COMMON[@]}" --steps ${SAMPLER_STEPS:-8000}

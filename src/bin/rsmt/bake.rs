@@ -177,7 +177,22 @@ fn first_target(a: &BakeArgs, lay: &Layout, context: &[f32]) -> Result<(Vec<f32>
     let (mut t, mut tp) = (vec![0.0; n], vec![0.0; n]);
     apply_move(last, mv, last, &mut t);
     apply_move(last, mv, prev, &mut tp);
-    Ok((t, Some(tp), format!("move {},{},{}", mv.dx, mv.dz, mv.yaw_deg)))
+    Ok((t, Some(tp), describe_move(mv)))
+}
+
+/// "1.5 m ahead, 0.5 m left, turn 90 deg".
+fn describe_move(m: Move) -> String {
+    let mut parts = Vec::new();
+    if m.dz != 0.0 {
+        parts.push(format!("{} m {}", m.dz.abs(), if m.dz > 0.0 { "ahead" } else { "back" }));
+    }
+    if m.dx != 0.0 {
+        parts.push(format!("{} m {}", m.dx.abs(), if m.dx > 0.0 { "left" } else { "right" }));
+    }
+    if m.yaw_deg != 0.0 {
+        parts.push(format!("turn {} deg {}", m.yaw_deg.abs(), if m.yaw_deg > 0.0 { "left" } else { "right" }));
+    }
+    if parts.is_empty() { "the start's last pose".into() } else { parts.join(", ") }
 }
 
 struct Arrival {
@@ -231,7 +246,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     }
     let (context, start_label) = start_context(a, &loaded, &lay)?;
     let (style, style_label) = pick_style(a, &loaded, &lay)?;
-    let (target0, target0_prev, _target_label) = first_target(a, &lay, &context)?;
+    let (target0, target0_prev, target_label) = first_target(a, &lay, &context)?;
 
     let mut ch = Character::new(model.clone(), Start::History(&context), a.seed).map_err(lib_err("start"))?;
     ch.set_noise_scale(a.noise).map_err(|e| CliError::usage(format!("--noise: {e}")))?;
@@ -331,9 +346,12 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         let tiny = if loaded.is_tiny_fixture { " [random test model]" } else { "" };
         scene.title = format!("rsmt bake: {}{tiny}", m.name);
         scene.subtitle = format!(
-            "style {style_label}; {frames} frames at {} fps: {CONTEXT} context + {generated} generated; \
-             from {start_label}; seed {}, noise {}; {err_text}",
-            lay.fps, a.seed, a.noise
+            "style {style_label}; {err_text}; {frames} frames at {} fps: {CONTEXT} context + {generated} \
+             generated; from {start_label} to {target_label}{}; seed {}, noise {}",
+            lay.fps,
+            if a.then.is_empty() { String::new() } else { format!(" then {} more", a.then.len()) },
+            a.seed,
+            a.noise
         );
         let mut opts = match kind {
             PreviewKind::Png => Options::PNG_DEFAULT,
