@@ -71,6 +71,53 @@
 #define RSMT_ABI_VERSION 65536
 
 /**
+ * Step flag: the frame is part of a transition that has not reached its last frame.
+ */
+#define RSMT_FLAG_IN_TRANSITION 1
+
+/**
+ * Step flag: the frame is the transition's last one (the network's attempt at the target).
+ */
+#define RSMT_FLAG_ARRIVED 2
+
+/**
+ * Step flag: the requested duration was outside the model's range and was clamped.
+ */
+#define RSMT_FLAG_CLAMPED 4
+
+/**
+ * Step flag: no transition; the character holds its last frame.
+ */
+#define RSMT_FLAG_HOLDING 8
+
+/**
+ * Coordinate convention: right-handed, +Y up, +Z the character's front, +X its left, metres.
+ */
+#define RSMT_CONVENTION_NATIVE 0
+
+/**
+ * Coordinate convention: Unity. Left-handed, +Y up, +Z front, +X right, metres.
+ */
+#define RSMT_CONVENTION_UNITY 1
+
+/**
+ * Coordinate convention: Unreal, in actor space. Left-handed, +Z up, +X front, +Y right,
+ * centimetres.
+ */
+#define RSMT_CONVENTION_UNREAL 2
+
+/**
+ * Coordinate convention: Godot. The native axes and units (Godot's model front is +Z).
+ */
+#define RSMT_CONVENTION_GODOT 3
+
+/**
+ * `rsmt_target_desc.flags`: derive the target's motion from `root_velocity` (the frame before
+ * the target is the target moved back by `root_velocity / fps`). `target_prev` must be NULL.
+ */
+#define RSMT_TARGET_USE_ROOT_VELOCITY 1
+
+/**
  * The result of every `rsmt_*` call that can fail. 32-bit; numbers are stable and never reused
  * (retired ones stay listed as comments). Blocks: 1xx arguments, 2xx handles, 3xx bundles and
  * files, 4xx running, 5xx this build, 9xx internal. Success with detail (a clamped duration, ...)
@@ -176,9 +223,148 @@ typedef uint32_t rsmt_status;
 #endif // __cplusplus
 
 /**
+ * A style handle: encoded style caches, immutable and shareable. 0 is the null handle.
+ */
+typedef uint64_t rsmt_style;
+
+/**
+ * How to create a character (`rsmt_create_character`). Set `struct_size`, call
+ * `rsmt_character_desc_default`, then change what you need. Nothing in it is kept after the
+ * call: names and poses are copied.
+ */
+typedef struct rsmt_character_desc {
+    /**
+     * In: `sizeof(rsmt_character_desc)`.
+     */
+    uint32_t struct_size;
+    /**
+     * Convention of every pose in and out of this character (`history` here, and every later
+     * call): one of `RSMT_CONVENTION_*`. Default: `RSMT_CONVENTION_NATIVE`.
+     */
+    uint32_t convention;
+    /**
+     * Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_model_start_name`
+     * lists them), or NULL. At most one of `start_name` and `history` may be set; with
+     * neither, the character starts on the model's first built-in start clip. Default NULL.
+     */
+    const char *start_name;
+    /**
+     * Or start from these poses: `history_frames * pose_floats` floats, frame-major, oldest
+     * first, in `convention`; the last 10 are used. Default NULL.
+     */
+    const float *history;
+    /**
+     * Poses in `history`: at least 10 (`rsmt_model_info.min_start_frames`); must be 0 when
+     * `history` is NULL. Default 0.
+     */
+    uint32_t history_frames;
+    /**
+     * Floats per pose of `history`: must equal `rsmt_model_info.pose_floats` when `history`
+     * is set; ignored otherwise. Default 0.
+     */
+    uint32_t pose_floats;
+    /**
+     * Seed of the character's noise stream: the same seed and calls give the same motion.
+     * Default 0.
+     */
+    uint64_t seed;
+    /**
+     * The style to start with, a style of the same model; 0 (the default) picks the model's
+     * first built-in style. The character holds its own reference: the handle may be
+     * destroyed after the call.
+     */
+    rsmt_style style;
+    /**
+     * Scales the noise of every transition: 0 gives the most likely motion (deterministic,
+     * whatever the seed), 1 (the default) the trained distribution. Finite and >= 0.
+     */
+    float noise_scale;
+} rsmt_character_desc;
+
+/**
  * A model handle: an immutable, shareable network bundle. 0 is the null handle.
  */
 typedef uint64_t rsmt_model;
+
+/**
+ * A character handle: one animated instance with its own state. 0 is the null handle.
+ */
+typedef uint64_t rsmt_character;
+
+/**
+ * A borrowed clip of poses: `frames` poses of `pose_floats` floats each, frame-major, in the
+ * coordinate convention `convention`, sampled at `fps`. The library only reads it during the
+ * call (the poses are copied or encoded at once); the caller keeps ownership.
+ */
+typedef struct rsmt_clip_view {
+    /**
+     * In: `sizeof(rsmt_clip_view)`.
+     */
+    uint32_t struct_size;
+    /**
+     * Poses in the clip. After resampling to the model's fps there must be between
+     * `rsmt_model_info.min_style_clip_frames` and `max_style_clip_frames` of them.
+     */
+    uint32_t frames;
+    /**
+     * Floats per pose; must equal `rsmt_model_info.pose_floats` (10 + 4*J).
+     */
+    uint32_t pose_floats;
+    /**
+     * Frame rate of the clip, frames per second, finite and > 0. A clip at another rate than
+     * the model's is resampled (positions lerp, rotations slerp).
+     */
+    float fps;
+    /**
+     * `frames * pose_floats` floats, 4-byte aligned; never NULL.
+     */
+    const float *poses;
+    /**
+     * The poses' coordinate convention: one of `RSMT_CONVENTION_*`.
+     */
+    uint32_t convention;
+} rsmt_clip_view;
+
+/**
+ * A transition request (`rsmt_set_target`). Set `struct_size`, call `rsmt_target_desc_default`,
+ * then fill in the target. Nothing in it is kept after the call: the poses are copied.
+ */
+typedef struct rsmt_target_desc {
+    /**
+     * In: `sizeof(rsmt_target_desc)`.
+     */
+    uint32_t struct_size;
+    /**
+     * `RSMT_TARGET_*` bits; other bits are an error. Default 0.
+     */
+    uint32_t flags;
+    /**
+     * Floats per pose of `target` and `target_prev`: must equal `rsmt_model_info.pose_floats`.
+     * Default 0 (so it must be set).
+     */
+    uint32_t pose_floats;
+    /**
+     * Duration of the transition, seconds: rounded to model frames and clamped to the
+     * model's range (the steps then carry `RSMT_FLAG_CLAMPED`). Zero or negative is
+     * `RSMT_STATUS_INVALID_ARGUMENT`, NaN or infinite `RSMT_STATUS_NOT_FINITE`. Default 1.
+     */
+    float seconds;
+    /**
+     * The pose to arrive at, in the character's convention; never NULL.
+     */
+    const float *target;
+    /**
+     * The pose one model frame before the target (gives the target's motion), or NULL: then
+     * `root_velocity` when `RSMT_TARGET_USE_ROOT_VELOCITY` is set, else a still target.
+     * Default NULL.
+     */
+    const float *target_prev;
+    /**
+     * Root velocity at the target, in the character's convention, engine units per second
+     * (m/s; cm/s for Unreal). Read only with `RSMT_TARGET_USE_ROOT_VELOCITY`. Default 0.
+     */
+    float root_velocity[3];
+} rsmt_target_desc;
 
 /**
  * Facts about a model. Fill `struct_size` with `sizeof(rsmt_model_info)` before calling
@@ -240,16 +426,6 @@ typedef struct rsmt_model_info {
     uint32_t has_pae;
 } rsmt_model_info;
 
-/**
- * A style handle: encoded style caches, immutable and shareable. 0 is the null handle.
- */
-typedef uint64_t rsmt_style;
-
-/**
- * A character handle: one animated instance with its own state. 0 is the null handle.
- */
-typedef uint64_t rsmt_character;
-
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -270,6 +446,252 @@ const char *rsmt_version_string(void);
  * become stale. Must not run concurrently with other calls that use those handles.
  */
 rsmt_status rsmt_destroy_all(void);
+
+/**
+ * Fills `*desc` with the defaults listed at each field of `rsmt_character_desc`. Set
+ * `desc->struct_size = sizeof(rsmt_character_desc)` first (it is kept); at most that many bytes
+ * are written. `RSMT_STATUS_NULL_ARGUMENT` if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing
+ * written) for a bad `struct_size`.
+ *
+ * # Safety
+ * `desc` must point to a writable `rsmt_character_desc` of `desc->struct_size` bytes.
+ */
+rsmt_status rsmt_character_desc_default(struct rsmt_character_desc *desc);
+
+/**
+ * Creates a character of `model` at rest on its start (see `rsmt_character_desc`) and returns
+ * its handle in `*out`. Takes well under a millisecond; the first step of a transition runs
+ * the warm-up. The character holds its own reference to the model and style: their handles
+ * may be destroyed while it lives. Destroy it with `rsmt_destroy_character` (or
+ * `rsmt_destroy_all`).
+ *
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT` (`desc` or `out` NULL, `history` NULL with
+ * `history_frames > 0`), `RSMT_STATUS_WRONG_SIZE` (`struct_size`, `pose_floats` not the model's,
+ * fewer than 10 history poses), `RSMT_STATUS_INVALID_ARGUMENT` (both `start_name` and `history`
+ * set, an unknown start name, an unknown convention, a negative `noise_scale`, a style of
+ * another model), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite history value or noise scale),
+ * the handle statuses for `model` and `desc->style`. `*out` is unchanged on error.
+ *
+ * # Safety
+ * `desc` must point to a readable `rsmt_character_desc` whose pointers follow its field
+ * docs; `out` to a writable `rsmt_character`.
+ */
+rsmt_status rsmt_create_character(rsmt_model model,
+                                  const struct rsmt_character_desc *desc,
+                                  rsmt_character *out);
+
+/**
+ * Destroys a character. The handle is invalid at once (a call running on another thread
+ * finishes first). The null handle (0) is accepted and ignored; a stale or foreign handle
+ * returns `RSMT_STATUS_STALE_HANDLE`.
+ */
+rsmt_status rsmt_destroy_character(rsmt_character character);
+
+/**
+ * Attaches `style` (a style of the character's model) from the next step on, also in the
+ * middle of a transition. The character holds its own reference: the style handle may be
+ * destroyed afterwards. A target set since the last step is first planned under the previous
+ * style (this may run the networks). On error the character is unchanged:
+ * `RSMT_STATUS_INVALID_ARGUMENT` for a style of another model, the handle statuses for either
+ * handle (the null style handle gives `RSMT_STATUS_NULL_HANDLE`).
+ */
+rsmt_status rsmt_set_style(rsmt_character character,
+                           rsmt_style style);
+
+/**
+ * Encodes `clip` into a new style that the character owns and attaches it, as
+ * `rsmt_create_style` then `rsmt_set_style` (the style has no handle). The clip is only read
+ * during the call. Errors as `rsmt_create_style`; on error the character is unchanged.
+ *
+ * # Safety
+ * `clip` must point to a readable `rsmt_clip_view` (see its fields).
+ */
+rsmt_status rsmt_set_style_clip(rsmt_character character,
+                                const struct rsmt_clip_view *clip);
+
+/**
+ * Fills `*desc` with the defaults listed at each field of `rsmt_target_desc`. Set
+ * `desc->struct_size = sizeof(rsmt_target_desc)` first (it is kept); at most that many bytes
+ * are written. `RSMT_STATUS_NULL_ARGUMENT` if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing
+ * written) for a bad `struct_size`.
+ *
+ * # Safety
+ * `desc` must point to a writable `rsmt_target_desc` of `desc->struct_size` bytes.
+ */
+rsmt_status rsmt_target_desc_default(struct rsmt_target_desc *desc);
+
+/**
+ * Plans a transition from the current state to `desc->target` over `desc->seconds` (also in
+ * the middle of a transition: it re-plans from the current frame). The duration becomes
+ * `round(seconds * fps)` model frames, clamped to the model's range; the transition's frames
+ * carry `RSMT_FLAG_IN_TRANSITION`, its last `RSMT_FLAG_ARRIVED`, then the character holds.
+ * The noise is drawn from the character's seeded stream (scaled by its noise scale). The
+ * networks run at the next step.
+ *
+ * Errors, with the character unchanged: `RSMT_STATUS_NULL_ARGUMENT` (`desc` or `desc->target`
+ * NULL), `RSMT_STATUS_WRONG_SIZE` (`struct_size`, `pose_floats`), `RSMT_STATUS_INVALID_ARGUMENT`
+ * (unknown flags, `target_prev` together with `RSMT_TARGET_USE_ROOT_VELOCITY`, seconds <= 0,
+ * misaligned pointers), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite value in a pose, the
+ * velocity or the seconds), the handle statuses, `RSMT_STATUS_BUSY`.
+ *
+ * # Safety
+ * `desc` must point to a readable `rsmt_target_desc` whose pose pointers hold
+ * `pose_floats` floats each.
+ */
+rsmt_status rsmt_set_target(rsmt_character character,
+                            const struct rsmt_target_desc *desc);
+
+/**
+ * Overrides the initial phase of the next transition (the next `rsmt_set_target`): `n` floats,
+ * which must equal `2 * rsmt_model_info.phase_channels`. Normally the phase is estimated; this
+ * is for evaluation with ground-truth phase and for advanced use. Errors, with the character
+ * unchanged: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE`, `RSMT_STATUS_NOT_FINITE`,
+ * `RSMT_STATUS_INVALID_ARGUMENT` (misaligned), the handle statuses.
+ *
+ * # Safety
+ * `phase` must point to `n` readable floats.
+ */
+rsmt_status rsmt_set_phase(rsmt_character character,
+                           const float *phase,
+                           size_t n);
+
+/**
+ * Appends a frame that the engine animated (`n == pose_floats` floats, the character's
+ * convention) to the character's history, and ends any transition: the character holds this
+ * pose. Errors, with the character unchanged: `RSMT_STATUS_NULL_ARGUMENT`,
+ * `RSMT_STATUS_WRONG_SIZE`, `RSMT_STATUS_NOT_FINITE`, `RSMT_STATUS_INVALID_ARGUMENT`
+ * (misaligned), the handle statuses.
+ *
+ * # Safety
+ * `pose` must point to `n` readable floats.
+ */
+rsmt_status rsmt_push_frame(rsmt_character character,
+                            const float *pose,
+                            size_t n);
+
+/**
+ * Advances the character one model frame (1 / fps seconds) and writes the pose into
+ * `pose_out` (`n == pose_floats` floats, the character's convention) and the step's
+ * `RSMT_FLAG_*` bits into `*flags` (may be NULL). A character without a transition holds its
+ * last pose (`RSMT_FLAG_HOLDING`) and skips the networks. A steady-state step allocates nothing
+ * in rsmt's own code.
+ *
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE`, `RSMT_STATUS_INVALID_ARGUMENT`
+ * (misaligned, no style), the handle statuses, `RSMT_STATUS_BUSY`, `RSMT_STATUS_INFERENCE`.
+ * On error `pose_out` and `*flags` are unchanged and the character has not advanced.
+ *
+ * # Safety
+ * `pose_out` must point to `n` writable floats; `flags`, if not NULL, to a writable `uint32_t`.
+ */
+rsmt_status rsmt_step(rsmt_character character,
+                      float *pose_out,
+                      size_t n,
+                      uint32_t *flags);
+
+/**
+ * Advances by `dt_seconds` of engine time (finite, >= 0): steps the model as many frames as
+ * have elapsed (at most one second's worth per call; a longer gap is dropped) and writes the
+ * pose interpolated between the last two model frames (positions lerp, rotations slerp), which
+ * lags the newest model frame by up to one frame. `*flags` (may be NULL) gets the union of the
+ * flags of the steps taken, or the current state when none was due. Mixing `rsmt_advance` and
+ * `rsmt_step` on one character is allowed but `rsmt_step` does not update the interpolation.
+ * Errors as `rsmt_step`, plus `RSMT_STATUS_NOT_FINITE` / `RSMT_STATUS_INVALID_ARGUMENT` for
+ * `dt_seconds`; on error the outputs are unchanged.
+ *
+ * # Safety
+ * As `rsmt_step`.
+ */
+rsmt_status rsmt_advance(rsmt_character character,
+                         float dt_seconds,
+                         float *pose_out,
+                         size_t n,
+                         uint32_t *flags);
+
+/**
+ * The root's motion between the last two poses the character emitted (by `rsmt_step` or
+ * `rsmt_advance`; a pushed frame resets it to none), in the character's convention:
+ * `delta_pos` (3 floats, may be NULL) the world displacement of the root, engine units (metres;
+ * centimetres for Unreal); `delta_rot` (4 floats x, y, z, w, may be NULL) the root's rotation
+ * change, a turn about the up axis. Errors: the handle statuses, `RSMT_STATUS_INVALID_ARGUMENT`
+ * (misaligned); the outputs are unchanged on error.
+ *
+ * # Safety
+ * `delta_pos` and `delta_rot`, when not NULL, must point to 3 and 4 writable floats.
+ */
+rsmt_status rsmt_get_root_motion(rsmt_character character,
+                                 float *delta_pos,
+                                 float *delta_rot);
+
+/**
+ * Writes into `*frames` the model frames left in the current (or planned) transition: the
+ * number of steps until the one flagged `RSMT_FLAG_ARRIVED`; 0 when holding. `*frames` is
+ * unchanged on error.
+ *
+ * # Safety
+ * `frames` must point to a writable `uint32_t`.
+ */
+rsmt_status rsmt_get_frames_left(rsmt_character character,
+                                 uint32_t *frames);
+
+/**
+ * Saves the whole character state (history, transition, style, noise stream, advance clock)
+ * as a versioned blob, for rollback, replays and save games, using the two-call pattern:
+ * `*needed` (may be NULL) always gets the blob's size in bytes; with `len` smaller than that
+ * the call returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing into `buf` (`buf` may be
+ * NULL when `len` is 0). The blob restores only into a character of the same model
+ * (`rsmt_restore_state`); the convention is not part of it.
+ *
+ * # Safety
+ * `buf` must point to `len` writable bytes; `needed`, if not NULL, to a writable `size_t`.
+ */
+rsmt_status rsmt_save_state(rsmt_character character,
+                            void *buf,
+                            size_t len,
+                            size_t *needed);
+
+/**
+ * Restores a blob of `rsmt_save_state` (`len` bytes at `buf`, only read during the call). A
+ * blob of another model (`RSMT_STATUS_INVALID_ARGUMENT`), of another blob version
+ * (`RSMT_STATUS_VERSION_MISMATCH`), or a damaged one (`RSMT_STATUS_INVALID_ARGUMENT`) leaves the
+ * character unchanged. `RSMT_STATUS_NULL_ARGUMENT` if `buf` is NULL.
+ *
+ * # Safety
+ * `buf` must point to `len` readable bytes.
+ */
+rsmt_status rsmt_restore_state(rsmt_character character,
+                               const void *buf,
+                               size_t len);
+
+/**
+ * Steps `count` characters one model frame each, as `rsmt_step` would one by one (equal
+ * within 1e-5): characters of one model (and one style key length) run the networks
+ * together, one run per group; holding characters skip them. Character `i`'s pose goes to
+ * `poses_out + i * n_each` (its `pose_floats` floats, its own convention; `n_each` must be at
+ * least the largest `pose_floats`, and floats past a character's pose are left alone), its
+ * `RSMT_FLAG_*` bits to `flags_out[i]` and its status to `status_out[i]` (`flags_out` and
+ * `status_out` may be NULL; each has `count` entries). `characters` may be NULL when `count`
+ * is 0. A character may appear only once.
+ *
+ * Returns `RSMT_STATUS_OK` when every character stepped. When some fail (a stale handle, a
+ * character busy on another thread, `n_each` too small, a failed network run for its group)
+ * the others still step: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's status
+ * when none stepped, and a failed character's `status_out` entry says why, its `flags_out`
+ * entry is 0, its pose floats are unchanged and it has not advanced. Argument errors of the
+ * call itself (`RSMT_STATUS_NULL_ARGUMENT` for NULL `characters` or `poses_out`,
+ * `RSMT_STATUS_INVALID_ARGUMENT` for misaligned arrays or sizes that overflow) write nothing.
+ *
+ * Threading: concurrent batches on different threads are fine when they share no character.
+ *
+ * # Safety
+ * `characters` must point to `count` readable handles; `poses_out` to `count * n_each`
+ * writable floats; `flags_out` and `status_out`, when not NULL, to `count` writable entries.
+ */
+rsmt_status rsmt_step_batch(const rsmt_character *characters,
+                            size_t count,
+                            float *poses_out,
+                            size_t n_each,
+                            uint32_t *flags_out,
+                            rsmt_status *status_out);
 
 /**
  * Loads a `.rsmt` bundle file, validates it, builds and dry-runs its networks, and returns a
@@ -422,6 +844,52 @@ const char *rsmt_status_string(uint32_t status);
 rsmt_status rsmt_last_error(char *buf,
                             size_t len,
                             size_t *needed);
+
+/**
+ * Encodes a clip into a new style of `model` (runs the model's style encoder once: about a
+ * millisecond for small models, more for big ones; call it off the game thread) and returns
+ * its handle in `*out`. The style is immutable and may be attached to any number of
+ * characters of this model, from any thread (`rsmt_set_style`). The clip is only read during
+ * the call. Destroy the handle with `rsmt_destroy_style`; characters using the style keep it
+ * alive.
+ *
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT` (`clip`, `clip->poses` or `out` NULL),
+ * `RSMT_STATUS_WRONG_SIZE` (`clip->struct_size`, or `clip->pose_floats` not the model's),
+ * `RSMT_STATUS_INVALID_ARGUMENT` (too few or too many frames, fps <= 0, unknown convention,
+ * misaligned pointers), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite pose value or fps), the
+ * handle statuses for `model`, `RSMT_STATUS_INFERENCE`. `*out` is unchanged on error.
+ *
+ * # Safety
+ * `clip` must point to a readable `rsmt_clip_view` (see its fields); `out` to a writable
+ * `rsmt_style`.
+ */
+rsmt_status rsmt_create_style(rsmt_model model,
+                              const struct rsmt_clip_view *clip,
+                              rsmt_style *out);
+
+/**
+ * Returns in `*out` a new handle to the built-in style `name` of `model` (the names are listed
+ * by `rsmt_model_style_name`). Every call gives a new handle to the same shared, immutable
+ * style; destroy each with `rsmt_destroy_style`.
+ *
+ * `name`: NUL-terminated UTF-8, never NULL. An unknown name returns
+ * `RSMT_STATUS_INVALID_ARGUMENT`, and `rsmt_last_error` then lists the model's style names.
+ * `*out` is unchanged on error.
+ *
+ * # Safety
+ * `name` must be a NUL-terminated string; `out` must point to a writable `rsmt_style`.
+ */
+rsmt_status rsmt_get_builtin_style(rsmt_model model,
+                                   const char *name,
+                                   rsmt_style *out);
+
+/**
+ * Destroys a style handle. The handle is invalid at once; characters that use the style keep
+ * it until they get another one or are destroyed. The null handle (0) is accepted and
+ * ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`, a model or character
+ * handle `RSMT_STATUS_WRONG_HANDLE_KIND`.
+ */
+rsmt_status rsmt_destroy_style(rsmt_style style);
 
 #ifdef __cplusplus
 }  // extern "C"

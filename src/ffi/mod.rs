@@ -11,11 +11,13 @@
 
 use std::ffi::c_char;
 
+pub mod character;
 pub mod handles;
 pub mod model;
 pub mod panic;
 pub mod ptr;
 pub mod status;
+pub mod style;
 
 pub use status::RsmtStatus;
 
@@ -63,6 +65,9 @@ pub extern "C" fn rsmt_destroy_all() -> RsmtStatus {
 /// Clears every registry, dependants first. Objects still referenced elsewhere (a batch in
 /// flight on another thread) are freed when that reference goes.
 pub fn destroy_all() {
-    // Characters, then styles, then models: add each registry here as it is created.
+    // Characters, then styles, then models. Each registry's objects are dropped after its lock
+    // is released (`clear` returns them).
+    drop(character::CHARACTERS.clear());
+    drop(style::STYLES.clear());
     drop(model::MODELS.clear());
 }

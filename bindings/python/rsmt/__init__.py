@@ -1,0 +1,642 @@
+"""Python binding of rsmt, real-time stylized motion transitions, over its C API (ctypes).
+
+Poses are numpy ``float32`` arrays of ``10 + 4*J`` floats (``Model.pose_floats``): root position
+(3), root rotation quaternion x y z w (4), hips position relative to the root in the root's
+frame (3), then one local rotation quaternion per joint in model joint order. Arrays of poses
+are ``(frames, pose_floats)``. Every pose in and out of a character is in its coordinate
+convention (``"native"``: right-handed, +Y up, +Z front, metres; ``"unity"``, ``"unreal"``
+(centimetres), ``"godot"``). Durations are in seconds.
+
+Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the repository's
+``target/release/librsmt.so``, else the newer of ``target/debug/librsmt.so`` and
+``target/debug/deps/librsmt.so`` (``cargo test`` updates only the latter). Build it with
+``cargo build`` (or ``cargo build --release``).
+
+Every failing call raises :class:`RsmtError` with the status number, its name and the
+library's detailed message. Objects own C handles: close them with ``close()`` or use them as
+context managers; the garbage collector closes forgotten ones.
+
+Threading: different characters may be used from different threads; one character must not be
+used by two threads at once (that raises ``RsmtError`` with status ``BUSY``).
+
+Example::
+
+    import rsmt
+    with rsmt.Model.load("tests/fixtures/tiny.rsmt") as model:
+        ch = model.character(start="walk", seed=1)
+        pose, flags = ch.step()
+        target = pose.copy(); target[2] += 1.5
+        ch.set_target(target, seconds=1.0, root_velocity=(0, 0, 1))
+        while not flags & rsmt.FLAG_ARRIVED:
+            pose, flags = ch.step()
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import struct
+from ctypes import POINTER, byref, c_char, c_char_p, c_float, c_int32, c_size_t, c_uint32, c_uint64, c_void_p
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Optional, Sequence, Union
+
+import numpy as np
+
+__all__ = [
+    "RsmtError", "Model", "ModelInfo", "Style", "Character", "step_batch", "library", "library_path",
+    "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING",
+    "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
+]
+
+FLAG_IN_TRANSITION = 1
+FLAG_ARRIVED = 2
+FLAG_CLAMPED = 4
+FLAG_HOLDING = 8
+
+CONVENTION_NATIVE = 0
+CONVENTION_UNITY = 1
+CONVENTION_UNREAL = 2
+CONVENTION_GODOT = 3
+_CONVENTIONS = {"native": 0, "unity": 1, "unreal": 2, "godot": 3}
+
+_TARGET_USE_ROOT_VELOCITY = 1
+
+#: Status numbers by name (``rsmt_status`` in rsmt.h).
+STATUS = {
+    "OK": 0, "NULL_ARGUMENT": 100, "INVALID_ARGUMENT": 101, "NOT_FINITE": 102, "BUFFER_TOO_SMALL": 103,
+    "WRONG_SIZE": 104, "STALE_HANDLE": 200, "WRONG_HANDLE_KIND": 201, "NULL_HANDLE": 202,
+    "VERSION_MISMATCH": 300, "BUNDLE_FORMAT": 301, "BUNDLE_CONTRACT": 302, "SKELETON_MISMATCH": 303,
+    "IO": 304, "INFERENCE": 400, "PARTIAL": 401, "BUSY": 402, "UNSUPPORTED": 500, "PANIC": 900,
+    "POISONED": 901,
+}
+_STATUS_NAMES = {v: k for k, v in STATUS.items()}
+
+_ABI_MAJOR = 1
+
+
+class RsmtError(Exception):
+    """A failing rsmt call. ``status`` is the ``rsmt_status`` number, ``name`` its name
+    (``"WRONG_SIZE"``, ...), ``message`` the library's detailed message. A failing
+    :func:`step_batch` also carries ``statuses`` (one per character), ``poses`` and ``flags``."""
+
+    def __init__(self, status: int, message: str, call: str = ""):
+        self.status = int(status)
+        self.name = _STATUS_NAMES.get(self.status, str(self.status))
+        self.message = message
+        self.call = call
+        self.statuses = None
+        self.poses = None
+        self.flags = None
+        where = f"{call}: " if call else ""
+        super().__init__(f"{where}RSMT_STATUS_{self.name} ({self.status}): {message}")
+
+
+# --- C structs (must match include/rsmt.h) --------------------------------------------------------
+
+class _ModelInfo(ctypes.Structure):
+    _fields_ = [(n, c_uint32) for n in ("struct_size", "joint_count", "pos_joint_count", "pose_floats")] + [
+        ("fps", c_float)] + [(n, c_uint32) for n in (
+            "min_duration_frames", "max_duration_frames", "min_style_clip_frames", "max_style_clip_frames",
+            "style_count", "start_count", "min_start_frames", "phase_channels", "has_pae")]
+
+
+class _ClipView(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("frames", c_uint32), ("pose_floats", c_uint32), ("fps", c_float),
+                ("poses", POINTER(c_float)), ("convention", c_uint32)]
+
+
+class _CharacterDesc(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("convention", c_uint32), ("start_name", c_char_p),
+                ("history", POINTER(c_float)), ("history_frames", c_uint32), ("pose_floats", c_uint32),
+                ("seed", c_uint64), ("style", c_uint64), ("noise_scale", c_float)]
+
+
+class _TargetDesc(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("flags", c_uint32), ("pose_floats", c_uint32), ("seconds", c_float),
+                ("target", POINTER(c_float)), ("target_prev", POINTER(c_float)), ("root_velocity", c_float * 3)]
+
+
+# --- the library ----------------------------------------------------------------------------------
+
+def _repo_root() -> Path:
+    return Path(__file__).resolve().parents[3]
+
+
+def library_path() -> Path:
+    """Where the shared library is looked for (see the module doc); raises ``OSError`` if none."""
+    env = os.environ.get("RSMT_LIB")
+    if env:
+        p = Path(env)
+        if not p.is_file():
+            raise OSError(f"RSMT_LIB={env} is not a file")
+        return p
+    names = ["librsmt.so", "librsmt.dylib", "rsmt.dll"]
+    root = _repo_root()
+    tried = []
+
+    def first(d):
+        for n in names:
+            p = root / d / n
+            tried.append(str(p))
+            if p.is_file():
+                return p
+        return None
+
+    release = first("target/release")
+    if release is not None:
+        return release
+    # `cargo build` writes target/debug/, `cargo test` only target/debug/deps/: take the newer.
+    debug = [p for p in (first("target/debug"), first("target/debug/deps")) if p is not None]
+    if debug:
+        return max(debug, key=lambda p: p.stat().st_mtime)
+    raise OSError("librsmt not found: build it with `cargo build` in the repository, or set RSMT_LIB "
+                  f"to its path (tried {', '.join(tried[::3])})")
+
+
+_lib = None
+
+
+def _declare(lib):
+    u32, sz, st = c_uint32, c_size_t, c_uint32
+    h = c_uint64
+    fp, fpm = POINTER(c_float), POINTER(c_float)
+    sigs = {
+        "rsmt_abi_version": ([], u32),
+        "rsmt_version_string": ([], c_char_p),
+        "rsmt_status_string": ([u32], c_char_p),
+        "rsmt_last_error": ([POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_load_model": ([c_char_p, POINTER(h)], st),
+        "rsmt_load_model_from_memory": ([c_void_p, sz, POINTER(h)], st),
+        "rsmt_load_default_model": ([POINTER(h)], st),
+        "rsmt_destroy_model": ([h], st),
+        "rsmt_destroy_all": ([], st),
+        "rsmt_get_model_info": ([h, POINTER(_ModelInfo)], st),
+        "rsmt_model_joint_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_model_style_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_model_start_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
+        "rsmt_create_style": ([h, POINTER(_ClipView), POINTER(h)], st),
+        "rsmt_get_builtin_style": ([h, c_char_p, POINTER(h)], st),
+        "rsmt_destroy_style": ([h], st),
+        "rsmt_character_desc_default": ([POINTER(_CharacterDesc)], st),
+        "rsmt_create_character": ([h, POINTER(_CharacterDesc), POINTER(h)], st),
+        "rsmt_destroy_character": ([h], st),
+        "rsmt_set_style": ([h, h], st),
+        "rsmt_set_style_clip": ([h, POINTER(_ClipView)], st),
+        "rsmt_target_desc_default": ([POINTER(_TargetDesc)], st),
+        "rsmt_set_target": ([h, POINTER(_TargetDesc)], st),
+        "rsmt_set_phase": ([h, fp, sz], st),
+        "rsmt_push_frame": ([h, fp, sz], st),
+        "rsmt_step": ([h, fpm, sz, POINTER(u32)], st),
+        "rsmt_advance": ([h, c_float, fpm, sz, POINTER(u32)], st),
+        "rsmt_get_root_motion": ([h, fpm, fpm], st),
+        "rsmt_get_frames_left": ([h, POINTER(u32)], st),
+        "rsmt_save_state": ([h, c_void_p, sz, POINTER(sz)], st),
+        "rsmt_restore_state": ([h, c_void_p, sz], st),
+        "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
+    }
+    for name, (args, res) in sigs.items():
+        try:
+            f = getattr(lib, name)
+        except AttributeError:
+            raise OSError(f"{lib._name} has no `{name}`: the library is older than this binding; "
+                          "rebuild it (cargo build) or point RSMT_LIB at a current one") from None
+        f.argtypes = args
+        f.restype = res
+
+
+def library():
+    """The loaded ``ctypes.CDLL`` (loaded on first use; checks the ABI major version)."""
+    global _lib
+    if _lib is None:
+        path = library_path()
+        lib = ctypes.CDLL(str(path))
+        _declare(lib)
+        abi = lib.rsmt_abi_version()
+        if abi >> 16 != _ABI_MAJOR:
+            raise OSError(f"{path}: ABI version {abi >> 16}.{abi & 0xFFFF}, this binding needs {_ABI_MAJOR}.x")
+        _lib = lib
+    return _lib
+
+
+def version() -> str:
+    """The library's version string, e.g. ``"0.1.0 (tract-onnx 0.23.10)"``."""
+    return library().rsmt_version_string().decode()
+
+
+def _last_error() -> str:
+    lib = library()
+    needed = c_size_t(0)
+    lib.rsmt_last_error(None, 0, byref(needed))
+    buf = ctypes.create_string_buffer(max(needed.value, 1))
+    lib.rsmt_last_error(buf, len(buf), byref(needed))
+    return buf.value.decode("utf-8", "replace")
+
+
+def _check(status: int, call: str = ""):
+    if status != 0:
+        raise RsmtError(status, _last_error(), call)
+
+
+def _call(name: str, *args):
+    _check(getattr(library(), name)(*args), name)
+
+
+def _string(fn, *args) -> str:
+    needed = c_size_t(0)
+    s = fn(*args, None, 0, byref(needed))
+    if s not in (0, STATUS["BUFFER_TOO_SMALL"]):
+        _check(s, fn.__name__)
+    buf = ctypes.create_string_buffer(needed.value)
+    _check(fn(*args, buf, len(buf), byref(needed)), fn.__name__)
+    return buf.value.decode("utf-8")
+
+
+def _f32(a, what: str, shape_last: Optional[int] = None) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    if shape_last is not None and (a.ndim == 0 or a.shape[-1] != shape_last):
+        # The library checks sizes too; this gives a clearer message for numpy shapes.
+        raise RsmtError(STATUS["WRONG_SIZE"], f"{what}: shape {a.shape}, expected (..., {shape_last})")
+    return a
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(POINTER(c_float))
+
+
+def _convention(c: Union[str, int]) -> int:
+    if isinstance(c, str):
+        try:
+            return _CONVENTIONS[c.lower()]
+        except KeyError:
+            raise ValueError(f"unknown convention {c!r}; one of {sorted(_CONVENTIONS)}") from None
+    return int(c)
+
+
+def _manifest_from_bytes(data: bytes) -> Optional[dict]:
+    """The bundle manifest from a safetensors header (stdlib only), or None."""
+    try:
+        n = struct.unpack("<Q", data[:8])[0]
+        header = json.loads(data[8:8 + n])
+        return json.loads(header["__metadata__"]["rsmt.manifest"])
+    except Exception:
+        return None
+
+
+class _Handle:
+    _destroy = ""
+
+    def __init__(self, handle: int):
+        self._h = int(handle)
+
+    @property
+    def handle(self) -> int:
+        """The raw 64-bit handle (0 once closed)."""
+        return self._h
+
+    def _live(self) -> int:
+        if not self._h:
+            raise RsmtError(STATUS["NULL_HANDLE"], f"this {type(self).__name__} is closed")
+        return self._h
+
+    def close(self):
+        """Destroys the C object (idempotent). A handle already made stale by
+        ``rsmt_destroy_all`` is ignored."""
+        h, self._h = self._h, 0
+        if h and _lib is not None:
+            s = getattr(_lib, self._destroy)(h)
+            if s not in (0, STATUS["STALE_HANDLE"]):
+                _check(s, self._destroy)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """Facts about a model (``rsmt_model_info``)."""
+    joint_count: int
+    pos_joint_count: int
+    pose_floats: int
+    fps: float
+    min_duration_frames: int
+    max_duration_frames: int
+    min_style_clip_frames: int
+    max_style_clip_frames: int
+    style_count: int
+    start_count: int
+    min_start_frames: int
+    phase_channels: int
+    has_pae: bool
+
+
+class Model(_Handle):
+    """An immutable network bundle. Load with :meth:`load`, :meth:`from_bytes` or :meth:`default`
+    (tens to hundreds of milliseconds)."""
+    _destroy = "rsmt_destroy_model"
+
+    def __init__(self, handle: int, manifest: Optional[dict] = None):
+        super().__init__(handle)
+        #: The bundle manifest (JSON) when loaded from a path or bytes; None for the default model.
+        self.manifest = manifest
+        raw = _ModelInfo()
+        raw.struct_size = ctypes.sizeof(_ModelInfo)
+        _call("rsmt_get_model_info", self._h, byref(raw))
+        fields = {f: getattr(raw, f) for f, _ in _ModelInfo._fields_ if f != "struct_size"}
+        fields["has_pae"] = bool(fields["has_pae"])
+        #: :class:`ModelInfo`.
+        self.info = ModelInfo(**fields)
+
+    @classmethod
+    def load(cls, path: Union[str, os.PathLike]) -> "Model":
+        """Loads a ``.rsmt`` bundle file."""
+        h = c_uint64(0)
+        _call("rsmt_load_model", os.fsencode(path), byref(h))
+        try:
+            with open(path, "rb") as f:
+                head = f.read(8)
+                manifest = _manifest_from_bytes(head + f.read(struct.unpack("<Q", head)[0]))
+        except (OSError, struct.error):
+            manifest = None
+        return cls(h.value, manifest)
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "Model":
+        """Loads a bundle from memory (copied)."""
+        data = bytes(data)
+        h = c_uint64(0)
+        _call("rsmt_load_model_from_memory", data, len(data), byref(h))
+        return cls(h.value, _manifest_from_bytes(data))
+
+    @classmethod
+    def default(cls) -> "Model":
+        """The model embedded in the library (raises ``RsmtError`` UNSUPPORTED if none)."""
+        h = c_uint64(0)
+        _call("rsmt_load_default_model", byref(h))
+        return cls(h.value)
+
+    @property
+    def pose_floats(self) -> int:
+        return self.info.pose_floats
+
+    @property
+    def fps(self) -> float:
+        return self.info.fps
+
+    @property
+    def name(self) -> str:
+        return _string(library().rsmt_model_name, self._live())
+
+    @property
+    def licence(self) -> str:
+        """What the weights, styles and clips may be used for."""
+        return _string(library().rsmt_model_licence, self._live())
+
+    @property
+    def joint_names(self) -> list:
+        lib = library()
+        return [_string(lib.rsmt_model_joint_name, self._live(), i) for i in range(self.info.joint_count)]
+
+    @property
+    def parents(self) -> np.ndarray:
+        """Parent index of every joint (``-1`` for joint 0)."""
+        out = np.zeros(self.info.joint_count, dtype=np.int32)
+        needed = c_size_t(0)
+        _call("rsmt_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out), byref(needed))
+        return out
+
+    @property
+    def styles(self) -> list:
+        """Built-in style names."""
+        lib = library()
+        return [_string(lib.rsmt_model_style_name, self._live(), i) for i in range(self.info.style_count)]
+
+    @property
+    def starts(self) -> list:
+        """Built-in start clip names."""
+        lib = library()
+        return [_string(lib.rsmt_model_start_name, self._live(), i) for i in range(self.info.start_count)]
+
+    def builtin_style(self, name: str) -> "Style":
+        """A built-in style by name (unknown names raise with the list of names)."""
+        h = c_uint64(0)
+        _call("rsmt_get_builtin_style", self._live(), name.encode(), byref(h))
+        return Style(h.value, self)
+
+    def create_style(self, clip, fps: Optional[float] = None, convention: Union[str, int] = "native") -> "Style":
+        """Encodes a clip of poses ``(frames, pose_floats)`` at ``fps`` (default: the model's) into a
+        shareable style."""
+        view, keep = _clip_view(clip, self.pose_floats, fps or self.fps, convention)
+        h = c_uint64(0)
+        _call("rsmt_create_style", self._live(), byref(view), byref(h))
+        del keep
+        return Style(h.value, self)
+
+    def character(self, **kw) -> "Character":
+        """``Character(self, **kw)``."""
+        return Character(self, **kw)
+
+    def __repr__(self):
+        return f"<rsmt.Model handle={self._h:#x} joints={self.info.joint_count} fps={self.info.fps}>"
+
+
+def _clip_view(clip, pose_floats: int, fps: float, convention):
+    a = _f32(clip, "clip", pose_floats)
+    if a.ndim != 2:
+        raise RsmtError(STATUS["WRONG_SIZE"], f"clip: shape {a.shape}, expected (frames, {pose_floats})")
+    v = _ClipView()
+    v.struct_size = ctypes.sizeof(_ClipView)
+    v.frames = a.shape[0]
+    v.pose_floats = a.shape[1]
+    v.fps = float(fps)
+    v.poses = _ptr(a)
+    v.convention = _convention(convention)
+    return v, a
+
+
+class Style(_Handle):
+    """An encoded style: immutable, shareable by any number of characters of its model."""
+    _destroy = "rsmt_destroy_style"
+
+    def __init__(self, handle: int, model: Optional[Model] = None):
+        super().__init__(handle)
+        self.model = model
+
+
+class Character(_Handle):
+    """One animated character.
+
+    ``start``: a built-in start clip name; or ``history``: at least 10 poses
+    ``(frames, pose_floats)`` in ``convention``; with neither, the model's first start clip.
+    ``seed`` seeds the noise; ``noise_scale`` 0 gives the most likely motion, 1 the trained
+    distribution; ``style`` a :class:`Style` (default: the model's first built-in style).
+    """
+    _destroy = "rsmt_destroy_character"
+
+    def __init__(self, model: Model, start: Optional[str] = None, history=None, seed: int = 0,
+                 convention: Union[str, int] = "native", noise_scale: float = 1.0, style: Optional[Style] = None):
+        lib = library()
+        d = _CharacterDesc()
+        d.struct_size = ctypes.sizeof(_CharacterDesc)
+        _check(lib.rsmt_character_desc_default(byref(d)), "rsmt_character_desc_default")
+        d.convention = _convention(convention)
+        d.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
+        d.noise_scale = float(noise_scale)
+        keep = None
+        if start is not None:
+            d.start_name = start.encode()
+        if history is not None:
+            keep = _f32(history, "history", model.pose_floats)
+            keep = keep.reshape(-1, model.pose_floats)
+            d.history = _ptr(keep)
+            d.history_frames = keep.shape[0]
+            d.pose_floats = keep.shape[1]
+        if style is not None:
+            d.style = style._live()
+        h = c_uint64(0)
+        _check(lib.rsmt_create_character(model._live(), byref(d), byref(h)), "rsmt_create_character")
+        super().__init__(h.value)
+        del keep
+        self.model = model
+        self.pose_floats = model.pose_floats
+        self.convention = d.convention
+        self._out = np.zeros(self.pose_floats, dtype=np.float32)
+        self._flags = c_uint32(0)
+
+    def set_style(self, style: Style):
+        """Attaches ``style`` from the next step on (also mid-transition)."""
+        _call("rsmt_set_style", self._live(), style._live())
+
+    def set_style_clip(self, clip, fps: Optional[float] = None, convention: Union[str, int, None] = None):
+        """Encodes ``clip`` ``(frames, pose_floats)`` into a style the character owns and attaches it.
+        ``convention`` defaults to the character's."""
+        conv = self.convention if convention is None else convention
+        view, keep = _clip_view(clip, self.pose_floats, fps or self.model.fps, conv)
+        _call("rsmt_set_style_clip", self._live(), byref(view))
+        del keep
+
+    def set_target(self, target, seconds: float = 1.0, target_prev=None, root_velocity: Optional[Sequence[float]] = None):
+        """Plans a transition to the pose ``target`` over ``seconds`` (rounded to model frames and
+        clamped to the model's range). The target's motion: ``target_prev`` (the pose one model
+        frame before it), or ``root_velocity`` (engine units per second), or a still target."""
+        t = _f32(target, "target").reshape(-1)
+        d = _TargetDesc()
+        d.struct_size = ctypes.sizeof(_TargetDesc)
+        _check(library().rsmt_target_desc_default(byref(d)), "rsmt_target_desc_default")
+        d.pose_floats = t.shape[0]
+        d.seconds = float(seconds)
+        d.target = _ptr(t)
+        p = None
+        if target_prev is not None:
+            p = _f32(target_prev, "target_prev").reshape(-1)
+            if p.shape != t.shape:
+                raise RsmtError(STATUS["WRONG_SIZE"], f"target_prev: {p.shape[0]} floats, target {t.shape[0]}")
+            d.target_prev = _ptr(p)
+        if root_velocity is not None:
+            v = [float(x) for x in root_velocity]
+            if len(v) != 3:
+                raise RsmtError(STATUS["WRONG_SIZE"], f"root_velocity: {len(v)} values, expected 3")
+            d.flags |= _TARGET_USE_ROOT_VELOCITY
+            d.root_velocity[:] = v
+        _call("rsmt_set_target", self._live(), byref(d))
+        del t, p
+
+    def set_phase(self, phase):
+        """Overrides the initial phase (``2 * phase_channels`` floats) of the next transition."""
+        a = _f32(phase, "phase").reshape(-1)
+        _call("rsmt_set_phase", self._live(), _ptr(a), a.shape[0])
+
+    def push_frame(self, pose):
+        """Appends engine-animated poses (one ``(pose_floats,)`` or many ``(k, pose_floats)``)
+        to the history; ends any transition."""
+        a = _f32(pose, "pose")
+        rows = a.reshape(-1, a.shape[-1]) if a.ndim > 1 else a.reshape(1, -1)
+        if rows.shape[-1] == self.pose_floats and not np.isfinite(rows).all():
+            # Checked up front so that a bad pose in a block pushes none of it.
+            raise RsmtError(STATUS["NOT_FINITE"], "pose: a value is NaN or infinite", "rsmt_push_frame")
+        for p in rows:
+            _call("rsmt_push_frame", self._live(), _ptr(p), p.shape[0])
+
+    def step(self, out: Optional[np.ndarray] = None):
+        """Advances one model frame: returns ``(pose, flags)``. ``out``, a C-contiguous float32
+        array of ``pose_floats``, receives the pose when given (else a new array is returned)."""
+        o = np.empty(self.pose_floats, dtype=np.float32) if out is None else out
+        if o.dtype != np.float32 or not o.flags.c_contiguous:
+            raise ValueError("out must be a C-contiguous float32 array")
+        _call("rsmt_step", self._live(), _ptr(o), o.size, byref(self._flags))
+        return o, self._flags.value
+
+    def advance(self, dt: float):
+        """Advances by ``dt`` seconds of engine time, interpolating between model frames:
+        returns ``(pose, flags)``."""
+        o = np.empty(self.pose_floats, dtype=np.float32)
+        _call("rsmt_advance", self._live(), float(dt), _ptr(o), o.size, byref(self._flags))
+        return o, self._flags.value
+
+    def root_motion(self):
+        """``(delta_pos (3,), delta_rot (4,) x y z w)`` of the root between the last two emitted poses."""
+        dp = np.zeros(3, dtype=np.float32)
+        dr = np.zeros(4, dtype=np.float32)
+        _call("rsmt_get_root_motion", self._live(), _ptr(dp), _ptr(dr))
+        return dp, dr
+
+    @property
+    def frames_left(self) -> int:
+        """Model frames until the step flagged ARRIVED; 0 when holding."""
+        v = c_uint32(0)
+        _call("rsmt_get_frames_left", self._live(), byref(v))
+        return v.value
+
+    def save(self) -> bytes:
+        """The whole state as a versioned blob."""
+        lib = library()
+        needed = c_size_t(0)
+        s = lib.rsmt_save_state(self._live(), None, 0, byref(needed))
+        if s != STATUS["BUFFER_TOO_SMALL"]:
+            _check(s, "rsmt_save_state")
+        buf = ctypes.create_string_buffer(needed.value)
+        _check(lib.rsmt_save_state(self._h, buf, len(buf), byref(needed)), "rsmt_save_state")
+        return buf.raw[:needed.value]
+
+    def restore(self, blob: bytes):
+        """Restores a blob of :meth:`save` (same model); on error the character is unchanged."""
+        blob = bytes(blob)
+        _call("rsmt_restore_state", self._live(), blob, len(blob))
+
+    def __repr__(self):
+        return f"<rsmt.Character handle={self._h:#x}>"
+
+
+def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None):
+    """Steps every character one model frame, one network run per model: returns
+    ``(poses (k, n), flags (k,))`` with ``n`` the largest ``pose_floats``. When some characters
+    fail, raises :class:`RsmtError` (``PARTIAL``, or the failure's status when none stepped) whose
+    ``statuses``, ``poses`` and ``flags`` hold the per-character results; the others stepped."""
+    chars = list(characters)
+    k = len(chars)
+    n = max((c.pose_floats for c in chars), default=0)
+    hs = (c_uint64 * max(k, 1))(*[c._live() for c in chars])
+    poses = np.zeros((k, n), dtype=np.float32) if out is None else out
+    if poses.dtype != np.float32 or poses.shape != (k, n) or not poses.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float32 array of shape ({k}, {n})")
+    flags = np.zeros(k, dtype=np.uint32)
+    statuses = np.zeros(k, dtype=np.uint32)
+    s = library().rsmt_step_batch(hs, k, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
+                                  statuses.ctypes.data_as(POINTER(c_uint32)))
+    if s != 0:
+        e = RsmtError(s, _last_error(), "rsmt_step_batch")
+        e.statuses, e.poses, e.flags = statuses, poses, flags
+        raise e
+    return poses, flags

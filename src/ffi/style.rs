@@ -1,0 +1,272 @@
+//! The style part of the C API: clip views, encoding a clip once into a shareable style, the
+//! built-in styles, and destroying style handles.
+
+use std::ffi::c_char;
+use std::sync::Arc;
+
+use super::handles::{HandleKind, Registry};
+use super::panic::ffi_boundary;
+use super::ptr;
+use super::status::RsmtStatus;
+use super::{RsmtModel, RsmtStyle};
+use crate::convention::Convention;
+use crate::error::{Error, Result, check_finite};
+use crate::style::Style;
+
+/// Every live style handle. A character using a style holds its own `Arc`, so destroying the
+/// handle never pulls a style from under a character.
+pub static STYLES: Registry<Style> = Registry::new(HandleKind::Style);
+
+/// The style behind `style`, or a handle error.
+pub fn get_style(style: RsmtStyle) -> Result<Arc<Style>> {
+    STYLES.get(style)
+}
+
+/// A borrowed clip of poses: `frames` poses of `pose_floats` floats each, frame-major, in the
+/// coordinate convention `convention`, sampled at `fps`. The library only reads it during the
+/// call (the poses are copied or encoded at once); the caller keeps ownership.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct RsmtClipView {
+    /// In: `sizeof(rsmt_clip_view)`.
+    pub struct_size: u32,
+    /// Poses in the clip. After resampling to the model's fps there must be between
+    /// `rsmt_model_info.min_style_clip_frames` and `max_style_clip_frames` of them.
+    pub frames: u32,
+    /// Floats per pose; must equal `rsmt_model_info.pose_floats` (10 + 4*J).
+    pub pose_floats: u32,
+    /// Frame rate of the clip, frames per second, finite and > 0. A clip at another rate than
+    /// the model's is resampled (positions lerp, rotations slerp).
+    pub fps: f32,
+    /// `frames * pose_floats` floats, 4-byte aligned; never NULL.
+    pub poses: *const f32,
+    /// The poses' coordinate convention: one of `RSMT_CONVENTION_*`.
+    pub convention: u32,
+}
+
+impl Default for RsmtClipView {
+    fn default() -> RsmtClipView {
+        RsmtClipView {
+            struct_size: std::mem::size_of::<RsmtClipView>() as u32,
+            frames: 0,
+            pose_floats: 0,
+            fps: 0.0,
+            poses: std::ptr::null(),
+            convention: 0,
+        }
+    }
+}
+
+/// Reads a caller struct that starts with `uint32_t struct_size`: checks NULL and alignment,
+/// requires `v1 <= struct_size <= sizeof(T)`, and copies `struct_size` bytes over `T::default()`
+/// (so a caller built against an older, shorter version keeps working).
+///
+/// # Safety
+/// A non-NULL, aligned `p` must point to at least `struct_size` readable bytes.
+pub(crate) unsafe fn read_struct<T: Copy + Default>(
+    p: *const T,
+    v1: usize,
+    name: &'static str,
+) -> Result<T> {
+    let r = unsafe { ptr::in_ref(p, name) }?;
+    let size = unsafe { (r as *const T).cast::<u32>().read() } as usize;
+    let max = std::mem::size_of::<T>();
+    if size < v1 || size > max {
+        return Err(Error::WrongSize(format!(
+            "{name}->struct_size = {size}, expected sizeof = {max}"
+        )));
+    }
+    let mut v = T::default();
+    // SAFETY: the caller promised `size` readable bytes at `p`; `size <= sizeof(T)`.
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            (r as *const T).cast::<u8>(),
+            (&mut v as *mut T).cast::<u8>(),
+            size,
+        )
+    };
+    Ok(v)
+}
+
+/// Writes the defaults `v` over a caller struct that starts with `struct_size`, which the caller
+/// set: at most `struct_size` bytes, and `struct_size` itself is kept.
+///
+/// # Safety
+/// A non-NULL, aligned `p` must point to at least `struct_size` writable bytes.
+pub(crate) unsafe fn write_default<T: Copy>(
+    p: *mut T,
+    v1: usize,
+    v: T,
+    name: &'static str,
+) -> Result<()> {
+    let p = ptr::out_ptr(p, name)?;
+    let size = unsafe { p.cast::<u32>().read() } as usize;
+    let max = std::mem::size_of::<T>();
+    if size < v1 || size > max {
+        return Err(Error::WrongSize(format!(
+            "{name}->struct_size = {size}: set it to sizeof = {max} before the call"
+        )));
+    }
+    // SAFETY: `size` bytes at `p` are writable; skip the first 4 (struct_size stays).
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            (&v as *const T).cast::<u8>().add(4),
+            p.cast::<u8>().add(4),
+            size - 4,
+        )
+    };
+    Ok(())
+}
+
+/// The convention of a `uint32_t` field.
+pub(crate) fn convention(v: u32, name: &str) -> Result<Convention> {
+    Convention::from_u32(v).ok_or_else(|| {
+        Error::InvalidArgument(format!(
+            "{name} = {v} is not an RSMT_CONVENTION_* value (0 native, 1 unity, 2 unreal, 3 godot)"
+        ))
+    })
+}
+
+/// `count` poses of `pose_floats` floats at `p`, checked for size and finiteness, converted to
+/// native. `what` names the argument in messages.
+///
+/// # Safety
+/// A non-NULL `p` must point to `count * pose_floats` readable floats.
+pub(crate) unsafe fn poses_in(
+    p: *const f32,
+    count: usize,
+    pose_floats: usize,
+    want_pose_floats: usize,
+    conv: Convention,
+    what: &'static str,
+) -> Result<Vec<f32>> {
+    if p.is_null() {
+        return Err(Error::NullArgument(what));
+    }
+    if pose_floats != want_pose_floats {
+        return Err(Error::WrongSize(format!(
+            "{what}: {pose_floats} floats per pose, this model's poses have {want_pose_floats}"
+        )));
+    }
+    let total = count
+        .checked_mul(pose_floats)
+        .ok_or_else(|| Error::InvalidArgument(format!("{what}: {count} poses is too many")))?;
+    let raw = unsafe { ptr::in_slice(p, total, what) }?;
+    check_finite(what, raw)?;
+    let mut v = raw.to_vec();
+    if conv != Convention::Native && pose_floats > 0 {
+        let j = (pose_floats - 10) / 4;
+        conv.poses_from_engine(&mut v, j)
+            .map_err(|e| Error::WrongSize(format!("{what}: {e}")))?;
+    }
+    Ok(v)
+}
+
+/// The clip of a clip view in native convention, with its fps. `pose_floats` is the model's.
+///
+/// # Safety
+/// `clip`, if not NULL, must point to a readable `rsmt_clip_view` whose `poses` holds
+/// `frames * pose_floats` floats.
+pub(crate) unsafe fn clip_in(
+    clip: *const RsmtClipView,
+    pose_floats: usize,
+) -> Result<(Vec<f32>, f32)> {
+    let c = unsafe { read_struct(clip, std::mem::size_of::<RsmtClipView>(), "clip") }?;
+    let conv = convention(c.convention, "clip->convention")?;
+    if !(c.fps.is_finite() && c.fps > 0.0) {
+        return Err(if c.fps.is_finite() {
+            Error::InvalidArgument(format!("clip->fps = {} must be > 0", c.fps))
+        } else {
+            Error::NotFinite(format!("clip->fps = {}", c.fps))
+        });
+    }
+    if c.frames == 0 {
+        return Err(Error::InvalidArgument("clip->frames is 0".into()));
+    }
+    let poses = unsafe {
+        poses_in(
+            c.poses,
+            c.frames as usize,
+            c.pose_floats as usize,
+            pose_floats,
+            conv,
+            "clip->poses",
+        )
+    }?;
+    Ok((poses, c.fps))
+}
+
+/// Encodes a clip into a new style of `model` (runs the model's style encoder once: about a
+/// millisecond for small models, more for big ones; call it off the game thread) and returns
+/// its handle in `*out`. The style is immutable and may be attached to any number of
+/// characters of this model, from any thread (`rsmt_set_style`). The clip is only read during
+/// the call. Destroy the handle with `rsmt_destroy_style`; characters using the style keep it
+/// alive.
+///
+/// Errors: `RSMT_STATUS_NULL_ARGUMENT` (`clip`, `clip->poses` or `out` NULL),
+/// `RSMT_STATUS_WRONG_SIZE` (`clip->struct_size`, or `clip->pose_floats` not the model's),
+/// `RSMT_STATUS_INVALID_ARGUMENT` (too few or too many frames, fps <= 0, unknown convention,
+/// misaligned pointers), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite pose value or fps), the
+/// handle statuses for `model`, `RSMT_STATUS_INFERENCE`. `*out` is unchanged on error.
+///
+/// # Safety
+/// `clip` must point to a readable `rsmt_clip_view` (see its fields); `out` to a writable
+/// `rsmt_style`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_create_style(
+    model: RsmtModel,
+    clip: *const RsmtClipView,
+    out: *mut RsmtStyle,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        let m = super::model::get_model(model)?;
+        let (poses, fps) = unsafe { clip_in(clip, m.manifest().pose_floats()) }?;
+        let s = Style::encode(&m, &poses, fps)?;
+        let h = STYLES.insert_arc(s)?;
+        unsafe { out.write(h) };
+        Ok(())
+    })
+}
+
+/// Returns in `*out` a new handle to the built-in style `name` of `model` (the names are listed
+/// by `rsmt_model_style_name`). Every call gives a new handle to the same shared, immutable
+/// style; destroy each with `rsmt_destroy_style`.
+///
+/// `name`: NUL-terminated UTF-8, never NULL. An unknown name returns
+/// `RSMT_STATUS_INVALID_ARGUMENT`, and `rsmt_last_error` then lists the model's style names.
+/// `*out` is unchanged on error.
+///
+/// # Safety
+/// `name` must be a NUL-terminated string; `out` must point to a writable `rsmt_style`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_get_builtin_style(
+    model: RsmtModel,
+    name: *const c_char,
+    out: *mut RsmtStyle,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        let name = unsafe { ptr::in_str(name, "name") }?;
+        let m = super::model::get_model(model)?;
+        let s = Style::builtin(&m, name)?;
+        let h = STYLES.insert_arc(s)?;
+        unsafe { out.write(h) };
+        Ok(())
+    })
+}
+
+/// Destroys a style handle. The handle is invalid at once; characters that use the style keep
+/// it until they get another one or are destroyed. The null handle (0) is accepted and
+/// ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`, a model or character
+/// handle `RSMT_STATUS_WRONG_HANDLE_KIND`.
+#[unsafe(no_mangle)]
+pub extern "C" fn rsmt_destroy_style(style: RsmtStyle) -> RsmtStatus {
+    ffi_boundary!({
+        if style == 0 {
+            return Ok(());
+        }
+        drop(STYLES.remove(style)?);
+        Ok(())
+    })
+}

@@ -1,0 +1,774 @@
+/* The C API from C: the whole lifecycle on a bundle (argv[1], tests/fixtures/tiny.rsmt), every
+ * error path, batch against single steps, save/restore, the four conventions (converted here
+ * from the formulas in DESIGN section 5, independently of the library), and bringing a
+ * character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
+ * C11; includes only rsmt.h (and the C library). */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "rsmt.h"
+
+static int passed = 0, failed = 0;
+
+static const char *last_error(void) {
+    static char buf[2048];
+    size_t needed = 0;
+    buf[0] = 0;
+    rsmt_last_error(buf, sizeof buf, &needed);
+    return buf;
+}
+
+#define CHECK(c)                                                                              \
+    do {                                                                                      \
+        if (c) {                                                                              \
+            passed++;                                                                         \
+        } else {                                                                              \
+            failed++;                                                                         \
+            printf("FAILED %s:%d: %s\n    (last error: %s)\n", __FILE__, __LINE__, #c,        \
+                   last_error());                                                             \
+        }                                                                                     \
+    } while (0)
+
+#define OK(call) CHECK((call) == RSMT_STATUS_OK)
+#define FAILS(call, status) CHECK((call) == (status))
+
+static rsmt_model model;
+static rsmt_model_info info;
+static size_t N; /* pose floats */
+
+static float max_diff(const float *a, const float *b, size_t n) {
+    float m = 0.0f;
+    for (size_t i = 0; i < n; i++) {
+        float d = fabsf(a[i] - b[i]);
+        if (d > m || d != d) m = d != d ? INFINITY : d;
+    }
+    return m;
+}
+
+static int all_finite(const float *p, size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(p[i])) return 0;
+    return 1;
+}
+
+static int all_equal_to(const float *p, size_t n, float v) {
+    for (size_t i = 0; i < n; i++)
+        if (p[i] != v) return 0;
+    return 1;
+}
+
+static rsmt_character_desc char_desc(uint64_t seed, uint32_t convention) {
+    rsmt_character_desc d;
+    memset(&d, 0xAB, sizeof d);
+    d.struct_size = (uint32_t)sizeof d;
+    if (rsmt_character_desc_default(&d) != RSMT_STATUS_OK) printf("desc_default failed\n");
+    d.seed = seed;
+    d.convention = convention;
+    return d;
+}
+
+static rsmt_character make(uint64_t seed, uint32_t convention) {
+    rsmt_character c = 0;
+    rsmt_character_desc d = char_desc(seed, convention);
+    CHECK(rsmt_create_character(model, &d, &c) == RSMT_STATUS_OK && c != 0);
+    return c;
+}
+
+static rsmt_target_desc target_desc(const float *target, float seconds) {
+    rsmt_target_desc d;
+    memset(&d, 0xCD, sizeof d);
+    d.struct_size = (uint32_t)sizeof d;
+    if (rsmt_target_desc_default(&d) != RSMT_STATUS_OK) printf("target_desc_default failed\n");
+    d.target = target;
+    d.pose_floats = (uint32_t)N;
+    d.seconds = seconds;
+    return d;
+}
+
+static uint32_t step(rsmt_character c, float *out) {
+    uint32_t f = 0;
+    CHECK(rsmt_step(c, out, N, &f) == RSMT_STATUS_OK);
+    return f;
+}
+
+static unsigned char *save(rsmt_character c, size_t *len) {
+    size_t needed = 0;
+    unsigned char *buf;
+    CHECK(rsmt_save_state(c, NULL, 0, &needed) == RSMT_STATUS_BUFFER_TOO_SMALL && needed > 0);
+    buf = (unsigned char *)malloc(needed);
+    CHECK(rsmt_save_state(c, buf, needed, len) == RSMT_STATUS_OK && *len == needed);
+    return buf;
+}
+
+/* --- conventions, from DESIGN section 5 ----------------------------------------------- */
+static void conv_pos(uint32_t conv, const float *in, float *out) {
+    float x = in[0], y = in[1], z = in[2];
+    switch (conv) {
+    case RSMT_CONVENTION_UNITY: out[0] = -x; out[1] = y; out[2] = z; break;
+    case RSMT_CONVENTION_UNREAL: out[0] = 100.0f * z; out[1] = -100.0f * x; out[2] = 100.0f * y; break;
+    default: out[0] = x; out[1] = y; out[2] = z; break;
+    }
+}
+static void conv_quat(uint32_t conv, const float *in, float *out) {
+    float x = in[0], y = in[1], z = in[2], w = in[3];
+    switch (conv) {
+    case RSMT_CONVENTION_UNITY: out[0] = x; out[1] = -y; out[2] = -z; out[3] = w; break;
+    case RSMT_CONVENTION_UNREAL: out[0] = -z; out[1] = x; out[2] = -y; out[3] = w; break;
+    default: out[0] = x; out[1] = y; out[2] = z; out[3] = w; break;
+    }
+}
+/* Inverses. */
+static void unconv_pos(uint32_t conv, const float *in, float *out) {
+    float a = in[0], b = in[1], c = in[2];
+    switch (conv) {
+    case RSMT_CONVENTION_UNITY: out[0] = -a; out[1] = b; out[2] = c; break;
+    case RSMT_CONVENTION_UNREAL: out[0] = -b / 100.0f; out[1] = c / 100.0f; out[2] = a / 100.0f; break;
+    default: out[0] = a; out[1] = b; out[2] = c; break;
+    }
+}
+static void unconv_quat(uint32_t conv, const float *in, float *out) {
+    float a = in[0], b = in[1], c = in[2], w = in[3];
+    switch (conv) {
+    case RSMT_CONVENTION_UNITY: out[0] = a; out[1] = -b; out[2] = -c; out[3] = w; break;
+    case RSMT_CONVENTION_UNREAL: out[0] = b; out[1] = -c; out[2] = -a; out[3] = w; break;
+    default: out[0] = a; out[1] = b; out[2] = c; out[3] = w; break;
+    }
+}
+static void pose_to_engine(uint32_t conv, const float *in, float *out) {
+    conv_pos(conv, in, out);
+    conv_quat(conv, in + 3, out + 3);
+    conv_pos(conv, in + 7, out + 7);
+    for (size_t o = 10; o + 4 <= N; o += 4) conv_quat(conv, in + o, out + o);
+}
+static void pose_from_engine(uint32_t conv, const float *in, float *out) {
+    unconv_pos(conv, in, out);
+    unconv_quat(conv, in + 3, out + 3);
+    unconv_pos(conv, in + 7, out + 7);
+    for (size_t o = 10; o + 4 <= N; o += 4) unconv_quat(conv, in + o, out + o);
+}
+
+/* ------------------------------------------------------------------------------------- */
+
+static void test_model_queries(void) {
+    char buf[256];
+    size_t needed = 0;
+    int32_t parents[256];
+    CHECK(info.joint_count > 0 && info.pose_floats == 10 + 4 * info.joint_count);
+    CHECK(info.fps > 0.0f && info.min_duration_frames <= info.max_duration_frames);
+    CHECK(info.style_count >= 1 && info.start_count >= 1);
+    OK(rsmt_model_style_name(model, 0, buf, sizeof buf, &needed));
+    CHECK(strcmp(buf, "neutral") == 0);
+    OK(rsmt_model_start_name(model, 0, buf, sizeof buf, &needed));
+    CHECK(strcmp(buf, "walk") == 0);
+    OK(rsmt_model_joint_name(model, 0, buf, sizeof buf, &needed));
+    CHECK(needed == strlen(buf) + 1);
+    OK(rsmt_model_joint_parents(model, parents, 256, &needed));
+    CHECK(needed == info.joint_count && parents[0] == -1);
+    OK(rsmt_model_licence(model, buf, sizeof buf, &needed));
+    CHECK(rsmt_abi_version() == RSMT_ABI_VERSION);
+}
+
+/* The lifecycle, and a character brought to a target: ARRIVED after exactly the planned frames. */
+static void test_lifecycle_and_arrival(void) {
+    rsmt_style style = 0;
+    rsmt_character c = 0;
+    rsmt_character_desc d = char_desc(7, RSMT_CONVENTION_NATIVE);
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *out = (float *)calloc(N, sizeof(float));
+    float *target = (float *)calloc(N, sizeof(float));
+    float dp[3], dr[4];
+    uint32_t flags = 0, left = 0, planned;
+    rsmt_target_desc t;
+    float seconds = 1.1f;
+
+    CHECK(d.convention == RSMT_CONVENTION_NATIVE && d.noise_scale == 1.0f && d.style == 0);
+    CHECK(d.start_name == NULL && d.history == NULL && d.history_frames == 0);
+    OK(rsmt_get_builtin_style(model, "neutral", &style));
+    d.style = style;
+    d.start_name = "walk";
+    OK(rsmt_create_character(model, &d, &c));
+    OK(rsmt_destroy_style(style)); /* the character holds its own reference */
+
+    CHECK(step(c, cur) == RSMT_FLAG_HOLDING);
+    CHECK(all_finite(cur, N));
+    memcpy(target, cur, N * sizeof(float));
+    target[2] += 1.2f; /* 1.2 m forward (native +Z) */
+    t = target_desc(target, seconds);
+    t.flags = RSMT_TARGET_USE_ROOT_VELOCITY;
+    t.root_velocity[0] = 0.0f;
+    t.root_velocity[1] = 0.0f;
+    t.root_velocity[2] = 1.0f;
+    OK(rsmt_set_target(c, &t));
+    planned = (uint32_t)floor(seconds * info.fps + 0.5);
+    OK(rsmt_get_frames_left(c, &left));
+    CHECK(left == planned);
+    for (uint32_t k = 0; k < planned; k++) {
+        flags = step(c, out);
+        if (k + 1 < planned)
+            CHECK(flags == RSMT_FLAG_IN_TRANSITION);
+        else
+            CHECK(flags == RSMT_FLAG_ARRIVED);
+        CHECK(all_finite(out, N));
+    }
+    OK(rsmt_get_frames_left(c, &left));
+    CHECK(left == 0);
+    OK(rsmt_get_root_motion(c, dp, dr));
+    CHECK(all_finite(dp, 3) && all_finite(dr, 4));
+    memcpy(cur, out, N * sizeof(float));
+    CHECK(step(c, out) == RSMT_FLAG_HOLDING);
+    CHECK(max_diff(cur, out, N) == 0.0f); /* holds the reached pose */
+    OK(rsmt_get_root_motion(c, dp, NULL));
+    CHECK(dp[0] == 0.0f && dp[1] == 0.0f && dp[2] == 0.0f);
+
+    /* Clamped: a too-short duration. */
+    t = target_desc(cur, 0.01f);
+    OK(rsmt_set_target(c, &t));
+    flags = step(c, out);
+    CHECK(flags == (RSMT_FLAG_IN_TRANSITION | RSMT_FLAG_CLAMPED));
+    OK(rsmt_get_frames_left(c, &left));
+    CHECK(left == info.min_duration_frames - 1);
+
+    /* advance: an engine at 90 Hz. */
+    for (int k = 0; k < 9; k++) OK(rsmt_advance(c, 1.0f / 90.0f, out, N, &flags));
+    CHECK(all_finite(out, N));
+    OK(rsmt_advance(c, 0.0f, out, N, NULL));
+
+    /* Engine-driven frames end the transition. */
+    OK(rsmt_push_frame(c, cur, N));
+    CHECK(step(c, out) == RSMT_FLAG_HOLDING && max_diff(out, cur, N) == 0.0f);
+
+    OK(rsmt_destroy_character(c));
+    FAILS(rsmt_destroy_character(c), RSMT_STATUS_STALE_HANDLE);
+    OK(rsmt_destroy_character(0));
+    free(cur);
+    free(out);
+    free(target);
+}
+
+/* Records `frames` poses of a transition: a clip and a start history. */
+static float *record(uint64_t seed, uint32_t frames) {
+    rsmt_character c = make(seed, RSMT_CONVENTION_NATIVE);
+    float *clip = (float *)calloc((size_t)frames * N, sizeof(float));
+    float *cur = (float *)calloc(N, sizeof(float));
+    rsmt_target_desc t;
+    step(c, cur);
+    cur[0] += 0.5f;
+    cur[2] += 2.0f;
+    t = target_desc(cur, 2.5f);
+    OK(rsmt_set_target(c, &t));
+    for (uint32_t k = 0; k < frames; k++) step(c, clip + (size_t)k * N);
+    OK(rsmt_destroy_character(c));
+    free(cur);
+    return clip;
+}
+
+static void test_styles(void) {
+    uint32_t frames = 40;
+    float *clip = record(3, frames);
+    rsmt_clip_view v;
+    rsmt_style s = 0, s2 = 0;
+    rsmt_character c = make(1, RSMT_CONVENTION_NATIVE);
+    float *out = (float *)calloc(N, sizeof(float));
+    memset(&v, 0, sizeof v);
+    v.struct_size = (uint32_t)sizeof v;
+    v.frames = frames;
+    v.pose_floats = (uint32_t)N;
+    v.fps = info.fps;
+    v.poses = clip;
+    v.convention = RSMT_CONVENTION_NATIVE;
+    OK(rsmt_create_style(model, &v, &s));
+    CHECK(s != 0);
+    OK(rsmt_set_style(c, s));
+    OK(rsmt_destroy_style(s));
+    v.fps = 2.0f * info.fps; /* resampled to half the frames */
+    OK(rsmt_set_style_clip(c, &v));
+    step(c, out);
+    OK(rsmt_get_builtin_style(model, "neutral", &s2));
+    OK(rsmt_set_style(c, s2));
+    OK(rsmt_destroy_style(s2));
+    OK(rsmt_destroy_character(c));
+    free(clip);
+    free(out);
+}
+
+/* Every error path, one broken argument at a time, on a character whose twin never sees them. */
+static void test_errors(void) {
+    rsmt_character a = make(5, RSMT_CONVENTION_UNITY), twin = make(5, RSMT_CONVENTION_UNITY);
+    rsmt_character gone = make(6, RSMT_CONVENTION_NATIVE), h = 5;
+    rsmt_style style = 0, dead = 0, sh = 5;
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *bad = (float *)calloc(N, sizeof(float));
+    float *out = (float *)calloc(N + 1, sizeof(float));
+    float *out2 = (float *)calloc(N, sizeof(float));
+    float *aligned = (float *)calloc(N + 2, sizeof(float));
+    const float *misaligned = (const float *)(const void *)((const char *)aligned + 1);
+    float *mis_out = (float *)(void *)((char *)aligned + 2);
+    size_t P = 2u * info.phase_channels;
+    float phase[64];
+    float *clip = record(8, 20);
+    unsigned char *before, *after, *blob2;
+    size_t before_len = 0, after_len = 0, len2 = 0, needed = 0;
+    uint32_t flags = 77;
+    rsmt_target_desc good, t;
+    rsmt_character_desc d;
+    rsmt_clip_view v;
+    unsigned char small[16];
+    char msg[2048];
+
+    OK(rsmt_destroy_character(gone));
+    OK(rsmt_get_builtin_style(model, "neutral", &style));
+    OK(rsmt_get_builtin_style(model, "neutral", &dead));
+    OK(rsmt_destroy_style(dead));
+    step(a, cur);
+    step(twin, out2);
+    cur[2] += 1.0f;
+    for (size_t i = 0; i < 64; i++) phase[i] = 0.25f;
+    before = save(a, &before_len);
+
+    /* rsmt_set_target */
+    good = target_desc(cur, 1.0f);
+    FAILS(rsmt_set_target(a, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    t = good; t.struct_size = 0;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_WRONG_SIZE);
+    t = good; t.struct_size = 1000;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_WRONG_SIZE);
+    t = good; t.target = NULL;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NULL_ARGUMENT);
+    t = good; t.pose_floats = (uint32_t)N - 4;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_WRONG_SIZE);
+    t = good; t.target = misaligned;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    memcpy(bad, cur, N * sizeof(float));
+    bad[11] = NAN;
+    t = good; t.target = bad;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NOT_FINITE);
+    t = good; t.target_prev = bad;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NOT_FINITE);
+    bad[11] = INFINITY;
+    t = good; t.target = bad;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NOT_FINITE);
+    t = good; t.seconds = 0.0f;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    t = good; t.seconds = -2.0f;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    t = good; t.seconds = NAN;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NOT_FINITE);
+    t = good; t.flags = 0x10;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    t = good; t.flags = RSMT_TARGET_USE_ROOT_VELOCITY; t.target_prev = cur;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    t = good; t.flags = RSMT_TARGET_USE_ROOT_VELOCITY; t.root_velocity[0] = INFINITY;
+    FAILS(rsmt_set_target(a, &t), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_set_target(0, &good), RSMT_STATUS_NULL_HANDLE);
+    FAILS(rsmt_set_target(gone, &good), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_set_target(model, &good), RSMT_STATUS_WRONG_HANDLE_KIND);
+    FAILS(rsmt_set_target(style, &good), RSMT_STATUS_WRONG_HANDLE_KIND);
+    FAILS(rsmt_set_target((rsmt_character)0x1234567, &good), RSMT_STATUS_STALE_HANDLE);
+
+    /* rsmt_set_phase, rsmt_push_frame */
+    FAILS(rsmt_set_phase(a, NULL, P), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_set_phase(a, phase, P + 1), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_set_phase(a, misaligned, P), RSMT_STATUS_INVALID_ARGUMENT);
+    phase[0] = NAN;
+    FAILS(rsmt_set_phase(a, phase, P), RSMT_STATUS_NOT_FINITE);
+    phase[0] = 0.25f;
+    FAILS(rsmt_set_phase(gone, phase, P), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_push_frame(a, NULL, N), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_push_frame(a, cur, N - 1), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_push_frame(a, bad, N), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_push_frame(a, misaligned, N), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_push_frame(style, cur, N), RSMT_STATUS_WRONG_HANDLE_KIND);
+
+    /* rsmt_step, rsmt_advance: outputs untouched on error */
+    for (size_t i = 0; i <= N; i++) out[i] = -3.0f;
+    FAILS(rsmt_step(a, NULL, N, &flags), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_step(a, out, N + 1, &flags), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_step(a, out, 0, &flags), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_step(a, mis_out, N, &flags), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_step(gone, out, N, &flags), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_advance(a, NAN, out, N, &flags), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_advance(a, -1.0f, out, N, &flags), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_advance(a, 0.1f, out, N - 1, &flags), RSMT_STATUS_WRONG_SIZE);
+    CHECK(flags == 77 && all_equal_to(out, N + 1, -3.0f));
+    FAILS(rsmt_get_root_motion(gone, out, NULL), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_get_root_motion(a, mis_out, NULL), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_get_frames_left(a, NULL), RSMT_STATUS_NULL_ARGUMENT);
+
+    /* styles */
+    FAILS(rsmt_set_style(a, 0), RSMT_STATUS_NULL_HANDLE);
+    FAILS(rsmt_set_style(a, dead), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_set_style(a, model), RSMT_STATUS_WRONG_HANDLE_KIND);
+    FAILS(rsmt_get_builtin_style(model, "no-such-style", &sh), RSMT_STATUS_INVALID_ARGUMENT);
+    rsmt_last_error(msg, sizeof msg, &needed);
+    CHECK(strstr(msg, "no-such-style") != NULL && strstr(msg, "neutral") != NULL);
+    FAILS(rsmt_get_builtin_style(model, NULL, &sh), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_get_builtin_style(model, "neutral", NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_get_builtin_style(a, "neutral", &sh), RSMT_STATUS_WRONG_HANDLE_KIND);
+    memset(&v, 0, sizeof v);
+    v.struct_size = (uint32_t)sizeof v;
+    v.frames = 20;
+    v.pose_floats = (uint32_t)N;
+    v.fps = info.fps;
+    v.poses = clip;
+    FAILS(rsmt_set_style_clip(a, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    v.struct_size = 4;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_create_style(model, &v, &sh), RSMT_STATUS_WRONG_SIZE);
+    v.struct_size = (uint32_t)sizeof v;
+    v.poses = NULL;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_NULL_ARGUMENT);
+    v.poses = clip;
+    v.pose_floats = (uint32_t)N + 4;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_WRONG_SIZE);
+    v.pose_floats = (uint32_t)N;
+    v.frames = 3;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_create_style(model, &v, &sh), RSMT_STATUS_INVALID_ARGUMENT);
+    v.frames = 20;
+    v.fps = -30.0f;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_INVALID_ARGUMENT);
+    v.fps = INFINITY;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_NOT_FINITE);
+    v.fps = info.fps;
+    v.convention = 7;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_INVALID_ARGUMENT);
+    v.convention = RSMT_CONVENTION_NATIVE;
+    clip[N + 5] = NAN;
+    FAILS(rsmt_set_style_clip(a, &v), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_create_style(model, &v, &sh), RSMT_STATUS_NOT_FINITE);
+    clip[N + 5] = 0.0f;
+    FAILS(rsmt_create_style(model, NULL, &sh), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_create_style(model, &v, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_create_style(0, &v, &sh), RSMT_STATUS_NULL_HANDLE);
+    CHECK(sh == 5);
+
+    /* save / restore */
+    FAILS(rsmt_save_state(a, small, sizeof small, &needed), RSMT_STATUS_BUFFER_TOO_SMALL);
+    CHECK(needed == before_len);
+    FAILS(rsmt_save_state(a, NULL, 8, &needed), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_save_state(gone, NULL, 0, &needed), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_restore_state(a, NULL, before_len), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_restore_state(a, before, before_len - 1), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_restore_state(a, before, 0), RSMT_STATUS_INVALID_ARGUMENT);
+    before[before_len / 2] ^= 0x01;
+    FAILS(rsmt_restore_state(a, before, before_len), RSMT_STATUS_INVALID_ARGUMENT);
+    before[before_len / 2] ^= 0x01;
+    before[4] = 99;
+    FAILS(rsmt_restore_state(a, before, before_len), RSMT_STATUS_VERSION_MISMATCH);
+    before[4] = 1;
+
+    /* creation */
+    d = char_desc(1, RSMT_CONVENTION_NATIVE);
+    FAILS(rsmt_create_character(model, NULL, &h), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_create_character(model, &d, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_create_character(0, &d, &h), RSMT_STATUS_NULL_HANDLE);
+    FAILS(rsmt_create_character(style, &d, &h), RSMT_STATUS_WRONG_HANDLE_KIND);
+    d.struct_size = 12;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_character_desc_default(&d), RSMT_STATUS_WRONG_SIZE);
+    d = char_desc(1, 4);
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d = char_desc(1, 0x7FFFFFFFu);
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d = char_desc(1, 0);
+    d.start_name = "jump";
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d.history = clip;
+    d.history_frames = 20;
+    d.pose_floats = (uint32_t)N;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d.start_name = NULL;
+    d.history_frames = 9;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_WRONG_SIZE);
+    d.history_frames = 20;
+    d.pose_floats = 14;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_WRONG_SIZE);
+    d.pose_floats = (uint32_t)N;
+    d.history = misaligned;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d.history = NULL;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_NULL_ARGUMENT);
+    d = char_desc(1, 0);
+    d.noise_scale = NAN;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_NOT_FINITE);
+    d.noise_scale = -0.5f;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_INVALID_ARGUMENT);
+    d.noise_scale = 1.0f;
+    d.style = dead;
+    FAILS(rsmt_create_character(model, &d, &h), RSMT_STATUS_STALE_HANDLE);
+    CHECK(h == 5);
+    FAILS(rsmt_character_desc_default(NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_target_desc_default(NULL), RSMT_STATUS_NULL_ARGUMENT);
+
+    /* last error: the two-call pattern */
+    FAILS(rsmt_push_frame(a, NULL, N), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_last_error(NULL, 0, &needed), RSMT_STATUS_BUFFER_TOO_SMALL);
+    CHECK(needed > 1);
+    OK(rsmt_last_error(msg, sizeof msg, &needed));
+    CHECK(strstr(msg, "pose") != NULL);
+    CHECK(strcmp(rsmt_status_string(RSMT_STATUS_PARTIAL), "some items of a batched call failed") == 0);
+
+    /* Nothing changed: same state, and the same valid calls give the same motion. */
+    after = save(a, &after_len);
+    CHECK(after_len == before_len && memcmp(before, after, before_len) == 0);
+    free(after);
+    OK(rsmt_set_phase(a, phase, P));
+    OK(rsmt_set_phase(twin, phase, P));
+    OK(rsmt_set_target(a, &good));
+    OK(rsmt_set_target(twin, &good));
+    for (int k = 0; k < 35; k++) {
+        uint32_t fa = step(a, out), fb = step(twin, out2);
+        CHECK(fa == fb && max_diff(out, out2, N) == 0.0f);
+    }
+    after = save(a, &after_len);
+    blob2 = save(twin, &len2);
+    CHECK(after_len == len2 && memcmp(after, blob2, len2) == 0);
+
+    free(after);
+    free(blob2);
+    free(before);
+    OK(rsmt_destroy_style(style));
+    OK(rsmt_destroy_character(a));
+    OK(rsmt_destroy_character(twin));
+    free(cur);
+    free(bad);
+    free(out);
+    free(out2);
+    free(aligned);
+    free(clip);
+}
+
+static void test_batch(void) {
+    enum { K = 5 };
+    rsmt_character single[K], batch[K];
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *one = (float *)calloc(N, sizeof(float));
+    float *outs = (float *)calloc(K * (N + 1), sizeof(float));
+    uint32_t flags[K];
+    rsmt_status st[K];
+    float worst = 0.0f;
+    rsmt_character mixed[4];
+    rsmt_character gone = make(77, 0);
+    OK(rsmt_destroy_character(gone));
+    for (int i = 0; i < K; i++) {
+        uint32_t conv = (uint32_t)(i % 4);
+        single[i] = make((uint64_t)i, conv);
+        batch[i] = make((uint64_t)i, conv);
+        step(single[i], cur);
+        step(batch[i], one);
+        if (i == K - 1) continue; /* holds */
+        {
+            float native[512], moved[512];
+            rsmt_target_desc t;
+            pose_from_engine(conv, cur, native);
+            native[0] += 0.3f * (float)i;
+            native[2] += 1.5f;
+            pose_to_engine(conv, native, moved);
+            t = target_desc(moved, 0.5f + 0.25f * (float)i);
+            OK(rsmt_set_target(single[i], &t));
+            OK(rsmt_set_target(batch[i], &t));
+        }
+    }
+    for (int frame = 0; frame < 45; frame++) {
+        OK(rsmt_step_batch(batch, K, outs, N + 1, flags, st));
+        for (int i = 0; i < K; i++) {
+            float a[512], b[512], d;
+            uint32_t f = step(single[i], one);
+            CHECK(f == flags[i] && st[i] == RSMT_STATUS_OK);
+            pose_from_engine((uint32_t)(i % 4), one, a);
+            pose_from_engine((uint32_t)(i % 4), outs + (size_t)i * (N + 1), b);
+            d = max_diff(a, b, N);
+            if (d > worst) worst = d;
+        }
+    }
+    printf("batch vs single, %d characters x 45 frames: max |difference| %.3g\n", K, worst);
+    CHECK(worst <= 1e-5f);
+
+    /* A stale and a duplicate entry fail alone; the others step. */
+    mixed[0] = batch[0];
+    mixed[1] = gone;
+    mixed[2] = batch[1];
+    mixed[3] = batch[0];
+    for (size_t i = 0; i < 4 * (N + 1); i++) outs[i] = -9.0f;
+    FAILS(rsmt_step_batch(mixed, 4, outs, N + 1, flags, st), RSMT_STATUS_PARTIAL);
+    CHECK(st[0] == RSMT_STATUS_OK && st[1] == RSMT_STATUS_STALE_HANDLE && st[2] == RSMT_STATUS_OK &&
+          st[3] == RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(flags[0] != 0 && flags[1] == 0 && flags[2] != 0 && flags[3] == 0);
+    CHECK(all_equal_to(outs + (N + 1), N + 1, -9.0f) && all_finite(outs, N));
+    CHECK(outs[N] == -9.0f); /* past the pose */
+    FAILS(rsmt_step_batch(&gone, 1, outs, N, NULL, NULL), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_step_batch(batch, 2, outs, N - 1, flags, st), RSMT_STATUS_WRONG_SIZE);
+    CHECK(st[0] == RSMT_STATUS_WRONG_SIZE && st[1] == RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_step_batch(NULL, 2, outs, N, NULL, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_step_batch(batch, 2, NULL, N, NULL, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    OK(rsmt_step_batch(NULL, 0, NULL, 0, NULL, NULL));
+
+    for (int i = 0; i < K; i++) {
+        OK(rsmt_destroy_character(single[i]));
+        OK(rsmt_destroy_character(batch[i]));
+    }
+    free(cur);
+    free(one);
+    free(outs);
+}
+
+static void test_save_restore(void) {
+    rsmt_character a = make(21, RSMT_CONVENTION_UNREAL), b = make(22, RSMT_CONVENTION_UNREAL);
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *rest = (float *)calloc(30 * N, sizeof(float));
+    float *again = (float *)calloc(N, sizeof(float));
+    unsigned char *blob;
+    size_t len = 0;
+    rsmt_target_desc t;
+    step(a, cur);
+    cur[0] += 150.0f; /* Unreal: 1.5 m forward along +X, in cm */
+    t = target_desc(cur, 1.0f);
+    OK(rsmt_set_target(a, &t));
+    for (int k = 0; k < 8; k++) step(a, again);
+    blob = save(a, &len);
+    for (int k = 0; k < 30; k++) step(a, rest + (size_t)k * N);
+    OK(rsmt_restore_state(b, blob, len));
+    for (int k = 0; k < 30; k++) {
+        step(b, again);
+        CHECK(max_diff(again, rest + (size_t)k * N, N) == 0.0f);
+    }
+    /* And back into the first character. */
+    OK(rsmt_restore_state(a, blob, len));
+    step(a, again);
+    CHECK(max_diff(again, rest, N) == 0.0f);
+    free(blob);
+    free(cur);
+    free(rest);
+    free(again);
+    OK(rsmt_destroy_character(a));
+    OK(rsmt_destroy_character(b));
+}
+
+/* Each convention: the same start and target given in the convention move as native does;
+ * a pushed pose round-trips; root motion comes in the engine's axes. */
+static void test_conventions(void) {
+    uint32_t frames = 12;
+    float *hist = record(31, frames);
+    float *conv_hist = (float *)calloc((size_t)frames * N, sizeof(float));
+    float *target = (float *)calloc(N, sizeof(float));
+    float *want = (float *)calloc(25 * N, sizeof(float));
+    float *out = (float *)calloc(N, sizeof(float));
+    float *back = (float *)calloc(N, sizeof(float));
+    float *t_conv = (float *)calloc(N, sizeof(float));
+    float want_dp[3], want_dr[4];
+    rsmt_character_desc d = char_desc(9, RSMT_CONVENTION_NATIVE);
+    rsmt_character nat = 0;
+    rsmt_target_desc t;
+    d.history = hist;
+    d.history_frames = frames;
+    d.pose_floats = (uint32_t)N;
+    OK(rsmt_create_character(model, &d, &nat));
+    step(nat, target);
+    target[2] += 1.0f;
+    t = target_desc(target, 0.8f);
+    OK(rsmt_set_target(nat, &t));
+    for (int k = 0; k < 25; k++) step(nat, want + (size_t)k * N);
+    OK(rsmt_get_root_motion(nat, want_dp, want_dr));
+    for (uint32_t conv = 0; conv < 4; conv++) {
+        rsmt_character c = 0;
+        float worst = 0.0f, dp[3], dr[4], ndp[3], ndr[4];
+        float tol = conv == RSMT_CONVENTION_UNREAL ? 1e-4f : 1e-6f;
+        for (uint32_t f = 0; f < frames; f++)
+            pose_to_engine(conv, hist + (size_t)f * N, conv_hist + (size_t)f * N);
+        d = char_desc(9, conv);
+        d.history = conv_hist;
+        d.history_frames = frames;
+        d.pose_floats = (uint32_t)N;
+        OK(rsmt_create_character(model, &d, &c));
+        step(c, out); /* holding: the newest history pose, converted back */
+        CHECK(max_diff(out, conv_hist + (size_t)(frames - 1) * N, N) <= tol * 100.0f);
+        pose_to_engine(conv, target, t_conv);
+        t = target_desc(t_conv, 0.8f);
+        OK(rsmt_set_target(c, &t));
+        for (int k = 0; k < 25; k++) {
+            step(c, out);
+            pose_from_engine(conv, out, back);
+            {
+                float e = max_diff(back, want + (size_t)k * N, N);
+                if (e > worst) worst = e;
+            }
+        }
+        printf("convention %u: max |difference| from native %.3g\n", conv, worst);
+        CHECK(worst <= 1e-4f);
+        OK(rsmt_get_root_motion(c, dp, dr));
+        unconv_pos(conv, dp, ndp);
+        unconv_quat(conv, dr, ndr);
+        CHECK(max_diff(ndp, want_dp, 3) <= 1e-4f && max_diff(ndr, want_dr, 4) <= 1e-4f);
+        /* A pushed pose comes back from a holding step. */
+        OK(rsmt_push_frame(c, t_conv, N));
+        step(c, out);
+        CHECK(max_diff(out, t_conv, N) <= tol * 100.0f);
+        OK(rsmt_destroy_character(c));
+    }
+    OK(rsmt_destroy_character(nat));
+    free(hist);
+    free(conv_hist);
+    free(target);
+    free(want);
+    free(out);
+    free(back);
+    free(t_conv);
+}
+
+/* A model destroyed under a live character, then rsmt_destroy_all. */
+static void test_teardown(const char *path) {
+    rsmt_model m = 0;
+    rsmt_style s = 0;
+    rsmt_character c = 0;
+    rsmt_character_desc d = char_desc(3, 0);
+    float *out = (float *)calloc(N, sizeof(float));
+    rsmt_target_desc t;
+    uint32_t flags = 0;
+    OK(rsmt_load_model(path, &m));
+    OK(rsmt_get_builtin_style(m, "neutral", &s));
+    OK(rsmt_create_character(m, &d, &c));
+    step(c, out);
+    OK(rsmt_destroy_model(m));
+    FAILS(rsmt_create_character(m, &d, &c), RSMT_STATUS_STALE_HANDLE);
+    OK(rsmt_set_style(c, s));
+    out[2] += 0.5f;
+    t = target_desc(out, 0.4f);
+    OK(rsmt_set_target(c, &t));
+    for (int k = 0; k < 12; k++) flags = step(c, out);
+    CHECK(flags == RSMT_FLAG_ARRIVED);
+    OK(rsmt_destroy_all());
+    FAILS(rsmt_step(c, out, N, NULL), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_destroy_style(s), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_destroy_model(model), RSMT_STATUS_STALE_HANDLE);
+    free(out);
+}
+
+int main(int argc, char **argv) {
+    const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
+    rsmt_status s = rsmt_load_model(path, &model);
+    if (s != RSMT_STATUS_OK) {
+        printf("cannot load %s: %s\n0 passed, 1 failed\n", path, last_error());
+        return 1;
+    }
+    memset(&info, 0, sizeof info);
+    info.struct_size = (uint32_t)sizeof info;
+    OK(rsmt_get_model_info(model, &info));
+    N = info.pose_floats;
+    if (N > 512) {
+        printf("the harness handles poses of at most 512 floats\n0 passed, 1 failed\n");
+        return 1;
+    }
+    test_model_queries();
+    test_lifecycle_and_arrival();
+    test_styles();
+    test_errors();
+    test_batch();
+    test_save_restore();
+    test_conventions();
+    test_teardown(path);
+    printf("%d passed, %d failed\n", passed, failed);
+    return failed == 0 ? 0 : 1;
+}

@@ -1,0 +1,125 @@
+//! Builds the C harness (tests/c/harness.c, C11 against the committed include/rsmt.h) and the C
+//! sample (samples/c/example.c) with the `cc` crate, links them with the cdylib that `cargo
+//! test` built, runs them and asserts their exit status. With `RSMT_VALGRIND=1` (CI) the
+//! harness runs under valgrind and must report no errors and no definite leaks
+//! (tests/c/valgrind.supp lists the one suppressed false positive, inside tract).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
+/// `cargo build` copies it up one level.
+fn lib_dir() -> Option<PathBuf> {
+    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
+    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
+        .into_iter()
+        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
+}
+
+fn compiler() -> cc::Tool {
+    let target = env!("RSMT_TARGET");
+    cc::Build::new()
+        .target(target)
+        .host(target)
+        .opt_level(1)
+        .cargo_metadata(false)
+        .warnings(false)
+        .get_compiler()
+}
+
+#[track_caller]
+fn output(cmd: &mut Command, what: &str) -> (bool, String) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+/// Compiles `src` into `exe`, linked with librsmt in `lib`.
+fn build(src: &Path, exe: &Path, lib: &Path) {
+    let mut cmd = compiler().to_command();
+    cmd.args(["-std=c11", "-Wall", "-Wextra", "-pedantic", "-Werror", "-g"])
+        .arg(format!("-I{}", root().join("include").display()))
+        .arg(src)
+        .arg("-o")
+        .arg(exe)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-lrsmt")
+        .arg("-lm")
+        .arg(format!("-Wl,-rpath,{}", lib.display()));
+    let (ok, text) = output(&mut cmd, "compiling");
+    assert!(ok, "compiling {} failed:\n{text}", src.display());
+}
+
+fn tmp() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("c_harness");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn c_harness_passes() {
+    let Some(lib) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to the test binary");
+        return;
+    };
+    let exe = tmp().join("harness");
+    build(&root().join("tests/c/harness.c"), &exe, &lib);
+    let fixture = root().join("tests/fixtures/tiny.rsmt");
+    let valgrind = std::env::var("RSMT_VALGRIND").as_deref() == Ok("1");
+    let mut cmd = if valgrind {
+        let mut c = Command::new("valgrind");
+        c.args([
+            "--leak-check=full",
+            "--errors-for-leak-kinds=definite",
+            "--error-exitcode=1",
+        ])
+        // A false positive inside tract's graph optimiser (see the file).
+        .arg(format!(
+            "--suppressions={}",
+            root().join("tests/c/valgrind.supp").display()
+        ))
+        .arg(&exe);
+        c
+    } else {
+        Command::new(&exe)
+    };
+    cmd.arg(&fixture);
+    let (ok, text) = output(&mut cmd, "running the C harness");
+    println!("{text}");
+    assert!(ok, "the C harness failed:\n{text}");
+    let summary = text
+        .lines()
+        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
+        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
+    assert!(summary.ends_with(" 0 failed"), "{summary}");
+    if valgrind {
+        assert!(
+            text.contains("ERROR SUMMARY: 0 errors"),
+            "valgrind reported errors:\n{text}"
+        );
+    }
+}
+
+#[test]
+fn c_sample_builds_and_runs() {
+    let Some(lib) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to the test binary");
+        return;
+    };
+    let exe = tmp().join("example");
+    build(&root().join("samples/c/example.c"), &exe, &lib);
+    let (ok, text) = output(&mut Command::new(&exe), "running the C sample");
+    // A build without an embedded model reports that and fails; this build embeds one.
+    assert!(ok, "samples/c/example.c failed:\n{text}");
+    assert!(text.contains("arrived after"), "{text}");
+}
