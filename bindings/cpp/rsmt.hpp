@@ -1,0 +1,843 @@
+// rsmt.hpp: a header-only C++17/C++20 RAII wrapper over the rsmt C API (include/rsmt.h).
+//
+// OWNERSHIP
+//   rsmt::Model, rsmt::Style and rsmt::Character each own one C handle (a 64-bit id). They are
+//   move-only: moving leaves the source null (id() == 0, operator bool false), and destroying
+//   or resetting a null object does nothing. The destructor calls rsmt_destroy_model / _style /
+//   _character and ignores the result (a handle already invalidated by rsmt::destroy_all() just
+//   gives RSMT_STATUS_STALE_HANDLE there). Objects are reference-counted inside the library: a
+//   Character keeps its model and style alive, so a Model or Style object may be destroyed
+//   while characters made from it still run.
+//
+// ERRORS
+//   By default every failing call throws rsmt::Error, which carries the rsmt_status and the
+//   library's detailed message (rsmt_last_error, read on the calling thread right after the
+//   failure). Define RSMT_NO_EXCEPTIONS before including this header (it is defined for you
+//   when exceptions are off: -fno-exceptions, /EHs-) and every function that can fail returns
+//   rsmt::Result<T> instead: an expected-like value holding either the T or the rsmt::Error.
+//   rsmt::Ret<T> names the return type of the active mode (T, or Result<T>; for void: void, or
+//   Result<void>). A few checks are the wrapper's own (a pose span whose size is not a whole
+//   number of poses, batch buffers too small); those errors carry a message starting
+//   "rsmt.hpp:" and the status the library would use (RSMT_STATUS_WRONG_SIZE, ...).
+//
+// UNITS AND LAYOUTS (as include/rsmt.h)
+//   Time: one step is one model frame, 1 / ModelInfo::fps seconds; durations are seconds.
+//   Lengths: metres (centimetres for characters in RSMT_CONVENTION_UNREAL).
+//   A pose is 10 + 4*J floats (ModelInfo::pose_floats): root position (3), root rotation
+//   quaternion x y z w (4), hips position relative to the root in the root's frame (3), then one
+//   local rotation quaternion x y z w per joint in model joint order. Arrays of poses (clips,
+//   histories, batch outputs) are frame-major: pose f starts at f * pose_floats.
+//
+// SPANS
+//   rsmt::Span<T> is std::span<T> when the standard library has it (__cpp_lib_span, C++20),
+//   else a minimal view with the same basic interface (data(), size(), begin(), end(),
+//   operator[]) that converts from std::vector, std::array and C arrays, so this header builds
+//   as C++17 for older engines. Define RSMT_HPP_MINIMAL_SPAN to force the minimal one. The
+//   library only reads or writes a span during the call; nothing is kept.
+//
+// THREADING
+//   As the C API: models and styles may be shared by any thread; different characters may be
+//   used concurrently from different threads; one character must not be used by two threads at
+//   once. Error messages are per thread.
+#ifndef RSMT_HPP
+#define RSMT_HPP
+
+#include "rsmt.h"
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+#if defined(__has_include)
+#if __has_include(<version>)
+#include <version>
+#endif
+#endif
+
+#if defined(__cpp_lib_span) && !defined(RSMT_HPP_MINIMAL_SPAN)
+#include <span>
+#define RSMT_HPP_STD_SPAN 1
+#else
+#define RSMT_HPP_STD_SPAN 0
+#endif
+
+#if !defined(RSMT_NO_EXCEPTIONS) && !defined(__cpp_exceptions) && !defined(__EXCEPTIONS) && \
+    !defined(_CPPUNWIND)
+#define RSMT_NO_EXCEPTIONS 1
+#endif
+
+namespace rsmt {
+
+// ---------------------------------------------------------------------------------------------
+// Span
+
+#if RSMT_HPP_STD_SPAN
+/// A borrowed, contiguous view: std::span<T>.
+template <class T>
+using Span = std::span<T>;
+#else
+/// A borrowed, contiguous view (a minimal std::span for C++17): a pointer and a size.
+template <class T>
+class Span {
+    template <class C, class U>
+    using compatible = std::enable_if_t<
+        std::is_convertible<std::remove_pointer_t<decltype(std::declval<C &>().data())> (*)[],
+                            U (*)[]>::value &&
+            std::is_convertible<decltype(std::declval<C &>().size()), std::size_t>::value,
+        int>;
+
+  public:
+    using element_type = T;
+    using value_type = std::remove_cv_t<T>;
+    using size_type = std::size_t;
+    using pointer = T *;
+    using reference = T &;
+    using iterator = T *;
+
+    constexpr Span() noexcept = default;
+    constexpr Span(T *data, std::size_t size) noexcept : data_(data), size_(size) {}
+    template <std::size_t N>
+    constexpr Span(T (&array)[N]) noexcept : data_(array), size_(N) {}
+    /// From a container with data() and size() (std::vector, std::array, std::string, ...).
+    template <class C, class U = T, std::enable_if_t<!std::is_const<U>::value, int> = 0,
+              compatible<C, U> = 0>
+    constexpr Span(C &container) noexcept : data_(container.data()), size_(container.size()) {}
+    /// A view of const elements also binds to const and temporary containers.
+    template <class C, class U = T, std::enable_if_t<std::is_const<U>::value, int> = 0,
+              compatible<const C, U> = 0>
+    constexpr Span(const C &container) noexcept
+        : data_(container.data()), size_(container.size()) {}
+    template <class U, std::enable_if_t<std::is_convertible<U (*)[], T (*)[]>::value, int> = 0>
+    constexpr Span(const Span<U> &other) noexcept : data_(other.data()), size_(other.size()) {}
+
+    constexpr T *data() const noexcept { return data_; }
+    constexpr std::size_t size() const noexcept { return size_; }
+    constexpr std::size_t size_bytes() const noexcept { return size_ * sizeof(T); }
+    constexpr bool empty() const noexcept { return size_ == 0; }
+    constexpr T &operator[](std::size_t i) const noexcept { return data_[i]; }
+    constexpr T *begin() const noexcept { return data_; }
+    constexpr T *end() const noexcept { return data_ + size_; }
+    constexpr Span subspan(std::size_t offset, std::size_t count) const noexcept {
+        return Span(data_ + offset, count);
+    }
+
+  private:
+    T *data_ = nullptr;
+    std::size_t size_ = 0;
+};
+#endif
+
+/// True when rsmt::Span is std::span.
+constexpr bool uses_std_span = RSMT_HPP_STD_SPAN != 0;
+
+// ---------------------------------------------------------------------------------------------
+// Status, messages, errors
+
+/// The C status enum (RSMT_STATUS_OK = 0, ...).
+using Status = rsmt_status;
+
+/// The library's static description of a status ("some items of a batched call failed", ...).
+inline const char *status_string(Status status) noexcept {
+    return rsmt_status_string(static_cast<uint32_t>(status));
+}
+
+/// This thread's detailed message of its last failing rsmt_* call ("" when none failed).
+inline std::string last_error() {
+    size_t needed = 0;
+    rsmt_last_error(nullptr, 0, &needed);
+    if (needed <= 1) return std::string();
+    std::string message(needed, '\0');
+    rsmt_last_error(&message[0], message.size(), &needed);
+    message.resize(std::strlen(message.c_str()));
+    return message;
+}
+
+/// A failed call: its status and the library's message. Thrown by default; held by Result<T>
+/// under RSMT_NO_EXCEPTIONS. what() is the message (or the status description when empty).
+class Error : public std::runtime_error {
+  public:
+    Error(Status status, const std::string &message)
+        : std::runtime_error(message.empty() ? std::string(status_string(status)) : message),
+          status_(status), message_(message) {}
+
+    /// The status of the call, never RSMT_STATUS_OK.
+    Status status() const noexcept { return status_; }
+    /// The library's message (rsmt_last_error right after the failure), or the wrapper's own
+    /// ("rsmt.hpp: ...") for checks done here.
+    const std::string &message() const noexcept { return message_; }
+
+    /// An Error of `status` with this thread's last library message.
+    static Error from_library(Status status) { return Error(status, last_error()); }
+
+  private:
+    Status status_;
+    std::string message_;
+};
+
+/// Either a T or an Error (the return type of failing calls under RSMT_NO_EXCEPTIONS).
+/// value() / operator* on an error calls std::abort(); test has_value() first.
+template <class T>
+class
+#if defined(RSMT_NO_EXCEPTIONS)
+    [[nodiscard]]
+#endif
+    Result {
+  public:
+    Result(T value) : ok_(true), value_(std::move(value)), error_(RSMT_STATUS_OK, "") {}
+    Result(Error error) : ok_(false), value_(), error_(std::move(error)) {}
+
+    bool has_value() const noexcept { return ok_; }
+    explicit operator bool() const noexcept { return ok_; }
+    T &value() & { check(); return value_; }
+    const T &value() const & { check(); return value_; }
+    T &&value() && { check(); return std::move(value_); }
+    T &operator*() & { return value(); }
+    const T &operator*() const & { return value(); }
+    T &&operator*() && { return std::move(*this).value(); }
+    T *operator->() { return &value(); }
+    const T *operator->() const { return &value(); }
+    template <class U>
+    T value_or(U &&fallback) const & {
+        return ok_ ? value_ : static_cast<T>(std::forward<U>(fallback));
+    }
+    /// The error; status() is RSMT_STATUS_OK when there is a value.
+    const Error &error() const noexcept { return error_; }
+    Status status() const noexcept { return error_.status(); }
+
+  private:
+    void check() const {
+        if (!ok_) std::abort();
+    }
+    bool ok_;
+    T value_;
+    Error error_;
+};
+
+/// Result of a call that returns nothing.
+template <>
+class
+#if defined(RSMT_NO_EXCEPTIONS)
+    [[nodiscard]]
+#endif
+    Result<void> {
+  public:
+    Result() : ok_(true), error_(RSMT_STATUS_OK, "") {}
+    Result(Error error) : ok_(false), error_(std::move(error)) {}
+    bool has_value() const noexcept { return ok_; }
+    explicit operator bool() const noexcept { return ok_; }
+    void value() const {
+        if (!ok_) std::abort();
+    }
+    const Error &error() const noexcept { return error_; }
+    Status status() const noexcept { return error_.status(); }
+
+  private:
+    bool ok_;
+    Error error_;
+};
+
+#if defined(RSMT_NO_EXCEPTIONS)
+/// The return type of a failing call in this mode: Result<T>.
+template <class T>
+using Ret = Result<T>;
+#else
+/// The return type of a failing call in this mode: T (errors are thrown as rsmt::Error).
+template <class T>
+using Ret = T;
+#endif
+
+namespace detail {
+inline Ret<void> ok() {
+#if defined(RSMT_NO_EXCEPTIONS)
+    return Result<void>();
+#endif
+}
+#if !defined(RSMT_NO_EXCEPTIONS)
+[[noreturn]] inline void raise(Error error) { throw error; }
+#endif
+} // namespace detail
+
+} // namespace rsmt
+
+// Internal: on a failing status, throw, or return the Result holding the error.
+#if defined(RSMT_NO_EXCEPTIONS)
+#define RSMT_HPP_FAIL_(error) return (error)
+#else
+#define RSMT_HPP_FAIL_(error) ::rsmt::detail::raise(error)
+#endif
+#define RSMT_HPP_CHECK_(call)                                                                 \
+    do {                                                                                      \
+        const ::rsmt::Status rsmt_hpp_status_ = (call);                                       \
+        if (rsmt_hpp_status_ != RSMT_STATUS_OK) {                                             \
+            RSMT_HPP_FAIL_(::rsmt::Error::from_library(rsmt_hpp_status_));                    \
+        }                                                                                     \
+    } while (0)
+#define RSMT_HPP_REQUIRE_(cond, status, text)                                                 \
+    do {                                                                                      \
+        if (!(cond)) {                                                                        \
+            RSMT_HPP_FAIL_(::rsmt::Error((status), std::string("rsmt.hpp: ") + (text)));      \
+        }                                                                                     \
+    } while (0)
+
+namespace rsmt {
+
+// ---------------------------------------------------------------------------------------------
+// Library-wide calls
+
+/// The library's ABI version, (major << 16) | minor.
+inline uint32_t abi_version() noexcept { return rsmt_abi_version(); }
+
+/// True when a library of ABI version `library` serves a header of `major`.`minor`: equal
+/// majors, library minor >= header minor.
+inline bool abi_compatible(uint32_t library, uint32_t major, uint32_t minor) noexcept {
+    return (library >> 16) == major && (library & 0xFFFFu) >= minor;
+}
+
+/// True when the loaded library can serve this header (check it at start-up).
+inline bool abi_compatible() noexcept {
+    return abi_compatible(rsmt_abi_version(), RSMT_ABI_VERSION_MAJOR, RSMT_ABI_VERSION_MINOR);
+}
+
+/// The library version, e.g. "0.1.0 (tract-onnx 0.23.10)".
+inline const char *version_string() noexcept { return rsmt_version_string(); }
+
+/// Destroys every model, style and character (engine domain reloads). Every wrapper object
+/// then holds a stale handle: its destructor's destroy call fails harmlessly. Must not overlap
+/// any other rsmt call.
+inline Ret<void> destroy_all() {
+    RSMT_HPP_CHECK_(rsmt_destroy_all());
+    return detail::ok();
+}
+
+/// Model facts (rsmt_model_info): joint_count J, pose_floats (10 + 4*J), fps, the duration
+/// range in model frames, style clip frame limits, built-in style and start counts, ...
+using ModelInfo = rsmt_model_info;
+
+/// rsmt_character_desc with the library defaults (struct_size set): native convention, seed 0,
+/// the model's first start clip and first built-in style, noise scale 1.
+inline rsmt_character_desc character_desc_default() noexcept {
+    rsmt_character_desc desc;
+    std::memset(&desc, 0, sizeof desc);
+    desc.struct_size = static_cast<uint32_t>(sizeof desc);
+    if (rsmt_character_desc_default(&desc) != RSMT_STATUS_OK) desc.noise_scale = 1.0f;
+    return desc;
+}
+
+/// rsmt_target_desc with the library defaults (struct_size set, seconds 1, no flags).
+inline rsmt_target_desc target_desc_default() noexcept {
+    rsmt_target_desc desc;
+    std::memset(&desc, 0, sizeof desc);
+    desc.struct_size = static_cast<uint32_t>(sizeof desc);
+    if (rsmt_target_desc_default(&desc) != RSMT_STATUS_OK) desc.seconds = 1.0f;
+    return desc;
+}
+
+/// A borrowed clip: `poses` holds whole poses of `pose_floats` floats (frame-major), sampled at
+/// `fps` frames per second, in `convention` (RSMT_CONVENTION_*). Only read during the call
+/// that takes it.
+struct Clip {
+    Span<const float> poses;
+    uint32_t pose_floats = 0;
+    float fps = 0.0f;
+    uint32_t convention = RSMT_CONVENTION_NATIVE;
+};
+
+/// A transition request for Character::set_target.
+struct Target {
+    /// The pose to arrive at (pose_floats floats, the character's convention).
+    Span<const float> pose;
+    /// Duration in seconds; rounded to model frames and clamped to the model's range.
+    float seconds = 1.0f;
+    /// The pose one model frame before the target (gives its motion), or empty.
+    Span<const float> prev;
+    /// Use root_velocity for the target's motion (prev must be empty).
+    bool use_root_velocity = false;
+    /// Root velocity at the target, engine units per second (m/s; cm/s for Unreal).
+    std::array<float, 3> root_velocity{{0.0f, 0.0f, 0.0f}};
+};
+
+/// The root's motion between the last two emitted poses, in the character's convention.
+struct RootMotion {
+    /// World displacement of the root (metres; centimetres for Unreal).
+    std::array<float, 3> position{{0.0f, 0.0f, 0.0f}};
+    /// Rotation change (x, y, z, w), a turn about the up axis.
+    std::array<float, 4> rotation{{0.0f, 0.0f, 0.0f, 1.0f}};
+};
+
+class Model;
+class Character;
+
+// ---------------------------------------------------------------------------------------------
+// Style
+
+/// An encoded style (rsmt_style): immutable, shareable between characters and threads. Owns its
+/// handle; move-only. Characters keep the style alive after this object is destroyed.
+class Style {
+  public:
+    Style() noexcept = default;
+    /// Takes ownership of a raw handle (0 gives a null Style).
+    static Style adopt(rsmt_style handle) noexcept { return Style(handle); }
+    Style(Style &&other) noexcept : id_(other.id_) { other.id_ = 0; }
+    Style &operator=(Style &&other) noexcept {
+        if (this != &other) {
+            reset();
+            id_ = other.id_;
+            other.id_ = 0;
+        }
+        return *this;
+    }
+    Style(const Style &) = delete;
+    Style &operator=(const Style &) = delete;
+    ~Style() { reset(); }
+
+    rsmt_style id() const noexcept { return id_; }
+    explicit operator bool() const noexcept { return id_ != 0; }
+    /// Gives up ownership: returns the handle and leaves this object null.
+    rsmt_style release() noexcept {
+        const rsmt_style h = id_;
+        id_ = 0;
+        return h;
+    }
+    /// Destroys the handle now, ignoring errors; the object becomes null.
+    void reset() noexcept {
+        if (id_ != 0) rsmt_destroy_style(id_);
+        id_ = 0;
+    }
+    /// Destroys the handle now and reports errors (a stale handle after destroy_all, ...). The
+    /// object becomes null either way; a null object gives OK.
+    Ret<void> destroy() {
+        const rsmt_style h = release();
+        RSMT_HPP_CHECK_(rsmt_destroy_style(h));
+        return detail::ok();
+    }
+
+  private:
+    explicit Style(rsmt_style handle) noexcept : id_(handle) {}
+    rsmt_style id_ = 0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Character
+
+/// One animated instance (rsmt_character) with its own state. Owns its handle; move-only. Knows
+/// its pose size (pose_floats), taken from the model when it was created.
+class Character {
+  public:
+    Character() noexcept = default;
+    /// Takes ownership of a raw handle whose model has `pose_floats` floats per pose.
+    static Character adopt(rsmt_character handle, uint32_t pose_floats) noexcept {
+        return Character(handle, pose_floats);
+    }
+    Character(Character &&other) noexcept : id_(other.id_), pose_floats_(other.pose_floats_) {
+        other.id_ = 0;
+        other.pose_floats_ = 0;
+    }
+    Character &operator=(Character &&other) noexcept {
+        if (this != &other) {
+            reset();
+            id_ = other.id_;
+            pose_floats_ = other.pose_floats_;
+            other.id_ = 0;
+            other.pose_floats_ = 0;
+        }
+        return *this;
+    }
+    Character(const Character &) = delete;
+    Character &operator=(const Character &) = delete;
+    ~Character() { reset(); }
+
+    rsmt_character id() const noexcept { return id_; }
+    explicit operator bool() const noexcept { return id_ != 0; }
+    /// Floats per pose (10 + 4*J); 0 for a null Character.
+    uint32_t pose_floats() const noexcept { return pose_floats_; }
+    /// A zeroed buffer of one pose.
+    std::vector<float> make_pose() const { return std::vector<float>(pose_floats_, 0.0f); }
+
+    rsmt_character release() noexcept {
+        const rsmt_character h = id_;
+        id_ = 0;
+        pose_floats_ = 0;
+        return h;
+    }
+    /// Destroys the handle now, ignoring errors; the object becomes null.
+    void reset() noexcept {
+        if (id_ != 0) rsmt_destroy_character(id_);
+        id_ = 0;
+        pose_floats_ = 0;
+    }
+    /// Destroys the handle now and reports errors; the object becomes null either way.
+    Ret<void> destroy() {
+        const rsmt_character h = release();
+        RSMT_HPP_CHECK_(rsmt_destroy_character(h));
+        return detail::ok();
+    }
+
+    /// Attaches `style` (of this character's model) from the next step on. The character keeps
+    /// its own reference.
+    Ret<void> set_style(const Style &style) {
+        RSMT_HPP_CHECK_(rsmt_set_style(id_, style.id()));
+        return detail::ok();
+    }
+
+    /// Encodes `clip` into a style the character owns and attaches it.
+    Ret<void> set_style_clip(const Clip &clip);
+
+    /// Plans a transition to `target.pose` over `target.seconds` (networks run at the next step).
+    Ret<void> set_target(const Target &target) {
+        RSMT_HPP_REQUIRE_(target.prev.empty() || target.prev.size() == target.pose.size(),
+                          RSMT_STATUS_WRONG_SIZE,
+                          "Target::prev must have as many floats as Target::pose");
+        rsmt_target_desc desc = target_desc_default();
+        desc.flags = target.use_root_velocity ? RSMT_TARGET_USE_ROOT_VELOCITY : 0u;
+        desc.pose_floats = static_cast<uint32_t>(target.pose.size());
+        desc.seconds = target.seconds;
+        desc.target = target.pose.data();
+        desc.target_prev = target.prev.empty() ? nullptr : target.prev.data();
+        for (size_t i = 0; i < 3; i++) desc.root_velocity[i] = target.root_velocity[i];
+        return set_target(desc);
+    }
+
+    /// Plans a transition from a raw descriptor (struct_size must be set).
+    Ret<void> set_target(const rsmt_target_desc &desc) {
+        RSMT_HPP_CHECK_(rsmt_set_target(id_, &desc));
+        return detail::ok();
+    }
+
+    /// Overrides the initial phase of the next transition (2 * phase_channels floats).
+    Ret<void> set_phase(Span<const float> phase) {
+        RSMT_HPP_CHECK_(rsmt_set_phase(id_, phase.data(), phase.size()));
+        return detail::ok();
+    }
+
+    /// Appends an engine-animated pose (pose_floats floats) and ends any transition.
+    Ret<void> push_frame(Span<const float> pose) {
+        RSMT_HPP_CHECK_(rsmt_push_frame(id_, pose.data(), pose.size()));
+        return detail::ok();
+    }
+
+    /// Advances one model frame (1 / fps seconds), writes the pose into `pose_out` (exactly
+    /// pose_floats floats) and returns the step's RSMT_FLAG_* bits. On error nothing changes.
+    Ret<uint32_t> step(Span<float> pose_out) {
+        uint32_t flags = 0;
+        RSMT_HPP_CHECK_(rsmt_step(id_, pose_out.data(), pose_out.size(), &flags));
+        return flags;
+    }
+
+    /// Advances by `dt_seconds` of engine time and writes the interpolated pose; returns the
+    /// union of the flags of the model steps taken (or the current state when none was due).
+    Ret<uint32_t> advance(float dt_seconds, Span<float> pose_out) {
+        uint32_t flags = 0;
+        RSMT_HPP_CHECK_(rsmt_advance(id_, dt_seconds, pose_out.data(), pose_out.size(), &flags));
+        return flags;
+    }
+
+    /// The root's motion between the last two emitted poses.
+    Ret<RootMotion> root_motion() const {
+        RootMotion m;
+        RSMT_HPP_CHECK_(rsmt_get_root_motion(id_, m.position.data(), m.rotation.data()));
+        return m;
+    }
+
+    /// Model frames left until the step flagged RSMT_FLAG_ARRIVED (0 when holding).
+    Ret<uint32_t> frames_left() const {
+        uint32_t frames = 0;
+        RSMT_HPP_CHECK_(rsmt_get_frames_left(id_, &frames));
+        return frames;
+    }
+
+    /// The whole state as a versioned blob (rollback, replays, save games).
+    Ret<std::vector<uint8_t>> save_state() const {
+        size_t needed = 0;
+        const Status probe = rsmt_save_state(id_, nullptr, 0, &needed);
+        if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
+        std::vector<uint8_t> blob(needed);
+        RSMT_HPP_CHECK_(rsmt_save_state(id_, blob.data(), blob.size(), &needed));
+        blob.resize(needed);
+        return blob;
+    }
+
+    /// Restores a blob of save_state (a character of the same model); on error unchanged.
+    Ret<void> restore_state(Span<const uint8_t> blob) {
+        RSMT_HPP_CHECK_(rsmt_restore_state(id_, blob.data(), blob.size()));
+        return detail::ok();
+    }
+
+  private:
+    friend class Model;
+    Character(rsmt_character handle, uint32_t pose_floats) noexcept
+        : id_(handle), pose_floats_(pose_floats) {}
+    rsmt_character id_ = 0;
+    uint32_t pose_floats_ = 0;
+};
+
+namespace detail {
+inline rsmt_clip_view clip_view(const Clip &clip) noexcept {
+    rsmt_clip_view v;
+    std::memset(&v, 0, sizeof v);
+    v.struct_size = static_cast<uint32_t>(sizeof v);
+    v.frames = clip.pose_floats == 0
+                   ? 0u
+                   : static_cast<uint32_t>(clip.poses.size() / clip.pose_floats);
+    v.pose_floats = clip.pose_floats;
+    v.fps = clip.fps;
+    v.poses = clip.poses.data();
+    v.convention = clip.convention;
+    return v;
+}
+inline bool clip_whole(const Clip &clip) noexcept {
+    return clip.pose_floats == 0 || clip.poses.size() % clip.pose_floats == 0;
+}
+} // namespace detail
+
+inline Ret<void> Character::set_style_clip(const Clip &clip) {
+    RSMT_HPP_REQUIRE_(detail::clip_whole(clip), RSMT_STATUS_WRONG_SIZE,
+                      "Clip::poses is not a whole number of poses of Clip::pose_floats floats");
+    const rsmt_clip_view v = detail::clip_view(clip);
+    RSMT_HPP_CHECK_(rsmt_set_style_clip(id_, &v));
+    return detail::ok();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Model
+
+/// A loaded bundle (rsmt_model): immutable, shareable between threads. Owns its handle;
+/// move-only. Styles and characters made from it keep it alive after this object goes.
+class Model {
+  public:
+    Model() noexcept = default;
+    static Model adopt(rsmt_model handle) noexcept { return Model(handle); }
+    Model(Model &&other) noexcept : id_(other.id_) { other.id_ = 0; }
+    Model &operator=(Model &&other) noexcept {
+        if (this != &other) {
+            reset();
+            id_ = other.id_;
+            other.id_ = 0;
+        }
+        return *this;
+    }
+    Model(const Model &) = delete;
+    Model &operator=(const Model &) = delete;
+    ~Model() { reset(); }
+
+    /// Loads a .rsmt file (tens to hundreds of milliseconds: call it off the game thread).
+    static Ret<Model> load(const char *path) {
+        rsmt_model h = 0;
+        RSMT_HPP_CHECK_(rsmt_load_model(path, &h));
+        return Model(h);
+    }
+    static Ret<Model> load(const std::string &path) { return load(path.c_str()); }
+    /// Loads a bundle from memory (copied; the bytes may be freed afterwards).
+    static Ret<Model> load_from_memory(Span<const uint8_t> bytes) {
+        rsmt_model h = 0;
+        RSMT_HPP_CHECK_(rsmt_load_model_from_memory(bytes.data(), bytes.size(), &h));
+        return Model(h);
+    }
+    /// The model embedded at build time (RSMT_STATUS_UNSUPPORTED when the build has none).
+    static Ret<Model> load_default() {
+        rsmt_model h = 0;
+        RSMT_HPP_CHECK_(rsmt_load_default_model(&h));
+        return Model(h);
+    }
+
+    rsmt_model id() const noexcept { return id_; }
+    explicit operator bool() const noexcept { return id_ != 0; }
+    rsmt_model release() noexcept {
+        const rsmt_model h = id_;
+        id_ = 0;
+        return h;
+    }
+    /// Destroys the handle now, ignoring errors; the object becomes null.
+    void reset() noexcept {
+        if (id_ != 0) rsmt_destroy_model(id_);
+        id_ = 0;
+    }
+    /// Destroys the handle now and reports errors; the object becomes null either way.
+    Ret<void> destroy() {
+        const rsmt_model h = release();
+        RSMT_HPP_CHECK_(rsmt_destroy_model(h));
+        return detail::ok();
+    }
+
+    /// Facts about the model (joint count, pose_floats, fps, duration range, ...).
+    Ret<ModelInfo> info() const {
+        ModelInfo info;
+        std::memset(&info, 0, sizeof info);
+        info.struct_size = static_cast<uint32_t>(sizeof info);
+        RSMT_HPP_CHECK_(rsmt_get_model_info(id_, &info));
+        return info;
+    }
+
+    Ret<std::string> name() const { return text(rsmt_model_name); }
+    Ret<std::string> licence() const { return text(rsmt_model_licence); }
+    /// Name of joint `index` (bundle order).
+    Ret<std::string> joint_name(uint32_t index) const { return text(rsmt_model_joint_name, index); }
+    /// Name of built-in style `index`.
+    Ret<std::string> style_name(uint32_t index) const { return text(rsmt_model_style_name, index); }
+    /// Name of built-in start clip `index`.
+    Ret<std::string> start_name(uint32_t index) const { return text(rsmt_model_start_name, index); }
+    /// Parent index of every joint (-1 for joint 0).
+    Ret<std::vector<int32_t>> joint_parents() const {
+        size_t needed = 0;
+        const Status probe = rsmt_model_joint_parents(id_, nullptr, 0, &needed);
+        if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
+        std::vector<int32_t> parents(needed);
+        RSMT_HPP_CHECK_(rsmt_model_joint_parents(id_, parents.data(), parents.size(), &needed));
+        return parents;
+    }
+
+    /// A new handle to built-in style `name` (unknown names: RSMT_STATUS_INVALID_ARGUMENT, and
+    /// the message lists the model's styles).
+    Ret<Style> builtin_style(const char *name) const {
+        rsmt_style h = 0;
+        RSMT_HPP_CHECK_(rsmt_get_builtin_style(id_, name, &h));
+        return Style::adopt(h);
+    }
+    Ret<Style> builtin_style(const std::string &name) const { return builtin_style(name.c_str()); }
+
+    /// Encodes a clip into a new style (about a millisecond for small models).
+    Ret<Style> create_style(const Clip &clip) const {
+        RSMT_HPP_REQUIRE_(detail::clip_whole(clip), RSMT_STATUS_WRONG_SIZE,
+                          "Clip::poses is not a whole number of poses of Clip::pose_floats floats");
+        const rsmt_clip_view v = detail::clip_view(clip);
+        rsmt_style h = 0;
+        RSMT_HPP_CHECK_(rsmt_create_style(id_, &v, &h));
+        return Style::adopt(h);
+    }
+
+    /// Creates a character from `desc` (start from character_desc_default() and change what
+    /// you need; pointers in it are only read during the call).
+    Ret<Character> create_character(const rsmt_character_desc &desc) const {
+        ModelInfo info;
+        std::memset(&info, 0, sizeof info);
+        info.struct_size = static_cast<uint32_t>(sizeof info);
+        RSMT_HPP_CHECK_(rsmt_get_model_info(id_, &info));
+        rsmt_character h = 0;
+        RSMT_HPP_CHECK_(rsmt_create_character(id_, &desc, &h));
+        return Character(h, info.pose_floats);
+    }
+    /// A character with the defaults, this seed and convention.
+    Ret<Character> create_character(uint64_t seed = 0,
+                                    uint32_t convention = RSMT_CONVENTION_NATIVE) const {
+        rsmt_character_desc desc = character_desc_default();
+        desc.seed = seed;
+        desc.convention = convention;
+        return create_character(desc);
+    }
+
+  private:
+    explicit Model(rsmt_model handle) noexcept : id_(handle) {}
+
+    template <class F, class... A>
+    Ret<std::string> text(F f, A... args) const {
+        size_t needed = 0;
+        const Status probe = f(id_, args..., nullptr, 0, &needed);
+        if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
+        std::string s(needed, '\0');
+        RSMT_HPP_CHECK_(f(id_, args..., &s[0], s.size(), &needed));
+        s.resize(std::strlen(s.c_str()));
+        return s;
+    }
+
+    rsmt_model id_ = 0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Batch stepping
+
+/// Steps many characters one model frame each in one rsmt_step_batch call (characters of one
+/// model run the networks together). Owns its output buffers and reuses them from call to
+/// call, so a steady-state step allocates nothing once the batch size is stable.
+///
+/// step() returns normally only when every character stepped. When some failed it throws (or
+/// returns) an Error with RSMT_STATUS_PARTIAL (or the first failure's status when none
+/// stepped); the per-character results below stay readable either way: a failed character's
+/// status(i) says why, its flags(i) is 0, its pose is unchanged, and it has not advanced.
+class BatchStepper {
+  public:
+    BatchStepper() = default;
+
+    /// Steps `characters` (each at most once; null ones fail alone with
+    /// RSMT_STATUS_NULL_HANDLE).
+    Ret<void> step(Span<const Character> characters) {
+        const size_t count = characters.size();
+        size_t n_each = 1;
+        handles_.resize(count);
+        sizes_.resize(count);
+        for (size_t i = 0; i < count; i++) {
+            handles_[i] = characters[i].id();
+            sizes_[i] = characters[i].pose_floats();
+            if (sizes_[i] > n_each) n_each = sizes_[i];
+        }
+        if (n_each != n_each_ || poses_.size() != count * n_each) {
+            n_each_ = n_each;
+            poses_.assign(count * n_each, 0.0f);
+        }
+        flags_.assign(count, 0u);
+        status_.assign(count, RSMT_STATUS_OK);
+        RSMT_HPP_CHECK_(rsmt_step_batch(handles_.data(), count, poses_.data(), n_each_,
+                                        flags_.data(), status_.data()));
+        return detail::ok();
+    }
+
+    /// Characters in the last step() call.
+    size_t size() const noexcept { return handles_.size(); }
+    /// Character i's pose of the last step (its pose_floats floats).
+    Span<const float> pose(size_t i) const noexcept {
+        return Span<const float>(poses_.data() + i * n_each_, sizes_[i]);
+    }
+    /// Character i's RSMT_FLAG_* bits of the last step (0 when it failed).
+    uint32_t flags(size_t i) const noexcept { return flags_[i]; }
+    /// Character i's status of the last step.
+    Status status(size_t i) const noexcept { return status_[i]; }
+    /// All poses, frame-major, pose i at i * stride().
+    Span<const float> poses() const noexcept {
+        return Span<const float>(poses_.data(), poses_.size());
+    }
+    /// Floats between consecutive poses in poses() (the largest pose_floats).
+    size_t stride() const noexcept { return n_each_; }
+
+  private:
+    std::vector<rsmt_character> handles_;
+    std::vector<uint32_t> sizes_;
+    std::vector<float> poses_;
+    std::vector<uint32_t> flags_;
+    std::vector<rsmt_status> status_;
+    size_t n_each_ = 0;
+};
+
+/// One-shot batch step into caller buffers: character i's pose goes to
+/// poses_out[i * n_each ...], flags_out[i] and status_out[i] get its flags and status
+/// (flags_out / status_out may be empty; otherwise they need characters.size() entries).
+/// Errors as BatchStepper::step; buffers too small are the wrapper's RSMT_STATUS_WRONG_SIZE.
+inline Ret<void> step_batch(Span<const Character> characters, Span<float> poses_out,
+                            size_t n_each, Span<uint32_t> flags_out = Span<uint32_t>(),
+                            Span<rsmt_status> status_out = Span<rsmt_status>()) {
+    const size_t count = characters.size();
+    RSMT_HPP_REQUIRE_(n_each == 0 || poses_out.size() / n_each >= count, RSMT_STATUS_WRONG_SIZE,
+                      "poses_out needs characters.size() * n_each floats");
+    RSMT_HPP_REQUIRE_(flags_out.empty() || flags_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
+                      "flags_out needs characters.size() entries");
+    RSMT_HPP_REQUIRE_(status_out.empty() || status_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
+                      "status_out needs characters.size() entries");
+    std::vector<rsmt_character> handles(count);
+    for (size_t i = 0; i < count; i++) handles[i] = characters[i].id();
+    RSMT_HPP_CHECK_(rsmt_step_batch(handles.data(), count, poses_out.data(), n_each,
+                                    flags_out.empty() ? nullptr : flags_out.data(),
+                                    status_out.empty() ? nullptr : status_out.data()));
+    return detail::ok();
+}
+
+} // namespace rsmt
+
+#undef RSMT_HPP_REQUIRE_
+#undef RSMT_HPP_CHECK_
+#undef RSMT_HPP_FAIL_
+
+#endif // RSMT_HPP

@@ -1,0 +1,928 @@
+// Rsmt.cs: C# bindings of the rsmt C API (include/rsmt.h), hand-written.
+//
+// Two layers:
+//   * Rsmt.NativeMethods: one [DllImport] per function of include/rsmt.h, same names, same
+//     parameters (raw pointers, size_t as UIntPtr, handles as ulong), Cdecl, every #define of
+//     the header as a constant, and the header's structs (CharacterDesc, ClipView, TargetDesc,
+//     ModelInfo) with the same layout. tests/csharp_binding.rs checks all of it against the
+//     header, and the layouts against the C compiler's.
+//   * Idiomatic wrappers: Model, Style, Character (IDisposable, with finalizers), BatchStepper,
+//     RsmtException. Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
+//     implicitly); an empty span is passed as NULL.
+//
+// Build: needs unsafe code (mcs -unsafe / "Allow unsafe code" in Unity) and Span<T> (C# 7.2:
+// mono 6.x, Unity 2021.2+, .NET Core 2.1+, Godot .NET). Library: "rsmt" (librsmt.so,
+// librsmt.dylib, rsmt.dll); "__Internal" on iOS, where the static library is linked into the
+// player.
+//
+// Units and layouts as the header: one step is one model frame (1 / ModelInfo.Fps s); durations
+// in seconds; lengths in metres (centimetres for Unreal-convention characters); a pose is
+// 10 + 4*J floats (ModelInfo.PoseFloats): root position (3), root rotation quaternion x y z w
+// (4), hips position relative to the root (3), then one local rotation quaternion per joint.
+// Arrays of poses are frame-major.
+//
+// Threading: models and styles may be shared by any thread; different characters may be used
+// from different threads at once; one character must not be used by two threads at once.
+// Error messages are per thread, and RsmtException captures the message on the failing thread.
+//
+// C# 7.2 only (mcs -langversion:7.2): no `using` declarations, nullable references or other C# 8
+// features, no pattern-based `fixed` over spans (fixed on MemoryMarshal.GetReference instead).
+
+using System;
+using System.Collections.Generic;
+using System.Runtime.InteropServices;
+using System.Text;
+using System.Threading;
+
+namespace Rsmt
+{
+    /// <summary>The result of every rsmt_* call that can fail (rsmt_status, 32-bit).</summary>
+    public enum Status : uint
+    {
+        Ok = 0,
+        NullArgument = 100,
+        InvalidArgument = 101,
+        NotFinite = 102,
+        BufferTooSmall = 103,
+        WrongSize = 104,
+        StaleHandle = 200,
+        WrongHandleKind = 201,
+        NullHandle = 202,
+        VersionMismatch = 300,
+        BundleFormat = 301,
+        BundleContract = 302,
+        SkeletonMismatch = 303,
+        Io = 304,
+        Inference = 400,
+        Partial = 401,
+        Busy = 402,
+        Unsupported = 500,
+        Panic = 900,
+        Poisoned = 901,
+        Force32 = 2147483647,
+    }
+
+    /// <summary>Bits of a step's flags (RSMT_FLAG_*).</summary>
+    [Flags]
+    public enum StepFlags : uint
+    {
+        None = 0,
+        /// <summary>Part of a transition that has not reached its last frame.</summary>
+        InTransition = 1,
+        /// <summary>The transition's last frame (the network's attempt at the target).</summary>
+        Arrived = 2,
+        /// <summary>The requested duration was outside the model's range and was clamped.</summary>
+        Clamped = 4,
+        /// <summary>No transition; the character holds its last frame.</summary>
+        Holding = 8,
+    }
+
+    /// <summary>Coordinate convention of a character's poses (RSMT_CONVENTION_*).</summary>
+    public enum Convention : uint
+    {
+        /// <summary>Right-handed, +Y up, +Z the character's front, +X its left, metres.</summary>
+        Native = 0,
+        /// <summary>Left-handed, +Y up, +Z front, +X right, metres.</summary>
+        Unity = 1,
+        /// <summary>Actor space: left-handed, +Z up, +X front, +Y right, centimetres.</summary>
+        Unreal = 2,
+        /// <summary>The native axes and units.</summary>
+        Godot = 3,
+    }
+
+    /// <summary>rsmt_character_desc. Set StructSize, call rsmt_character_desc_default.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public unsafe struct CharacterDesc
+    {
+        public uint StructSize;
+        public uint Convention;
+        /// <summary>const char*: NUL-terminated UTF-8 start clip name, or null.</summary>
+        public byte* StartName;
+        /// <summary>const float*: HistoryFrames * PoseFloats floats, or null.</summary>
+        public float* History;
+        public uint HistoryFrames;
+        public uint PoseFloats;
+        public ulong Seed;
+        /// <summary>rsmt_style: 0 picks the model's first built-in style.</summary>
+        public ulong Style;
+        public float NoiseScale;
+    }
+
+    /// <summary>rsmt_clip_view: a borrowed clip of Frames poses at Fps.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public unsafe struct ClipView
+    {
+        public uint StructSize;
+        public uint Frames;
+        public uint PoseFloats;
+        public float Fps;
+        /// <summary>const float*: Frames * PoseFloats floats.</summary>
+        public float* Poses;
+        public uint Convention;
+    }
+
+    /// <summary>rsmt_target_desc. Set StructSize, call rsmt_target_desc_default.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public unsafe struct TargetDesc
+    {
+        public uint StructSize;
+        public uint Flags;
+        public uint PoseFloats;
+        public float Seconds;
+        /// <summary>const float*: the pose to arrive at.</summary>
+        public float* Target;
+        /// <summary>const float*: the pose one model frame before it, or null.</summary>
+        public float* TargetPrev;
+        /// <summary>Engine units per second; read with RSMT_TARGET_USE_ROOT_VELOCITY.</summary>
+        public fixed float RootVelocity[3];
+    }
+
+    /// <summary>rsmt_model_info: facts about a model.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public struct ModelInfo
+    {
+        public uint StructSize;
+        /// <summary>Joints J.</summary>
+        public uint JointCount;
+        public uint PosJointCount;
+        /// <summary>Floats per pose, 10 + 4*J.</summary>
+        public uint PoseFloats;
+        /// <summary>Model frames per second; one step is one model frame.</summary>
+        public float Fps;
+        public uint MinDurationFrames;
+        public uint MaxDurationFrames;
+        public uint MinStyleClipFrames;
+        public uint MaxStyleClipFrames;
+        public uint StyleCount;
+        public uint StartCount;
+        public uint MinStartFrames;
+        public uint PhaseChannels;
+        public uint HasPae;
+    }
+
+    /// <summary>
+    /// The C API, one to one. Pointers are raw; the caller pins (fixed) what it passes. Handles
+    /// are ulong, size_t is UIntPtr, const char* inputs are NUL-terminated UTF-8 bytes.
+    /// </summary>
+    public static unsafe class NativeMethods
+    {
+#if UNITY_IOS && !UNITY_EDITOR
+        public const string Lib = "__Internal";
+#else
+        public const string Lib = "rsmt";
+#endif
+
+        public const uint RSMT_ABI_VERSION_MAJOR = 1;
+        public const uint RSMT_ABI_VERSION_MINOR = 0;
+        public const uint RSMT_ABI_VERSION = 65536;
+        public const uint RSMT_FLAG_IN_TRANSITION = 1;
+        public const uint RSMT_FLAG_ARRIVED = 2;
+        public const uint RSMT_FLAG_CLAMPED = 4;
+        public const uint RSMT_FLAG_HOLDING = 8;
+        public const uint RSMT_CONVENTION_NATIVE = 0;
+        public const uint RSMT_CONVENTION_UNITY = 1;
+        public const uint RSMT_CONVENTION_UNREAL = 2;
+        public const uint RSMT_CONVENTION_GODOT = 3;
+        public const uint RSMT_TARGET_USE_ROOT_VELOCITY = 1;
+
+        // Library
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern uint rsmt_abi_version();
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern IntPtr rsmt_version_string();
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_all();
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern IntPtr rsmt_status_string(uint status);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_last_error(byte* buf, UIntPtr len, UIntPtr* needed);
+
+        // Models
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_model(byte* path, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_model_from_memory(byte* bytes, UIntPtr len, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_default_model(ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_model(ulong model);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_model_info(ulong model, ModelInfo* info);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_joint_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_style_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_start_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_name(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_licence(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_joint_parents(ulong model, int* parents, UIntPtr count, UIntPtr* needed);
+
+        // Styles
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_create_style(ulong model, ClipView* clip, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_builtin_style(ulong model, byte* name, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_style(ulong style);
+
+        // Characters
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_character_desc_default(CharacterDesc* desc);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_create_character(ulong model, CharacterDesc* desc, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_character(ulong character);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_set_style(ulong character, ulong style);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_set_style_clip(ulong character, ClipView* clip);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_target_desc_default(TargetDesc* desc);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_set_target(ulong character, TargetDesc* desc);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_set_phase(ulong character, float* phase, UIntPtr n);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_push_frame(ulong character, float* pose, UIntPtr n);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_step(ulong character, float* pose_out, UIntPtr n, uint* flags);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_advance(ulong character, float dt_seconds, float* pose_out, UIntPtr n, uint* flags);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_root_motion(ulong character, float* delta_pos, float* delta_rot);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_frames_left(ulong character, uint* frames);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_save_state(ulong character, void* buf, UIntPtr len, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_restore_state(ulong character, void* buf, UIntPtr len);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_step_batch(ulong* characters, UIntPtr count, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
+    }
+
+    /// <summary>
+    /// A failed rsmt call: its Status and the library's message (rsmt_last_error, read on the
+    /// failing thread). Checks the wrapper does itself have messages starting "Rsmt.cs: ".
+    /// </summary>
+    public sealed class RsmtException : Exception
+    {
+        public Status Status { get; private set; }
+
+        public RsmtException(Status status, string message)
+            : base(string.IsNullOrEmpty(message) ? Library.StatusString(status) : message)
+        {
+            Status = status;
+        }
+    }
+
+    /// <summary>Library-wide calls and helpers.</summary>
+    public static unsafe class Library
+    {
+        /// <summary>The library's ABI version, (major &lt;&lt; 16) | minor.</summary>
+        public static uint AbiVersion { get { return NativeMethods.rsmt_abi_version(); } }
+
+        /// <summary>True when the loaded library serves these bindings (same major, minor at least).</summary>
+        public static bool AbiCompatible
+        {
+            get
+            {
+                uint v = NativeMethods.rsmt_abi_version();
+                return (v >> 16) == NativeMethods.RSMT_ABI_VERSION_MAJOR
+                    && (v & 0xFFFFu) >= NativeMethods.RSMT_ABI_VERSION_MINOR;
+            }
+        }
+
+        /// <summary>The library version, e.g. "0.1.0 (tract-onnx 0.23.10)".</summary>
+        public static string VersionString { get { return FromUtf8Z(NativeMethods.rsmt_version_string()); } }
+
+        /// <summary>The library's static description of a status.</summary>
+        public static string StatusString(Status status)
+        {
+            return FromUtf8Z(NativeMethods.rsmt_status_string((uint)status));
+        }
+
+        /// <summary>This thread's message of its last failing call ("" when none).</summary>
+        public static string LastError()
+        {
+            UIntPtr needed = UIntPtr.Zero;
+            NativeMethods.rsmt_last_error(null, UIntPtr.Zero, &needed);
+            int n = (int)needed.ToUInt64();
+            if (n <= 1) return "";
+            byte[] buf = new byte[n];
+            fixed (byte* p = buf)
+            {
+                NativeMethods.rsmt_last_error(p, (UIntPtr)buf.Length, &needed);
+            }
+            return Encoding.UTF8.GetString(buf, 0, Math.Max(0, Array.IndexOf(buf, (byte)0)));
+        }
+
+        /// <summary>
+        /// Destroys every model, style and character (engine domain reloads). Wrapper objects
+        /// then hold stale handles; disposing them is harmless. Must not overlap other calls.
+        /// </summary>
+        public static void DestroyAll() { Check(NativeMethods.rsmt_destroy_all()); }
+
+        /// <summary>Throws RsmtException with this thread's message unless status is Ok.</summary>
+        public static void Check(Status status)
+        {
+            if (status != Status.Ok) throw new RsmtException(status, LastError());
+        }
+
+        internal static void Require(bool ok, Status status, string message)
+        {
+            if (!ok) throw new RsmtException(status, "Rsmt.cs: " + message);
+        }
+
+        internal static byte[] ToUtf8Z(string s)
+        {
+            if (s == null) return null;
+            byte[] utf8 = Encoding.UTF8.GetBytes(s);
+            byte[] z = new byte[utf8.Length + 1];
+            Buffer.BlockCopy(utf8, 0, z, 0, utf8.Length);
+            return z;
+        }
+
+        internal static string FromUtf8Z(IntPtr p)
+        {
+            if (p == IntPtr.Zero) return "";
+            byte* b = (byte*)p;
+            int n = 0;
+            while (b[n] != 0) n++;
+            return Encoding.UTF8.GetString(b, n);
+        }
+
+        internal delegate Status TextCall(byte* buf, UIntPtr len, UIntPtr* needed);
+
+        /// <summary>The two-call string pattern.</summary>
+        internal static string Text(TextCall call)
+        {
+            UIntPtr needed = UIntPtr.Zero;
+            Status probe = call(null, UIntPtr.Zero, &needed);
+            if (probe != Status.BufferTooSmall) Check(probe);
+            byte[] buf = new byte[(int)needed.ToUInt64()];
+            fixed (byte* p = buf)
+            {
+                Check(call(p, (UIntPtr)buf.Length, &needed));
+            }
+            int end = Array.IndexOf(buf, (byte)0);
+            return Encoding.UTF8.GetString(buf, 0, end < 0 ? buf.Length : end);
+        }
+    }
+
+    /// <summary>
+    /// Owns one rsmt handle (a ulong id). Dispose (or the finalizer) destroys it; a disposed or
+    /// released object holds 0 and disposing it again does nothing. The library keeps objects
+    /// reference-counted: characters keep their model and style alive, so any order of Dispose
+    /// is safe, and a stale id (after Library.DestroyAll) is harmless.
+    /// </summary>
+    public abstract class NativeHandle : IDisposable
+    {
+        long id;
+
+        protected NativeHandle(ulong id) { this.id = unchecked((long)id); }
+
+        /// <summary>The raw handle (0 once disposed).</summary>
+        public ulong Id { get { return unchecked((ulong)Interlocked.Read(ref id)); } }
+        public bool IsNull { get { return Id == 0; } }
+
+        /// <summary>Gives up ownership: returns the handle and leaves this object null.</summary>
+        public ulong Release()
+        {
+            ulong h = unchecked((ulong)Interlocked.Exchange(ref id, 0));
+            GC.SuppressFinalize(this);
+            return h;
+        }
+
+        /// <summary>Destroys the handle, ignoring errors.</summary>
+        public void Dispose()
+        {
+            ulong h = unchecked((ulong)Interlocked.Exchange(ref id, 0));
+            if (h != 0) DestroyHandle(h);
+            GC.SuppressFinalize(this);
+        }
+
+        /// <summary>Destroys the handle and throws on errors (a stale handle, ...); null is fine.</summary>
+        public void Destroy()
+        {
+            ulong h = unchecked((ulong)Interlocked.Exchange(ref id, 0));
+            GC.SuppressFinalize(this);
+            Library.Check(DestroyHandle(h));
+        }
+
+        ~NativeHandle()
+        {
+            ulong h = unchecked((ulong)Interlocked.Exchange(ref id, 0));
+            if (h != 0) DestroyHandle(h);
+        }
+
+        protected abstract Status DestroyHandle(ulong handle);
+    }
+
+    /// <summary>An encoded style: immutable, shareable between characters and threads.</summary>
+    public sealed class Style : NativeHandle
+    {
+        /// <summary>Takes ownership of a raw rsmt_style handle.</summary>
+        public Style(ulong handle) : base(handle) { }
+
+        protected override Status DestroyHandle(ulong handle)
+        {
+            return NativeMethods.rsmt_destroy_style(handle);
+        }
+    }
+
+    /// <summary>How to create a character; unset members keep the library defaults.</summary>
+    public sealed class CharacterOptions
+    {
+        public Convention Convention = Convention.Native;
+        /// <summary>A built-in start clip (Model.StartName), or null.</summary>
+        public string StartName;
+        /// <summary>Or start from these poses (at least ModelInfo.MinStartFrames, frame-major).</summary>
+        public float[] History;
+        public ulong Seed;
+        /// <summary>The starting style, or null for the model's first built-in one.</summary>
+        public Style Style;
+        /// <summary>Noise scale (0: most likely motion, 1: the trained distribution), or null.</summary>
+        public float? NoiseScale;
+    }
+
+    /// <summary>A loaded bundle: immutable, shareable between threads.</summary>
+    public sealed unsafe class Model : NativeHandle
+    {
+        /// <summary>Takes ownership of a raw rsmt_model handle.</summary>
+        public Model(ulong handle) : base(handle) { }
+
+        protected override Status DestroyHandle(ulong handle)
+        {
+            return NativeMethods.rsmt_destroy_model(handle);
+        }
+
+        /// <summary>Loads a .rsmt file (tens to hundreds of ms; call it off the game thread).</summary>
+        public static Model Load(string path)
+        {
+            Library.Require(path != null, Status.NullArgument, "path is null");
+            byte[] z = Library.ToUtf8Z(path);
+            ulong h = 0;
+            fixed (byte* p = z)
+            {
+                Library.Check(NativeMethods.rsmt_load_model(p, &h));
+            }
+            return new Model(h);
+        }
+
+        /// <summary>Loads a bundle from memory (copied).</summary>
+        public static Model LoadFromMemory(ReadOnlySpan<byte> bytes)
+        {
+            ulong h = 0;
+            fixed (byte* p = &MemoryMarshal.GetReference(bytes))
+            {
+                Library.Check(NativeMethods.rsmt_load_model_from_memory(p, (UIntPtr)bytes.Length, &h));
+            }
+            return new Model(h);
+        }
+
+        /// <summary>The model embedded in the library (Status.Unsupported when there is none).</summary>
+        public static Model LoadDefault()
+        {
+            ulong h = 0;
+            Library.Check(NativeMethods.rsmt_load_default_model(&h));
+            return new Model(h);
+        }
+
+        /// <summary>Facts about the model (queried each time).</summary>
+        public ModelInfo Info
+        {
+            get
+            {
+                ModelInfo info = new ModelInfo();
+                info.StructSize = (uint)sizeof(ModelInfo);
+                Status s = NativeMethods.rsmt_get_model_info(Id, &info);
+                GC.KeepAlive(this);
+                Library.Check(s);
+                return info;
+            }
+        }
+
+        public int PoseFloats { get { return (int)Info.PoseFloats; } }
+
+        public string Name { get { return Str((b, l, n) => NativeMethods.rsmt_model_name(Id, b, l, n)); } }
+        public string Licence { get { return Str((b, l, n) => NativeMethods.rsmt_model_licence(Id, b, l, n)); } }
+        public string JointName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_joint_name(Id, (uint)index, b, l, n)); }
+        public string StyleName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_style_name(Id, (uint)index, b, l, n)); }
+        public string StartName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_start_name(Id, (uint)index, b, l, n)); }
+
+        string Str(Library.TextCall call)
+        {
+            string s = Library.Text(call);
+            GC.KeepAlive(this);
+            return s;
+        }
+
+        /// <summary>Parent index of every joint (-1 for joint 0).</summary>
+        public int[] JointParents()
+        {
+            UIntPtr needed = UIntPtr.Zero;
+            Status probe = NativeMethods.rsmt_model_joint_parents(Id, null, UIntPtr.Zero, &needed);
+            if (probe != Status.BufferTooSmall) Library.Check(probe);
+            int[] parents = new int[(int)needed.ToUInt64()];
+            fixed (int* p = parents)
+            {
+                Library.Check(NativeMethods.rsmt_model_joint_parents(Id, p, (UIntPtr)parents.Length, &needed));
+            }
+            GC.KeepAlive(this);
+            return parents;
+        }
+
+        /// <summary>A new handle to built-in style `name`.</summary>
+        public Style BuiltinStyle(string name)
+        {
+            byte[] z = Library.ToUtf8Z(name);
+            ulong h = 0;
+            Status s;
+            fixed (byte* p = z)
+            {
+                s = NativeMethods.rsmt_get_builtin_style(Id, p, &h);
+            }
+            GC.KeepAlive(this);
+            Library.Check(s);
+            return new Style(h);
+        }
+
+        /// <summary>Encodes a clip (whole poses, frame-major, at `fps`) into a new style.</summary>
+        public Style CreateStyle(ReadOnlySpan<float> poses, float fps, Convention convention = Convention.Native)
+        {
+            int n = PoseFloats;
+            Library.Require(poses.Length % n == 0, Status.WrongSize,
+                "the clip is not a whole number of poses of " + n + " floats");
+            ulong h = 0;
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(poses))
+            {
+                ClipView v = Clip(p, poses.Length / n, n, fps, convention);
+                s = NativeMethods.rsmt_create_style(Id, &v, &h);
+            }
+            GC.KeepAlive(this);
+            Library.Check(s);
+            return new Style(h);
+        }
+
+        internal static ClipView Clip(float* poses, int frames, int poseFloats, float fps, Convention convention)
+        {
+            ClipView v = new ClipView();
+            v.StructSize = (uint)sizeof(ClipView);
+            v.Frames = (uint)frames;
+            v.PoseFloats = (uint)poseFloats;
+            v.Fps = fps;
+            v.Poses = poses;
+            v.Convention = (uint)convention;
+            return v;
+        }
+
+        /// <summary>A character with the defaults, this seed and convention.</summary>
+        public Character CreateCharacter(ulong seed = 0, Convention convention = Convention.Native)
+        {
+            CharacterOptions o = new CharacterOptions();
+            o.Seed = seed;
+            o.Convention = convention;
+            return CreateCharacter(o);
+        }
+
+        /// <summary>A character from options (names and poses are copied).</summary>
+        public Character CreateCharacter(CharacterOptions options)
+        {
+            Library.Require(options != null, Status.NullArgument, "options is null");
+            int poseFloats = PoseFloats;
+            CharacterDesc d = DefaultDesc();
+            d.Convention = (uint)options.Convention;
+            d.Seed = options.Seed;
+            if (options.Style != null) d.Style = options.Style.Id;
+            if (options.NoiseScale.HasValue) d.NoiseScale = options.NoiseScale.Value;
+            byte[] name = Library.ToUtf8Z(options.StartName);
+            float[] history = options.History;
+            if (history != null)
+            {
+                Library.Require(history.Length % poseFloats == 0, Status.WrongSize,
+                    "History is not a whole number of poses of " + poseFloats + " floats");
+                d.HistoryFrames = (uint)(history.Length / poseFloats);
+                d.PoseFloats = (uint)poseFloats;
+            }
+            ulong h = 0;
+            Status s;
+            fixed (byte* pn = name)
+            fixed (float* ph = history)
+            {
+                d.StartName = pn;
+                d.History = ph; // null for a null or empty array
+                s = NativeMethods.rsmt_create_character(Id, &d, &h);
+            }
+            GC.KeepAlive(this);
+            GC.KeepAlive(options.Style);
+            Library.Check(s);
+            return new Character(h, poseFloats);
+        }
+
+        /// <summary>rsmt_character_desc with the library defaults.</summary>
+        public static CharacterDesc DefaultDesc()
+        {
+            CharacterDesc d = new CharacterDesc();
+            d.StructSize = (uint)sizeof(CharacterDesc);
+            Library.Check(NativeMethods.rsmt_character_desc_default(&d));
+            return d;
+        }
+    }
+
+    /// <summary>A transition request for Character.SetTarget.</summary>
+    public struct Target
+    {
+        /// <summary>Duration, seconds (rounded to model frames, clamped to the model's range).</summary>
+        public float Seconds;
+        /// <summary>Use RootVelocity (engine units per second) for the target's motion.</summary>
+        public bool UseRootVelocity;
+        public float RootVelocityX, RootVelocityY, RootVelocityZ;
+    }
+
+    /// <summary>One animated instance with its own state. Knows its pose size.</summary>
+    public sealed unsafe class Character : NativeHandle
+    {
+        readonly int poseFloats;
+
+        /// <summary>Takes ownership of a raw rsmt_character handle whose poses have `poseFloats` floats.</summary>
+        public Character(ulong handle, int poseFloats) : base(handle) { this.poseFloats = poseFloats; }
+
+        protected override Status DestroyHandle(ulong handle)
+        {
+            return NativeMethods.rsmt_destroy_character(handle);
+        }
+
+        /// <summary>Floats per pose (10 + 4*J).</summary>
+        public int PoseFloats { get { return poseFloats; } }
+
+        /// <summary>A zeroed pose buffer.</summary>
+        public float[] NewPose() { return new float[poseFloats]; }
+
+        void Done(Status s)
+        {
+            GC.KeepAlive(this);
+            Library.Check(s);
+        }
+
+        /// <summary>Attaches `style` from the next step on (the character keeps its own reference).</summary>
+        public void SetStyle(Style style)
+        {
+            Status s = NativeMethods.rsmt_set_style(Id, style == null ? 0 : style.Id);
+            GC.KeepAlive(style);
+            Done(s);
+        }
+
+        /// <summary>Encodes a clip into a style the character owns and attaches it.</summary>
+        public void SetStyleClip(ReadOnlySpan<float> poses, float fps, Convention convention = Convention.Native)
+        {
+            Library.Require(poses.Length % poseFloats == 0, Status.WrongSize,
+                "the clip is not a whole number of poses of " + poseFloats + " floats");
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(poses))
+            {
+                ClipView v = Model.Clip(p, poses.Length / poseFloats, poseFloats, fps, convention);
+                s = NativeMethods.rsmt_set_style_clip(Id, &v);
+            }
+            Done(s);
+        }
+
+        /// <summary>Plans a transition to `pose` over `seconds` (a still target).</summary>
+        public void SetTarget(ReadOnlySpan<float> pose, float seconds)
+        {
+            Target t = new Target();
+            t.Seconds = seconds;
+            SetTarget(pose, default(ReadOnlySpan<float>), t);
+        }
+
+        /// <summary>
+        /// Plans a transition to `pose`; `prev` (or empty) is the pose one model frame before it,
+        /// or use t.UseRootVelocity.
+        /// </summary>
+        public void SetTarget(ReadOnlySpan<float> pose, ReadOnlySpan<float> prev, Target t)
+        {
+            Library.Require(prev.IsEmpty || prev.Length == pose.Length, Status.WrongSize,
+                "prev must have as many floats as pose");
+            TargetDesc d = DefaultTargetDesc();
+            d.Flags = t.UseRootVelocity ? NativeMethods.RSMT_TARGET_USE_ROOT_VELOCITY : 0u;
+            d.PoseFloats = (uint)pose.Length;
+            d.Seconds = t.Seconds;
+            d.RootVelocity[0] = t.RootVelocityX;
+            d.RootVelocity[1] = t.RootVelocityY;
+            d.RootVelocity[2] = t.RootVelocityZ;
+            Status s;
+            fixed (float* pt = &MemoryMarshal.GetReference(pose))
+            fixed (float* pp = &MemoryMarshal.GetReference(prev))
+            {
+                d.Target = pt;
+                d.TargetPrev = pp;
+                s = NativeMethods.rsmt_set_target(Id, &d);
+            }
+            Done(s);
+        }
+
+        /// <summary>Plans a transition from a raw descriptor (its pointers must stay pinned).</summary>
+        public void SetTarget(ref TargetDesc desc)
+        {
+            Status s;
+            fixed (TargetDesc* p = &desc)
+            {
+                s = NativeMethods.rsmt_set_target(Id, p);
+            }
+            Done(s);
+        }
+
+        /// <summary>rsmt_target_desc with the library defaults.</summary>
+        public static TargetDesc DefaultTargetDesc()
+        {
+            TargetDesc d = new TargetDesc();
+            d.StructSize = (uint)sizeof(TargetDesc);
+            Library.Check(NativeMethods.rsmt_target_desc_default(&d));
+            return d;
+        }
+
+        /// <summary>Overrides the initial phase of the next transition (2 * PhaseChannels floats).</summary>
+        public void SetPhase(ReadOnlySpan<float> phase)
+        {
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(phase))
+            {
+                s = NativeMethods.rsmt_set_phase(Id, p, (UIntPtr)phase.Length);
+            }
+            Done(s);
+        }
+
+        /// <summary>Appends an engine-animated pose and ends any transition.</summary>
+        public void PushFrame(ReadOnlySpan<float> pose)
+        {
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(pose))
+            {
+                s = NativeMethods.rsmt_push_frame(Id, p, (UIntPtr)pose.Length);
+            }
+            Done(s);
+        }
+
+        /// <summary>Advances one model frame; writes the pose (exactly PoseFloats floats).</summary>
+        public StepFlags Step(Span<float> poseOut)
+        {
+            uint flags = 0;
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(poseOut))
+            {
+                s = NativeMethods.rsmt_step(Id, p, (UIntPtr)poseOut.Length, &flags);
+            }
+            Done(s);
+            return (StepFlags)flags;
+        }
+
+        /// <summary>As Step, into unmanaged memory (NativeArray.GetUnsafePtr, ...) of `count` floats.</summary>
+        public StepFlags Step(IntPtr poseOut, int count)
+        {
+            uint flags = 0;
+            Done(NativeMethods.rsmt_step(Id, (float*)poseOut, (UIntPtr)count, &flags));
+            return (StepFlags)flags;
+        }
+
+        /// <summary>Advances by `dtSeconds` of engine time; writes the interpolated pose.</summary>
+        public StepFlags Advance(float dtSeconds, Span<float> poseOut)
+        {
+            uint flags = 0;
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(poseOut))
+            {
+                s = NativeMethods.rsmt_advance(Id, dtSeconds, p, (UIntPtr)poseOut.Length, &flags);
+            }
+            Done(s);
+            return (StepFlags)flags;
+        }
+
+        /// <summary>As Advance, into unmanaged memory of `count` floats.</summary>
+        public StepFlags Advance(float dtSeconds, IntPtr poseOut, int count)
+        {
+            uint flags = 0;
+            Done(NativeMethods.rsmt_advance(Id, dtSeconds, (float*)poseOut, (UIntPtr)count, &flags));
+            return (StepFlags)flags;
+        }
+
+        /// <summary>
+        /// The root's motion between the last two emitted poses: deltaPos (3 floats: engine
+        /// units), deltaRot (4 floats: x y z w); either may be empty (not wanted).
+        /// </summary>
+        public void GetRootMotion(Span<float> deltaPos, Span<float> deltaRot)
+        {
+            Library.Require(deltaPos.IsEmpty || deltaPos.Length == 3, Status.WrongSize, "deltaPos needs 3 floats");
+            Library.Require(deltaRot.IsEmpty || deltaRot.Length == 4, Status.WrongSize, "deltaRot needs 4 floats");
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(deltaPos))
+            fixed (float* r = &MemoryMarshal.GetReference(deltaRot))
+            {
+                s = NativeMethods.rsmt_get_root_motion(Id, p, r);
+            }
+            Done(s);
+        }
+
+        /// <summary>Model frames until the step flagged Arrived (0 when holding).</summary>
+        public int FramesLeft
+        {
+            get
+            {
+                uint frames = 0;
+                Done(NativeMethods.rsmt_get_frames_left(Id, &frames));
+                return (int)frames;
+            }
+        }
+
+        /// <summary>The whole state as a versioned blob (rollback, replays, save games).</summary>
+        public byte[] SaveState()
+        {
+            UIntPtr needed = UIntPtr.Zero;
+            Status probe = NativeMethods.rsmt_save_state(Id, null, UIntPtr.Zero, &needed);
+            if (probe != Status.BufferTooSmall) Done(probe);
+            byte[] blob = new byte[(int)needed.ToUInt64()];
+            Status s;
+            fixed (byte* p = blob)
+            {
+                s = NativeMethods.rsmt_save_state(Id, p, (UIntPtr)blob.Length, &needed);
+            }
+            Done(s);
+            return blob;
+        }
+
+        /// <summary>Restores a blob of SaveState (same model); on error nothing changes.</summary>
+        public void RestoreState(ReadOnlySpan<byte> blob)
+        {
+            Status s;
+            fixed (byte* p = &MemoryMarshal.GetReference(blob))
+            {
+                s = NativeMethods.rsmt_restore_state(Id, p, (UIntPtr)blob.Length);
+            }
+            Done(s);
+        }
+    }
+
+    /// <summary>
+    /// Steps many characters one model frame each in one rsmt_step_batch call, into buffers it
+    /// owns and reuses. Step throws RsmtException with Status.Partial when some characters failed
+    /// (or the first failure's status when none stepped); the per-character results stay
+    /// readable: a failed one's GetStatus(i) says why, GetFlags(i) is None, its pose is unchanged.
+    /// </summary>
+    public sealed unsafe class BatchStepper
+    {
+        ulong[] handles = new ulong[0];
+        int[] sizes = new int[0];
+        float[] poses = new float[0];
+        uint[] flags = new uint[0];
+        Status[] statuses = new Status[0];
+        int count;
+        int stride;
+
+        public int Count { get { return count; } }
+        /// <summary>Floats between consecutive poses in Poses (the largest PoseFloats).</summary>
+        public int Stride { get { return stride; } }
+        /// <summary>All poses of the last step; character i's at i * Stride.</summary>
+        public ReadOnlySpan<float> Poses { get { return new ReadOnlySpan<float>(poses, 0, count * stride); } }
+        public ReadOnlySpan<float> GetPose(int i) { return new ReadOnlySpan<float>(poses, i * stride, sizes[i]); }
+        public StepFlags GetFlags(int i) { return (StepFlags)flags[i]; }
+        public Status GetStatus(int i) { return statuses[i]; }
+
+        public void Step(IReadOnlyList<Character> characters)
+        {
+            int n = characters.Count;
+            int nEach = 1;
+            if (handles.Length < n)
+            {
+                handles = new ulong[n];
+                sizes = new int[n];
+                flags = new uint[n];
+                statuses = new Status[n];
+            }
+            for (int i = 0; i < n; i++)
+            {
+                Character c = characters[i];
+                handles[i] = c == null ? 0 : c.Id;
+                sizes[i] = c == null ? 0 : c.PoseFloats;
+                if (sizes[i] > nEach) nEach = sizes[i];
+                flags[i] = 0;
+                statuses[i] = Status.Ok;
+            }
+            if (poses.Length < n * nEach) poses = new float[n * nEach];
+            count = n;
+            stride = nEach;
+            Status s;
+            fixed (ulong* h = handles)
+            fixed (float* p = poses)
+            fixed (uint* f = flags)
+            fixed (Status* st = statuses)
+            {
+                s = NativeMethods.rsmt_step_batch(h, (UIntPtr)n, p, (UIntPtr)nEach, f, st);
+            }
+            GC.KeepAlive(characters);
+            Library.Check(s);
+        }
+    }
+}

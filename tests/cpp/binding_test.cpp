@@ -1,0 +1,744 @@
+// The C++ wrapper (bindings/cpp/rsmt.hpp) on a bundle (argv[1], tests/fixtures/tiny.rsmt): load,
+// model queries, characters, built-in and clip styles, targets, single, advance and batch steps
+// (batch equal to single), arrival on the planned frame, save/restore, move semantics (moved-from
+// objects are null; destroying them does nothing), and every error surfacing as rsmt::Error with
+// the library's status and message. Builds as C++17 and C++20, with exceptions (the default) or
+// with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
+// "N passed, M failed"; exits 0 only when nothing failed.
+#include "rsmt.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+namespace {
+
+int passed = 0;
+int failed = 0;
+
+void check(bool ok, const char *what, int line) {
+    if (ok) {
+        passed++;
+    } else {
+        failed++;
+        std::printf("FAILED line %d: %s\n    (last error: %s)\n", line, what,
+                    rsmt::last_error().c_str());
+    }
+}
+
+#define CHECK(c) check(static_cast<bool>(c), #c, __LINE__)
+
+// V(expr): the value of a call that must succeed (in no-exceptions mode, unwrapped from its
+// Result; a failure there is reported and ends the program, as an exception would).
+#if defined(RSMT_NO_EXCEPTIONS)
+template <class T>
+T unwrap(rsmt::Result<T> &&r, int line) {
+    if (!r) {
+        std::printf("FAILED line %d: unexpected error %u: %s\n%d passed, %d failed\n", line,
+                    static_cast<unsigned>(r.status()), r.error().message().c_str(), passed,
+                    failed + 1);
+        std::exit(1);
+    }
+    return std::move(r).value();
+}
+inline void unwrap(rsmt::Result<void> &&r, int line) {
+    if (!r) {
+        std::printf("FAILED line %d: unexpected error %u: %s\n%d passed, %d failed\n", line,
+                    static_cast<unsigned>(r.status()), r.error().message().c_str(), passed,
+                    failed + 1);
+        std::exit(1);
+    }
+}
+#define V(expr) unwrap((expr), __LINE__)
+#else
+#define V(expr) (expr)
+#endif
+
+// The error's message is the library's (or, for the wrapper's own checks, "rsmt.hpp: ...").
+void check_message(const rsmt::Error &e, const char *what, int line, bool library) {
+    if (library) {
+        const std::string lib = rsmt::last_error();
+        const bool ok = !e.message().empty() && e.message() == lib && lib == e.what();
+        check(ok, what, line);
+        if (!ok)
+            std::printf("    message '%s' vs rsmt_last_error '%s'\n", e.message().c_str(),
+                        lib.c_str());
+    } else {
+        check(e.message().rfind("rsmt.hpp: ", 0) == 0, what, line);
+    }
+}
+
+// Checks that `expr` fails with `want`, that the error carries the library's message (the
+// thread's rsmt_last_error right after the failure, non-empty) and, in exception mode, that it
+// is thrown as rsmt::Error (and nothing else).
+#if defined(RSMT_NO_EXCEPTIONS)
+#define EXPECT_ERROR(expr, want) expect_error_result((expr), (want), #expr, __LINE__, true)
+#define EXPECT_WRAPPER_ERROR(expr, want) expect_error_result((expr), (want), #expr, __LINE__, false)
+template <class R>
+void expect_error_result(R &&r, rsmt::Status want, const char *what, int line, bool library) {
+    const bool ok = !r && r.status() == want;
+    check(ok, what, line);
+    if (!ok) {
+        std::printf("    wanted status %u, got %u\n", static_cast<unsigned>(want),
+                    static_cast<unsigned>(r.status()));
+        return;
+    }
+    check_message(r.error(), what, line, library);
+}
+#else
+#define EXPECT_ERROR(expr, want) EXPECT_ERROR_IMPL(expr, want, true)
+#define EXPECT_WRAPPER_ERROR(expr, want) EXPECT_ERROR_IMPL(expr, want, false)
+#define EXPECT_ERROR_IMPL(expr, want, library)                                                 \
+    do {                                                                                       \
+        bool thrown = false;                                                                   \
+        try {                                                                                  \
+            (void)(expr);                                                                      \
+        } catch (const rsmt::Error &e) {                                                       \
+            thrown = true;                                                                     \
+            const bool same = e.status() == (want);                                            \
+            check(same, #expr " status", __LINE__);                                            \
+            if (!same)                                                                         \
+                std::printf("    wanted status %u, got %u: %s\n",                              \
+                            static_cast<unsigned>(want), static_cast<unsigned>(e.status()),    \
+                            e.what());                                                         \
+            check_message(e, #expr, __LINE__, library);                                        \
+        } catch (...) {                                                                        \
+            thrown = true;                                                                     \
+            check(false, #expr " threw something other than rsmt::Error", __LINE__);           \
+        }                                                                                      \
+        if (!thrown) check(false, #expr " did not throw", __LINE__);                           \
+    } while (0)
+#endif
+
+rsmt::ModelInfo info;
+size_t N = 0;
+
+float max_diff(const float *a, const float *b, size_t n) {
+    float m = 0.0f;
+    for (size_t i = 0; i < n; i++) {
+        const float d = std::fabs(a[i] - b[i]);
+        if (!(d <= m)) m = std::isnan(d) ? INFINITY : d;
+    }
+    return m;
+}
+
+bool all_finite(rsmt::Span<const float> p) {
+    for (float v : p)
+        if (!std::isfinite(v)) return false;
+    return true;
+}
+
+rsmt::Character make(const rsmt::Model &model, uint64_t seed,
+                     uint32_t convention = RSMT_CONVENTION_NATIVE) {
+    return V(model.create_character(seed, convention));
+}
+
+// The current pose of a holding character (a holding step).
+std::vector<float> current(rsmt::Character &c) {
+    std::vector<float> p = c.make_pose();
+    CHECK(V(c.step(p)) == RSMT_FLAG_HOLDING);
+    return p;
+}
+
+// Records `frames` poses of a transition (for style clips and histories).
+std::vector<float> record(const rsmt::Model &model, uint64_t seed, uint32_t frames) {
+    rsmt::Character c = make(model, seed);
+    std::vector<float> target = current(c);
+    target[0] += 0.5f;
+    target[2] += 2.0f;
+    rsmt::Target t;
+    t.pose = target;
+    t.seconds = 2.5f;
+    V(c.set_target(t));
+    std::vector<float> clip(frames * N);
+    for (uint32_t k = 0; k < frames; k++)
+        V(c.step(rsmt::Span<float>(clip.data() + k * N, N)));
+    return clip;
+}
+
+void test_library() {
+    CHECK(rsmt::abi_version() == RSMT_ABI_VERSION);
+    CHECK(rsmt::abi_compatible());
+    CHECK(std::strlen(rsmt::version_string()) > 0);
+    CHECK(std::string(rsmt::status_string(RSMT_STATUS_PARTIAL)) ==
+          "some items of a batched call failed");
+    // The handle classes are move-only.
+    CHECK(!std::is_copy_constructible<rsmt::Model>::value);
+    CHECK(!std::is_copy_assignable<rsmt::Character>::value);
+    CHECK(!std::is_copy_constructible<rsmt::Style>::value);
+    CHECK(std::is_nothrow_move_constructible<rsmt::Character>::value);
+    CHECK(std::is_nothrow_move_assignable<rsmt::Model>::value);
+}
+
+void test_model_queries(const rsmt::Model &model) {
+    CHECK(info.joint_count > 0 && info.pose_floats == 10 + 4 * info.joint_count);
+    CHECK(info.fps > 0.0f && info.min_duration_frames <= info.max_duration_frames);
+    CHECK(V(model.style_name(0)) == "neutral");
+    CHECK(V(model.start_name(0)) == "walk");
+    CHECK(!V(model.joint_name(0)).empty());
+    CHECK(!V(model.name()).empty());
+    CHECK(!V(model.licence()).empty());
+    const std::vector<int32_t> parents = V(model.joint_parents());
+    CHECK(parents.size() == info.joint_count && parents[0] == -1);
+    const rsmt::ModelInfo again = V(model.info());
+    CHECK(again.pose_floats == info.pose_floats && again.fps == info.fps);
+}
+
+// A character brought to a target arrives exactly on the planned frame, then holds.
+void test_arrival(const rsmt::Model &model) {
+    rsmt::Style neutral = V(model.builtin_style("neutral"));
+    CHECK(neutral && neutral.id() != 0);
+    rsmt_character_desc d = rsmt::character_desc_default();
+    CHECK(d.struct_size == sizeof d && d.noise_scale == 1.0f && d.style == 0);
+    d.seed = 7;
+    d.start_name = "walk";
+    d.style = neutral.id();
+    rsmt::Character c = V(model.create_character(d));
+    CHECK(c && c.pose_floats() == N);
+    neutral.reset(); // the character keeps its own reference
+    CHECK(!neutral);
+
+    std::vector<float> cur = current(c);
+    CHECK(all_finite(cur));
+    std::vector<float> target = cur;
+    target[2] += 1.2f; // 1.2 m forward (native +Z)
+    rsmt::Target t;
+    t.pose = target;
+    t.seconds = 1.1f;
+    t.use_root_velocity = true;
+    t.root_velocity = {{0.0f, 0.0f, 1.0f}};
+    V(c.set_target(t));
+    const uint32_t planned = static_cast<uint32_t>(std::floor(t.seconds * info.fps + 0.5f));
+    CHECK(V(c.frames_left()) == planned);
+    std::vector<float> out = c.make_pose();
+    uint32_t arrived_at = 0;
+    for (uint32_t k = 0; k < planned; k++) {
+        const uint32_t flags = V(c.step(out));
+        if (k + 1 < planned)
+            CHECK(flags == RSMT_FLAG_IN_TRANSITION);
+        else
+            CHECK(flags == RSMT_FLAG_ARRIVED);
+        if (flags & RSMT_FLAG_ARRIVED) arrived_at = k + 1;
+        CHECK(all_finite(out));
+    }
+    std::printf("arrived after %u frames (planned %u)\n", arrived_at, planned);
+    CHECK(arrived_at == planned);
+    CHECK(V(c.frames_left()) == 0);
+    const rsmt::RootMotion m = V(c.root_motion());
+    CHECK(all_finite(m.position) && all_finite(m.rotation));
+    const std::vector<float> reached = out;
+    CHECK(V(c.step(out)) == RSMT_FLAG_HOLDING);
+    CHECK(max_diff(out.data(), reached.data(), N) == 0.0f);
+
+    // Clamped duration, then advance at 90 Hz, then an engine-driven frame.
+    t = rsmt::Target();
+    t.pose = reached;
+    t.seconds = 0.01f;
+    V(c.set_target(t));
+    CHECK(V(c.step(out)) == (RSMT_FLAG_IN_TRANSITION | RSMT_FLAG_CLAMPED));
+    for (int k = 0; k < 9; k++) V(c.advance(1.0f / 90.0f, out));
+    CHECK(all_finite(out));
+    V(c.push_frame(reached));
+    CHECK(V(c.step(out)) == RSMT_FLAG_HOLDING && max_diff(out.data(), reached.data(), N) == 0.0f);
+
+    // A raw descriptor works too.
+    rsmt_target_desc raw = rsmt::target_desc_default();
+    raw.target = target.data();
+    raw.pose_floats = static_cast<uint32_t>(N);
+    raw.seconds = 0.5f;
+    V(c.set_target(raw));
+    CHECK(V(c.step(out)) == RSMT_FLAG_IN_TRANSITION);
+}
+
+void test_styles(const rsmt::Model &model) {
+    const std::vector<float> clip = record(model, 3, 40);
+    rsmt::Clip view;
+    view.poses = clip;
+    view.pose_floats = static_cast<uint32_t>(N);
+    view.fps = info.fps;
+    rsmt::Style s = V(model.create_style(view));
+    CHECK(s);
+    rsmt::Character c = make(model, 1);
+    V(c.set_style(s));
+    s = rsmt::Style(); // destroys the handle; the character keeps the style
+    CHECK(!s);
+    view.fps = 2.0f * info.fps; // resampled to half the frames
+    V(c.set_style_clip(view));
+    std::vector<float> out = c.make_pose();
+    V(c.step(out));
+    rsmt::Style b = V(model.builtin_style(std::string("neutral")));
+    V(c.set_style(b));
+    V(b.destroy());
+    CHECK(!b);
+    V(b.destroy()); // null: nothing to do
+}
+
+// Moved-from objects are null, and destroying them is a no-op; moving into a live object
+// destroys what it held.
+void test_move_semantics(const char *path) {
+    rsmt::Model m1 = V(rsmt::Model::load(path));
+    const rsmt_model id = m1.id();
+    rsmt::Model m2(std::move(m1));
+    CHECK(!m1 && m1.id() == 0 && m2.id() == id);
+    V(m1.destroy()); // a no-op
+    m1.reset();      // a no-op
+    CHECK(V(m2.info()).pose_floats == N);
+
+    rsmt::Character a = make(m2, 11);
+    const rsmt_character aid = a.id();
+    rsmt::Character b = std::move(a);
+    CHECK(!a && a.id() == 0 && a.pose_floats() == 0 && b.id() == aid && b.pose_floats() == N);
+    V(a.destroy());
+    a.reset();
+    std::vector<float> out = b.make_pose();
+    CHECK(V(b.step(out)) == RSMT_FLAG_HOLDING);
+    // Move-assign over a live character: the old one is destroyed.
+    rsmt::Character other = make(m2, 12);
+    const rsmt_character old = other.id();
+    other = std::move(b);
+    CHECK(!b && other.id() == aid);
+    CHECK(rsmt_step(old, out.data(), N, nullptr) == RSMT_STATUS_STALE_HANDLE);
+    // Self-move leaves it intact.
+    rsmt::Character &alias = other;
+    other = std::move(alias);
+    CHECK(other.id() == aid);
+
+    rsmt::Style s1 = V(m2.builtin_style("neutral"));
+    rsmt::Style s2;
+    s2 = std::move(s1);
+    CHECK(!s1 && s2);
+    V(s1.destroy());
+
+    // A moved-from object used in a call gets the library's null-handle error.
+    EXPECT_ERROR(a.step(out), RSMT_STATUS_NULL_HANDLE);
+    EXPECT_ERROR(m1.info(), RSMT_STATUS_NULL_HANDLE);
+
+    // release / adopt round trip.
+    const rsmt_character raw = other.release();
+    CHECK(!other);
+    rsmt::Character back = rsmt::Character::adopt(raw, static_cast<uint32_t>(N));
+    CHECK(V(back.step(out)) == RSMT_FLAG_HOLDING);
+
+    // Destroying the model under a live character: the character keeps running.
+    m2 = rsmt::Model();
+    CHECK(!m2);
+    CHECK(V(back.step(out)) == RSMT_FLAG_HOLDING);
+
+    // Scope exit destroys everything; the moved-from objects' destructors do nothing.
+    {
+        rsmt::Character scoped = make(V(rsmt::Model::load(path)), 13);
+        CHECK(scoped);
+        rsmt::Character keep = std::move(scoped);
+        CHECK(keep && !scoped);
+    }
+}
+
+void test_batch(const rsmt::Model &model) {
+    const int K = 5;
+    std::vector<rsmt::Character> single, batch;
+    for (int i = 0; i < K; i++) {
+        single.push_back(make(model, static_cast<uint64_t>(i)));
+        batch.push_back(make(model, static_cast<uint64_t>(i)));
+        std::vector<float> cur = current(single[i]);
+        current(batch[i]);
+        if (i == K - 1) continue; // holds
+        cur[0] += 0.3f * static_cast<float>(i);
+        cur[2] += 1.5f;
+        rsmt::Target t;
+        t.pose = cur;
+        t.seconds = 0.5f + 0.25f * static_cast<float>(i);
+        V(single[i].set_target(t));
+        V(batch[i].set_target(t));
+    }
+    rsmt::BatchStepper stepper;
+    std::vector<float> one(N);
+    float worst = 0.0f;
+    bool all_arrived = true;
+    // Long enough for every transition to arrive (durations are clamped to the model's range).
+    const int frames = static_cast<int>(info.max_duration_frames) + 2;
+    for (int frame = 0; frame < frames; frame++) {
+        V(stepper.step(batch));
+        CHECK(stepper.size() == static_cast<size_t>(K) && stepper.stride() == N);
+        for (int i = 0; i < K; i++) {
+            const uint32_t f = V(single[i].step(one));
+            CHECK(f == stepper.flags(i) && stepper.status(i) == RSMT_STATUS_OK);
+            CHECK(stepper.pose(i).size() == N);
+            const float d = max_diff(one.data(), stepper.pose(i).data(), N);
+            if (d > worst) worst = d;
+            if (frame == frames - 1) all_arrived = all_arrived && (f & RSMT_FLAG_HOLDING) != 0;
+        }
+    }
+    std::printf("batch vs single, %d characters x %d frames: max |difference| %.3g\n", K,
+                frames, static_cast<double>(worst));
+    CHECK(worst <= 1e-5f);
+    CHECK(all_arrived);
+
+    // One-shot into caller buffers.
+    std::vector<float> poses(K * (N + 1), -9.0f);
+    std::vector<uint32_t> flags(K, 77u);
+    std::vector<rsmt_status> status(K, RSMT_STATUS_PANIC);
+    V(rsmt::step_batch(batch, poses, N + 1, flags, status));
+    CHECK(flags[0] == RSMT_FLAG_HOLDING && status[K - 1] == RSMT_STATUS_OK);
+    CHECK(poses[N] == -9.0f && all_finite(rsmt::Span<const float>(poses.data(), N)));
+    V(rsmt::step_batch(batch, poses, N + 1));
+    std::vector<rsmt::Character> none;
+    V(stepper.step(none));
+    CHECK(stepper.size() == 0);
+
+    // A failed character fails alone: PARTIAL, with its status readable afterwards.
+    std::vector<rsmt::Character> mixed;
+    mixed.push_back(make(model, 40));
+    mixed.push_back(make(model, 41));
+    mixed.push_back(make(model, 42));
+    CHECK(rsmt_destroy_character(mixed[1].id()) == RSMT_STATUS_OK); // stale behind its back
+    EXPECT_ERROR(stepper.step(mixed), RSMT_STATUS_PARTIAL);
+    CHECK(stepper.status(0) == RSMT_STATUS_OK && stepper.status(1) == RSMT_STATUS_STALE_HANDLE &&
+          stepper.status(2) == RSMT_STATUS_OK);
+    CHECK(stepper.flags(0) == RSMT_FLAG_HOLDING && stepper.flags(1) == 0);
+    mixed.erase(mixed.begin(), mixed.begin() + 1);
+    mixed.erase(mixed.begin() + 1);
+    EXPECT_ERROR(stepper.step(mixed), RSMT_STATUS_STALE_HANDLE); // none stepped
+    // The wrapper's own buffer checks.
+    EXPECT_WRAPPER_ERROR(rsmt::step_batch(batch, rsmt::Span<float>(poses.data(), N), N),
+                         RSMT_STATUS_WRONG_SIZE);
+    EXPECT_WRAPPER_ERROR(
+        rsmt::step_batch(batch, poses, N, rsmt::Span<uint32_t>(flags.data(), 1)),
+        RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(rsmt::step_batch(batch, poses, N - 1), RSMT_STATUS_WRONG_SIZE);
+}
+
+void test_save_restore(const rsmt::Model &model) {
+    rsmt::Character a = make(model, 21), b = make(model, 22);
+    std::vector<float> cur = current(a);
+    cur[2] += 1.5f;
+    rsmt::Target t;
+    t.pose = cur;
+    V(a.set_target(t));
+    std::vector<float> out(N), again(N);
+    for (int k = 0; k < 8; k++) V(a.step(out));
+    const std::vector<uint8_t> blob = V(a.save_state());
+    CHECK(!blob.empty());
+    std::vector<float> rest(30 * N);
+    for (int k = 0; k < 30; k++) V(a.step(rsmt::Span<float>(rest.data() + k * N, N)));
+    V(b.restore_state(blob));
+    float worst = 0.0f;
+    for (int k = 0; k < 30; k++) {
+        V(b.step(again));
+        const float d = max_diff(again.data(), rest.data() + k * N, N);
+        if (d > worst) worst = d;
+    }
+    CHECK(worst == 0.0f);
+}
+
+// Every error path of the wrapper, each through the library: the status and the library's
+// message come back as rsmt::Error (or in the Result).
+void test_errors(const rsmt::Model &model, const char *path) {
+    // Loading.
+    EXPECT_ERROR(rsmt::Model::load("/no/such/file.rsmt"), RSMT_STATUS_IO);
+    EXPECT_ERROR(rsmt::Model::load(std::string("/no/such/file.rsmt")), RSMT_STATUS_IO);
+    const std::vector<uint8_t> junk(64, 0x5A);
+    EXPECT_ERROR(rsmt::Model::load_from_memory(junk), RSMT_STATUS_BUNDLE_FORMAT);
+    EXPECT_ERROR(rsmt::Model::load_from_memory(rsmt::Span<const uint8_t>()),
+                 RSMT_STATUS_NULL_ARGUMENT);
+    {
+        std::FILE *f = std::fopen(path, "rb");
+        CHECK(f != nullptr);
+        std::vector<uint8_t> bytes;
+        if (f) {
+            unsigned char buf[65536];
+            size_t got;
+            while ((got = std::fread(buf, 1, sizeof buf, f)) > 0) bytes.insert(bytes.end(), buf, buf + got);
+            std::fclose(f);
+        }
+        rsmt::Model from_memory = V(rsmt::Model::load_from_memory(bytes));
+        CHECK(V(from_memory.info()).pose_floats == N);
+        bytes.resize(bytes.size() / 2);
+        EXPECT_ERROR(rsmt::Model::load_from_memory(bytes), RSMT_STATUS_BUNDLE_FORMAT);
+    }
+
+    // Model queries.
+    EXPECT_ERROR(model.joint_name(100000), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(model.style_name(100000), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(model.start_name(100000), RSMT_STATUS_INVALID_ARGUMENT);
+
+    // Styles.
+    EXPECT_ERROR(model.builtin_style("no-such-style"), RSMT_STATUS_INVALID_ARGUMENT);
+    {
+        const std::string msg = rsmt::last_error();
+        CHECK(msg.find("no-such-style") != std::string::npos &&
+              msg.find("neutral") != std::string::npos);
+    }
+    EXPECT_ERROR(model.builtin_style(nullptr), RSMT_STATUS_NULL_ARGUMENT);
+    const std::vector<float> clip = record(model, 8, 20);
+    rsmt::Clip view;
+    view.poses = clip;
+    view.pose_floats = static_cast<uint32_t>(N);
+    view.fps = info.fps;
+    rsmt::Clip bad = view;
+    bad.poses = rsmt::Span<const float>(clip.data(), 3 * N);
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_INVALID_ARGUMENT); // too few frames
+    bad = view;
+    bad.fps = -30.0f;
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_INVALID_ARGUMENT);
+    bad.fps = INFINITY;
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_NOT_FINITE);
+    bad = view;
+    bad.convention = 7;
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_INVALID_ARGUMENT);
+    bad = view;
+    bad.pose_floats = static_cast<uint32_t>(N + 4);
+    bad.poses = rsmt::Span<const float>(clip.data(), 10 * (N + 4));
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_WRONG_SIZE);
+    bad = view;
+    bad.poses = rsmt::Span<const float>();
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_INVALID_ARGUMENT); // 0 frames
+    bad = view;
+    bad.poses = rsmt::Span<const float>(clip.data(), clip.size() - 1);
+    EXPECT_WRAPPER_ERROR(model.create_style(bad), RSMT_STATUS_WRONG_SIZE);
+    std::vector<float> nan_clip = clip;
+    nan_clip[N + 5] = NAN;
+    bad = view;
+    bad.poses = nan_clip;
+    EXPECT_ERROR(model.create_style(bad), RSMT_STATUS_NOT_FINITE);
+
+    // Creation.
+    rsmt_character_desc d = rsmt::character_desc_default();
+    d.start_name = "jump";
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_INVALID_ARGUMENT);
+    d = rsmt::character_desc_default();
+    d.convention = 4;
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(model.create_character(1, 0x7FFFFFFFu), RSMT_STATUS_INVALID_ARGUMENT);
+    d = rsmt::character_desc_default();
+    d.noise_scale = NAN;
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_NOT_FINITE);
+    d.noise_scale = -0.5f;
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_INVALID_ARGUMENT);
+    d = rsmt::character_desc_default();
+    d.history = clip.data();
+    d.history_frames = 9;
+    d.pose_floats = static_cast<uint32_t>(N);
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_WRONG_SIZE);
+    d = rsmt::character_desc_default();
+    d.struct_size = 12;
+    EXPECT_ERROR(model.create_character(d), RSMT_STATUS_WRONG_SIZE);
+    {
+        rsmt::Style dead = V(model.builtin_style("neutral"));
+        d = rsmt::character_desc_default();
+        d.style = dead.id();
+        V(dead.destroy());
+        EXPECT_ERROR(model.create_character(d), RSMT_STATUS_STALE_HANDLE);
+        V(dead.destroy()); // null now: nothing to do
+    }
+
+    // A character and its twin that never sees the errors: afterwards both move identically.
+    rsmt::Character a = make(model, 5, RSMT_CONVENTION_UNITY);
+    rsmt::Character twin = make(model, 5, RSMT_CONVENTION_UNITY);
+    std::vector<float> cur = current(a);
+    current(twin);
+    cur[2] += 1.0f;
+    const std::vector<uint8_t> before = V(a.save_state());
+
+    rsmt::Target good;
+    good.pose = cur;
+    rsmt::Target t = good;
+    t.pose = rsmt::Span<const float>(cur.data(), N - 4);
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_WRONG_SIZE);
+    t = good;
+    t.pose = rsmt::Span<const float>();
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_NULL_ARGUMENT);
+    std::vector<float> nan_pose = cur;
+    nan_pose[11] = NAN;
+    t = good;
+    t.pose = nan_pose;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_NOT_FINITE);
+    t = good;
+    t.prev = nan_pose;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_NOT_FINITE);
+    t = good;
+    t.prev = rsmt::Span<const float>(cur.data(), 4);
+    EXPECT_WRAPPER_ERROR(a.set_target(t), RSMT_STATUS_WRONG_SIZE);
+    t = good;
+    t.seconds = 0.0f;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_INVALID_ARGUMENT);
+    t.seconds = -2.0f;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_INVALID_ARGUMENT);
+    t.seconds = NAN;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_NOT_FINITE);
+    t = good;
+    t.use_root_velocity = true;
+    t.prev = cur;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_INVALID_ARGUMENT);
+    t = good;
+    t.use_root_velocity = true;
+    t.root_velocity[0] = INFINITY;
+    EXPECT_ERROR(a.set_target(t), RSMT_STATUS_NOT_FINITE);
+    rsmt_target_desc raw = rsmt::target_desc_default();
+    raw.target = cur.data();
+    raw.pose_floats = static_cast<uint32_t>(N);
+    raw.flags = 0x10;
+    EXPECT_ERROR(a.set_target(raw), RSMT_STATUS_INVALID_ARGUMENT);
+    raw.flags = 0;
+    raw.struct_size = 0;
+    EXPECT_ERROR(a.set_target(raw), RSMT_STATUS_WRONG_SIZE);
+
+    const size_t P = 2u * info.phase_channels;
+    std::vector<float> phase(P + 1, 0.25f);
+    EXPECT_ERROR(a.set_phase(rsmt::Span<const float>(phase.data(), P + 1)),
+                 RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(a.set_phase(rsmt::Span<const float>()), RSMT_STATUS_NULL_ARGUMENT);
+    phase[0] = NAN;
+    EXPECT_ERROR(a.set_phase(rsmt::Span<const float>(phase.data(), P)), RSMT_STATUS_NOT_FINITE);
+    phase[0] = 0.25f;
+    EXPECT_ERROR(a.push_frame(rsmt::Span<const float>(cur.data(), N - 1)), RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(a.push_frame(nan_pose), RSMT_STATUS_NOT_FINITE);
+    EXPECT_ERROR(a.push_frame(rsmt::Span<const float>()), RSMT_STATUS_NULL_ARGUMENT);
+
+    std::vector<float> out(N + 1, -3.0f);
+    EXPECT_ERROR(a.step(out), RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(a.step(rsmt::Span<float>()), RSMT_STATUS_NULL_ARGUMENT);
+    EXPECT_ERROR(a.advance(NAN, rsmt::Span<float>(out.data(), N)), RSMT_STATUS_NOT_FINITE);
+    EXPECT_ERROR(a.advance(-1.0f, rsmt::Span<float>(out.data(), N)),
+                 RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(a.advance(0.1f, rsmt::Span<float>(out.data(), N - 1)), RSMT_STATUS_WRONG_SIZE);
+    bool untouched = true;
+    for (float v : out) untouched = untouched && v == -3.0f;
+    CHECK(untouched);
+
+    rsmt::Style empty_style;
+    EXPECT_ERROR(a.set_style(empty_style), RSMT_STATUS_NULL_HANDLE);
+    {
+        rsmt::Style gone = V(model.builtin_style("neutral"));
+        const rsmt_style raw_gone = gone.id();
+        V(gone.destroy());
+        rsmt::Style stale = rsmt::Style::adopt(raw_gone);
+        EXPECT_ERROR(a.set_style(stale), RSMT_STATUS_STALE_HANDLE);
+        EXPECT_ERROR(stale.destroy(), RSMT_STATUS_STALE_HANDLE);
+        CHECK(!stale);
+        rsmt::Style wrong = rsmt::Style::adopt(model.id()); // a model handle posing as a style
+        EXPECT_ERROR(a.set_style(wrong), RSMT_STATUS_WRONG_HANDLE_KIND);
+        (void)wrong.release();
+    }
+    bad = view;
+    bad.fps = -1.0f;
+    EXPECT_ERROR(a.set_style_clip(bad), RSMT_STATUS_INVALID_ARGUMENT);
+    bad.poses = rsmt::Span<const float>(clip.data(), clip.size() - 2);
+    EXPECT_WRAPPER_ERROR(a.set_style_clip(bad), RSMT_STATUS_WRONG_SIZE);
+
+    std::vector<uint8_t> broken = before;
+    EXPECT_ERROR(a.restore_state(rsmt::Span<const uint8_t>(broken.data(), broken.size() - 1)),
+                 RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(a.restore_state(rsmt::Span<const uint8_t>()), RSMT_STATUS_NULL_ARGUMENT);
+    broken[broken.size() / 2] ^= 0x01;
+    EXPECT_ERROR(a.restore_state(broken), RSMT_STATUS_INVALID_ARGUMENT);
+    broken = before;
+    broken[4] = 99;
+    EXPECT_ERROR(a.restore_state(broken), RSMT_STATUS_VERSION_MISMATCH);
+
+    // Nothing changed.
+    CHECK(V(a.save_state()) == before);
+    V(a.set_target(good));
+    V(twin.set_target(good));
+    std::vector<float> pa(N), pb(N);
+    float worst = 0.0f;
+    bool same_flags = true;
+    for (int k = 0; k < 35; k++) {
+        const uint32_t fa = V(a.step(pa));
+        const uint32_t fb = V(twin.step(pb));
+        same_flags = same_flags && fa == fb;
+        const float dd = max_diff(pa.data(), pb.data(), N);
+        if (dd > worst) worst = dd;
+    }
+    CHECK(same_flags && worst == 0.0f);
+
+    // Stale handles after destroying behind the wrapper's back.
+    rsmt::Character victim = make(model, 6);
+    CHECK(rsmt_destroy_character(victim.id()) == RSMT_STATUS_OK);
+    EXPECT_ERROR(victim.step(pa), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.set_target(good), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.push_frame(cur), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.set_phase(rsmt::Span<const float>(phase.data(), P)),
+                 RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.frames_left(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.root_motion(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.save_state(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.restore_state(before), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.advance(0.1f, pa), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.set_style_clip(view), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(victim.destroy(), RSMT_STATUS_STALE_HANDLE);
+    CHECK(!victim);
+}
+
+// rsmt::destroy_all(): every wrapper object's handle goes stale; the destructors stay harmless.
+void test_destroy_all(const char *path) {
+    rsmt::Model m = V(rsmt::Model::load(path));
+    rsmt::Style s = V(m.builtin_style("neutral"));
+    rsmt::Character c = make(m, 3);
+    std::vector<float> out = c.make_pose();
+    V(c.step(out));
+    V(rsmt::destroy_all());
+    EXPECT_ERROR(c.step(out), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(m.info(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(m.create_character(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(s.destroy(), RSMT_STATUS_STALE_HANDLE);
+    CHECK(c && m && !s);
+    // c and m are destroyed at scope exit: stale, ignored.
+}
+
+} // namespace
+
+int main(int argc, char **argv) {
+    const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
+    std::printf("rsmt.hpp as C++%ld, %s, span: %s\n", static_cast<long>(__cplusplus / 100 % 100),
+#if defined(RSMT_NO_EXCEPTIONS)
+                "no exceptions (rsmt::Result)",
+#else
+                "exceptions",
+#endif
+                rsmt::uses_std_span ? "std::span" : "rsmt minimal span");
+#if !defined(RSMT_NO_EXCEPTIONS)
+    try {
+#endif
+        rsmt::Result<rsmt::Model> loaded = [&]() -> rsmt::Result<rsmt::Model> {
+#if defined(RSMT_NO_EXCEPTIONS)
+            return rsmt::Model::load(path);
+#else
+            try {
+                return rsmt::Model::load(path);
+            } catch (const rsmt::Error &e) {
+                return e;
+            }
+#endif
+        }();
+        if (!loaded) {
+            std::printf("cannot load %s: %s\n0 passed, 1 failed\n", path,
+                        loaded.error().message().c_str());
+            return 1;
+        }
+        rsmt::Model model = std::move(loaded).value();
+        info = V(model.info());
+        N = info.pose_floats;
+        test_library();
+        test_model_queries(model);
+        test_arrival(model);
+        test_styles(model);
+        test_move_semantics(path);
+        test_batch(model);
+        test_save_restore(model);
+        test_errors(model, path);
+        test_destroy_all(path);
+#if !defined(RSMT_NO_EXCEPTIONS)
+    } catch (const rsmt::Error &e) {
+        std::printf("FAILED: unexpected rsmt::Error %u: %s\n", static_cast<unsigned>(e.status()),
+                    e.what());
+        failed++;
+    }
+#endif
+    std::printf("%d passed, %d failed\n", passed, failed);
+    return failed == 0 ? 0 : 1;
+}

@@ -1,0 +1,140 @@
+//! Builds tests/cpp/binding_test.cpp, the test of the header-only C++ wrapper
+//! (bindings/cpp/rsmt.hpp), with g++ (or `$CXX`) as C++17 and as C++20 with
+//! `-Wall -Wextra -pedantic -Werror`, and once more as C++17 with `-fno-exceptions
+//! -DRSMT_NO_EXCEPTIONS` (errors come back in `rsmt::Result`). Each program is linked with the
+//! librsmt shared library that `cargo test` built (target/<profile>/deps, else
+//! target/<profile>), run on tests/fixtures/tiny.rsmt, and must exit 0 with "N passed, 0 failed".
+//! With `RSMT_VALGRIND=1` (CI) the C++17 program runs under valgrind and must report no errors
+//! and no definite leaks. Without a C++ compiler the tests print SKIPPED and pass.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
+/// `cargo build` copies it up one level.
+fn lib_dir() -> Option<PathBuf> {
+    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
+    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
+        .into_iter()
+        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
+}
+
+fn cxx() -> String {
+    std::env::var("CXX").unwrap_or_else(|_| "g++".to_string())
+}
+
+fn have_cxx() -> bool {
+    Command::new(cxx())
+        .arg("--version")
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+fn output(cmd: &mut Command, what: &str) -> (bool, String) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+fn tmp() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cpp_binding");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Compiles the test into `exe` with `flags`, linked with librsmt in `lib`.
+fn build(exe: &Path, lib: &Path, flags: &[&str]) {
+    let mut cmd = Command::new(cxx());
+    cmd.args(flags)
+        .args(["-Wall", "-Wextra", "-pedantic", "-Werror", "-g", "-O1"])
+        .arg(format!("-I{}", root().join("include").display()))
+        .arg(format!("-I{}", root().join("bindings/cpp").display()))
+        .arg(root().join("tests/cpp/binding_test.cpp"))
+        .arg("-o")
+        .arg(exe)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-lrsmt")
+        .arg(format!("-Wl,-rpath,{}", lib.display()));
+    let (ok, text) = output(&mut cmd, "compiling");
+    assert!(
+        ok,
+        "compiling tests/cpp/binding_test.cpp with {flags:?} failed:\n{text}"
+    );
+}
+
+fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
+    if !have_cxx() {
+        eprintln!(
+            "SKIPPED: no C++ compiler ({} --version failed); install g++ or set CXX",
+            cxx()
+        );
+        return;
+    }
+    let Some(lib) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to the test binary");
+        return;
+    };
+    let exe = tmp().join(name);
+    build(&exe, &lib, flags);
+    let fixture = root().join("tests/fixtures/tiny.rsmt");
+    let mut cmd = if valgrind {
+        let mut c = Command::new("valgrind");
+        c.args([
+            "--leak-check=full",
+            "--errors-for-leak-kinds=definite",
+            "--error-exitcode=1",
+        ])
+        // the one false positive inside tract's graph optimiser, shared with the C harness
+        .arg(format!("--suppressions={}", root().join("tests/c/valgrind.supp").display()))
+        .arg(&exe);
+        c
+    } else {
+        Command::new(&exe)
+    };
+    cmd.arg(&fixture);
+    let (ok, text) = output(&mut cmd, "running the C++ binding test");
+    println!("{text}");
+    assert!(ok, "the C++ binding test ({flags:?}) failed:\n{text}");
+    let summary = text
+        .lines()
+        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
+        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
+    assert!(summary.ends_with(" 0 failed"), "{summary}");
+    if valgrind {
+        assert!(
+            text.contains("ERROR SUMMARY: 0 errors"),
+            "valgrind reported errors:\n{text}"
+        );
+    }
+}
+
+#[test]
+fn cpp17_binding_passes() {
+    let valgrind = std::env::var("RSMT_VALGRIND").as_deref() == Ok("1");
+    build_and_run("binding_test_cxx17", &["-std=c++17"], valgrind);
+}
+
+#[test]
+fn cpp20_binding_passes() {
+    build_and_run("binding_test_cxx20", &["-std=c++20"], false);
+}
+
+#[test]
+fn cpp17_no_exceptions_binding_passes() {
+    build_and_run(
+        "binding_test_cxx17_noexcept",
+        &["-std=c++17", "-fno-exceptions", "-DRSMT_NO_EXCEPTIONS"],
+        false,
+    );
+}

@@ -1,0 +1,645 @@
+// The C# bindings (bindings/csharp/Rsmt.cs) against the real librsmt on a bundle (args[0],
+// tests/fixtures/tiny.rsmt): struct layouts (printed as "layout ..." lines, compared with the C
+// compiler's by tests/csharp_binding.rs), load, model queries, characters, built-in and clip
+// styles, targets, single, advance and batch steps (batch equal to single), arrival on the
+// planned frame, save/restore, Dispose / finalizer semantics, and every error path: each comes
+// back as RsmtException with the library's status and message. Raw NativeMethods calls cover
+// the NULL-pointer paths the wrappers never take. Prints "N passed, M failed"; exit code 0 only
+// when nothing failed. C# 7.2 (mcs -unsafe -langversion:7.2).
+
+using System;
+using System.Collections.Generic;
+using System.IO;
+using System.Reflection;
+using System.Runtime.InteropServices;
+using System.Text;
+using Rsmt;
+
+static unsafe class BindingTest
+{
+    static int passed, failed;
+    static ModelInfo info;
+    static int N;
+
+    static void Check(bool ok, string what)
+    {
+        if (ok) { passed++; return; }
+        failed++;
+        var frame = new System.Diagnostics.StackTrace(1, true).GetFrame(0);
+        Console.WriteLine("FAILED {0} (line {1})\n    (last error: {2})", what,
+            frame == null ? 0 : frame.GetFileLineNumber(), Library.LastError());
+    }
+
+    /// Expects `body` to throw RsmtException with `want` and the library's message (the
+    /// thread's rsmt_last_error right after the failure, non-empty); `wrapper` for the checks
+    /// Rsmt.cs does itself ("Rsmt.cs: ..." messages).
+    static void Fails(Status want, string what, Action body, bool wrapper = false)
+    {
+        try
+        {
+            body();
+            Check(false, what + ": did not throw");
+        }
+        catch (RsmtException e)
+        {
+            Check(e.Status == want, what + ": status " + e.Status + ", wanted " + want + " (" + e.Message + ")");
+            if (wrapper)
+                Check(e.Message.StartsWith("Rsmt.cs: "), what + ": wrapper message '" + e.Message + "'");
+            else
+            {
+                string lib = Library.LastError();
+                Check(e.Message.Length > 0 && e.Message == lib,
+                    what + ": message '" + e.Message + "' vs rsmt_last_error '" + lib + "'");
+            }
+        }
+        catch (Exception e)
+        {
+            Check(false, what + ": threw " + e.GetType().Name + ": " + e.Message);
+        }
+    }
+
+    static void Is(Status want, Status got, string what)
+    {
+        Check(got == want, what + ": " + got + ", wanted " + want);
+    }
+
+    static float MaxDiff(ReadOnlySpan<float> a, ReadOnlySpan<float> b)
+    {
+        float m = 0;
+        for (int i = 0; i < a.Length; i++)
+        {
+            float d = Math.Abs(a[i] - b[i]);
+            if (!(d <= m)) m = float.IsNaN(d) ? float.PositiveInfinity : d;
+        }
+        return m;
+    }
+
+    static bool AllFinite(ReadOnlySpan<float> p)
+    {
+        for (int i = 0; i < p.Length; i++)
+            if (float.IsNaN(p[i]) || float.IsInfinity(p[i])) return false;
+        return true;
+    }
+
+    static float[] Current(Character c)
+    {
+        float[] p = c.NewPose();
+        Check(c.Step(p) == StepFlags.Holding, "a holding step");
+        return p;
+    }
+
+    static float[] Record(Model model, ulong seed, int frames)
+    {
+        Character c = model.CreateCharacter(seed);
+        try
+        {
+            float[] target = Current(c);
+            target[0] += 0.5f;
+            target[2] += 2.0f;
+            c.SetTarget(target, 2.5f);
+            float[] clip = new float[frames * N];
+            for (int k = 0; k < frames; k++) c.Step(new Span<float>(clip, k * N, N));
+            return clip;
+        }
+        finally { c.Dispose(); }
+    }
+
+    static string Snake(string pascal)
+    {
+        var sb = new StringBuilder();
+        for (int i = 0; i < pascal.Length; i++)
+        {
+            char ch = pascal[i];
+            if (char.IsUpper(ch) && i > 0) sb.Append('_');
+            sb.Append(char.ToLowerInvariant(ch));
+        }
+        return sb.ToString();
+    }
+
+    static void PrintLayouts()
+    {
+        Type[] types = { typeof(CharacterDesc), typeof(ClipView), typeof(TargetDesc), typeof(ModelInfo) };
+        foreach (Type t in types)
+        {
+            string c = "rsmt_" + Snake(t.Name);
+            Console.WriteLine("layout {0} size {1}", c, Marshal.SizeOf(t));
+            foreach (FieldInfo f in t.GetFields(BindingFlags.Public | BindingFlags.Instance))
+                Console.WriteLine("layout {0}.{1} {2}", c, Snake(f.Name), Marshal.OffsetOf(t, f.Name).ToInt64());
+        }
+    }
+
+    static void TestLibrary()
+    {
+        Check(Library.AbiVersion == NativeMethods.RSMT_ABI_VERSION, "abi version");
+        Check(Library.AbiCompatible, "abi compatible");
+        Check(Library.VersionString.Length > 0, "version string");
+        Check(Library.StatusString(Status.Partial) == "some items of a batched call failed", "status string");
+        Check(Library.StatusString((Status)12345) == "unknown status", "unknown status string");
+    }
+
+    static void TestModelQueries(Model model)
+    {
+        Check(info.JointCount > 0 && info.PoseFloats == 10 + 4 * info.JointCount, "pose floats");
+        Check(info.Fps > 0 && info.MinDurationFrames <= info.MaxDurationFrames, "fps, durations");
+        Check(model.StyleName(0) == "neutral", "style name");
+        Check(model.StartName(0) == "walk", "start name");
+        Check(model.JointName(0).Length > 0, "joint name");
+        Check(model.Name.Length > 0 && model.Licence.Length > 0, "name, licence");
+        int[] parents = model.JointParents();
+        Check(parents.Length == info.JointCount && parents[0] == -1, "parents");
+        Check(model.PoseFloats == N, "Model.PoseFloats");
+    }
+
+    static void TestArrival(Model model)
+    {
+        CharacterDesc defaults = Model.DefaultDesc();
+        Check(defaults.NoiseScale == 1.0f && defaults.Style == 0 && defaults.Convention == 0, "desc defaults");
+        Style neutral = model.BuiltinStyle("neutral");
+        var o = new CharacterOptions();
+        o.Seed = 7;
+        o.StartName = "walk";
+        o.Style = neutral;
+        using (Character c = model.CreateCharacter(o))
+        {
+            neutral.Dispose(); // the character keeps its own reference
+            Check(neutral.IsNull, "disposed style is null");
+            Check(c.PoseFloats == N, "Character.PoseFloats");
+            float[] cur = Current(c);
+            Check(AllFinite(cur), "finite start");
+            float[] target = (float[])cur.Clone();
+            target[2] += 1.2f; // 1.2 m forward (native +Z)
+            var t = new Target();
+            t.Seconds = 1.1f;
+            t.UseRootVelocity = true;
+            t.RootVelocityZ = 1.0f;
+            c.SetTarget(target, default(ReadOnlySpan<float>), t);
+            int planned = (int)Math.Floor(t.Seconds * info.Fps + 0.5f);
+            Check(c.FramesLeft == planned, "frames left " + c.FramesLeft + " vs " + planned);
+            float[] output = c.NewPose();
+            int arrivedAt = 0;
+            for (int k = 0; k < planned; k++)
+            {
+                StepFlags f = c.Step(output);
+                Check(f == (k + 1 < planned ? StepFlags.InTransition : StepFlags.Arrived), "flags at " + k + ": " + f);
+                if ((f & StepFlags.Arrived) != 0) arrivedAt = k + 1;
+                Check(AllFinite(output), "finite step");
+            }
+            Console.WriteLine("arrived after {0} frames (planned {1})", arrivedAt, planned);
+            Check(arrivedAt == planned, "arrival frame");
+            Check(c.FramesLeft == 0, "no frames left");
+            float[] dp = new float[3], dr = new float[4];
+            c.GetRootMotion(dp, dr);
+            Check(AllFinite(dp) && AllFinite(dr), "root motion");
+            c.GetRootMotion(dp, Span<float>.Empty);
+            float[] reached = (float[])output.Clone();
+            Check(c.Step(output) == StepFlags.Holding && MaxDiff(output, reached) == 0, "holds the reached pose");
+
+            c.SetTarget(reached, 0.01f);
+            Check(c.Step(output) == (StepFlags.InTransition | StepFlags.Clamped), "clamped");
+            for (int k = 0; k < 9; k++) c.Advance(1.0f / 90.0f, output);
+            Check(AllFinite(output), "advance");
+            IntPtr unmanaged = Marshal.AllocHGlobal(N * sizeof(float));
+            try
+            {
+                c.Advance(0.0f, unmanaged, N);
+                c.Step(unmanaged, N);
+            }
+            finally { Marshal.FreeHGlobal(unmanaged); }
+            c.PushFrame(reached);
+            Check(c.Step(output) == StepFlags.Holding && MaxDiff(output, reached) == 0, "pushed frame");
+
+            TargetDesc raw = Character.DefaultTargetDesc();
+            Check(raw.Seconds == 1.0f && raw.Flags == 0, "target desc defaults");
+            fixed (float* p = target)
+            {
+                raw.Target = p;
+                raw.PoseFloats = (uint)N;
+                raw.Seconds = 0.5f;
+                c.SetTarget(ref raw);
+            }
+            Check(c.Step(output) == StepFlags.InTransition, "raw target");
+        }
+    }
+
+    static void TestStyles(Model model)
+    {
+        float[] clip = Record(model, 3, 40);
+        Style s = model.CreateStyle(clip, info.Fps);
+        Check(!s.IsNull, "clip style");
+        Character c = model.CreateCharacter(1);
+        c.SetStyle(s);
+        s.Dispose();
+        c.SetStyleClip(clip, 2 * info.Fps); // resampled to half the frames
+        c.Step(c.NewPose());
+        Style b = model.BuiltinStyle("neutral");
+        c.SetStyle(b);
+        b.Destroy();
+        b.Destroy(); // null: nothing to do
+        c.Dispose();
+    }
+
+    // Dispose, Release, the finalizer.
+    static void TestLifetimes(string path)
+    {
+        Model m = Model.Load(path);
+        Character a = m.CreateCharacter(11);
+        ulong id = a.Id;
+        a.Dispose();
+        Check(a.IsNull && a.Id == 0, "disposed character is null");
+        a.Dispose(); // a no-op
+        a.Destroy(); // null: no error
+        Is(Status.StaleHandle, NativeMethods.rsmt_destroy_character(id), "the handle is gone");
+        Fails(Status.NullHandle, "step on a disposed character", delegate { a.Step(new float[N]); });
+
+        Character b = m.CreateCharacter(12);
+        ulong raw = b.Release();
+        Check(b.IsNull, "released is null");
+        b.Dispose(); // does not destroy the released handle
+        var back = new Character(raw, N);
+        Check(back.Step(back.NewPose()) == StepFlags.Holding, "adopted handle steps");
+
+        // Disposing the model under a live character: it keeps running.
+        m.Dispose();
+        Check(back.Step(back.NewPose()) == StepFlags.Holding, "character outlives its model object");
+        back.Dispose();
+
+        // An object dropped without Dispose is destroyed by its finalizer.
+        ulong leaked = MakeGarbage(path);
+        for (int k = 0; k < 3; k++)
+        {
+            GC.Collect();
+            GC.WaitForPendingFinalizers();
+        }
+        float[] pose = new float[N];
+        Status st;
+        fixed (float* p = pose)
+        {
+            st = NativeMethods.rsmt_step(leaked, p, (UIntPtr)N, null);
+        }
+        Is(Status.StaleHandle, st, "finalizer destroyed the character");
+    }
+
+    [System.Runtime.CompilerServices.MethodImpl(System.Runtime.CompilerServices.MethodImplOptions.NoInlining)]
+    static ulong MakeGarbage(string path)
+    {
+        Model m = Model.Load(path);
+        Character c = m.CreateCharacter(99);
+        return c.Id;
+    }
+
+    static void TestBatch(Model model)
+    {
+        const int K = 5;
+        var single = new List<Character>();
+        var batch = new List<Character>();
+        for (int i = 0; i < K; i++)
+        {
+            single.Add(model.CreateCharacter((ulong)i, Convention.Native));
+            batch.Add(model.CreateCharacter((ulong)i, Convention.Native));
+            float[] cur = Current(single[i]);
+            Current(batch[i]);
+            if (i == K - 1) continue; // holds
+            cur[0] += 0.3f * i;
+            cur[2] += 1.5f;
+            single[i].SetTarget(cur, 0.5f + 0.25f * i);
+            batch[i].SetTarget(cur, 0.5f + 0.25f * i);
+        }
+        var stepper = new BatchStepper();
+        float[] one = new float[N];
+        float worst = 0;
+        bool allHolding = true;
+        int frames = (int)info.MaxDurationFrames + 2;
+        for (int frame = 0; frame < frames; frame++)
+        {
+            stepper.Step(batch);
+            Check(stepper.Count == K && stepper.Stride == N, "batch size");
+            for (int i = 0; i < K; i++)
+            {
+                StepFlags f = single[i].Step(one);
+                Check(f == stepper.GetFlags(i) && stepper.GetStatus(i) == Status.Ok, "batch flags");
+                worst = Math.Max(worst, MaxDiff(one, stepper.GetPose(i)));
+                if (frame == frames - 1) allHolding &= f == StepFlags.Holding;
+            }
+        }
+        Console.WriteLine("batch vs single, {0} characters x {1} frames: max |difference| {2:G3}", K, frames, worst);
+        Check(worst <= 1e-5f, "batch equals single");
+        Check(allHolding, "all arrived");
+        Check(stepper.Poses.Length == K * N, "Poses");
+        stepper.Step(new List<Character>());
+        Check(stepper.Count == 0, "empty batch");
+
+        // A failed character fails alone: Partial, and its status is readable afterwards.
+        var mixed = new List<Character> { model.CreateCharacter(40), model.CreateCharacter(41), model.CreateCharacter(42) };
+        Is(Status.Ok, NativeMethods.rsmt_destroy_character(mixed[1].Id), "destroy behind its back");
+        Fails(Status.Partial, "batch with a stale character", delegate { stepper.Step(mixed); });
+        Check(stepper.GetStatus(0) == Status.Ok && stepper.GetStatus(1) == Status.StaleHandle
+            && stepper.GetStatus(2) == Status.Ok, "per-character statuses");
+        Check(stepper.GetFlags(0) == StepFlags.Holding && stepper.GetFlags(1) == StepFlags.None, "per-character flags");
+        Fails(Status.StaleHandle, "batch with only a stale character", delegate { stepper.Step(new List<Character> { mixed[1] }); });
+        Fails(Status.Partial, "batch with a duplicate", delegate { stepper.Step(new List<Character> { mixed[0], mixed[0] }); });
+        Check(stepper.GetStatus(0) == Status.Ok && stepper.GetStatus(1) == Status.InvalidArgument, "duplicate fails alone");
+        Fails(Status.NullHandle, "batch with a null character", delegate { stepper.Step(new List<Character> { null }); });
+        foreach (Character c in mixed) c.Dispose();
+        foreach (Character c in single) c.Dispose();
+        foreach (Character c in batch) c.Dispose();
+    }
+
+    static void TestSaveRestore(Model model)
+    {
+        using (Character a = model.CreateCharacter(21, Convention.Unreal))
+        using (Character b = model.CreateCharacter(22, Convention.Unreal))
+        {
+            float[] cur = Current(a);
+            cur[0] += 150.0f; // Unreal: 1.5 m forward along +X, in cm
+            a.SetTarget(cur, 1.0f);
+            float[] tmp = new float[N];
+            for (int k = 0; k < 8; k++) a.Step(tmp);
+            byte[] blob = a.SaveState();
+            Check(blob.Length > 0, "blob");
+            float[] rest = new float[30 * N];
+            for (int k = 0; k < 30; k++) a.Step(new Span<float>(rest, k * N, N));
+            b.RestoreState(blob);
+            float worst = 0;
+            for (int k = 0; k < 30; k++)
+            {
+                b.Step(tmp);
+                worst = Math.Max(worst, MaxDiff(tmp, new ReadOnlySpan<float>(rest, k * N, N)));
+            }
+            Check(worst == 0, "restored character repeats the motion");
+        }
+    }
+
+    static void TestErrors(Model model, string path)
+    {
+        // Loading.
+        Fails(Status.Io, "load a missing file", delegate { Model.Load("/no/such/file.rsmt"); });
+        Fails(Status.NullArgument, "load null", delegate { Model.Load(null); }, true);
+        Fails(Status.BundleFormat, "load junk", delegate { Model.LoadFromMemory(new byte[64]); });
+        Fails(Status.NullArgument, "load empty memory", delegate { Model.LoadFromMemory(ReadOnlySpan<byte>.Empty); });
+        byte[] bytes = File.ReadAllBytes(path);
+        using (Model fromMemory = Model.LoadFromMemory(bytes))
+            Check(fromMemory.PoseFloats == N, "load from memory");
+        Fails(Status.BundleFormat, "load a truncated bundle", delegate { Model.LoadFromMemory(new ReadOnlySpan<byte>(bytes, 0, bytes.Length / 2)); });
+
+        // Model queries.
+        Fails(Status.InvalidArgument, "joint name out of range", delegate { model.JointName(100000); });
+        Fails(Status.InvalidArgument, "style name out of range", delegate { model.StyleName(100000); });
+        Fails(Status.InvalidArgument, "start name out of range", delegate { model.StartName(100000); });
+
+        // Styles.
+        Fails(Status.InvalidArgument, "unknown style", delegate { model.BuiltinStyle("no-such-style"); });
+        string msg = Library.LastError();
+        Check(msg.Contains("no-such-style") && msg.Contains("neutral"), "unknown style message lists the styles: " + msg);
+        Fails(Status.NullArgument, "null style name", delegate { model.BuiltinStyle(null); });
+        float[] clip = Record(model, 8, 20);
+        Fails(Status.InvalidArgument, "too few frames", delegate { model.CreateStyle(new ReadOnlySpan<float>(clip, 0, 3 * N), info.Fps); });
+        Fails(Status.InvalidArgument, "empty clip", delegate { model.CreateStyle(ReadOnlySpan<float>.Empty, info.Fps); });
+        Fails(Status.InvalidArgument, "negative fps", delegate { model.CreateStyle(clip, -30); });
+        Fails(Status.NotFinite, "infinite fps", delegate { model.CreateStyle(clip, float.PositiveInfinity); });
+        Fails(Status.InvalidArgument, "unknown convention", delegate { model.CreateStyle(clip, info.Fps, (Convention)7); });
+        Fails(Status.WrongSize, "partial pose", delegate { model.CreateStyle(new ReadOnlySpan<float>(clip, 0, clip.Length - 1), info.Fps); }, true);
+        float[] nanClip = (float[])clip.Clone();
+        nanClip[N + 5] = float.NaN;
+        Fails(Status.NotFinite, "NaN in a clip", delegate { model.CreateStyle(nanClip, info.Fps); });
+
+        // Creation.
+        var o = new CharacterOptions();
+        o.StartName = "jump";
+        Fails(Status.InvalidArgument, "unknown start", delegate { model.CreateCharacter(o); });
+        Fails(Status.InvalidArgument, "unknown convention", delegate { model.CreateCharacter(1, (Convention)4); });
+        o = new CharacterOptions();
+        o.NoiseScale = float.NaN;
+        Fails(Status.NotFinite, "NaN noise", delegate { model.CreateCharacter(o); });
+        o.NoiseScale = -0.5f;
+        Fails(Status.InvalidArgument, "negative noise", delegate { model.CreateCharacter(o); });
+        o = new CharacterOptions();
+        o.History = new float[9 * N];
+        Fails(Status.WrongSize, "short history", delegate { model.CreateCharacter(o); });
+        o.History = new float[9 * N + 1];
+        Fails(Status.WrongSize, "partial history pose", delegate { model.CreateCharacter(o); }, true);
+        o = new CharacterOptions();
+        o.History = clip;
+        o.StartName = "walk";
+        Fails(Status.InvalidArgument, "history and start", delegate { model.CreateCharacter(o); });
+        o = new CharacterOptions();
+        o.History = clip;
+        using (Character fromHistory = model.CreateCharacter(o))
+            Check(MaxDiff(Current(fromHistory), new ReadOnlySpan<float>(clip, clip.Length - N, N)) <= 1e-4f, "history start");
+        Style dead = model.BuiltinStyle("neutral");
+        ulong deadId = dead.Id;
+        dead.Destroy();
+        o = new CharacterOptions();
+        o.Style = new Style(deadId);
+        Fails(Status.StaleHandle, "dead style", delegate { model.CreateCharacter(o); });
+        Fails(Status.StaleHandle, "destroy a dead style", delegate { o.Style.Destroy(); });
+        Fails(Status.NullArgument, "null options", delegate { model.CreateCharacter(null); }, true);
+
+        // A character and its twin that never sees the errors.
+        Character a = model.CreateCharacter(5, Convention.Unity);
+        Character twin = model.CreateCharacter(5, Convention.Unity);
+        float[] cur = Current(a);
+        Current(twin);
+        cur[2] += 1.0f;
+        byte[] before = a.SaveState();
+
+        Fails(Status.WrongSize, "short target", delegate { a.SetTarget(new ReadOnlySpan<float>(cur, 0, N - 4), 1); });
+        Fails(Status.NullArgument, "empty target", delegate { a.SetTarget(ReadOnlySpan<float>.Empty, 1); });
+        float[] nanPose = (float[])cur.Clone();
+        nanPose[11] = float.NaN;
+        Fails(Status.NotFinite, "NaN target", delegate { a.SetTarget(nanPose, 1); });
+        var t = new Target();
+        t.Seconds = 1;
+        Fails(Status.NotFinite, "NaN target prev", delegate { a.SetTarget(cur, nanPose, t); });
+        Fails(Status.WrongSize, "short prev", delegate { a.SetTarget(cur, new ReadOnlySpan<float>(cur, 0, 4), t); }, true);
+        Fails(Status.InvalidArgument, "zero seconds", delegate { a.SetTarget(cur, 0); });
+        Fails(Status.InvalidArgument, "negative seconds", delegate { a.SetTarget(cur, -2); });
+        Fails(Status.NotFinite, "NaN seconds", delegate { a.SetTarget(cur, float.NaN); });
+        t.UseRootVelocity = true;
+        Fails(Status.InvalidArgument, "velocity and prev", delegate { a.SetTarget(cur, cur, t); });
+        t.RootVelocityX = float.PositiveInfinity;
+        Fails(Status.NotFinite, "infinite velocity", delegate { a.SetTarget(cur, default(ReadOnlySpan<float>), t); });
+        TargetDesc raw = Character.DefaultTargetDesc();
+        fixed (float* p = cur)
+        {
+            raw.Target = p;
+            raw.PoseFloats = (uint)N;
+            raw.Flags = 0x10;
+            Fails(Status.InvalidArgument, "unknown target flags", delegate { a.SetTarget(ref raw); });
+            raw.Flags = 0;
+            raw.StructSize = 1000;
+            Fails(Status.WrongSize, "target struct size", delegate { a.SetTarget(ref raw); });
+            raw.StructSize = (uint)sizeof(TargetDesc);
+            raw.Target = (float*)((byte*)p + 1);
+            Fails(Status.InvalidArgument, "misaligned target", delegate { a.SetTarget(ref raw); });
+        }
+
+        int P = 2 * (int)info.PhaseChannels;
+        float[] phase = new float[P + 1];
+        for (int i = 0; i < phase.Length; i++) phase[i] = 0.25f;
+        Fails(Status.WrongSize, "phase size", delegate { a.SetPhase(phase); });
+        Fails(Status.NullArgument, "empty phase", delegate { a.SetPhase(ReadOnlySpan<float>.Empty); });
+        phase[0] = float.NaN;
+        Fails(Status.NotFinite, "NaN phase", delegate { a.SetPhase(new ReadOnlySpan<float>(phase, 0, P)); });
+        phase[0] = 0.25f;
+        Fails(Status.WrongSize, "short pushed frame", delegate { a.PushFrame(new ReadOnlySpan<float>(cur, 0, N - 1)); });
+        Fails(Status.NotFinite, "NaN pushed frame", delegate { a.PushFrame(nanPose); });
+        Fails(Status.NullArgument, "empty pushed frame", delegate { a.PushFrame(ReadOnlySpan<float>.Empty); });
+
+        float[] output = new float[N + 1];
+        for (int i = 0; i < output.Length; i++) output[i] = -3;
+        Fails(Status.WrongSize, "step into a wrong size", delegate { a.Step(output); });
+        Fails(Status.NullArgument, "step into nothing", delegate { a.Step(Span<float>.Empty); });
+        Fails(Status.NullArgument, "step into a null pointer", delegate { a.Step(IntPtr.Zero, N); });
+        Fails(Status.NotFinite, "NaN dt", delegate { a.Advance(float.NaN, new Span<float>(output, 0, N)); });
+        Fails(Status.InvalidArgument, "negative dt", delegate { a.Advance(-1, new Span<float>(output, 0, N)); });
+        Fails(Status.WrongSize, "advance into a wrong size", delegate { a.Advance(0.1f, new Span<float>(output, 0, N - 1)); });
+        bool untouched = true;
+        foreach (float v in output) untouched &= v == -3;
+        Check(untouched, "outputs untouched on error");
+        Fails(Status.WrongSize, "root motion buffer", delegate { a.GetRootMotion(new float[2], Span<float>.Empty); }, true);
+
+        Fails(Status.NullHandle, "null style", delegate { a.SetStyle(null); });
+        Fails(Status.StaleHandle, "stale style", delegate { a.SetStyle(new Style(deadId)); });
+        Style posing = new Style(model.Id); // a model handle posing as a style
+        Fails(Status.WrongHandleKind, "wrong handle kind", delegate { a.SetStyle(posing); });
+        posing.Release();
+        Fails(Status.InvalidArgument, "style clip fps", delegate { a.SetStyleClip(clip, -1); });
+        Fails(Status.WrongSize, "style clip partial pose", delegate { a.SetStyleClip(new ReadOnlySpan<float>(clip, 0, clip.Length - 2), info.Fps); }, true);
+
+        byte[] broken = (byte[])before.Clone();
+        Fails(Status.InvalidArgument, "truncated blob", delegate { a.RestoreState(new ReadOnlySpan<byte>(broken, 0, broken.Length - 1)); });
+        Fails(Status.NullArgument, "empty blob", delegate { a.RestoreState(ReadOnlySpan<byte>.Empty); });
+        broken[broken.Length / 2] ^= 1;
+        Fails(Status.InvalidArgument, "damaged blob", delegate { a.RestoreState(broken); });
+        broken = (byte[])before.Clone();
+        broken[4] = 99;
+        Fails(Status.VersionMismatch, "blob version", delegate { a.RestoreState(broken); });
+
+        // Raw calls: the NULL pointers the wrappers never pass.
+        ulong h = 5;
+        UIntPtr needed = UIntPtr.Zero;
+        float[] pose = new float[N];
+        fixed (float* p = pose)
+        {
+            Is(Status.NullArgument, NativeMethods.rsmt_create_character(model.Id, null, &h), "null desc");
+            CharacterDesc d = Model.DefaultDesc();
+            Is(Status.NullArgument, NativeMethods.rsmt_create_character(model.Id, &d, null), "null out");
+            d.StructSize = 12;
+            Is(Status.WrongSize, NativeMethods.rsmt_create_character(model.Id, &d, &h), "desc struct size");
+            Is(Status.WrongSize, NativeMethods.rsmt_character_desc_default(&d), "desc default struct size");
+            Is(Status.NullArgument, NativeMethods.rsmt_character_desc_default(null), "null desc default");
+            Is(Status.NullArgument, NativeMethods.rsmt_target_desc_default(null), "null target desc default");
+            Is(Status.NullArgument, NativeMethods.rsmt_set_target(a.Id, null), "null target desc");
+            Is(Status.NullArgument, NativeMethods.rsmt_set_style_clip(a.Id, null), "null clip");
+            Is(Status.NullArgument, NativeMethods.rsmt_create_style(model.Id, null, &h), "null clip");
+            Is(Status.NullArgument, NativeMethods.rsmt_get_frames_left(a.Id, null), "null frames");
+            Is(Status.NullArgument, NativeMethods.rsmt_get_model_info(model.Id, null), "null info");
+            Is(Status.NullArgument, NativeMethods.rsmt_load_model(null, &h), "null path");
+            Is(Status.NullArgument, NativeMethods.rsmt_load_default_model(null), "null out");
+            Is(Status.NullArgument, NativeMethods.rsmt_save_state(a.Id, null, (UIntPtr)8, &needed), "null blob buffer");
+            Is(Status.NullArgument, NativeMethods.rsmt_last_error(null, (UIntPtr)8, &needed), "null message buffer");
+            Is(Status.InvalidArgument, NativeMethods.rsmt_step(a.Id, (float*)((byte*)p + 2), (UIntPtr)N, null), "misaligned output");
+            Is(Status.NullHandle, NativeMethods.rsmt_step(0, p, (UIntPtr)N, null), "null handle");
+            Is(Status.WrongHandleKind, NativeMethods.rsmt_step(model.Id, p, (UIntPtr)N, null), "model as character");
+            Is(Status.StaleHandle, NativeMethods.rsmt_step(0x1234567, p, (UIntPtr)N, null), "never issued");
+            Is(Status.NullArgument, NativeMethods.rsmt_step_batch(null, (UIntPtr)2, p, (UIntPtr)N, null, null), "null batch");
+            Is(Status.Ok, NativeMethods.rsmt_step_batch(null, UIntPtr.Zero, null, UIntPtr.Zero, null, null), "empty batch");
+        }
+        Check(h == 5, "out-parameters untouched on error");
+
+        // Nothing changed: same state, and the same calls give the same motion.
+        byte[] after = a.SaveState();
+        Check(after.Length == before.Length && MaxDiffBytes(after, before) == 0, "state unchanged by errors");
+        a.SetTarget(cur, 1);
+        twin.SetTarget(cur, 1);
+        float[] pa = new float[N], pb = new float[N];
+        float worst = 0;
+        bool sameFlags = true;
+        for (int k = 0; k < 35; k++)
+        {
+            StepFlags fa = a.Step(pa), fb = twin.Step(pb);
+            sameFlags &= fa == fb;
+            worst = Math.Max(worst, MaxDiff(pa, pb));
+        }
+        Check(sameFlags && worst == 0, "twin moves identically");
+
+        // Stale handles through every character call.
+        Character victim = model.CreateCharacter(6);
+        Is(Status.Ok, NativeMethods.rsmt_destroy_character(victim.Id), "destroy behind its back");
+        Fails(Status.StaleHandle, "stale Step", delegate { victim.Step(pa); });
+        Fails(Status.StaleHandle, "stale Advance", delegate { victim.Advance(0.1f, pa); });
+        Fails(Status.StaleHandle, "stale SetTarget", delegate { victim.SetTarget(cur, 1); });
+        Fails(Status.StaleHandle, "stale PushFrame", delegate { victim.PushFrame(cur); });
+        Fails(Status.StaleHandle, "stale SetPhase", delegate { victim.SetPhase(new ReadOnlySpan<float>(phase, 0, P)); });
+        Fails(Status.StaleHandle, "stale SetStyleClip", delegate { victim.SetStyleClip(clip, info.Fps); });
+        Fails(Status.StaleHandle, "stale FramesLeft", delegate { Console.Write(victim.FramesLeft > 0 ? "" : ""); });
+        Fails(Status.StaleHandle, "stale GetRootMotion", delegate { victim.GetRootMotion(new float[3], new float[4]); });
+        Fails(Status.StaleHandle, "stale SaveState", delegate { victim.SaveState(); });
+        Fails(Status.StaleHandle, "stale RestoreState", delegate { victim.RestoreState(before); });
+        Fails(Status.StaleHandle, "stale Destroy", delegate { victim.Destroy(); });
+        Check(victim.IsNull, "destroyed is null");
+        a.Dispose();
+        twin.Dispose();
+    }
+
+    static int MaxDiffBytes(byte[] a, byte[] b)
+    {
+        int n = 0;
+        for (int i = 0; i < a.Length; i++) if (a[i] != b[i]) n++;
+        return n;
+    }
+
+    static void TestDestroyAll(string path)
+    {
+        Model m = Model.Load(path);
+        Style s = m.BuiltinStyle("neutral");
+        Character c = m.CreateCharacter(3);
+        c.Step(c.NewPose());
+        Library.DestroyAll();
+        Fails(Status.StaleHandle, "step after DestroyAll", delegate { c.Step(c.NewPose()); });
+        Fails(Status.StaleHandle, "model after DestroyAll", delegate { ModelInfo unused = m.Info; });
+        Fails(Status.StaleHandle, "create after DestroyAll", delegate { m.CreateCharacter(); });
+        Fails(Status.StaleHandle, "destroy after DestroyAll", delegate { s.Destroy(); });
+        c.Dispose(); // stale: ignored
+        m.Dispose();
+        Check(c.IsNull && m.IsNull && s.IsNull, "all null");
+    }
+
+    static int Main(string[] args)
+    {
+        string path = args.Length > 0 ? args[0] : "tests/fixtures/tiny.rsmt";
+        PrintLayouts();
+        Model model;
+        try
+        {
+            model = Model.Load(path);
+        }
+        catch (Exception e)
+        {
+            Console.WriteLine("cannot load {0}: {1}\n0 passed, 1 failed", path, e.Message);
+            return 1;
+        }
+        try
+        {
+            info = model.Info;
+            N = (int)info.PoseFloats;
+            TestLibrary();
+            TestModelQueries(model);
+            TestArrival(model);
+            TestStyles(model);
+            TestLifetimes(path);
+            TestBatch(model);
+            TestSaveRestore(model);
+            TestErrors(model, path);
+            model.Dispose();
+            TestDestroyAll(path);
+        }
+        catch (Exception e)
+        {
+            failed++;
+            Console.WriteLine("FAILED: unexpected {0}", e);
+        }
+        Console.WriteLine("{0} passed, {1} failed", passed, failed);
+        return failed == 0 ? 0 : 1;
+    }
+}
