@@ -680,7 +680,7 @@ def load_run_model(run_dir: Path, f16: bool = False) -> Model:
     return model
 
 
-STYLE_CLIPS_PER_CACHE = 2  # clips combined into one built-in style cache
+STYLE_CLIPS_PER_CACHE = 1  # clips combined into one built-in style cache (each adds 111 attention frames, ~0.45 MB at compact size)
 STYLE_CLIP_FRAMES = 120
 
 
