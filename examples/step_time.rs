@@ -7,7 +7,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use rsmt::batch::{step_batch, BatchScratch};
+use rsmt::batch::{BatchScratch, step_batch};
 use rsmt::character::{Character, Start, StepFlags};
 use rsmt::model::Model;
 
@@ -20,17 +20,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let start = m.starts.first().ok_or("bundle has no start clip")?.clone();
     let n = m.pose_floats();
     let max_s = m.durations.max_frames as f32 / m.fps;
-    println!("bundle {} ({}), pose {} floats, target {} s", m.name, path, n, max_s);
+    println!(
+        "bundle {} ({}), pose {} floats, target {} s",
+        m.name, path, n, max_s
+    );
     for batch in [1usize, 16, 64] {
         let mut chars: Vec<Character> = (0..batch)
             .map(|i| Character::new(model.clone(), Start::Builtin(&start), i as u64))
             .collect::<Result<_, _>>()?;
         let mut target = vec![0f32; n];
-        let retarget = |c: &mut Character, target: &mut Vec<f32>| -> Result<(), rsmt::error::Error> {
-            target.copy_from_slice(c.current_pose());
-            target[2] += 2.0;
-            c.set_target(target, None, None, max_s).map(|_| ())
-        };
+        let retarget =
+            |c: &mut Character, target: &mut Vec<f32>| -> Result<(), rsmt::error::Error> {
+                target.copy_from_slice(c.current_pose());
+                target[2] += 2.0;
+                c.set_target(target, None, None, max_s).map(|_| ())
+            };
         for c in chars.iter_mut() {
             retarget(c, &mut target)?;
         }

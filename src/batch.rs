@@ -503,14 +503,7 @@ mod tests {
     use super::*;
     use crate::character::Start;
 
-    fn model() -> Arc<Model> {
-        let bytes = std::fs::read(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/tiny.rsmt"
-        ))
-        .unwrap();
-        Arc::new(Model::from_bytes(&bytes).unwrap())
-    }
+    use crate::model::test_fixture as model;
 
     #[test]
     fn a_batch_with_holding_and_planning_characters_equals_one_by_one() {

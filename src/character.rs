@@ -1315,14 +1315,7 @@ pub fn model_fingerprint(model: &Model) -> u64 {
 mod tests {
     use super::*;
 
-    fn model() -> Arc<Model> {
-        let bytes = std::fs::read(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/tiny.rsmt"
-        ))
-        .unwrap();
-        Arc::new(Model::from_bytes(&bytes).unwrap())
-    }
+    use crate::model::test_fixture as model;
 
     #[test]
     fn a_new_character_holds_its_start_pose() {

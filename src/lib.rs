@@ -1,16 +1,15 @@
-
+pub mod batch;
 pub mod bundle;
+pub mod bvh;
+pub mod character;
+pub mod convention;
 pub mod error;
+pub mod features;
 pub mod ffi;
+pub mod geometry;
 pub mod model;
 pub mod nets;
-pub mod geometry;
-pub mod skeleton;
-pub mod convention;
-pub mod bvh;
-pub mod preview;
-pub mod features;
 pub mod post;
+pub mod preview;
+pub mod skeleton;
 pub mod style;
-pub mod character;
-pub mod batch;

@@ -93,3 +93,14 @@ pub fn default_bundle_source() -> Option<&'static str> {
         None
     }
 }
+
+/// The tiny random fixture bundle (`tests/fixtures/tiny.rsmt`), for unit tests.
+#[cfg(test)]
+pub(crate) fn test_fixture() -> Arc<Model> {
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/tiny.rsmt"
+    ))
+    .expect("tests/fixtures/tiny.rsmt");
+    Arc::new(Model::from_bytes(&bytes).expect("the fixture bundle loads"))
+}

@@ -81,19 +81,40 @@ pub struct Options {
 }
 
 impl Options {
-    pub const PNG_DEFAULT: Options =
-        Options { width: 1200, height: 760, every: None, max_gif_frames: 240 };
-    pub const GIF_DEFAULT: Options =
-        Options { width: 900, height: 570, every: None, max_gif_frames: 240 };
+    pub const PNG_DEFAULT: Options = Options {
+        width: 1200,
+        height: 760,
+        every: None,
+        max_gif_frames: 240,
+    };
+    pub const GIF_DEFAULT: Options = Options {
+        width: 900,
+        height: 570,
+        every: None,
+        max_gif_frames: 240,
+    };
 }
 
 pub const MIN_SIZE: u32 = 320;
 pub const MAX_SIZE: u32 = 4096;
 
 /// World joint positions (metres) of one runtime pose (bundle.md §6.1 layout).
-pub fn pose_joints(skel: &Skeleton, pose: &[f32], gpos: &mut [Vec3], grot: &mut [Quat], local: &mut [Quat]) {
+pub fn pose_joints(
+    skel: &Skeleton,
+    pose: &[f32],
+    gpos: &mut [Vec3],
+    grot: &mut [Quat],
+    local: &mut [Quat],
+) {
     let nj = skel.num_joints();
-    let q = |i: usize| quat_normalize(Quat::from_xyzw(pose[i], pose[i + 1], pose[i + 2], pose[i + 3]));
+    let q = |i: usize| {
+        quat_normalize(Quat::from_xyzw(
+            pose[i],
+            pose[i + 1],
+            pose[i + 2],
+            pose[i + 3],
+        ))
+    };
     let root_pos = Vec3::new(pose[0], pose[1], pose[2]);
     let root_rot = q(3);
     let hips_rel = Vec3::new(pose[7], pose[8], pose[9]);
@@ -135,9 +156,17 @@ impl Scene {
             .iter()
             .map(|n| {
                 let n = n.to_ascii_lowercase();
-                if n.starts_with("left") || n.starts_with("l_") || n.ends_with("_l") || n.ends_with(".l") {
+                if n.starts_with("left")
+                    || n.starts_with("l_")
+                    || n.ends_with("_l")
+                    || n.ends_with(".l")
+                {
                     1
-                } else if n.starts_with("right") || n.starts_with("r_") || n.ends_with("_r") || n.ends_with(".r") {
+                } else if n.starts_with("right")
+                    || n.starts_with("r_")
+                    || n.ends_with("_r")
+                    || n.ends_with(".r")
+                {
                     -1
                 } else {
                     0
@@ -148,7 +177,11 @@ impl Scene {
             .names
             .iter()
             .position(|n| n.eq_ignore_ascii_case("head"))
-            .or_else(|| skel.names.iter().position(|n| n.to_ascii_lowercase().contains("head")))
+            .or_else(|| {
+                skel.names
+                    .iter()
+                    .position(|n| n.to_ascii_lowercase().contains("head"))
+            })
             .and_then(|h| skel.parent(h).map(|p| (h, p)));
         Scene {
             parents: skel.parents.clone(),
@@ -174,7 +207,12 @@ impl Scene {
         let mut local = vec![Quat::IDENTITY; nj];
         pose_joints(skel, pose, &mut gpos, &mut grot, &mut local);
         let (root, facing) = pose_root(pose);
-        self.targets.push(Target { joints: gpos, root, facing, frame });
+        self.targets.push(Target {
+            joints: gpos,
+            root,
+            facing,
+            frame,
+        });
     }
 
     fn check(&self) -> Result<(), String> {
@@ -185,11 +223,18 @@ impl Scene {
         if self.kinds.len() != self.frames.len() || self.roots.len() != self.frames.len() {
             return Err("scene frames, roots and kinds differ in length".into());
         }
-        let bad_parent = self.parents.iter().enumerate().any(|(j, &p)| p >= j as i32 || (p < 0 && j > 0));
+        let bad_parent = self
+            .parents
+            .iter()
+            .enumerate()
+            .any(|(j, &p)| p >= j as i32 || (p < 0 && j > 0));
         if bad_parent || self.side.len() != nj {
             return Err("scene skeleton is inconsistent".into());
         }
-        let all = self.frames.iter().chain(self.targets.iter().map(|t| &t.joints));
+        let all = self
+            .frames
+            .iter()
+            .chain(self.targets.iter().map(|t| &t.joints));
         for f in all {
             if f.len() != nj || f.iter().any(|p| !p.is_finite()) {
                 return Err("a pose has the wrong joint count or non-finite positions".into());
@@ -211,12 +256,21 @@ impl Rgb {
     }
     /// Mixed with white: `t` = 0 keeps the colour, 1 gives white.
     fn lighten(self, t: f32) -> Rgb {
-        let m = |c: u8| (c as f32 + (255.0 - c as f32) * t).round().clamp(0.0, 255.0) as u8;
+        let m = |c: u8| {
+            (c as f32 + (255.0 - c as f32) * t)
+                .round()
+                .clamp(0.0, 255.0) as u8
+        };
         Rgb(m(self.0), m(self.1), m(self.2))
     }
     fn paint(self, alpha: f32) -> Paint<'static> {
         let mut p = Paint::default();
-        p.set_color(Color::from_rgba8(self.0, self.1, self.2, (alpha.clamp(0.0, 1.0) * 255.0).round() as u8));
+        p.set_color(Color::from_rgba8(
+            self.0,
+            self.1,
+            self.2,
+            (alpha.clamp(0.0, 1.0) * 255.0).round() as u8,
+        ));
         p.anti_alias = true;
         p
     }
@@ -243,7 +297,12 @@ fn time_colour(t: f32) -> Rgb {
 }
 
 fn stroke(width: f32) -> Stroke {
-    Stroke { width, line_cap: LineCap::Round, line_join: LineJoin::Round, ..Stroke::default() }
+    Stroke {
+        width,
+        line_cap: LineCap::Round,
+        line_join: LineJoin::Round,
+        ..Stroke::default()
+    }
 }
 
 fn line(pm: &mut Pixmap, a: (f32, f32), b: (f32, f32), colour: Rgb, alpha: f32, st: &Stroke) {
@@ -271,7 +330,13 @@ fn polyline(pm: &mut Pixmap, pts: &[(f32, f32)], colour: Rgb, alpha: f32, st: &S
 
 fn disc(pm: &mut Pixmap, c: (f32, f32), r: f32, colour: Rgb, alpha: f32) {
     if let Some(path) = PathBuilder::from_circle(c.0, c.1, r.max(0.1)) {
-        pm.fill_path(&path, &colour.paint(alpha), FillRule::Winding, Transform::identity(), None);
+        pm.fill_path(
+            &path,
+            &colour.paint(alpha),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
     }
 }
 
@@ -293,7 +358,10 @@ fn rect_fill(pm: &mut Pixmap, x: f32, y: f32, w: f32, h: f32, colour: Rgb, alpha
 fn rect_stroke(pm: &mut Pixmap, x: f32, y: f32, w: f32, h: f32, colour: Rgb, width: f32) {
     if let Some(r) = Rect::from_xywh(x, y, w, h) {
         let path = PathBuilder::from_rect(r);
-        let st = Stroke { width, ..Stroke::default() };
+        let st = Stroke {
+            width,
+            ..Stroke::default()
+        };
         pm.stroke_path(&path, &colour.paint(1.0), &st, Transform::identity(), None);
     }
 }
@@ -308,7 +376,10 @@ fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, scale: f32, colour: Rgb) {
     use font8x8::UnicodeFonts;
     let (x0, y0, sc) = (x.round(), y.round(), scale);
     for (i, ch) in s.chars().enumerate() {
-        let glyph = font8x8::BASIC_FONTS.get(ch).or_else(|| font8x8::BASIC_FONTS.get('?')).unwrap_or([0; 8]);
+        let glyph = font8x8::BASIC_FONTS
+            .get(ch)
+            .or_else(|| font8x8::BASIC_FONTS.get('?'))
+            .unwrap_or([0; 8]);
         let gx = x0 + i as f32 * 8.0 * scale;
         for (row, bits) in glyph.iter().enumerate() {
             // merge runs of lit pixels into one rectangle
@@ -319,7 +390,15 @@ fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, scale: f32, colour: Rgb) {
                     while col < 8 && bits & (1 << col) != 0 {
                         col += 1;
                     }
-                    rect_fill(pm, gx + start as f32 * sc, y0 + row as f32 * sc, (col - start) as f32 * sc, sc, colour, 1.0);
+                    rect_fill(
+                        pm,
+                        gx + start as f32 * sc,
+                        y0 + row as f32 * sc,
+                        (col - start) as f32 * sc,
+                        sc,
+                        colour,
+                        1.0,
+                    );
                 } else {
                     col += 1;
                 }
@@ -374,7 +453,13 @@ struct Layout {
 impl Layout {
     fn new(scene: &Scene, opts: &Options) -> Layout {
         let (width, height) = (opts.width as f32, opts.height as f32);
-        let text_scale = if opts.width >= 1100 { 2.0 } else if opts.width >= 640 { 1.5 } else { 1.0 };
+        let text_scale = if opts.width >= 1100 {
+            2.0
+        } else if opts.width >= 640 {
+            1.5
+        } else {
+            1.0
+        };
         let title_scale = text_scale;
         let ts = 8.0 * text_scale;
         let margin = (width * 0.02).clamp(8.0, 28.0);
@@ -401,7 +486,10 @@ impl Layout {
 
         let (mut umin, mut umax, mut ymin, mut ymax, mut wmin, mut wmax) =
             (f32::MAX, f32::MIN, 0.0f32, f32::MIN, f32::MAX, f32::MIN);
-        let all = scene.frames.iter().chain(scene.targets.iter().map(|t| &t.joints));
+        let all = scene
+            .frames
+            .iter()
+            .chain(scene.targets.iter().map(|t| &t.joints));
         for f in all {
             for &p in f {
                 let d = p - origin;
@@ -429,8 +517,18 @@ impl Layout {
         let top_h = s * wr + slack * 0.5;
         let u0 = umin - (avail_w / s - ur) * 0.5;
         let y0 = ymin - slack * 0.5 / s * 0.35; // keep the ground low in the side panel
-        let side = Panel { x: margin, y: header, w: avail_w, h: side_h };
-        let top = Panel { x: margin, y: header + side_h + gap, w: avail_w, h: top_h };
+        let side = Panel {
+            x: margin,
+            y: header,
+            w: avail_w,
+            h: side_h,
+        };
+        let top = Panel {
+            x: margin,
+            y: header + side_h + gap,
+            w: avail_w,
+            h: top_h,
+        };
         Layout {
             width,
             height,
@@ -453,10 +551,16 @@ impl Layout {
         self.side.x + ((p - self.origin).dot(self.fwd) - self.u0) * self.s
     }
     fn side_xy(&self, p: Vec3) -> (f32, f32) {
-        (self.u(p), self.side.y + self.side.h - (p.y - self.y0) * self.s)
+        (
+            self.u(p),
+            self.side.y + self.side.h - (p.y - self.y0) * self.s,
+        )
     }
     fn top_xy(&self, p: Vec3) -> (f32, f32) {
-        (self.u(p), self.top.y + self.top.h * 0.5 - ((p - self.origin).dot(self.left) - self.wmid) * self.s)
+        (
+            self.u(p),
+            self.top.y + self.top.h * 0.5 - ((p - self.origin).dot(self.left) - self.wmid) * self.s,
+        )
     }
     fn bone_width(&self) -> f32 {
         (self.s * 0.011).clamp(1.2, 4.0)
@@ -475,7 +579,10 @@ enum View {
 fn draw_panel_frame(pm: &mut Pixmap, l: &Layout, p: Panel, label: &str, view: View) {
     // grid every 0.5 m, clipped to the panel
     let step = if l.s < 60.0 { 1.0 } else { 0.5 };
-    let st = Stroke { width: 1.0, ..Stroke::default() };
+    let st = Stroke {
+        width: 1.0,
+        ..Stroke::default()
+    };
     let (x_lo, x_hi) = (p.x, p.x + p.w);
     let (y_lo, y_hi) = (p.y, p.y + p.h);
     let first_u = ((l.u0) / step).ceil() as i64;
@@ -494,7 +601,17 @@ fn draw_panel_frame(pm: &mut Pixmap, l: &Layout, p: Panel, label: &str, view: Vi
             }
             let gy = p.y + p.h + l.y0 * l.s;
             if gy > y_lo && gy < y_hi {
-                line(pm, (x_lo, gy), (x_hi, gy), GROUND, 1.0, &Stroke { width: 1.5, ..Stroke::default() });
+                line(
+                    pm,
+                    (x_lo, gy),
+                    (x_hi, gy),
+                    GROUND,
+                    1.0,
+                    &Stroke {
+                        width: 1.5,
+                        ..Stroke::default()
+                    },
+                );
             }
         }
         View::Top => {
@@ -510,7 +627,15 @@ fn draw_panel_frame(pm: &mut Pixmap, l: &Layout, p: Panel, label: &str, view: Vi
     rect_stroke(pm, p.x, p.y, p.w, p.h, BORDER, 1.0);
     let ts = l.text_scale;
     let pad = (4.0 * ts + 2.0).round();
-    rect_fill(pm, p.x + 1.0, p.y + 1.0, text_width(label, ts) + 2.0 * pad - 2.0, 8.0 * ts + 2.0 * pad - 2.0, Rgb(255, 255, 255), 0.85);
+    rect_fill(
+        pm,
+        p.x + 1.0,
+        p.y + 1.0,
+        text_width(label, ts) + 2.0 * pad - 2.0,
+        8.0 * ts + 2.0 * pad - 2.0,
+        Rgb(255, 255, 255),
+        0.85,
+    );
     text(pm, p.x + pad, p.y + pad, label, ts, MUTED);
     // scale bar: 1 m (or 0.5 m when 1 m would be too long)
     let metres = if l.s * 1.0 > p.w * 0.3 { 0.5 } else { 1.0 };
@@ -518,16 +643,36 @@ fn draw_panel_frame(pm: &mut Pixmap, l: &Layout, p: Panel, label: &str, view: Vi
     let label = if metres == 1.0 { "1 m" } else { "0.5 m" };
     let bx = p.x + p.w - len - pad - text_width(label, ts) - pad;
     let by = p.y + pad + 4.0 * ts;
-    let bar = Stroke { width: 2.0, line_cap: LineCap::Butt, ..Stroke::default() };
+    let bar = Stroke {
+        width: 2.0,
+        line_cap: LineCap::Butt,
+        ..Stroke::default()
+    };
     line(pm, (bx, by), (bx + len, by), MUTED, 1.0, &bar);
     line(pm, (bx, by - 4.0), (bx, by + 4.0), MUTED, 1.0, &bar);
-    line(pm, (bx + len, by - 4.0), (bx + len, by + 4.0), MUTED, 1.0, &bar);
+    line(
+        pm,
+        (bx + len, by - 4.0),
+        (bx + len, by + 4.0),
+        MUTED,
+        1.0,
+        &bar,
+    );
     text(pm, bx + len + pad * 0.6, by - 4.0 * ts, label, ts, MUTED);
 }
 
 /// One stick figure in one view. `width` in pixels; left limbs lighter.
 #[allow(clippy::too_many_arguments)]
-fn draw_pose(pm: &mut Pixmap, scene: &Scene, l: &Layout, joints: &[Vec3], view: View, colour: Rgb, alpha: f32, width: f32) {
+fn draw_pose(
+    pm: &mut Pixmap,
+    scene: &Scene,
+    l: &Layout,
+    joints: &[Vec3],
+    view: View,
+    colour: Rgb,
+    alpha: f32,
+    width: f32,
+) {
     let xy = |p: Vec3| match view {
         View::Side => l.side_xy(p),
         View::Top => l.top_xy(p),
@@ -561,7 +706,16 @@ fn draw_pose(pm: &mut Pixmap, scene: &Scene, l: &Layout, joints: &[Vec3], view: 
 
 fn draw_target(pm: &mut Pixmap, scene: &Scene, l: &Layout, t: &Target, view: View) {
     let w = l.bone_width();
-    draw_pose(pm, scene, l, &t.joints, view, TARGET.lighten(0.35), 0.55, w * 3.2);
+    draw_pose(
+        pm,
+        scene,
+        l,
+        &t.joints,
+        view,
+        TARGET.lighten(0.35),
+        0.55,
+        w * 3.2,
+    );
     if view == View::Top {
         // facing arrow at the target root
         let a = l.top_xy(t.root);
@@ -573,8 +727,22 @@ fn draw_target(pm: &mut Pixmap, scene: &Scene, l: &Layout, t: &Target, view: Vie
         let n = (dx * dx + dy * dy).sqrt().max(1e-3);
         let (ux, uy) = (dx / n, dy / n);
         let h = (0.1 * l.s).max(5.0);
-        line(pm, b, (b.0 - ux * h - uy * h * 0.6, b.1 - uy * h + ux * h * 0.6), TARGET, 1.0, &st);
-        line(pm, b, (b.0 - ux * h + uy * h * 0.6, b.1 - uy * h - ux * h * 0.6), TARGET, 1.0, &st);
+        line(
+            pm,
+            b,
+            (b.0 - ux * h - uy * h * 0.6, b.1 - uy * h + ux * h * 0.6),
+            TARGET,
+            1.0,
+            &st,
+        );
+        line(
+            pm,
+            b,
+            (b.0 - ux * h + uy * h * 0.6, b.1 - uy * h - ux * h * 0.6),
+            TARGET,
+            1.0,
+            &st,
+        );
         disc(pm, a, w * 1.6, TARGET, 1.0);
     }
 }
@@ -597,23 +765,35 @@ fn draw_root_path(pm: &mut Pixmap, scene: &Scene, l: &Layout, upto: usize) {
 
 /// Generated frames in order, with their rank for the colour ramp.
 fn generated(scene: &Scene) -> Vec<usize> {
-    (0..scene.kinds.len()).filter(|&i| scene.kinds[i] != FrameKind::Context).collect()
+    (0..scene.kinds.len())
+        .filter(|&i| scene.kinds[i] != FrameKind::Context)
+        .collect()
 }
 
 fn frame_colour(scene: &Scene, i: usize) -> Rgb {
     if scene.kinds[i] == FrameKind::Context {
         return CONTEXT;
     }
-    let first = scene.kinds.iter().position(|k| *k != FrameKind::Context).unwrap_or(0);
+    let first = scene
+        .kinds
+        .iter()
+        .position(|k| *k != FrameKind::Context)
+        .unwrap_or(0);
     let last = scene.kinds.len() - 1;
-    let t = if last > first { (i - first) as f32 / (last - first) as f32 } else { 1.0 };
+    let t = if last > first {
+        (i - first) as f32 / (last - first) as f32
+    } else {
+        1.0
+    };
     time_colour(t)
 }
 
 /// The frames the still picture draws: context every few frames ending at the last context
 /// frame, generated every k frames plus the last one and every target's arrival frame.
 fn picked_frames(scene: &Scene, every: Option<usize>) -> (Vec<usize>, Vec<usize>) {
-    let ctx: Vec<usize> = (0..scene.kinds.len()).filter(|&i| scene.kinds[i] == FrameKind::Context).collect();
+    let ctx: Vec<usize> = (0..scene.kinds.len())
+        .filter(|&i| scene.kinds[i] == FrameKind::Context)
+        .collect();
     let gen_ = generated(scene);
     let mut ctx_pick = Vec::new();
     if let Some(&last) = ctx.last() {
@@ -626,8 +806,16 @@ fn picked_frames(scene: &Scene, every: Option<usize>) -> (Vec<usize>, Vec<usize>
         ctx_pick.reverse();
         debug_assert_eq!(*ctx_pick.last().unwrap(), last);
     }
-    let k = every.unwrap_or_else(|| ((gen_.len() as f32 / 8.0).round() as usize).max(1)).max(1);
-    let mut gen_pick: Vec<usize> = gen_.iter().copied().enumerate().filter(|(r, _)| r % k == k - 1).map(|(_, i)| i).collect();
+    let k = every
+        .unwrap_or_else(|| ((gen_.len() as f32 / 8.0).round() as usize).max(1))
+        .max(1);
+    let mut gen_pick: Vec<usize> = gen_
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(r, _)| r % k == k - 1)
+        .map(|(_, i)| i)
+        .collect();
     if let Some(&last) = gen_.last() {
         gen_pick.push(last);
     }
@@ -649,7 +837,17 @@ fn wrap(s: &str, max_chars: usize, max_lines: usize) -> Vec<String> {
     let clauses: Vec<String> = {
         let parts: Vec<&str> = s.split("; ").collect();
         let last = parts.len() - 1;
-        parts.iter().enumerate().map(|(i, p)| if i < last { format!("{p};") } else { p.to_string() }).collect()
+        parts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if i < last {
+                    format!("{p};")
+                } else {
+                    p.to_string()
+                }
+            })
+            .collect()
     };
     let mut tokens: Vec<String> = Vec::new();
     for c in clauses {
@@ -679,7 +877,13 @@ fn wrap(s: &str, max_chars: usize, max_lines: usize) -> Vec<String> {
     }
     lines
         .into_iter()
-        .map(|l| if l.chars().count() > max_chars { fit_chars(&l, max_chars) } else { l })
+        .map(|l| {
+            if l.chars().count() > max_chars {
+                fit_chars(&l, max_chars)
+            } else {
+                l
+            }
+        })
         .collect()
 }
 
@@ -708,8 +912,18 @@ fn draw_header(pm: &mut Pixmap, scene: &Scene, l: &Layout, extra: Option<&str>) 
         text(pm, l.width - margin - text_width(e, ts), y, e, ts, INK);
     }
     let th = 8.0 * l.text_scale;
-    for (k, line) in subtitle_lines(scene, l.width, margin, l.text_scale).iter().enumerate() {
-        text(pm, margin, y + 8.0 * ts * 1.6 + k as f32 * th * 1.3, line, l.text_scale, MUTED);
+    for (k, line) in subtitle_lines(scene, l.width, margin, l.text_scale)
+        .iter()
+        .enumerate()
+    {
+        text(
+            pm,
+            margin,
+            y + 8.0 * ts * 1.6 + k as f32 * th * 1.3,
+            line,
+            l.text_scale,
+            MUTED,
+        );
     }
 }
 
@@ -731,32 +945,68 @@ fn draw_legend(pm: &mut Pixmap, l: &Layout, has_context: bool, has_target: bool)
         *x += sw + 6.0 + text_width(label, ts) + gap * 1.6;
     };
     if has_context {
-        item(pm, &mut x, "context", &|pm, x| line(pm, (x, cy), (x + sw, cy), CONTEXT, 0.8, &stroke(w)));
+        item(pm, &mut x, "context", &|pm, x| {
+            line(pm, (x, cy), (x + sw, cy), CONTEXT, 0.8, &stroke(w))
+        });
     }
     item(pm, &mut x, "generated (time ->)", &|pm, x| {
         let n = 12;
         for i in 0..n {
             let a = x + sw * i as f32 / n as f32;
             let b = x + sw * (i + 1) as f32 / n as f32;
-            line(pm, (a, cy), (b, cy), time_colour(i as f32 / (n - 1) as f32), 1.0, &Stroke { width: w * 1.6, ..Stroke::default() });
+            line(
+                pm,
+                (a, cy),
+                (b, cy),
+                time_colour(i as f32 / (n - 1) as f32),
+                1.0,
+                &Stroke {
+                    width: w * 1.6,
+                    ..Stroke::default()
+                },
+            );
         }
     });
     if has_target {
-        item(pm, &mut x, "target", &|pm, x| line(pm, (x, cy), (x + sw, cy), TARGET.lighten(0.35), 0.55, &stroke(w * 3.2)));
+        item(pm, &mut x, "target", &|pm, x| {
+            line(
+                pm,
+                (x, cy),
+                (x + sw, cy),
+                TARGET.lighten(0.35),
+                0.55,
+                &stroke(w * 3.2),
+            )
+        });
     }
     item(pm, &mut x, "root path", &|pm, x| {
         line(pm, (x, cy), (x + sw, cy), PATH, 0.8, &stroke(1.4));
         disc(pm, (x + sw * 0.5, cy), 2.5, PATH, 1.0);
     });
     item(pm, &mut x, "left limbs", &|pm, x| {
-        line(pm, (x, cy - 3.0), (x + sw, cy - 3.0), time_colour(0.3), 1.0, &stroke(w));
-        line(pm, (x, cy + 3.0), (x + sw, cy + 3.0), time_colour(0.3).lighten(0.45), 1.0, &stroke(w));
+        line(
+            pm,
+            (x, cy - 3.0),
+            (x + sw, cy - 3.0),
+            time_colour(0.3),
+            1.0,
+            &stroke(w),
+        );
+        line(
+            pm,
+            (x, cy + 3.0),
+            (x + sw, cy + 3.0),
+            time_colour(0.3).lighten(0.45),
+            1.0,
+            &stroke(w),
+        );
     });
 }
 
 /// Background shared by the still and every GIF frame: grid, panels, target halos.
 fn background(scene: &Scene, l: &Layout) -> Result<Pixmap, String> {
-    let mut pm = Pixmap::new(l.width as u32, l.height as u32).ok_or("cannot allocate the picture")?;
+    let mut pm =
+        Pixmap::new(l.width as u32, l.height as u32).ok_or("cannot allocate the picture")?;
     pm.fill(Color::WHITE);
     draw_panel_frame(&mut pm, l, l.side, "side view", View::Side);
     draw_panel_frame(&mut pm, l, l.top, "top view", View::Top);
@@ -772,7 +1022,9 @@ fn background(scene: &Scene, l: &Layout) -> Result<Pixmap, String> {
 fn check_size(opts: &Options) -> Result<(), String> {
     for (what, v) in [("width", opts.width), ("height", opts.height)] {
         if !(MIN_SIZE..=MAX_SIZE).contains(&v) {
-            return Err(format!("preview {what} {v} is out of range ({MIN_SIZE} to {MAX_SIZE} pixels)"));
+            return Err(format!(
+                "preview {what} {v} is out of range ({MIN_SIZE} to {MAX_SIZE} pixels)"
+            ));
         }
     }
     Ok(())
@@ -793,7 +1045,16 @@ pub fn render(scene: &Scene, opts: &Options) -> Result<Pixmap, String> {
             draw_pose(&mut pm, scene, &l, &scene.frames[i], view, CONTEXT, 0.75, w);
         }
         for &i in &gen_ {
-            draw_pose(&mut pm, scene, &l, &scene.frames[i], view, frame_colour(scene, i), 0.95, w * 1.1);
+            draw_pose(
+                &mut pm,
+                scene,
+                &l,
+                &scene.frames[i],
+                view,
+                frame_colour(scene, i),
+                0.95,
+                w * 1.1,
+            );
         }
     }
     Ok(pm)
@@ -801,7 +1062,9 @@ pub fn render(scene: &Scene, opts: &Options) -> Result<Pixmap, String> {
 
 /// The still picture, PNG-encoded.
 pub fn render_png(scene: &Scene, opts: &Options) -> Result<Vec<u8>, String> {
-    render(scene, opts)?.encode_png().map_err(|e| format!("PNG encoding failed: {e}"))
+    render(scene, opts)?
+        .encode_png()
+        .map_err(|e| format!("PNG encoding failed: {e}"))
 }
 
 /// The animation, GIF-encoded: every frame (subsampled to at most `max_gif_frames`) drawn bold
@@ -826,11 +1089,18 @@ pub fn render_gif_with_progress(
     draw_root_path(&mut bg, scene, &l, scene.frames.len());
     let n = scene.frames.len();
     let stride = n.div_ceil(opts.max_gif_frames.max(1)).max(1);
-    let shown: Vec<usize> = (0..n).step_by(stride).chain((n - 1..n).filter(|i| i % stride != 0)).collect();
+    let shown: Vec<usize> = (0..n)
+        .step_by(stride)
+        .chain((n - 1..n).filter(|i| i % stride != 0))
+        .collect();
     let (ctx, gen_) = picked_frames(scene, opts.every);
     let trail: Vec<usize> = ctx.iter().chain(gen_.iter()).copied().collect();
     let w = l.bone_width();
-    let fps = if scene.fps.is_finite() && scene.fps > 0.0 { scene.fps } else { 30.0 };
+    let fps = if scene.fps.is_finite() && scene.fps > 0.0 {
+        scene.fps
+    } else {
+        30.0
+    };
 
     let draw_frame = |i: usize| -> Pixmap {
         let mut pm = bg.clone();
@@ -843,9 +1113,27 @@ pub fn render_gif_with_progress(
         draw_header(&mut pm, scene, &l, Some(&info));
         for view in [View::Side, View::Top] {
             for &k in trail.iter().filter(|&&k| k < i) {
-                draw_pose(&mut pm, scene, &l, &scene.frames[k], view, frame_colour(scene, k), 0.22, w);
+                draw_pose(
+                    &mut pm,
+                    scene,
+                    &l,
+                    &scene.frames[k],
+                    view,
+                    frame_colour(scene, k),
+                    0.22,
+                    w,
+                );
             }
-            draw_pose(&mut pm, scene, &l, &scene.frames[i], view, frame_colour(scene, i), 1.0, w * 1.5);
+            draw_pose(
+                &mut pm,
+                scene,
+                &l,
+                &scene.frames[i],
+                view,
+                frame_colour(scene, i),
+                1.0,
+                w * 1.5,
+            );
         }
         pm
     };
@@ -865,14 +1153,18 @@ pub fn render_gif_with_progress(
     let mut cache: HashMap<u32, u8> = HashMap::new();
     let mut index = |px: &[u8]| -> u8 {
         let key = u32::from_le_bytes([px[0], px[1], px[2], 0]);
-        *cache.entry(key).or_insert_with(|| nq.index_of(&[px[0], px[1], px[2], 255]) as u8)
+        *cache
+            .entry(key)
+            .or_insert_with(|| nq.index_of(&[px[0], px[1], px[2], 255]) as u8)
     };
 
     let (wu, hu) = (opts.width as u16, opts.height as u16);
     let mut out = Vec::new();
     {
-        let mut enc = gif::Encoder::new(&mut out, wu, hu, &palette).map_err(|e| format!("GIF encoding failed: {e}"))?;
-        enc.set_repeat(gif::Repeat::Infinite).map_err(|e| format!("GIF encoding failed: {e}"))?;
+        let mut enc = gif::Encoder::new(&mut out, wu, hu, &palette)
+            .map_err(|e| format!("GIF encoding failed: {e}"))?;
+        enc.set_repeat(gif::Repeat::Infinite)
+            .map_err(|e| format!("GIF encoding failed: {e}"))?;
         let mut prev: Option<Vec<u8>> = None;
         let mut t_cs = 0i64;
         for (k, &i) in shown.iter().enumerate() {
@@ -895,7 +1187,10 @@ pub fn render_gif_with_progress(
                 match &prev {
                     None => buf.extend_from_slice(&idx[row + x0..row + x1]),
                     Some(p) => buf.extend(
-                        idx[row + x0..row + x1].iter().zip(&p[row + x0..row + x1]).map(|(&c, &o)| if c == o { CLEAR } else { c }),
+                        idx[row + x0..row + x1]
+                            .iter()
+                            .zip(&p[row + x0..row + x1])
+                            .map(|(&c, &o)| if c == o { CLEAR } else { c }),
                     ),
                 }
             }
@@ -910,7 +1205,8 @@ pub fn render_gif_with_progress(
                 buffer: Cow::Owned(buf),
                 ..gif::Frame::default()
             };
-            enc.write_frame(&frame).map_err(|e| format!("GIF encoding failed: {e}"))?;
+            enc.write_frame(&frame)
+                .map_err(|e| format!("GIF encoding failed: {e}"))?;
             prev = Some(idx);
             progress(k + 1, shown.len());
         }
@@ -927,7 +1223,13 @@ fn changed_rect(a: &[u8], b: &[u8], w: usize, h: usize) -> (usize, usize, usize,
             continue;
         }
         let first = ra.iter().zip(rb).position(|(p, q)| p != q).unwrap_or(0);
-        let last = w - 1 - ra.iter().rev().zip(rb.iter().rev()).position(|(p, q)| p != q).unwrap_or(0);
+        let last = w
+            - 1
+            - ra.iter()
+                .rev()
+                .zip(rb.iter().rev())
+                .position(|(p, q)| p != q)
+                .unwrap_or(0);
         x0 = x0.min(first);
         x1 = x1.max(last + 1);
         y0 = y0.min(y);
@@ -959,7 +1261,11 @@ mod tests {
                 let a = (f as f32 * 0.3 + j as f32).sin() * 0.3;
                 poses.extend_from_slice(&Quat::from_rotation_x(a).to_array());
             }
-            kinds.push(if f < 10 { FrameKind::Context } else { FrameKind::Transition });
+            kinds.push(if f < 10 {
+                FrameKind::Context
+            } else {
+                FrameKind::Transition
+            });
         }
         let size = 10 + 4 * nj;
         let mut s = Scene::from_poses(&skel, &poses, &kinds, 30.0);
@@ -978,13 +1284,26 @@ mod tests {
             colours.insert((p.red(), p.green(), p.blue()));
         }
         assert!(colours.len() > 50, "{} colours", colours.len());
-        assert!(render_png(&s, &Options::PNG_DEFAULT).unwrap().starts_with(b"\x89PNG"));
+        assert!(
+            render_png(&s, &Options::PNG_DEFAULT)
+                .unwrap()
+                .starts_with(b"\x89PNG")
+        );
     }
 
     #[test]
     fn gif_encodes() {
         let s = walk_scene();
-        let g = render_gif(&s, &Options { width: 400, height: 320, every: None, max_gif_frames: 20 }).unwrap();
+        let g = render_gif(
+            &s,
+            &Options {
+                width: 400,
+                height: 320,
+                every: None,
+                max_gif_frames: 20,
+            },
+        )
+        .unwrap();
         assert!(g.starts_with(b"GIF89a"));
         // 50 frames at most 20: every 3rd (17) and the last
         let mut dec = gif::DecodeOptions::new().read_info(&g[..]).unwrap();
@@ -998,7 +1317,16 @@ mod tests {
     #[test]
     fn rejects_bad_input() {
         let mut s = walk_scene();
-        assert!(render(&s, &Options { width: 10, ..Options::PNG_DEFAULT }).is_err());
+        assert!(
+            render(
+                &s,
+                &Options {
+                    width: 10,
+                    ..Options::PNG_DEFAULT
+                }
+            )
+            .is_err()
+        );
         s.frames[3][2].x = f32::NAN;
         assert!(render(&s, &Options::PNG_DEFAULT).is_err());
         assert!(render(&Scene::default(), &Options::PNG_DEFAULT).is_err());

@@ -246,14 +246,7 @@ pub fn lerp_pose(a: &[f32], b: &[f32], t: f32, out: &mut [f32]) {
 mod tests {
     use super::*;
 
-    fn model() -> Arc<Model> {
-        let bytes = std::fs::read(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/tiny.rsmt"
-        ))
-        .unwrap();
-        Arc::new(Model::from_bytes(&bytes).unwrap())
-    }
+    use crate::model::test_fixture as model;
 
     #[test]
     fn resampling_keeps_the_time_span() {

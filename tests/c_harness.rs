@@ -4,21 +4,12 @@
 //! harness runs under valgrind and must report no errors and no definite leaks
 //! (tests/c/valgrind.supp lists the one suppressed false positive, inside tract).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
-/// `cargo build` copies it up one level.
-fn lib_dir() -> Option<PathBuf> {
-    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
-    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
-        .into_iter()
-        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
-}
+use common::{lib_dir, output, root, valgrind_requested};
 
 fn compiler() -> cc::Tool {
     let target = env!("RSMT_TARGET");
@@ -29,19 +20,6 @@ fn compiler() -> cc::Tool {
         .cargo_metadata(false)
         .warnings(false)
         .get_compiler()
-}
-
-#[track_caller]
-fn output(cmd: &mut Command, what: &str) -> (bool, String) {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.success(), text)
 }
 
 /// Compiles `src` into `exe`, linked with librsmt in `lib`.
@@ -75,21 +53,9 @@ fn c_harness_passes() {
     let exe = tmp().join("harness");
     build(&root().join("tests/c/harness.c"), &exe, &lib);
     let fixture = root().join("tests/fixtures/tiny.rsmt");
-    let valgrind = std::env::var("RSMT_VALGRIND").as_deref() == Ok("1");
+    let valgrind = valgrind_requested();
     let mut cmd = if valgrind {
-        let mut c = Command::new("valgrind");
-        c.args([
-            "--leak-check=full",
-            "--errors-for-leak-kinds=definite",
-            "--error-exitcode=1",
-        ])
-        // A false positive inside tract's graph optimiser (see the file).
-        .arg(format!(
-            "--suppressions={}",
-            root().join("tests/c/valgrind.supp").display()
-        ))
-        .arg(&exe);
-        c
+        common::valgrind(&exe)
     } else {
         Command::new(&exe)
     };

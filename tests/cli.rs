@@ -19,7 +19,11 @@ fn dir(name: &str) -> PathBuf {
 }
 
 fn run(args: &[&str], cwd: &Path) -> Output {
-    Command::new(BIN).args(args).current_dir(cwd).output().expect("runs the rsmt binary")
+    Command::new(BIN)
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("runs the rsmt binary")
 }
 
 fn text(b: &[u8]) -> String {
@@ -31,7 +35,11 @@ fn bake(cwd: &Path, args: &[&str]) -> Output {
     let mut all = vec!["bake", "--bundle", FIXTURE];
     all.extend_from_slice(args);
     let o = run(&all, cwd);
-    assert!(o.status.success(), "rsmt {all:?} failed: {}", text(&o.stderr));
+    assert!(
+        o.status.success(),
+        "rsmt {all:?} failed: {}",
+        text(&o.stderr)
+    );
     o
 }
 
@@ -54,7 +62,10 @@ fn bake_writes_a_bvh_and_a_one_line_summary() {
     let o = bake(&d, &["--out", "t.bvh"]);
     let out = text(&o.stdout);
     assert_eq!(out.lines().count(), 1, "one-line summary, got {out:?}");
-    assert!(out.contains("50 frames") && out.contains("arrival error") && out.contains(" cm"), "{out}");
+    assert!(
+        out.contains("50 frames") && out.contains("arrival error") && out.contains(" cm"),
+        "{out}"
+    );
     // the fixture bundle says it is a random test model
     assert!(text(&o.stderr).contains("random"), "{}", text(&o.stderr));
     let b = check_bvh(&d.join("t.bvh"), 50);
@@ -64,7 +75,25 @@ fn bake_writes_a_bvh_and_a_one_line_summary() {
 #[test]
 fn bake_chains_resamples_and_reads_its_own_bvh() {
     let d = dir("chain");
-    bake(&d, &["--out", "a.bvh", "--target-move", "-0.5,2,90", "--seconds", "1", "--then", "0,1.5,-45,0.5", "--then", "1,1,0", "--seed", "7", "--noise", "0"]);
+    bake(
+        &d,
+        &[
+            "--out",
+            "a.bvh",
+            "--target-move",
+            "-0.5,2,90",
+            "--seconds",
+            "1",
+            "--then",
+            "0,1.5,-45,0.5",
+            "--then",
+            "1,1,0",
+            "--seed",
+            "7",
+            "--noise",
+            "0",
+        ],
+    );
     // 10 context + 30 + 15 + 30
     check_bvh(&d.join("a.bvh"), 85);
     bake(&d, &["--out", "b.bvh", "--fps", "60"]);
@@ -75,13 +104,37 @@ fn bake_chains_resamples_and_reads_its_own_bvh() {
     bake(
         &d,
         &[
-            "--out", "c.bvh", "--start-bvh", "a.bvh", "--start-frame", "20", "--target-bvh", "a.bvh",
-            "--target-frame", "60", "--style-bvh", "a.bvh", "--style-frames", "0:40", "--seconds", "0.5",
+            "--out",
+            "c.bvh",
+            "--start-bvh",
+            "a.bvh",
+            "--start-frame",
+            "20",
+            "--target-bvh",
+            "a.bvh",
+            "--target-frame",
+            "60",
+            "--style-bvh",
+            "a.bvh",
+            "--style-frames",
+            "0:40",
+            "--seconds",
+            "0.5",
         ],
     );
     check_bvh(&d.join("c.bvh"), 25);
     // a 60 fps start is resampled to the model's 30 fps
-    bake(&d, &["--out", "e.bvh", "--start-bvh", "b.bvh", "--start-frame", "30"]);
+    bake(
+        &d,
+        &[
+            "--out",
+            "e.bvh",
+            "--start-bvh",
+            "b.bvh",
+            "--start-frame",
+            "30",
+        ],
+    );
     check_bvh(&d.join("e.bvh"), 50);
 }
 
@@ -114,14 +167,36 @@ fn png_preview_has_the_size_and_is_not_blank() {
     }
     assert!(colours.len() >= 20, "only {} colours", colours.len());
     let frac = ink as f64 / (pm.width() * pm.height()) as f64;
-    assert!(frac > 0.02 && frac < 0.6, "{:.3} of the pixels are drawn", frac);
+    assert!(
+        frac > 0.02 && frac < 0.6,
+        "{:.3} of the pixels are drawn",
+        frac
+    );
     // the grey context, a generated (purple to green) and the red target are all there
     let has = |f: &dyn Fn(u8, u8, u8) -> bool| colours.iter().any(|&(r, g, b)| f(r, g, b));
     assert!(has(&|r, g, b| r > 200 && g < 90 && b < 90), "red target");
-    assert!(has(&|r, g, b| g > 150 && r < 140 && b < 140), "green late frames");
-    assert!(has(&|r, g, b| r == g && g == b && (120..170).contains(&r)), "grey context");
+    assert!(
+        has(&|r, g, b| g > 150 && r < 140 && b < 140),
+        "green late frames"
+    );
+    assert!(
+        has(&|r, g, b| r == g && g == b && (120..170).contains(&r)),
+        "grey context"
+    );
 
-    bake(&d, &["--out", "t.bvh", "--preview", "s.png", "--preview-size", "640x400", "--preview-every", "1"]);
+    bake(
+        &d,
+        &[
+            "--out",
+            "t.bvh",
+            "--preview",
+            "s.png",
+            "--preview-size",
+            "640x400",
+            "--preview-every",
+            "1",
+        ],
+    );
     let pm = tiny_skia::Pixmap::load_png(d.join("s.png")).unwrap();
     assert_eq!((pm.width(), pm.height()), (640, 400));
 }
@@ -155,7 +230,19 @@ fn info_describes_the_bundle() {
     let o = run(&["info", FIXTURE], &d);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let out = text(&o.stdout);
-    for want in ["tiny-random", "23 joints", "LeftKnee", "styles:     neutral", "walk", "fps:        30", "graphs:", "step ", "licence:", "loaded in:", "random"] {
+    for want in [
+        "tiny-random",
+        "23 joints",
+        "LeftKnee",
+        "styles:     neutral",
+        "walk",
+        "fps:        30",
+        "graphs:",
+        "step ",
+        "licence:",
+        "loaded in:",
+        "random",
+    ] {
         assert!(out.contains(want), "`{want}` missing from:\n{out}");
     }
     // the embedded model (the fixture, or a trained default when one was built in)
@@ -174,10 +261,17 @@ fn bad(cwd: &Path, args: &[&str], needles: &[&str]) {
     let err = text(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "rsmt {args:?}: {err}");
     let lines: Vec<&str> = err.lines().filter(|l| !l.starts_with("note: ")).collect();
-    assert_eq!(lines.len(), 1, "rsmt {args:?}: one line expected, got {err:?}");
+    assert_eq!(
+        lines.len(),
+        1,
+        "rsmt {args:?}: one line expected, got {err:?}"
+    );
     assert!(lines[0].starts_with("error: "), "{err}");
     for n in needles {
-        assert!(lines[0].contains(n), "rsmt {args:?}: `{n}` missing from {err:?}");
+        assert!(
+            lines[0].contains(n),
+            "rsmt {args:?}: `{n}` missing from {err:?}"
+        );
     }
 }
 
@@ -186,31 +280,101 @@ fn bad_arguments_give_one_line_and_exit_code_2() {
     let d = dir("errors");
     bake(&d, &["--out", "t.bvh"]); // 50 frames to use as input
     let b = ["bake", "--bundle", FIXTURE, "--out", "o.bvh"];
-    let with = |extra: &[&'static str]| -> Vec<&'static str> { b.iter().copied().chain(extra.iter().copied()).collect() };
-    bad(&d, &with(&["--start-bvh", "missing.bvh"]), &["missing.bvh", "no such file", "--start-bvh"]);
-    bad(&d, &with(&["--start-bvh", "t.bvh", "--start-frame", "900"]), &[
-        "t.bvh: frame 900 is out of range (the file has 50 frames); pass --start-frame between 9 and 49",
-    ]);
-    bad(&d, &with(&["--start-bvh", "t.bvh", "--start-frame", "3"]), &["frame 3", "between 9 and 49"]);
-    bad(&d, &with(&["--target-bvh", "t.bvh", "--target-frame", "50"]), &["frame 50", "--target-frame between 0 and 49"]);
-    bad(&d, &with(&["--style", "sneaky"]), &["unknown style `sneaky`", "neutral", "--style"]);
-    bad(&d, &with(&["--start", "run"]), &["unknown start `run`", "walk"]);
-    bad(&d, &with(&["--seconds", "-1"]), &["--seconds -1", "positive", "0.33 to 2.67 s"]);
+    let with = |extra: &[&'static str]| -> Vec<&'static str> {
+        b.iter().copied().chain(extra.iter().copied()).collect()
+    };
+    bad(
+        &d,
+        &with(&["--start-bvh", "missing.bvh"]),
+        &["missing.bvh", "no such file", "--start-bvh"],
+    );
+    bad(
+        &d,
+        &with(&["--start-bvh", "t.bvh", "--start-frame", "900"]),
+        &[
+            "t.bvh: frame 900 is out of range (the file has 50 frames); pass --start-frame between 9 and 49",
+        ],
+    );
+    bad(
+        &d,
+        &with(&["--start-bvh", "t.bvh", "--start-frame", "3"]),
+        &["frame 3", "between 9 and 49"],
+    );
+    bad(
+        &d,
+        &with(&["--target-bvh", "t.bvh", "--target-frame", "50"]),
+        &["frame 50", "--target-frame between 0 and 49"],
+    );
+    bad(
+        &d,
+        &with(&["--style", "sneaky"]),
+        &["unknown style `sneaky`", "neutral", "--style"],
+    );
+    bad(
+        &d,
+        &with(&["--start", "run"]),
+        &["unknown start `run`", "walk"],
+    );
+    bad(
+        &d,
+        &with(&["--seconds", "-1"]),
+        &["--seconds -1", "positive", "0.33 to 2.67 s"],
+    );
     bad(&d, &with(&["--seconds", "0"]), &["--seconds 0", "positive"]);
     bad(&d, &with(&["--then", "0,1,0,-2"]), &["-2", "positive"]);
     bad(&d, &with(&["--seconds", "soon"]), &["soon", "--seconds"]);
-    bad(&d, &with(&["--target-move", "1,2"]), &["--target-move", "three"]);
-    bad(&d, &with(&["--style-bvh", "t.bvh", "--style-frames", "0:4"]), &["t.bvh", "0:4", "--style-frames"]);
-    bad(&d, &with(&["--style-bvh", "t.bvh", "--style-frames", "10:80"]), &["out of range", "50 frames"]);
+    bad(
+        &d,
+        &with(&["--target-move", "1,2"]),
+        &["--target-move", "three"],
+    );
+    bad(
+        &d,
+        &with(&["--style-bvh", "t.bvh", "--style-frames", "0:4"]),
+        &["t.bvh", "0:4", "--style-frames"],
+    );
+    bad(
+        &d,
+        &with(&["--style-bvh", "t.bvh", "--style-frames", "10:80"]),
+        &["out of range", "50 frames"],
+    );
     bad(&d, &with(&["--noise", "-0.5"]), &["--noise"]);
-    bad(&d, &with(&["--preview", "t.jpg"]), &["t.jpg", ".png", ".gif"]);
+    bad(
+        &d,
+        &with(&["--preview", "t.jpg"]),
+        &["t.jpg", ".png", ".gif"],
+    );
     bad(&d, &with(&["--start-bvh", FIXTURE]), &["tiny.rsmt", "BVH"]);
-    bad(&d, &["bake", "--bundle", "nothing.rsmt", "--out", "o.bvh"], &["nothing.rsmt", "no such file"]);
-    bad(&d, &["bake", "--bundle", "t.bvh", "--out", "o.bvh"], &["t.bvh", "bundle"]);
-    bad(&d, &["bake", "--bundle", FIXTURE, "--out", "no/such/dir/o.bvh"], &["no/such/dir", "does not exist"]);
+    bad(
+        &d,
+        &["bake", "--bundle", "nothing.rsmt", "--out", "o.bvh"],
+        &["nothing.rsmt", "no such file"],
+    );
+    bad(
+        &d,
+        &["bake", "--bundle", "t.bvh", "--out", "o.bvh"],
+        &["t.bvh", "bundle"],
+    );
+    bad(
+        &d,
+        &["bake", "--bundle", FIXTURE, "--out", "no/such/dir/o.bvh"],
+        &["no/such/dir", "does not exist"],
+    );
     bad(&d, &["bake", "--bundle", FIXTURE], &["--out"]);
-    bad(&d, &["bake", "--out", "o.bvh", "--start-frame", "3"], &["--start-bvh"]);
-    bad(&d, &["bake", "--out", "o.bvh", "--frobnicate"], &["--frobnicate", "rsmt bake --help"]);
-    bad(&d, &["info", "nothing.rsmt"], &["nothing.rsmt", "no such file"]);
+    bad(
+        &d,
+        &["bake", "--out", "o.bvh", "--start-frame", "3"],
+        &["--start-bvh"],
+    );
+    bad(
+        &d,
+        &["bake", "--out", "o.bvh", "--frobnicate"],
+        &["--frobnicate", "rsmt bake --help"],
+    );
+    bad(
+        &d,
+        &["info", "nothing.rsmt"],
+        &["nothing.rsmt", "no such file"],
+    );
     assert!(!d.join("o.bvh").exists(), "no output on bad arguments");
 }

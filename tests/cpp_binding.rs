@@ -7,21 +7,12 @@
 //! With `RSMT_VALGRIND=1` (CI) the C++17 program runs under valgrind and must report no errors
 //! and no definite leaks. Without a C++ compiler the tests print SKIPPED and pass.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
-/// `cargo build` copies it up one level.
-fn lib_dir() -> Option<PathBuf> {
-    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
-    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
-        .into_iter()
-        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
-}
+use common::{lib_dir, output, root, valgrind_requested};
 
 fn cxx() -> String {
     std::env::var("CXX").unwrap_or_else(|_| "g++".to_string())
@@ -33,18 +24,6 @@ fn have_cxx() -> bool {
         .output()
         .map(|o| o.status.success())
         .unwrap_or(false)
-}
-
-fn output(cmd: &mut Command, what: &str) -> (bool, String) {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.success(), text)
 }
 
 fn tmp() -> PathBuf {
@@ -89,16 +68,7 @@ fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
     build(&exe, &lib, flags);
     let fixture = root().join("tests/fixtures/tiny.rsmt");
     let mut cmd = if valgrind {
-        let mut c = Command::new("valgrind");
-        c.args([
-            "--leak-check=full",
-            "--errors-for-leak-kinds=definite",
-            "--error-exitcode=1",
-        ])
-        // the one false positive inside tract's graph optimiser, shared with the C harness
-        .arg(format!("--suppressions={}", root().join("tests/c/valgrind.supp").display()))
-        .arg(&exe);
-        c
+        common::valgrind(&exe)
     } else {
         Command::new(&exe)
     };
@@ -121,7 +91,7 @@ fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
 
 #[test]
 fn cpp17_binding_passes() {
-    let valgrind = std::env::var("RSMT_VALGRIND").as_deref() == Ok("1");
+    let valgrind = valgrind_requested();
     build_and_run("binding_test_cxx17", &["-std=c++17"], valgrind);
 }
 

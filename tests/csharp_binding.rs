@@ -13,13 +13,13 @@
 //!   SizeOf / OffsetOf) with the C compiler's (a generated C program, `offsetof`). Without `mcs`
 //!   it installs mono when `RSMT_INSTALL_MONO=1` (CI), else prints SKIPPED and passes.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use common::{lib_dir, output, root};
 
 fn read(rel: &str) -> String {
     std::fs::read_to_string(root().join(rel)).unwrap_or_else(|e| panic!("reading {rel}: {e}"))
@@ -549,33 +549,12 @@ fn declarations_match_header() {
 // ------------------------------------------------------------------------------------------
 // Running under mono
 
-/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
-/// `cargo build` copies it up one level.
-fn lib_dir() -> Option<PathBuf> {
-    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
-    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
-        .into_iter()
-        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
-}
-
 fn works(cmd: &str, arg: &str) -> bool {
     Command::new(cmd)
         .arg(arg)
         .output()
         .map(|o| o.status.success())
         .unwrap_or(false)
-}
-
-fn run_text(cmd: &mut Command, what: &str) -> (bool, String) {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.success(), text)
 }
 
 /// apt-get install mono (as root, or through `sudo -n`), running `apt-get update` if needed.
@@ -594,7 +573,7 @@ fn install_mono() {
             c
         };
         cmd.args(args).env("DEBIAN_FRONTEND", "noninteractive");
-        let (ok, text) = run_text(&mut cmd, "apt-get");
+        let (ok, text) = output(&mut cmd, "apt-get");
         if !ok {
             eprintln!("apt-get {args:?} failed:\n{text}");
         }
@@ -640,9 +619,9 @@ fn c_layouts(structs: &Structs, dir: &Path) -> BTreeSet<String> {
         .arg(&c_file)
         .arg("-o")
         .arg(&exe);
-    let (ok, text) = run_text(&mut cmd, "compiling the layout program");
+    let (ok, text) = output(&mut cmd, "compiling the layout program");
     assert!(ok, "compiling {} failed:\n{text}", c_file.display());
-    let (ok, text) = run_text(&mut Command::new(&exe), "running the layout program");
+    let (ok, text) = output(&mut Command::new(&exe), "running the layout program");
     assert!(ok, "{text}");
     text.lines()
         .filter(|l| l.starts_with("layout "))
@@ -681,7 +660,7 @@ fn mono_binding_test_passes() {
             .args(extra)
             .arg(format!("-out:{}", out.display()))
             .args(files);
-        let (ok, text) = run_text(&mut cmd, "mcs");
+        let (ok, text) = output(&mut cmd, "mcs");
         assert!(ok, "mcs {extra:?} failed:\n{text}");
     };
     // The bindings alone, as a library, also with the iOS branch ("__Internal").
@@ -708,7 +687,7 @@ fn mono_binding_test_passes() {
         .arg(root().join("tests/fixtures/tiny.rsmt"))
         .env("LD_LIBRARY_PATH", &path)
         .env("DYLD_LIBRARY_PATH", &path);
-    let (ok, text) = run_text(&mut cmd, "running the C# binding test");
+    let (ok, text) = output(&mut cmd, "running the C# binding test");
     println!("{text}");
     assert!(ok, "the C# binding test failed:\n{text}");
     let summary = text

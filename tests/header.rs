@@ -20,7 +20,10 @@ fn committed_header_is_up_to_date() {
     );
     // ASCII only: some compilers (MSVC on a legacy code page) choke on UTF-8 in headers.
     if let Some((n, line)) = fresh.lines().enumerate().find(|(_, l)| !l.is_ascii()) {
-        panic!("the header has non-ASCII text at line {}: {line:?} (fix the doc comment in src/ffi/)", n + 1);
+        panic!(
+            "the header has non-ASCII text at line {}: {line:?} (fix the doc comment in src/ffi/)",
+            n + 1
+        );
     }
     let committed = std::fs::read_to_string(&committed_path).unwrap_or_default();
     if committed != fresh {

@@ -36,11 +36,17 @@ pub struct CliError {
 impl CliError {
     /// A bad argument: exit code 2.
     pub fn usage(msg: impl Into<String>) -> CliError {
-        CliError { code: 2, msg: msg.into() }
+        CliError {
+            code: 2,
+            msg: msg.into(),
+        }
     }
     /// Anything else: exit code 1.
     pub fn fail(msg: impl Into<String>) -> CliError {
-        CliError { code: 1, msg: msg.into() }
+        CliError {
+            code: 1,
+            msg: msg.into(),
+        }
     }
 }
 
@@ -128,7 +134,12 @@ pub struct BakeArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Noise scale: 1 samples the trained distribution, 0 gives the most likely motion.
-    #[arg(long, value_name = "SCALE", default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "SCALE",
+        default_value_t = 1.0,
+        allow_negative_numbers = true
+    )]
     pub noise: f32,
     /// Frame rate of the output BVH (resampled; default: the model's).
     #[arg(long, value_name = "FPS", allow_negative_numbers = true)]
@@ -191,23 +202,36 @@ fn parse_move(s: &str) -> Result<Move, String> {
 fn parse_then(s: &str) -> Result<Then, String> {
     let what = "DX,DZ,YAW_DEG or DX,DZ,YAW_DEG,SECONDS, e.g. 0,2,90,1.5";
     match numbers(s, what)?.as_slice() {
-        &[dx, dz, yaw_deg] => Ok(Then { mv: Move { dx, dz, yaw_deg }, seconds: None }),
-        &[dx, dz, yaw_deg, sec] => Ok(Then { mv: Move { dx, dz, yaw_deg }, seconds: Some(sec) }),
+        &[dx, dz, yaw_deg] => Ok(Then {
+            mv: Move { dx, dz, yaw_deg },
+            seconds: None,
+        }),
+        &[dx, dz, yaw_deg, sec] => Ok(Then {
+            mv: Move { dx, dz, yaw_deg },
+            seconds: Some(sec),
+        }),
         v => Err(format!("{} numbers given; expected {what}", v.len())),
     }
 }
 
 fn parse_range(s: &str) -> Result<FrameRange, String> {
-    let (a, b) = s.split_once(':').ok_or_else(|| "expected A:B (frames A to B-1), e.g. 0:120".to_string())?;
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| "expected A:B (frames A to B-1), e.g. 0:120".to_string())?;
     let num = |t: &str| -> Result<Option<usize>, String> {
         let t = t.trim();
         if t.is_empty() {
             Ok(None)
         } else {
-            t.parse::<usize>().map(Some).map_err(|_| format!("`{t}` is not a frame number; expected A:B, e.g. 0:120"))
+            t.parse::<usize>()
+                .map(Some)
+                .map_err(|_| format!("`{t}` is not a frame number; expected A:B, e.g. 0:120"))
         }
     };
-    let r = FrameRange { start: num(a)?, end: num(b)? };
+    let r = FrameRange {
+        start: num(a)?,
+        end: num(b)?,
+    };
     if let (Some(a), Some(b)) = (r.start, r.end) {
         if b <= a {
             return Err(format!("{a}:{b} is empty; B must be greater than A"));
@@ -220,11 +244,17 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once(['x', 'X'])
         .ok_or_else(|| "expected WIDTHxHEIGHT in pixels, e.g. 1200x760".to_string())?;
-    let p = |t: &str| t.trim().parse::<u32>().map_err(|_| format!("`{t}` is not a pixel count; expected e.g. 1200x760"));
+    let p = |t: &str| {
+        t.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{t}` is not a pixel count; expected e.g. 1200x760"))
+    };
     let (w, h) = (p(w)?, p(h)?);
     let (lo, hi) = (rsmt::preview::MIN_SIZE, rsmt::preview::MAX_SIZE);
     if !(lo..=hi).contains(&w) || !(lo..=hi).contains(&h) {
-        return Err(format!("{w}x{h} is out of range: each side {lo} to {hi} pixels"));
+        return Err(format!(
+            "{w}x{h} is out of range: each side {lo} to {hi} pixels"
+        ));
     }
     Ok((w, h))
 }
@@ -234,11 +264,16 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 fn clap_one_line(e: &clap::Error) -> String {
     let rendered = e.render().to_string();
     let mut parts: Vec<String> = Vec::new();
-    let sub = std::env::args().nth(1).filter(|a| a == "bake" || a == "info");
+    let sub = std::env::args()
+        .nth(1)
+        .filter(|a| a == "bake" || a == "info");
     let mut help = sub.map_or_else(|| "rsmt --help".to_string(), |s| format!("rsmt {s} --help"));
     for l in rendered.lines().map(str::trim).filter(|l| !l.is_empty()) {
         if let Some(u) = l.strip_prefix("Usage: ") {
-            let words: Vec<&str> = u.split_whitespace().take_while(|w| !w.starts_with(['[', '<', '-'])).collect();
+            let words: Vec<&str> = u
+                .split_whitespace()
+                .take_while(|w| !w.starts_with(['[', '<', '-']))
+                .collect();
             if !words.is_empty() {
                 help = format!("{} --help", words.join(" "));
             }
@@ -263,7 +298,11 @@ fn clap_one_line(e: &clap::Error) -> String {
 }
 
 fn one_line(s: &str) -> String {
-    s.split(['\n', '\r']).map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
+    s.split(['\n', '\r'])
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 fn main() -> ExitCode {
@@ -299,11 +338,24 @@ mod tests {
 
     #[test]
     fn parses_moves_and_ranges() {
-        assert_eq!(parse_move("0.5,-2,90").unwrap(), Move { dx: 0.5, dz: -2.0, yaw_deg: 90.0 });
+        assert_eq!(
+            parse_move("0.5,-2,90").unwrap(),
+            Move {
+                dx: 0.5,
+                dz: -2.0,
+                yaw_deg: 90.0
+            }
+        );
         assert!(parse_move("1,2").is_err());
         assert!(parse_move("1,x,2").is_err());
         assert_eq!(parse_then("0,2,0,1.5").unwrap().seconds, Some(1.5));
-        assert_eq!(parse_range("10:").unwrap(), FrameRange { start: Some(10), end: None });
+        assert_eq!(
+            parse_range("10:").unwrap(),
+            FrameRange {
+                start: Some(10),
+                end: None
+            }
+        );
         assert!(parse_range("5:5").is_err());
         assert_eq!(parse_size("640x480").unwrap(), (640, 480));
         assert!(parse_size("10x10").is_err());

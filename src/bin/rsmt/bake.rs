@@ -36,13 +36,21 @@ fn check_out_dir(path: &Path, option: &str) -> Result<(), CliError> {
         }
     }
     if path.is_dir() {
-        return Err(CliError::usage(format!("{}: is a folder; pass a file name to {option}", show(path))));
+        return Err(CliError::usage(format!(
+            "{}: is a folder; pass a file name to {option}",
+            show(path)
+        )));
     }
     Ok(())
 }
 
 fn preview_kind(path: &Path) -> Result<PreviewKind, CliError> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
         Some("png") => Ok(PreviewKind::Png),
         Some("gif") => Ok(PreviewKind::Gif),
         _ => Err(CliError::usage(format!(
@@ -63,11 +71,15 @@ fn check_seconds(s: f32, option: &str, lay: &Layout, quiet: bool) -> Result<(), 
         lay.fps
     );
     if !s.is_finite() || s <= 0.0 {
-        return Err(CliError::usage(format!("{option} {s}: a transition must last a positive time; {range}")));
+        return Err(CliError::usage(format!(
+            "{option} {s}: a transition must last a positive time; {range}"
+        )));
     }
     match lay.duration_frames(s) {
         Ok((l, true)) if !quiet => {
-            eprintln!("warning: {option} {s} is outside the trained range ({range}); clamped to {l} frames");
+            eprintln!(
+                "warning: {option} {s} is outside the trained range ({range}); clamped to {l} frames"
+            );
         }
         Ok(_) => {}
         Err(e) => return Err(CliError::usage(format!("{option} {s}: {e}; {range}"))),
@@ -76,8 +88,14 @@ fn check_seconds(s: f32, option: &str, lay: &Layout, quiet: bool) -> Result<(), 
 }
 
 fn unknown(what: &str, name: &str, have: &[String], option: &str, alt: &str) -> CliError {
-    let list = if have.is_empty() { "(none)".to_string() } else { have.join(", ") };
-    CliError::usage(format!("unknown {what} `{name}`; this model's {what}s are: {list}; pass one with {option}{alt}"))
+    let list = if have.is_empty() {
+        "(none)".to_string()
+    } else {
+        have.join(", ")
+    };
+    CliError::usage(format!(
+        "unknown {what} `{name}`; this model's {what}s are: {list}; pass one with {option}{alt}"
+    ))
 }
 
 /// The 10 context poses (and a label for them).
@@ -87,7 +105,10 @@ fn start_context(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Vec<f32>, St
         let clip = BvhClip::read(path, lay, "--start-bvh")?;
         let lo = clip.first_end(lay, CONTEXT);
         let end = clip.check_frame(a.start_frame, lo, "--start-frame")?;
-        return Ok((clip.window(lay, end, CONTEXT), format!("{} frame {end}", show(path))));
+        return Ok((
+            clip.window(lay, end, CONTEXT),
+            format!("{} frame {end}", show(path)),
+        ));
     }
     let m = l.model.manifest();
     let name = match &a.start {
@@ -96,24 +117,40 @@ fn start_context(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Vec<f32>, St
             CliError::usage("this model has no built-in start clip; pass --start-bvh FILE.bvh")
         })?,
     };
-    let (frames, poses) = l
-        .model
-        .bundle()
-        .start_clip(&name)
-        .ok_or_else(|| unknown("start", &name, &m.starts, "--start", ", or --start-bvh FILE.bvh"))?;
+    let (frames, poses) = l.model.bundle().start_clip(&name).ok_or_else(|| {
+        unknown(
+            "start",
+            &name,
+            &m.starts,
+            "--start",
+            ", or --start-bvh FILE.bvh",
+        )
+    })?;
     if frames < CONTEXT {
-        return Err(CliError::fail(format!("built-in start `{name}` has {frames} frames, fewer than {CONTEXT}")));
+        return Err(CliError::fail(format!(
+            "built-in start `{name}` has {frames} frames, fewer than {CONTEXT}"
+        )));
     }
-    Ok((poses[(frames - CONTEXT) * n..frames * n].to_vec(), format!("start `{name}`")))
+    Ok((
+        poses[(frames - CONTEXT) * n..frames * n].to_vec(),
+        format!("start `{name}`"),
+    ))
 }
 
-fn pick_style(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Option<Arc<Style>>, String), CliError> {
+fn pick_style(
+    a: &BakeArgs,
+    l: &Loaded,
+    lay: &Layout,
+) -> Result<(Option<Arc<Style>>, String), CliError> {
     let model = &l.model;
     let m = model.manifest();
     if let Some(path) = &a.style_bvh {
         let clip = BvhClip::read(path, lay, "--style-bvh")?;
         let total = clip.frames();
-        let r = a.style_frames.unwrap_or(crate::FrameRange { start: None, end: None });
+        let r = a.style_frames.unwrap_or(crate::FrameRange {
+            start: None,
+            end: None,
+        });
         let (s, e) = (r.start.unwrap_or(0), r.end.unwrap_or(total));
         if s >= total || e > total || e <= s {
             return Err(CliError::usage(format!(
@@ -131,15 +168,23 @@ fn pick_style(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Option<Arc<Styl
                 lay.fps,
                 lay.style_min_frames,
                 lay.style_max_frames,
-                if frames < lay.style_min_frames { "longer" } else { "shorter" }
+                if frames < lay.style_min_frames {
+                    "longer"
+                } else {
+                    "shorter"
+                }
             )));
         }
         let mut poses = vec![0.0; (e - s) * lay.pose];
         for (k, p) in poses.chunks_exact_mut(lay.pose).enumerate() {
             clip.pose(lay, s + k, p);
         }
-        let style = Style::encode(model, &poses, clip.fps())
-            .map_err(|e| CliError::usage(format!("{}: frames {s}:{e} cannot be encoded as a style: {e}", show(path))))?;
+        let style = Style::encode(model, &poses, clip.fps()).map_err(|e| {
+            CliError::usage(format!(
+                "{}: frames {s}:{e} cannot be encoded as a style: {e}",
+                show(path)
+            ))
+        })?;
         return Ok((Some(style), format!("{}[{s}:{e}]", show(path))));
     }
     let name = match &a.style {
@@ -150,16 +195,30 @@ fn pick_style(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Option<Arc<Styl
         },
     };
     if !m.styles.contains(&name) {
-        return Err(unknown("style", &name, &m.styles, "--style", ", or --style-bvh FILE.bvh"));
+        return Err(unknown(
+            "style",
+            &name,
+            &m.styles,
+            "--style",
+            ", or --style-bvh FILE.bvh",
+        ));
     }
-    let style = Style::builtin(model, &name).map_err(|e| CliError::fail(format!("style `{name}`: {e}")))?;
+    let style =
+        Style::builtin(model, &name).map_err(|e| CliError::fail(format!("style `{name}`: {e}")))?;
     Ok((Some(style), name))
 }
 
 /// The first target and the pose before it.
-fn first_target(a: &BakeArgs, lay: &Layout, context: &[f32]) -> Result<(Vec<f32>, Option<Vec<f32>>, String), CliError> {
+fn first_target(
+    a: &BakeArgs,
+    lay: &Layout,
+    context: &[f32],
+) -> Result<(Vec<f32>, Option<Vec<f32>>, String), CliError> {
     let n = lay.pose;
-    let (prev, last) = (&context[(CONTEXT - 2) * n..(CONTEXT - 1) * n], &context[(CONTEXT - 1) * n..]);
+    let (prev, last) = (
+        &context[(CONTEXT - 2) * n..(CONTEXT - 1) * n],
+        &context[(CONTEXT - 1) * n..],
+    );
     if let Some(path) = &a.target_bvh {
         let clip = BvhClip::read(path, lay, "--target-bvh")?;
         let f = clip.check_frame(a.target_frame, 0, "--target-frame")?;
@@ -184,15 +243,31 @@ fn first_target(a: &BakeArgs, lay: &Layout, context: &[f32]) -> Result<(Vec<f32>
 fn describe_move(m: Move) -> String {
     let mut parts = Vec::new();
     if m.dz != 0.0 {
-        parts.push(format!("{} m {}", m.dz.abs(), if m.dz > 0.0 { "ahead" } else { "back" }));
+        parts.push(format!(
+            "{} m {}",
+            m.dz.abs(),
+            if m.dz > 0.0 { "ahead" } else { "back" }
+        ));
     }
     if m.dx != 0.0 {
-        parts.push(format!("{} m {}", m.dx.abs(), if m.dx > 0.0 { "left" } else { "right" }));
+        parts.push(format!(
+            "{} m {}",
+            m.dx.abs(),
+            if m.dx > 0.0 { "left" } else { "right" }
+        ));
     }
     if m.yaw_deg != 0.0 {
-        parts.push(format!("turn {} deg {}", m.yaw_deg.abs(), if m.yaw_deg > 0.0 { "left" } else { "right" }));
+        parts.push(format!(
+            "turn {} deg {}",
+            m.yaw_deg.abs(),
+            if m.yaw_deg > 0.0 { "left" } else { "right" }
+        ));
     }
-    if parts.is_empty() { "the start's last pose".into() } else { parts.join(", ") }
+    if parts.is_empty() {
+        "the start's last pose".into()
+    } else {
+        parts.join(", ")
+    }
 }
 
 struct Arrival {
@@ -223,7 +298,9 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     }
     if let Some(f) = a.fps {
         if !(f.is_finite() && f > 0.0 && f <= 1000.0) {
-            return Err(CliError::usage(format!("--fps {f}: the output frame rate must be between 0 and 1000")));
+            return Err(CliError::usage(format!(
+                "--fps {f}: the output frame rate must be between 0 and 1000"
+            )));
         }
     }
 
@@ -248,22 +325,31 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     let (style, style_label) = pick_style(a, &loaded, &lay)?;
     let (target0, target0_prev, target_label) = first_target(a, &lay, &context)?;
 
-    let mut ch = Character::new(model.clone(), Start::History(&context), a.seed).map_err(lib_err("start"))?;
-    ch.set_noise_scale(a.noise).map_err(|e| CliError::usage(format!("--noise: {e}")))?;
+    let mut ch = Character::new(model.clone(), Start::History(&context), a.seed)
+        .map_err(lib_err("start"))?;
+    ch.set_noise_scale(a.noise)
+        .map_err(|e| CliError::usage(format!("--noise: {e}")))?;
     if let Some(s) = style {
         ch.set_style(s).map_err(lib_err("style"))?;
     }
 
     // Frames to generate, for the progress bar.
     let legs = 1 + a.then.len();
-    let leg_seconds: Vec<f32> = std::iter::once(seconds).chain(a.then.iter().map(|t| t.seconds.unwrap_or(seconds))).collect();
-    let leg_frames: Vec<u32> = leg_seconds.iter().map(|&s| lay.duration_frames(s).map(|(l, _)| l).unwrap_or(1)).collect();
+    let leg_seconds: Vec<f32> = std::iter::once(seconds)
+        .chain(a.then.iter().map(|t| t.seconds.unwrap_or(seconds)))
+        .collect();
+    let leg_frames: Vec<u32> = leg_seconds
+        .iter()
+        .map(|&s| lay.duration_frames(s).map(|(l, _)| l).unwrap_or(1))
+        .collect();
     let total: u64 = leg_frames.iter().map(|&l| l as u64).sum();
     let pb = if !a.quiet && total >= PROGRESS_MIN_FRAMES {
         let pb = ProgressBar::new(total);
         pb.set_style(
-            ProgressStyle::with_template("{msg} {bar:40.cyan/blue} {pos}/{len} frames ({per_sec}, eta {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template(
+                "{msg} {bar:40.cyan/blue} {pos}/{len} frames ({per_sec}, eta {eta})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         pb.set_message("baking");
         pb
@@ -288,14 +374,19 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
             apply_move(last, mv, prev, &mut tp);
             (t, Some(tp))
         };
-        let what = if leg == 0 { "--seconds".to_string() } else { format!("--then #{leg}") };
+        let what = if leg == 0 {
+            "--seconds".to_string()
+        } else {
+            format!("--then #{leg}")
+        };
         ch.set_target(&target, target_prev.as_deref(), None, leg_seconds[leg])
             .map_err(|e| CliError::usage(format!("{what}: the target is not usable: {e}")))?;
         let limit = leg_frames[leg] as usize + 2;
         let mut steps = 0;
         loop {
-            let f: StepFlags =
-                ch.step(&mut out).map_err(|e| CliError::fail(format!("generating frame {}: {e}", poses.len() / n)))?;
+            let f: StepFlags = ch.step(&mut out).map_err(|e| {
+                CliError::fail(format!("generating frame {}: {e}", poses.len() / n))
+            })?;
             poses.extend_from_slice(&out);
             kinds.push(FrameKind::Transition);
             pb.inc(1);
@@ -304,11 +395,18 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
                 break;
             }
             if steps > limit || f.contains(StepFlags::HOLDING) {
-                return Err(CliError::fail(format!("transition {} did not arrive after {steps} frames", leg + 1)));
+                return Err(CliError::fail(format!(
+                    "transition {} did not arrive after {steps} frames",
+                    leg + 1
+                )));
             }
         }
         let err_cm = (hip_of(&out) - hip_of(&target)).length() * 100.0;
-        arrivals.push(Arrival { frame: poses.len() / n - 1, target, err_cm });
+        arrivals.push(Arrival {
+            frame: poses.len() / n - 1,
+            target,
+            err_cm,
+        });
     }
     pb.finish_and_clear();
     let bake_time = t0.elapsed();
@@ -326,9 +424,13 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     let out_frames = out_poses.len() / n;
     let text = rsmt::bvh::poses_to_bvh(&lay.skel, &out_poses, out_fps as f64)
         .map_err(|e| CliError::fail(format!("{}: cannot write the BVH: {e}", show(&a.out))))?;
-    std::fs::write(&a.out, text).map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(&a.out))))?;
+    std::fs::write(&a.out, text)
+        .map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(&a.out))))?;
 
-    let errs: Vec<String> = arrivals.iter().map(|r| format!("{:.1}", r.err_cm)).collect();
+    let errs: Vec<String> = arrivals
+        .iter()
+        .map(|r| format!("{:.1}", r.err_cm))
+        .collect();
     let err_text = if errs.len() == 1 {
         format!("hip arrival error {} cm", errs[0])
     } else {
@@ -343,13 +445,21 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         for r in &arrivals {
             scene.add_target(&lay.skel, &r.target, Some(r.frame));
         }
-        let tiny = if loaded.is_tiny_fixture { " [random test model]" } else { "" };
+        let tiny = if loaded.is_tiny_fixture {
+            " [random test model]"
+        } else {
+            ""
+        };
         scene.title = format!("rsmt bake: {}{tiny}", m.name);
         scene.subtitle = format!(
             "style {style_label}; {err_text}; {frames} frames at {} fps: {CONTEXT} context + {generated} \
              generated; from {start_label} to {target_label}{}; seed {}, noise {}",
             lay.fps,
-            if a.then.is_empty() { String::new() } else { format!(" then {} more", a.then.len()) },
+            if a.then.is_empty() {
+                String::new()
+            } else {
+                format!(" then {} more", a.then.len())
+            },
             a.seed,
             a.noise
         );
@@ -385,12 +495,17 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
             }
         }
         .map_err(|e| CliError::fail(format!("{}: cannot draw the preview: {e}", show(path))))?;
-        std::fs::write(path, bytes).map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(path))))?;
+        std::fs::write(path, bytes)
+            .map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(path))))?;
         preview_note = format!("; preview {}", show(path));
     }
 
     if !a.quiet {
-        let resampled = if out_frames != frames { format!(" (resampled from {frames} at {} fps)", lay.fps) } else { String::new() };
+        let resampled = if out_frames != frames {
+            format!(" (resampled from {frames} at {} fps)", lay.fps)
+        } else {
+            String::new()
+        };
         println!(
             "{}: {out_frames} frames at {out_fps} fps{resampled}, {CONTEXT} context + {generated} generated in {} transition{} \
              ({:.2} s), {} joints, style {style_label}; {err_text}{preview_note}",

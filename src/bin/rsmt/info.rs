@@ -31,11 +31,18 @@ pub fn load(bundle: Option<&Path>, what: &str) -> Result<Loaded, CliError> {
         Some(path) => {
             let bytes = read_input(path, what)?;
             let t = Instant::now();
-            let model = Model::from_bytes(&bytes)
-                .map_err(|e| CliError::usage(format!("{}: not a usable model bundle: {e}", show(path))))?;
+            let model = Model::from_bytes(&bytes).map_err(|e| {
+                CliError::usage(format!("{}: not a usable model bundle: {e}", show(path)))
+            })?;
             let load_time = t.elapsed();
             let is_tiny = is_random(model.manifest());
-            Ok(Loaded { model: Arc::new(model), source: show(path), bytes: bytes.len(), load_time, is_tiny_fixture: is_tiny })
+            Ok(Loaded {
+                model: Arc::new(model),
+                source: show(path),
+                bytes: bytes.len(),
+                load_time,
+                is_tiny_fixture: is_tiny,
+            })
         }
         None => {
             let bytes = default_bundle_bytes().ok_or_else(|| {
@@ -46,8 +53,9 @@ pub fn load(bundle: Option<&Path>, what: &str) -> Result<Loaded, CliError> {
             })?;
             let src = default_bundle_source().unwrap_or("?");
             let t = Instant::now();
-            let model = Model::from_bytes(bytes)
-                .map_err(|e| CliError::fail(format!("the embedded model ({src}) does not load: {e}")))?;
+            let model = Model::from_bytes(bytes).map_err(|e| {
+                CliError::fail(format!("the embedded model ({src}) does not load: {e}"))
+            })?;
             let load_time = t.elapsed();
             Ok(Loaded {
                 model: Arc::new(model),
@@ -73,7 +81,10 @@ pub fn tiny_warning(l: &Loaded) -> Option<String> {
              was missing at build time), not a trained model: its motion is meaningless"
         ))
     } else if l.is_tiny_fixture {
-        Some(format!("{} has random weights (a test model), not a trained one: its motion is meaningless", l.source))
+        Some(format!(
+            "{} has random weights (a test model), not a trained one: its motion is meaningless",
+            l.source
+        ))
     } else {
         None
     }
@@ -121,10 +132,14 @@ pub fn describe(l: &Loaded) -> String {
         "loaded in:  {:.1} ms (parse, graph checks and dry run)",
         l.load_time.as_secs_f64() * 1e3
     );
-    let _ = writeln!(s, "precision:  {}", match m.precision {
-        rsmt::bundle::Precision::F32 => "f32",
-        rsmt::bundle::Precision::F16 => "f16",
-    });
+    let _ = writeln!(
+        s,
+        "precision:  {}",
+        match m.precision {
+            rsmt::bundle::Precision::F32 => "f32",
+            rsmt::bundle::Precision::F16 => "f16",
+        }
+    );
     let _ = writeln!(
         s,
         "fps:        {fps}; transitions {} to {} frames ({:.2} to {:.2} s); style clips {} to {} frames",
@@ -159,19 +174,33 @@ pub fn describe(l: &Loaded) -> String {
         d.tta_max,
         m.pose_floats()
     );
-    let _ = writeln!(s, "noise:      std {}, t_zero {}, t_period {}", m.noise.std, m.noise.t_zero, m.noise.t_period);
+    let _ = writeln!(
+        s,
+        "noise:      std {}, t_zero {}, t_period {}",
+        m.noise.std, m.noise.t_zero, m.noise.t_period
+    );
     let _ = writeln!(
         s,
         "styles:     {} ({})",
-        if m.styles.is_empty() { "(none)".to_string() } else { m.styles.join(", ") },
+        if m.styles.is_empty() {
+            "(none)".to_string()
+        } else {
+            m.styles.join(", ")
+        },
         m.styles.len()
     );
-    let starts: Vec<String> =
-        b.starts().map(|(n, c)| format!("{n} ({} frames, {:.2} s)", c.frames, c.frames as f32 / fps)).collect();
+    let starts: Vec<String> = b
+        .starts()
+        .map(|(n, c)| format!("{n} ({} frames, {:.2} s)", c.frames, c.frames as f32 / fps))
+        .collect();
     let _ = writeln!(
         s,
         "starts:     {} ({})",
-        if starts.is_empty() { "(none)".to_string() } else { starts.join(", ") },
+        if starts.is_empty() {
+            "(none)".to_string()
+        } else {
+            starts.join(", ")
+        },
         starts.len()
     );
     let mut graphs = Vec::new();
@@ -179,11 +208,20 @@ pub fn describe(l: &Loaded) -> String {
     for g in REQUIRED_GRAPHS.iter().chain(OPTIONAL_GRAPHS.iter()) {
         if let Some(bytes) = b.graph_bytes(g) {
             total += bytes.len();
-            let opt = if OPTIONAL_GRAPHS.contains(g) { ", optional" } else { "" };
+            let opt = if OPTIONAL_GRAPHS.contains(g) {
+                ", optional"
+            } else {
+                ""
+            };
             graphs.push(format!("{g} {} B{opt}", bytes.len()));
         }
     }
-    let _ = writeln!(s, "graphs:     {} (total {total} B = {})", graphs.join(", "), kb(total));
+    let _ = writeln!(
+        s,
+        "graphs:     {} (total {total} B = {})",
+        graphs.join(", "),
+        kb(total)
+    );
     let _ = writeln!(s, "provenance: {}", provenance_line(&m.provenance));
     let _ = write!(s, "licence:    {}", m.licence);
     s

@@ -30,10 +30,14 @@ pub fn show(path: &Path) -> String {
 pub fn read_input(path: &Path, what: &str) -> Result<Vec<u8>, CliError> {
     match std::fs::read(path) {
         Ok(b) => Ok(b),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            Err(CliError::usage(format!("{}: no such file; check the {what} path", show(path))))
-        }
-        Err(e) => Err(CliError::usage(format!("{}: cannot read it: {e}", show(path)))),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(CliError::usage(format!(
+            "{}: no such file; check the {what} path",
+            show(path)
+        ))),
+        Err(e) => Err(CliError::usage(format!(
+            "{}: cannot read it: {e}",
+            show(path)
+        ))),
     }
 }
 
@@ -44,7 +48,8 @@ impl BvhClip {
     pub fn read(path: &Path, lay: &Layout, option: &str) -> Result<BvhClip, CliError> {
         let bytes = read_input(path, option)?;
         let name = show(path);
-        let bvh = Bvh::from_bytes(&bytes).map_err(|e| CliError::usage(format!("{name}: not a readable BVH file: {e}")))?;
+        let bvh = Bvh::from_bytes(&bytes)
+            .map_err(|e| CliError::usage(format!("{name}: not a readable BVH file: {e}")))?;
         if bvh.num_frames == 0 {
             return Err(CliError::usage(format!("{name}: the file has no frames")));
         }
@@ -52,8 +57,12 @@ impl BvhClip {
         let mut map = Vec::with_capacity(skel.num_joints());
         for (j, jn) in skel.names.iter().enumerate() {
             let Some(b) = bvh.index(jn) else {
-                let missing: Vec<&str> =
-                    skel.names.iter().filter(|n| bvh.index(n).is_none()).map(String::as_str).collect();
+                let missing: Vec<&str> = skel
+                    .names
+                    .iter()
+                    .filter(|n| bvh.index(n).is_none())
+                    .map(String::as_str)
+                    .collect();
                 return Err(CliError::usage(format!(
                     "{name}: not on the model's skeleton: joint{} {} missing (the model has {} joints: {}); \
                      pass a BVH written by `rsmt bake` or retargeted to this skeleton",
@@ -81,9 +90,22 @@ impl BvhClip {
         // Units: compare the summed bone lengths with the model's (cm).
         let model_len: f32 = skel.offsets.iter().skip(1).map(|o| o.length()).sum();
         let file_len: f32 = map.iter().skip(1).map(|&b| bvh.offsets[b].length()).sum();
-        let ratio = if file_len > 0.0 { model_len / file_len } else { 1.0 };
-        let unit = if (30.0..300.0).contains(&ratio) { 100.0 } else { 1.0 };
-        Ok(BvhClip { path: name, bvh, map, unit })
+        let ratio = if file_len > 0.0 {
+            model_len / file_len
+        } else {
+            1.0
+        };
+        let unit = if (30.0..300.0).contains(&ratio) {
+            100.0
+        } else {
+            1.0
+        };
+        Ok(BvhClip {
+            path: name,
+            bvh,
+            map,
+            unit,
+        })
     }
 
     pub fn frames(&self) -> usize {
@@ -138,11 +160,18 @@ impl BvhClip {
 
     /// The earliest file frame that has `count − 1` model frames before it.
     pub fn first_end(&self, lay: &Layout, count: usize) -> usize {
-        ((count - 1) as f64 * self.ratio(lay) - 1e-6).ceil().max(0.0) as usize
+        ((count - 1) as f64 * self.ratio(lay) - 1e-6)
+            .ceil()
+            .max(0.0) as usize
     }
 
     /// Checks `frame` (default: the last) is in `lo..frames`; the error names the option to fix.
-    pub fn check_frame(&self, frame: Option<usize>, lo: usize, option: &str) -> Result<usize, CliError> {
+    pub fn check_frame(
+        &self,
+        frame: Option<usize>,
+        lo: usize,
+        option: &str,
+    ) -> Result<usize, CliError> {
         let n = self.frames();
         let f = frame.unwrap_or(n - 1);
         if lo > n - 1 {
@@ -175,7 +204,11 @@ pub struct Move {
 }
 
 impl Move {
-    pub const AHEAD_2M: Move = Move { dx: 0.0, dz: 2.0, yaw_deg: 0.0 };
+    pub const AHEAD_2M: Move = Move {
+        dx: 0.0,
+        dz: 2.0,
+        yaw_deg: 0.0,
+    };
 }
 
 /// `(root position, root rotation)` of a pose.
@@ -229,14 +262,32 @@ mod tests {
         apply_move(&base, Move::AHEAD_2M, &base, &mut out);
         assert!((Vec3::new(out[0], out[1], out[2]) - Vec3::new(3.0, 0.0, 1.0)).length() < 1e-5);
         // 1 m to the left of a character facing +X is −Z
-        apply_move(&base, Move { dx: 1.0, dz: 0.0, yaw_deg: 90.0 }, &base, &mut out);
+        apply_move(
+            &base,
+            Move {
+                dx: 1.0,
+                dz: 0.0,
+                yaw_deg: 90.0,
+            },
+            &base,
+            &mut out,
+        );
         assert!((Vec3::new(out[0], out[1], out[2]) - Vec3::new(1.0, 0.0, 0.0)).length() < 1e-5);
         // and it turned left: now facing −Z
         let (_, q) = root_of(&out);
         assert!((quat_apply(q, Vec3::Z) - Vec3::new(0.0, 0.0, -1.0)).length() < 1e-5);
         // a pose behind the base moves rigidly with it
         let prev = pose(2, [0.9, 0.0, 1.0], std::f32::consts::FRAC_PI_2);
-        apply_move(&base, Move { dx: 0.0, dz: 0.0, yaw_deg: 90.0 }, &prev, &mut out);
+        apply_move(
+            &base,
+            Move {
+                dx: 0.0,
+                dz: 0.0,
+                yaw_deg: 90.0,
+            },
+            &prev,
+            &mut out,
+        );
         assert!((Vec3::new(out[0], out[1], out[2]) - Vec3::new(1.0, 0.0, 1.1)).length() < 1e-5);
         assert!((hip_of(&out) - Vec3::new(1.0, 0.9, 1.1)).length() < 1e-5);
     }

@@ -1,0 +1,55 @@
+//! Helpers shared by the integration tests that build and run native programs against the
+//! cdylib (the C harness, the C++ and C# bindings).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The directory of the cdylib: `cargo test` leaves it in deps/ (next to this test binary);
+/// `cargo build` copies it up one level.
+pub fn lib_dir() -> Option<PathBuf> {
+    let exe_dir = std::env::current_exe().ok()?.parent()?.to_path_buf();
+    [exe_dir.clone(), exe_dir.parent()?.to_path_buf()]
+        .into_iter()
+        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
+}
+
+/// Runs `cmd`; returns whether it succeeded and its stdout followed by its stderr.
+#[track_caller]
+pub fn output(cmd: &mut Command, what: &str) -> (bool, String) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+/// Whether CI asked for the native programs to run under valgrind (`RSMT_VALGRIND=1`).
+pub fn valgrind_requested() -> bool {
+    std::env::var("RSMT_VALGRIND").as_deref() == Ok("1")
+}
+
+/// `exe` under valgrind's memcheck: any error or definite leak fails the run. The suppression
+/// file lists the one false positive, inside tract's graph optimiser.
+pub fn valgrind(exe: &Path) -> Command {
+    let mut c = Command::new("valgrind");
+    c.args([
+        "--leak-check=full",
+        "--errors-for-leak-kinds=definite",
+        "--error-exitcode=1",
+    ])
+    .arg(format!(
+        "--suppressions={}",
+        root().join("tests/c/valgrind.supp").display()
+    ))
+    .arg(exe);
+    c
+}
