@@ -1,3 +1,19 @@
+//! rsmt: real-time stylized motion transitions (RSMT, Tang et al. 2023) for game characters.
+//!
+//! The data path, in the order a frame flows through it:
+//! - [`bundle`]: a `.rsmt` file (docs/bundle.md) parsed and validated; [`model`] builds its
+//!   [`nets`] (tract graphs, optimised once, shared) and dry-runs them.
+//! - [`style`]: a style clip encoded once by the `style` graph into immutable caches.
+//! - [`character`]: per-character state (history, transition, noise); `set_target` plans,
+//!   `step` runs the `step` graph and post-processes; [`batch`] steps many characters per run.
+//! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
+//!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
+//!   (engine axes and units).
+//! - Around it: [`ffi`] (the C API, the only unsafe layer), [`bvh`] and [`preview`] (for the CLI),
+//!   [`error`].
+//!
+//! Units: poses in and out are metres in the native convention (right-handed, +Y up, +Z the
+//! character's front); inside, the networks work in centimetres in each transition's canonical frame.
 pub mod batch;
 pub mod bundle;
 pub mod bvh;
