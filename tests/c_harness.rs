@@ -52,28 +52,7 @@ fn c_harness_passes() {
     };
     let exe = tmp().join("harness");
     build(&root().join("tests/c/harness.c"), &exe, &lib);
-    let fixture = root().join("tests/fixtures/tiny.rsmt");
-    let valgrind = valgrind_requested();
-    let mut cmd = if valgrind {
-        common::valgrind(&exe)
-    } else {
-        Command::new(&exe)
-    };
-    cmd.arg(&fixture);
-    let (ok, text) = output(&mut cmd, "running the C harness");
-    println!("{text}");
-    assert!(ok, "the C harness failed:\n{text}");
-    let summary = text
-        .lines()
-        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
-        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
-    assert!(summary.ends_with(" 0 failed"), "{summary}");
-    if valgrind {
-        assert!(
-            text.contains("ERROR SUMMARY: 0 errors"),
-            "valgrind reported errors:\n{text}"
-        );
-    }
+    common::run_test_program(&exe, "running the C harness", valgrind_requested());
 }
 
 #[test]

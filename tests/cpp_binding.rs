@@ -66,27 +66,7 @@ fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
     };
     let exe = tmp().join(name);
     build(&exe, &lib, flags);
-    let fixture = root().join("tests/fixtures/tiny.rsmt");
-    let mut cmd = if valgrind {
-        common::valgrind(&exe)
-    } else {
-        Command::new(&exe)
-    };
-    cmd.arg(&fixture);
-    let (ok, text) = output(&mut cmd, "running the C++ binding test");
-    println!("{text}");
-    assert!(ok, "the C++ binding test ({flags:?}) failed:\n{text}");
-    let summary = text
-        .lines()
-        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
-        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
-    assert!(summary.ends_with(" 0 failed"), "{summary}");
-    if valgrind {
-        assert!(
-            text.contains("ERROR SUMMARY: 0 errors"),
-            "valgrind reported errors:\n{text}"
-        );
-    }
+    common::run_test_program(&exe, &format!("the C++ binding test ({flags:?})"), valgrind);
 }
 
 #[test]

@@ -690,11 +690,7 @@ fn mono_binding_test_passes() {
     let (ok, text) = output(&mut cmd, "running the C# binding test");
     println!("{text}");
     assert!(ok, "the C# binding test failed:\n{text}");
-    let summary = text
-        .lines()
-        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
-        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
-    assert!(summary.ends_with(" 0 failed"), "{summary}");
+    common::assert_all_passed(&text);
 
     // Struct layouts: Marshal's against the C compiler's.
     let cs: BTreeSet<String> = text

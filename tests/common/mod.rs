@@ -53,3 +53,36 @@ pub fn valgrind(exe: &Path) -> Command {
     .arg(exe);
     c
 }
+
+/// Asserts that a test program printed "N passed, 0 failed".
+#[track_caller]
+pub fn assert_all_passed(text: &str) {
+    let summary = text
+        .lines()
+        .find(|l| l.ends_with(" failed") && l.contains(" passed, "))
+        .unwrap_or_else(|| panic!("no 'N passed, M failed' line:\n{text}"));
+    assert!(summary.ends_with(" 0 failed"), "{summary}");
+}
+
+/// Runs a native test program on the fixture bundle (under valgrind when `valgrind`), and
+/// asserts it exited 0, printed "N passed, 0 failed" and, under valgrind, reported no errors.
+#[track_caller]
+pub fn run_test_program(exe: &Path, what: &str, valgrind: bool) -> String {
+    let mut cmd = if valgrind {
+        self::valgrind(exe)
+    } else {
+        Command::new(exe)
+    };
+    cmd.arg(root().join("tests/fixtures/tiny.rsmt"));
+    let (ok, text) = output(&mut cmd, what);
+    println!("{text}");
+    assert!(ok, "{what} failed:\n{text}");
+    assert_all_passed(&text);
+    if valgrind {
+        assert!(
+            text.contains("ERROR SUMMARY: 0 errors"),
+            "valgrind reported errors:\n{text}"
+        );
+    }
+    text
+}
