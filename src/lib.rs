@@ -8,7 +8,7 @@
 //!   `step` runs the `step` graph and post-processes; [`batch`] steps many characters per run.
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
-//!   (engine axes and units).
+//!   (engine axes and units), [`retarget`] (model joints to a user rig and back).
 //! - Around it: [`ffi`] (the C API, the only unsafe layer), [`bvh`] and [`preview`] (for the CLI),
 //!   [`error`].
 //!
@@ -27,5 +27,6 @@ pub mod model;
 pub mod nets;
 pub mod post;
 pub mod preview;
+pub mod retarget;
 pub mod skeleton;
 pub mod style;
