@@ -62,13 +62,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 0
+#define RSMT_ABI_VERSION_MINOR 1
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65536
+#define RSMT_ABI_VERSION 65537
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -228,6 +228,12 @@ typedef uint32_t rsmt_status;
 typedef uint64_t rsmt_style;
 
 /**
+ * A retarget handle: a user rig matched to a model's joints, immutable and shareable. 0 is the
+ * null handle.
+ */
+typedef uint64_t rsmt_retarget;
+
+/**
  * How to create a character (`rsmt_create_character`). Set `struct_size`, call
  * `rsmt_character_desc_default`, then change what you need. Nothing in it is kept after the
  * call: names and poses are copied.
@@ -279,6 +285,14 @@ typedef struct rsmt_character_desc {
      * whatever the seed), 1 (the default) the trained distribution. Finite and >= 0.
      */
     float noise_scale;
+    /**
+     * A retarget map of the same model (`rsmt_create_retarget`), or 0 (the default) for the
+     * model's own joints. With one, every pose in and out of this character (`history`,
+     * targets, pushed frames, steps) is a rig pose of `rsmt_retarget_info.pose_floats` floats
+     * (in `convention`), and root motion and target velocities are in the rig's scale. The
+     * character holds its own reference: the handle may be destroyed after the call. (ABI 1.1)
+     */
+    rsmt_retarget retarget;
 } rsmt_character_desc;
 
 /**
@@ -323,6 +337,11 @@ typedef struct rsmt_clip_view {
      * The poses' coordinate convention: one of `RSMT_CONVENTION_*`.
      */
     uint32_t convention;
+    /**
+     * The poses' layout: 0 (the default) for the model's joints, or a retarget map of the
+     * same model (`rsmt_create_retarget`) for rig poses of its `pose_floats`. (ABI 1.1)
+     */
+    rsmt_retarget retarget;
 } rsmt_clip_view;
 
 /**
@@ -425,6 +444,102 @@ typedef struct rsmt_model_info {
      */
     uint32_t has_pae;
 } rsmt_model_info;
+
+/**
+ * A user rig to retarget a model's motion onto (`rsmt_create_retarget`). Set `struct_size`,
+ * call `rsmt_rig_desc_default`, then fill in the bones. Nothing in it is kept after the call.
+ *
+ * Bone `k` has a name, a parent, and its rest local transform as the engine stores it, in
+ * `convention`: the rotation and position relative to its parent bone, or, for a bone without
+ * a parent, relative to the character's root (the object the engine moves; root motion and
+ * `rsmt_step`'s root transform apply to it). The rig's bones are matched to the model's
+ * joints by name: `pairs` first, then the humanoid names of Mixamo (`mixamorig:LeftArm`),
+ * the UE Mannequin (`upperarm_l`), Unity's HumanBodyBones and Godot's humanoid profile
+ * (`LeftUpperArm`), 100STYLE and Bandai Namco; the spine joints between the hips and the neck
+ * are spread over each other; then equal names. Bones without a model joint keep their rest
+ * pose; the model's hips must be matched.
+ */
+typedef struct rsmt_rig_desc {
+    /**
+     * In: `sizeof(rsmt_rig_desc)`.
+     */
+    uint32_t struct_size;
+    /**
+     * Convention of the rest transforms below: one of `RSMT_CONVENTION_*`. Default
+     * `RSMT_CONVENTION_NATIVE`. (The poses of a character using the rig are in the character's
+     * own convention.)
+     */
+    uint32_t convention;
+    /**
+     * Bones K, at least 1. Default 0 (so it must be set).
+     */
+    uint32_t bone_count;
+    /**
+     * Entries of `pairs` (pairs, not strings). Default 0.
+     */
+    uint32_t pair_count;
+    /**
+     * `bone_count` NUL-terminated UTF-8 names, unique and non-empty.
+     */
+    const char *const *bone_names;
+    /**
+     * `bone_count` parents: another bone's index, or -1 for a bone without a parent. Any order
+     * (a child may come before its parent), no cycles.
+     */
+    const int32_t *parents;
+    /**
+     * `4 * bone_count` floats: each bone's rest local rotation, x y z w, unit length.
+     */
+    const float *rest_rotations;
+    /**
+     * `3 * bone_count` floats: each bone's rest local position, engine units.
+     */
+    const float *rest_offsets;
+    /**
+     * `2 * pair_count` NUL-terminated names, alternating model joint name
+     * (`rsmt_model_joint_name`) and rig bone name: matched before any automatic match.
+     * May be NULL when `pair_count` is 0. Default NULL.
+     */
+    const char *const *pairs;
+    /**
+     * Rig lengths per model length (after the convention's unit change: 1 for a rig the
+     * model's size, whatever its units). Positions out (root, hips) are multiplied by it and
+     * positions in divided. 0 (the default): the rig's rest hip height above the root over
+     * the model's. Otherwise finite and > 0.
+     */
+    float scale;
+} rsmt_rig_desc;
+
+/**
+ * Facts about a retarget map (`rsmt_get_retarget_info`). Set `struct_size` first.
+ */
+typedef struct rsmt_retarget_info {
+    /**
+     * In: `sizeof(rsmt_retarget_info)`. Unchanged by the call.
+     */
+    uint32_t struct_size;
+    /**
+     * Bones K of the rig.
+     */
+    uint32_t bone_count;
+    /**
+     * Floats of a rig pose: `10 + 4*K` (root position 3, root rotation 4, the rig hips bone's
+     * local position 3, then one local rotation per rig bone, rig order).
+     */
+    uint32_t pose_floats;
+    /**
+     * Rig bones driven by a model joint; the others keep their rest pose.
+     */
+    uint32_t matched_bones;
+    /**
+     * The rig bone that the model's hips drive (its local position is the pose's floats 7..10).
+     */
+    uint32_t hips_bone;
+    /**
+     * Rig lengths per model length in use (given or derived).
+     */
+    float scale;
+} rsmt_retarget_info;
 
 #ifdef __cplusplus
 extern "C" {
@@ -818,6 +933,100 @@ rsmt_status rsmt_model_joint_parents(rsmt_model model,
                                      int32_t *parents,
                                      size_t count,
                                      size_t *needed);
+
+/**
+ * Fills `*desc` with the defaults listed at each field of `rsmt_rig_desc`. Set
+ * `desc->struct_size = sizeof(rsmt_rig_desc)` first (it is kept). `RSMT_STATUS_NULL_ARGUMENT`
+ * if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written) for a bad `struct_size`.
+ *
+ * # Safety
+ * `desc` must point to a writable `rsmt_rig_desc` of `desc->struct_size` bytes.
+ */
+rsmt_status rsmt_rig_desc_default(struct rsmt_rig_desc *desc);
+
+/**
+ * Matches the rig `desc` to `model`'s joints (see `rsmt_rig_desc`) and returns a new retarget
+ * handle in `*out`: immutable, shareable by any number of characters of `model`
+ * (`rsmt_character_desc.retarget`) and usable from any thread. Takes microseconds. Destroy it
+ * with `rsmt_destroy_retarget`; characters using it keep it alive.
+ *
+ * Errors, `*out` unchanged: `RSMT_STATUS_NULL_ARGUMENT` (`desc`, `out` or an array NULL),
+ * `RSMT_STATUS_WRONG_SIZE` (`struct_size`), `RSMT_STATUS_INVALID_ARGUMENT` (no bones, a name
+ * empty, repeated or not UTF-8, a parent out of range or a cycle, a rest rotation not of unit
+ * length, an unknown convention, a pair naming an unknown or already paired joint or bone, the
+ * model's hips unmatched, a matched bone above the rig's hips, a bad scale, or no scale given
+ * for a rig whose hips are not above its root), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite
+ * rest value or scale), the handle statuses for `model`. `rsmt_last_error` names the bone.
+ *
+ * # Safety
+ * `desc` must point to a readable `rsmt_rig_desc` whose arrays hold what its fields say;
+ * `out` to a writable `rsmt_retarget`.
+ */
+rsmt_status rsmt_create_retarget(rsmt_model model,
+                                 const struct rsmt_rig_desc *desc,
+                                 rsmt_retarget *out);
+
+/**
+ * Destroys a retarget handle. Characters created with it keep using it. The null handle (0)
+ * is accepted and ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`.
+ */
+rsmt_status rsmt_destroy_retarget(rsmt_retarget retarget);
+
+/**
+ * Writes facts about `retarget` into `*info` (at most `info->struct_size` bytes; set it to
+ * `sizeof(rsmt_retarget_info)` first). `RSMT_STATUS_WRONG_SIZE` for a smaller `struct_size`;
+ * `*info` is unchanged on error.
+ *
+ * # Safety
+ * `info` must point to a writable `rsmt_retarget_info` of `info->struct_size` bytes.
+ */
+rsmt_status rsmt_get_retarget_info(rsmt_retarget retarget,
+                                   struct rsmt_retarget_info *info);
+
+/**
+ * Writes into `*joint` the model joint that drives rig bone `bone` (an index into the model's
+ * joints, `rsmt_model_joint_name`), or -1 when the bone keeps its rest pose.
+ * `RSMT_STATUS_INVALID_ARGUMENT` for a bone out of range; `*joint` is unchanged on error.
+ *
+ * # Safety
+ * `joint` must point to a writable `int32_t`.
+ */
+rsmt_status rsmt_retarget_bone_joint(rsmt_retarget retarget,
+                                     uint32_t bone,
+                                     int32_t *joint);
+
+/**
+ * Converts one model pose (`n` floats: the model's `pose_floats`) into a rig pose (`m` floats:
+ * `rsmt_retarget_info.pose_floats`), both in `convention` (`RSMT_CONVENTION_*`): what a
+ * character with this retarget emits. For offline tools; characters do it themselves.
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`n`, `m`),
+ * `RSMT_STATUS_NOT_FINITE`, `RSMT_STATUS_INVALID_ARGUMENT` (convention, misaligned), the
+ * handle statuses; `rig_pose_out` is unchanged on error.
+ *
+ * # Safety
+ * `model_pose` must point to `n` readable floats, `rig_pose_out` to `m` writable ones.
+ */
+rsmt_status rsmt_retarget_to_rig(rsmt_retarget retarget,
+                                 uint32_t convention,
+                                 const float *model_pose,
+                                 size_t n,
+                                 float *rig_pose_out,
+                                 size_t m);
+
+/**
+ * Converts one rig pose (`m` floats) into a model pose (`n` floats), both in `convention`:
+ * what a character with this retarget does with the poses it is given. Model joints without a
+ * rig bone get their rest (identity) rotation. Errors as `rsmt_retarget_to_rig`.
+ *
+ * # Safety
+ * `rig_pose` must point to `m` readable floats, `model_pose_out` to `n` writable ones.
+ */
+rsmt_status rsmt_retarget_from_rig(rsmt_retarget retarget,
+                                   uint32_t convention,
+                                   const float *rig_pose,
+                                   size_t m,
+                                   float *model_pose_out,
+                                   size_t n);
 
 /**
  * Returns a static, NUL-terminated English description of `status` (any `rsmt_status` value;

@@ -238,8 +238,6 @@ pub struct RetargetOptions {
 
 /// The humanoid slots the name families know, in this order.
 const SLOTS: usize = 19;
-const SLOT_HIPS: usize = 0;
-const SLOT_NECK: usize = 1;
 /// Slots whose joint anchors the spine chain (the chain is its ancestors below the hips), by
 /// preference: neck, head, left and right clavicle, left and right upper arm.
 const SPINE_ANCHORS: [usize; 6] = [1, 2, 3, 7, 4, 8];

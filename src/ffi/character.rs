@@ -15,11 +15,12 @@ use glam::{Quat, Vec3};
 use super::handles::{Guarded, GuardedLock, HandleKind, Registry};
 use super::panic::ffi_boundary;
 use super::ptr;
+use super::retarget::{PoseIo, retarget_for};
 use super::status::RsmtStatus;
 use super::style::{
     RsmtClipView, clip_in, convention, get_style, poses_in, read_struct, write_default,
 };
-use super::{RsmtCharacter, RsmtModel, RsmtStyle};
+use super::{RsmtCharacter, RsmtModel, RsmtRetarget, RsmtStyle};
 use crate::batch::{BatchScratch, step_batch};
 use crate::character::{Character, Start, StepFlags};
 use crate::convention::Convention;
@@ -96,6 +97,12 @@ pub struct RsmtCharacterDesc {
     /// Scales the noise of every transition: 0 gives the most likely motion (deterministic,
     /// whatever the seed), 1 (the default) the trained distribution. Finite and >= 0.
     pub noise_scale: f32,
+    /// A retarget map of the same model (`rsmt_create_retarget`), or 0 (the default) for the
+    /// model's own joints. With one, every pose in and out of this character (`history`,
+    /// targets, pushed frames, steps) is a rig pose of `rsmt_retarget_info.pose_floats` floats
+    /// (in `convention`), and root motion and target velocities are in the rig's scale. The
+    /// character holds its own reference: the handle may be destroyed after the call. (ABI 1.1)
+    pub retarget: RsmtRetarget,
 }
 
 impl Default for RsmtCharacterDesc {
@@ -110,6 +117,7 @@ impl Default for RsmtCharacterDesc {
             seed: 0,
             style: 0,
             noise_scale: 1.0,
+            retarget: 0,
         }
     }
 }
@@ -155,28 +163,42 @@ impl Default for RsmtTargetDesc {
     }
 }
 
-const CHARACTER_DESC_V1_SIZE: usize = std::mem::size_of::<RsmtCharacterDesc>();
+/// `rsmt_character_desc` of ABI 1.0 ended before `retarget`.
+const CHARACTER_DESC_V1_SIZE: usize = std::mem::offset_of!(RsmtCharacterDesc, retarget);
 const TARGET_DESC_V1_SIZE: usize = std::mem::size_of::<RsmtTargetDesc>();
 
-/// A character behind a handle: the core character, its convention, and two pose buffers for
-/// converting inputs to native.
+/// A character behind a handle: the core character, the conversion of its poses (convention,
+/// retarget map), and three model-pose buffers for converting inputs to native and outputs
+/// from it.
 #[derive(Debug)]
 pub struct FfiCharacter {
     pub ch: Character,
-    pub conv: Convention,
+    pub io: PoseIo,
     a: Vec<f32>,
     b: Vec<f32>,
+    native_out: Vec<f32>,
 }
 
 impl FfiCharacter {
-    fn new(ch: Character, conv: Convention) -> FfiCharacter {
+    fn new(ch: Character, io: PoseIo) -> FfiCharacter {
         let n = ch.pose_floats();
         FfiCharacter {
             ch,
-            conv,
+            io,
             a: vec![0.0; n],
             b: vec![0.0; n],
+            native_out: vec![0.0; n],
         }
+    }
+
+    /// Floats of this character's poses in and out (the rig's when retargeted).
+    pub fn pose_floats(&self) -> usize {
+        self.io.pose_floats(self.ch.pose_floats())
+    }
+
+    /// Rig lengths per model length (1 without a retarget map).
+    fn scale(&self) -> f32 {
+        self.io.rt.as_ref().map_or(1.0, |r| r.map.scale())
     }
 }
 
@@ -247,20 +269,6 @@ fn opt_out<T>(p: *mut T, what: &'static str) -> Result<Option<*mut T>> {
     }
 }
 
-/// `src` (a checked engine pose) into `dst` in native.
-fn to_native(conv: Convention, src: &[f32], dst: &mut [f32]) {
-    dst.copy_from_slice(src);
-    if conv != Convention::Native {
-        conv.pose_from_engine(dst).expect("pose sizes are checked");
-    }
-}
-
-fn to_engine(conv: Convention, pose: &mut [f32]) {
-    if conv != Convention::Native {
-        conv.pose_to_engine(pose).expect("pose sizes are checked");
-    }
-}
-
 /// Fills `*desc` with the defaults listed at each field of `rsmt_character_desc`. Set
 /// `desc->struct_size = sizeof(rsmt_character_desc)` first (it is kept); at most that many bytes
 /// are written. `RSMT_STATUS_NULL_ARGUMENT` if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing
@@ -315,6 +323,8 @@ pub unsafe extern "C" fn rsmt_create_character(
             )));
         }
         let m = super::model::get_model(model)?;
+        let rt = retarget_for(d.retarget, &m, "desc->retarget")?;
+        let mut io = PoseIo::new(conv, rt);
         let style = match d.style {
             0 => None,
             h => {
@@ -351,16 +361,17 @@ pub unsafe extern "C" fn rsmt_create_character(
                         crate::bundle::MIN_CONTEXT_FRAMES
                     )));
                 }
-                history = unsafe {
+                let raw = unsafe {
                     poses_in(
                         d.history,
                         frames,
                         d.pose_floats as usize,
-                        n,
-                        conv,
+                        io.pose_floats(n),
+                        Convention::Native,
                         "desc->history",
                     )
                 }?;
+                history = io.many_to_model(&raw, frames, n);
                 Start::History(&history)
             }
             (true, true) => {
@@ -381,7 +392,7 @@ pub unsafe extern "C" fn rsmt_create_character(
         if let Some(s) = style {
             ch.set_style(s)?;
         }
-        let h = CHARACTERS.insert(Guarded::new("character", FfiCharacter::new(ch, conv)))?;
+        let h = CHARACTERS.insert(Guarded::new("character", FfiCharacter::new(ch, io)))?;
         unsafe { out.write(h) };
         Ok(())
     })
@@ -428,7 +439,7 @@ pub unsafe extern "C" fn rsmt_set_style_clip(
 ) -> RsmtStatus {
     ffi_boundary!({
         with_character(character, |c| {
-            let (poses, fps) = unsafe { clip_in(clip, c.ch.pose_floats()) }?;
+            let (poses, fps) = unsafe { clip_in(clip, c.ch.model()) }?;
             c.ch.set_style_clip(&poses, fps).map(drop)
         })
     })
@@ -478,8 +489,9 @@ pub unsafe extern "C" fn rsmt_set_target(
             )));
         }
         with_character(character, |c| {
-            let FfiCharacter { ch, conv, a, b } = c;
-            let n = ch.pose_floats();
+            let n = c.pose_floats();
+            let scale = c.scale();
+            let FfiCharacter { ch, io, a, b, .. } = c;
             let pf = d.pose_floats as usize;
             let target = unsafe { pose_arg(d.target, pf, n, "desc->target") }?;
             let prev = if d.target_prev.is_null() {
@@ -495,15 +507,14 @@ pub unsafe extern "C" fn rsmt_set_target(
                 }
                 check_finite("desc->root_velocity", &d.root_velocity)?;
                 Some(
-                    conv.pos_from_engine(Vec3::from_array(d.root_velocity))
-                        .to_array(),
+                    (io.conv.pos_from_engine(Vec3::from_array(d.root_velocity)) / scale).to_array(),
                 )
             } else {
                 None
             };
-            to_native(*conv, target, a);
+            io.to_model(target, a);
             if let Some(p) = prev {
-                to_native(*conv, p, b);
+                io.to_model(p, b);
             }
             ch.set_target(a, prev.map(|_| &b[..]), vel, d.seconds)
                 .map(drop)
@@ -561,9 +572,10 @@ pub unsafe extern "C" fn rsmt_push_frame(
             return Err(Error::NullArgument("pose"));
         }
         with_character(character, |c| {
-            let FfiCharacter { ch, conv, a, .. } = c;
-            let p = unsafe { pose_arg(pose, n, ch.pose_floats(), "pose") }?;
-            to_native(*conv, p, a);
+            let want = c.pose_floats();
+            let FfiCharacter { ch, io, a, .. } = c;
+            let p = unsafe { pose_arg(pose, n, want, "pose") }?;
+            io.to_model(p, a);
             ch.push_frame(a)
         })
     })
@@ -594,9 +606,9 @@ pub unsafe extern "C" fn rsmt_step(
         }
         let flags = opt_out(flags, "flags")?;
         with_character(character, |c| {
-            let out = unsafe { pose_out_arg(pose_out, n, c.ch.pose_floats(), "pose_out") }?;
-            let f = c.ch.step(out)?;
-            to_engine(c.conv, out);
+            let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
+            let f = c.ch.step(&mut c.native_out)?;
+            c.io.from_model(&c.native_out, out);
             if let Some(p) = flags {
                 unsafe { p.write(f.bits()) };
             }
@@ -633,9 +645,9 @@ pub unsafe extern "C" fn rsmt_advance(
         }
         let flags = opt_out(flags, "flags")?;
         with_character(character, |c| {
-            let out = unsafe { pose_out_arg(pose_out, n, c.ch.pose_floats(), "pose_out") }?;
-            let f = c.ch.advance(dt_seconds, out)?;
-            to_engine(c.conv, out);
+            let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
+            let f = c.ch.advance(dt_seconds, &mut c.native_out)?;
+            c.io.from_model(&c.native_out, out);
             if let Some(p) = flags {
                 unsafe { p.write(f.bits()) };
             }
@@ -664,8 +676,10 @@ pub unsafe extern "C" fn rsmt_get_root_motion(
         let dr = opt_out(delta_rot, "delta_rot")?;
         let (p, q) = with_character(character, |c| {
             let m = c.ch.root_motion();
-            let p = c.conv.pos_to_engine(Vec3::from_array(m.delta_pos));
-            let q = c.conv.quat_to_engine(Quat::from_rotation_y(m.delta_yaw));
+            let p =
+                c.io.conv
+                    .pos_to_engine(Vec3::from_array(m.delta_pos) * c.scale());
+            let q = c.io.conv.quat_to_engine(Quat::from_rotation_y(m.delta_yaw));
             Ok((p, q))
         })?;
         if let Some(dp) = dp {
@@ -944,7 +958,7 @@ fn batch_in(
                 continue;
             }
         };
-        let n = g.ch.pose_floats();
+        let n = g.pose_floats();
         if n_each < n {
             fl.fail(
                 i,
@@ -966,21 +980,23 @@ fn batch_in(
     }
     let k = lk.len();
     if k > 0 {
-        if out.len() < k * n_each {
-            out.resize(k * n_each, 0.0);
+        // Native model poses first (a rig pose may be shorter than its model's).
+        let stride = lk.iter().map(|g| g.ch.pose_floats()).max().unwrap_or(0);
+        if out.len() < k * stride {
+            out.resize(k * stride, 0.0);
         }
         flags.clear();
         flags.resize(k, StepFlags::NONE);
         let mut rf = reref(std::mem::take(refs));
         rf.extend(lk.iter_mut().map(|g| &mut g.ch));
-        let r = step_batch(scratch, &mut rf, &mut out[..k * n_each], n_each, flags);
+        let r = step_batch(scratch, &mut rf, &mut out[..k * stride], stride, flags);
         *refs = reref(rf);
         let group_err = r.err().map(|e| match e {
             // Which group failed is in the flags; the inner status is in the message.
             Error::Partial(m) => Error::Inference(m),
             e => e,
         });
-        for (j, g) in lk.iter().enumerate() {
+        for (j, g) in lk.iter_mut().enumerate() {
             let i = locked_at[j];
             if flags[j] == StepFlags::NONE {
                 let e = group_err
@@ -989,10 +1005,9 @@ fn batch_in(
                 fl.fail(i, e);
                 continue;
             }
-            let n = g.ch.pose_floats();
+            let (n, m) = (g.pose_floats(), g.ch.pose_floats());
             let dst = &mut outs[i * n_each..i * n_each + n];
-            dst.copy_from_slice(&out[j * n_each..j * n_each + n]);
-            to_engine(g.conv, dst);
+            g.io.from_model(&out[j * stride..j * stride + m], dst);
             if let Some(f) = fl.flags_out.as_deref_mut() {
                 f[i] = flags[j].bits();
             }

@@ -24,6 +24,7 @@ pub enum HandleKind {
     Model = 1,
     Style = 2,
     Character = 3,
+    Retarget = 4,
 }
 
 impl HandleKind {
@@ -32,6 +33,7 @@ impl HandleKind {
             1 => Some(HandleKind::Model),
             2 => Some(HandleKind::Style),
             3 => Some(HandleKind::Character),
+            4 => Some(HandleKind::Retarget),
             _ => None,
         }
     }
@@ -40,6 +42,7 @@ impl HandleKind {
             HandleKind::Model => "model",
             HandleKind::Style => "style",
             HandleKind::Character => "character",
+            HandleKind::Retarget => "retarget",
         }
     }
 }

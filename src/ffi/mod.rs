@@ -16,6 +16,7 @@ pub mod handles;
 pub mod model;
 pub mod panic;
 pub mod ptr;
+pub mod retarget;
 pub mod status;
 pub mod style;
 
@@ -27,14 +28,17 @@ pub type RsmtModel = u64;
 pub type RsmtStyle = u64;
 /// A character handle: one animated instance with its own state. 0 is the null handle.
 pub type RsmtCharacter = u64;
+/// A retarget handle: a user rig matched to a model's joints, immutable and shareable. 0 is the
+/// null handle.
+pub type RsmtRetarget = u64;
 
 /// ABI major version: bumped on any incompatible change to this header.
 pub const RSMT_ABI_VERSION_MAJOR: u32 = 1;
 /// ABI minor version: bumped when functions or struct fields are added compatibly.
-pub const RSMT_ABI_VERSION_MINOR: u32 = 0;
+pub const RSMT_ABI_VERSION_MINOR: u32 = 1;
 /// `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
 /// majors must be equal and the library's minor at least the header's.
-pub const RSMT_ABI_VERSION: u32 = 0x0001_0000;
+pub const RSMT_ABI_VERSION: u32 = 0x0001_0001;
 
 const _: () = assert!(RSMT_ABI_VERSION == (RSMT_ABI_VERSION_MAJOR << 16) | RSMT_ABI_VERSION_MINOR);
 
@@ -65,9 +69,10 @@ pub extern "C" fn rsmt_destroy_all() -> RsmtStatus {
 /// Clears every registry, dependants first. Objects still referenced elsewhere (a batch in
 /// flight on another thread) are freed when that reference goes.
 pub fn destroy_all() {
-    // Characters, then styles, then models. Each registry's objects are dropped after its lock
-    // is released (`clear` returns them).
+    // Characters, then retarget maps and styles, then models. Each registry's objects are
+    // dropped after its lock is released (`clear` returns them).
     drop(character::CHARACTERS.clear());
+    drop(retarget::RETARGETS.clear());
     drop(style::STYLES.clear());
     drop(model::MODELS.clear());
 }

@@ -7,10 +7,12 @@ use std::sync::Arc;
 use super::handles::{HandleKind, Registry};
 use super::panic::ffi_boundary;
 use super::ptr;
+use super::retarget::{PoseIo, retarget_for};
 use super::status::RsmtStatus;
-use super::{RsmtModel, RsmtStyle};
+use super::{RsmtModel, RsmtRetarget, RsmtStyle};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
+use crate::model::Model;
 use crate::style::Style;
 
 /// Every live style handle. A character using a style holds its own `Arc`, so destroying the
@@ -42,6 +44,9 @@ pub struct RsmtClipView {
     pub poses: *const f32,
     /// The poses' coordinate convention: one of `RSMT_CONVENTION_*`.
     pub convention: u32,
+    /// The poses' layout: 0 (the default) for the model's joints, or a retarget map of the
+    /// same model (`rsmt_create_retarget`) for rig poses of its `pose_floats`. (ABI 1.1)
+    pub retarget: RsmtRetarget,
 }
 
 impl Default for RsmtClipView {
@@ -53,6 +58,7 @@ impl Default for RsmtClipView {
             fps: 0.0,
             poses: std::ptr::null(),
             convention: 0,
+            retarget: 0,
         }
     }
 }
@@ -162,17 +168,23 @@ pub(crate) unsafe fn poses_in(
     Ok(v)
 }
 
-/// The clip of a clip view in native convention, with its fps. `pose_floats` is the model's.
+/// `rsmt_clip_view` of ABI 1.0 ended before `retarget`.
+const CLIP_VIEW_V1_SIZE: usize = std::mem::offset_of!(RsmtClipView, retarget);
+
+/// The clip of a clip view as native model poses, with its fps.
 ///
 /// # Safety
 /// `clip`, if not NULL, must point to a readable `rsmt_clip_view` whose `poses` holds
 /// `frames * pose_floats` floats.
 pub(crate) unsafe fn clip_in(
     clip: *const RsmtClipView,
-    pose_floats: usize,
+    model: &Arc<Model>,
 ) -> Result<(Vec<f32>, f32)> {
-    let c = unsafe { read_struct(clip, std::mem::size_of::<RsmtClipView>(), "clip") }?;
+    let c = unsafe { read_struct(clip, CLIP_VIEW_V1_SIZE, "clip") }?;
     let conv = convention(c.convention, "clip->convention")?;
+    let rt = retarget_for(c.retarget, model, "clip->retarget")?;
+    let pose_floats = model.manifest().pose_floats();
+    let mut io = PoseIo::new(conv, rt);
     if !(c.fps.is_finite() && c.fps > 0.0) {
         return Err(if c.fps.is_finite() {
             Error::InvalidArgument(format!("clip->fps = {} must be > 0", c.fps))
@@ -183,17 +195,20 @@ pub(crate) unsafe fn clip_in(
     if c.frames == 0 {
         return Err(Error::InvalidArgument("clip->frames is 0".into()));
     }
-    let poses = unsafe {
+    let raw = unsafe {
         poses_in(
             c.poses,
             c.frames as usize,
             c.pose_floats as usize,
-            pose_floats,
-            conv,
+            io.pose_floats(pose_floats),
+            Convention::Native,
             "clip->poses",
         )
     }?;
-    Ok((poses, c.fps))
+    Ok((
+        io.many_to_model(&raw, c.frames as usize, pose_floats),
+        c.fps,
+    ))
 }
 
 /// Encodes a clip into a new style of `model` (runs the model's style encoder once: about a
@@ -221,7 +236,7 @@ pub unsafe extern "C" fn rsmt_create_style(
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
         let m = super::model::get_model(model)?;
-        let (poses, fps) = unsafe { clip_in(clip, m.manifest().pose_floats()) }?;
+        let (poses, fps) = unsafe { clip_in(clip, &m) }?;
         let s = Style::encode(&m, &poses, fps)?;
         let h = STYLES.insert_arc(s)?;
         unsafe { out.write(h) };

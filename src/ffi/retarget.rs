@@ -1,0 +1,515 @@
+//! The retargeting part of the C API: describe a user rig, match it to a model's joints once
+//! (`rsmt_create_retarget`), then attach it to characters (`rsmt_character_desc.retarget`) or
+//! convert poses with it directly. The method is in `src/retarget.rs`.
+
+use std::ffi::c_char;
+use std::sync::Arc;
+
+use super::handles::{HandleKind, Registry};
+use super::panic::ffi_boundary;
+use super::ptr;
+use super::status::RsmtStatus;
+use super::style::{convention, read_struct, write_default};
+use super::{RsmtModel, RsmtRetarget};
+use crate::convention::Convention;
+use crate::error::{Error, Result, check_finite};
+use crate::features::Layout;
+use crate::model::Model;
+use crate::retarget::{RetargetMap, RetargetOptions, RetargetScratch, Rig};
+
+/// A user rig to retarget a model's motion onto (`rsmt_create_retarget`). Set `struct_size`,
+/// call `rsmt_rig_desc_default`, then fill in the bones. Nothing in it is kept after the call.
+///
+/// Bone `k` has a name, a parent, and its rest local transform as the engine stores it, in
+/// `convention`: the rotation and position relative to its parent bone, or, for a bone without
+/// a parent, relative to the character's root (the object the engine moves; root motion and
+/// `rsmt_step`'s root transform apply to it). The rig's bones are matched to the model's
+/// joints by name: `pairs` first, then the humanoid names of Mixamo (`mixamorig:LeftArm`),
+/// the UE Mannequin (`upperarm_l`), Unity's HumanBodyBones and Godot's humanoid profile
+/// (`LeftUpperArm`), 100STYLE and Bandai Namco; the spine joints between the hips and the neck
+/// are spread over each other; then equal names. Bones without a model joint keep their rest
+/// pose; the model's hips must be matched.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct RsmtRigDesc {
+    /// In: `sizeof(rsmt_rig_desc)`.
+    pub struct_size: u32,
+    /// Convention of the rest transforms below: one of `RSMT_CONVENTION_*`. Default
+    /// `RSMT_CONVENTION_NATIVE`. (The poses of a character using the rig are in the character's
+    /// own convention.)
+    pub convention: u32,
+    /// Bones K, at least 1. Default 0 (so it must be set).
+    pub bone_count: u32,
+    /// Entries of `pairs` (pairs, not strings). Default 0.
+    pub pair_count: u32,
+    /// `bone_count` NUL-terminated UTF-8 names, unique and non-empty.
+    pub bone_names: *const *const c_char,
+    /// `bone_count` parents: another bone's index, or -1 for a bone without a parent. Any order
+    /// (a child may come before its parent), no cycles.
+    pub parents: *const i32,
+    /// `4 * bone_count` floats: each bone's rest local rotation, x y z w, unit length.
+    pub rest_rotations: *const f32,
+    /// `3 * bone_count` floats: each bone's rest local position, engine units.
+    pub rest_offsets: *const f32,
+    /// `2 * pair_count` NUL-terminated names, alternating model joint name
+    /// (`rsmt_model_joint_name`) and rig bone name: matched before any automatic match.
+    /// May be NULL when `pair_count` is 0. Default NULL.
+    pub pairs: *const *const c_char,
+    /// Rig lengths per model length (after the convention's unit change: 1 for a rig the
+    /// model's size, whatever its units). Positions out (root, hips) are multiplied by it and
+    /// positions in divided. 0 (the default): the rig's rest hip height above the root over
+    /// the model's. Otherwise finite and > 0.
+    pub scale: f32,
+}
+
+impl Default for RsmtRigDesc {
+    fn default() -> RsmtRigDesc {
+        RsmtRigDesc {
+            struct_size: std::mem::size_of::<RsmtRigDesc>() as u32,
+            convention: 0,
+            bone_count: 0,
+            pair_count: 0,
+            bone_names: std::ptr::null(),
+            parents: std::ptr::null(),
+            rest_rotations: std::ptr::null(),
+            rest_offsets: std::ptr::null(),
+            pairs: std::ptr::null(),
+            scale: 0.0,
+        }
+    }
+}
+
+/// Facts about a retarget map (`rsmt_get_retarget_info`). Set `struct_size` first.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RsmtRetargetInfo {
+    /// In: `sizeof(rsmt_retarget_info)`. Unchanged by the call.
+    pub struct_size: u32,
+    /// Bones K of the rig.
+    pub bone_count: u32,
+    /// Floats of a rig pose: `10 + 4*K` (root position 3, root rotation 4, the rig hips bone's
+    /// local position 3, then one local rotation per rig bone, rig order).
+    pub pose_floats: u32,
+    /// Rig bones driven by a model joint; the others keep their rest pose.
+    pub matched_bones: u32,
+    /// The rig bone that the model's hips drive (its local position is the pose's floats 7..10).
+    pub hips_bone: u32,
+    /// Rig lengths per model length in use (given or derived).
+    pub scale: f32,
+}
+
+const RIG_DESC_V1_SIZE: usize = std::mem::size_of::<RsmtRigDesc>();
+const RETARGET_INFO_V1_SIZE: usize = std::mem::size_of::<RsmtRetargetInfo>();
+
+/// A retarget map behind a handle, with the model it was made for.
+#[derive(Debug)]
+pub struct FfiRetarget {
+    pub map: RetargetMap,
+    pub model: Arc<Model>,
+}
+
+/// Every live retarget map. Characters using one hold their own `Arc`.
+pub static RETARGETS: Registry<FfiRetarget> = Registry::new(HandleKind::Retarget);
+
+/// The retarget map behind `h`, or a handle error.
+pub fn get_retarget(h: RsmtRetarget) -> Result<Arc<FfiRetarget>> {
+    RETARGETS.get(h)
+}
+
+/// The retarget map behind `h` (0 gives `None`), checked to be made for `model`.
+pub(crate) fn retarget_for(
+    h: RsmtRetarget,
+    model: &Arc<Model>,
+    what: &str,
+) -> Result<Option<Arc<FfiRetarget>>> {
+    if h == 0 {
+        return Ok(None);
+    }
+    let r = get_retarget(h).map_err(|e| e.context(what))?;
+    if !Arc::ptr_eq(&r.model, model) {
+        return Err(Error::InvalidArgument(format!(
+            "{what} was made for another model"
+        )));
+    }
+    Ok(Some(r))
+}
+
+/// Converts poses between a character's layout (rig or model joints, its convention) and the
+/// model's native layout, with its own buffers: what a character or a clip needs.
+#[derive(Debug)]
+pub struct PoseIo {
+    pub conv: Convention,
+    pub rt: Option<Arc<FfiRetarget>>,
+    scratch: RetargetScratch,
+    /// One outside pose (rig layout when retargeted).
+    outer: Vec<f32>,
+}
+
+impl PoseIo {
+    pub fn new(conv: Convention, rt: Option<Arc<FfiRetarget>>) -> PoseIo {
+        let (scratch, outer) = match &rt {
+            Some(r) => (r.map.scratch(), vec![0.0; r.map.rig_pose_floats()]),
+            None => (RetargetScratch::default(), Vec::new()),
+        };
+        PoseIo {
+            conv,
+            rt,
+            scratch,
+            outer,
+        }
+    }
+
+    /// Floats of an outside pose, given the model's.
+    pub fn pose_floats(&self, model_pose_floats: usize) -> usize {
+        self.rt
+            .as_ref()
+            .map_or(model_pose_floats, |r| r.map.rig_pose_floats())
+    }
+
+    /// An outside pose (checked size and finiteness) into `dst`, a native model pose.
+    pub fn to_model(&mut self, src: &[f32], dst: &mut [f32]) {
+        match &self.rt {
+            None => {
+                dst.copy_from_slice(src);
+                if self.conv != Convention::Native {
+                    self.conv
+                        .pose_from_engine(dst)
+                        .expect("pose sizes are checked");
+                }
+            }
+            Some(r) => {
+                self.outer.copy_from_slice(src);
+                if self.conv != Convention::Native {
+                    self.conv
+                        .pose_from_engine(&mut self.outer)
+                        .expect("pose sizes are checked");
+                }
+                r.map
+                    .from_rig(&self.outer, dst, &mut self.scratch)
+                    .expect("pose sizes are checked");
+            }
+        }
+    }
+
+    /// A native model pose into `dst`, an outside pose.
+    pub fn from_model(&mut self, src: &[f32], dst: &mut [f32]) {
+        match &self.rt {
+            None => dst.copy_from_slice(src),
+            Some(r) => r
+                .map
+                .to_rig(src, dst, &mut self.scratch)
+                .expect("pose sizes are checked"),
+        }
+        if self.conv != Convention::Native {
+            self.conv
+                .pose_to_engine(dst)
+                .expect("pose sizes are checked");
+        }
+    }
+
+    /// `count` outside poses into one vector of native model poses.
+    pub fn many_to_model(&mut self, src: &[f32], count: usize, model_floats: usize) -> Vec<f32> {
+        let n = self.pose_floats(model_floats);
+        let mut v = vec![0.0; count * model_floats];
+        for (s, d) in src.chunks_exact(n).zip(v.chunks_exact_mut(model_floats)) {
+            self.to_model(s, d);
+        }
+        v
+    }
+}
+
+/// Fills `*desc` with the defaults listed at each field of `rsmt_rig_desc`. Set
+/// `desc->struct_size = sizeof(rsmt_rig_desc)` first (it is kept). `RSMT_STATUS_NULL_ARGUMENT`
+/// if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written) for a bad `struct_size`.
+///
+/// # Safety
+/// `desc` must point to a writable `rsmt_rig_desc` of `desc->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_rig_desc_default(desc: *mut RsmtRigDesc) -> RsmtStatus {
+    ffi_boundary!({
+        unsafe { write_default(desc, RIG_DESC_V1_SIZE, RsmtRigDesc::default(), "desc") }
+    })
+}
+
+/// `n` strings at `p`.
+///
+/// # Safety
+/// A non-NULL `p` must point to `n` readable pointers to NUL-terminated strings.
+unsafe fn strings<'a>(
+    p: *const *const c_char,
+    n: usize,
+    what: &'static str,
+) -> Result<Vec<&'a str>> {
+    let ps = unsafe { ptr::in_slice(p, n, what) }?;
+    ps.iter()
+        .enumerate()
+        .map(|(i, &s)| {
+            unsafe { ptr::in_str(s, what) }.map_err(|e| e.context(format!("{what}[{i}]")))
+        })
+        .collect()
+}
+
+/// Matches the rig `desc` to `model`'s joints (see `rsmt_rig_desc`) and returns a new retarget
+/// handle in `*out`: immutable, shareable by any number of characters of `model`
+/// (`rsmt_character_desc.retarget`) and usable from any thread. Takes microseconds. Destroy it
+/// with `rsmt_destroy_retarget`; characters using it keep it alive.
+///
+/// Errors, `*out` unchanged: `RSMT_STATUS_NULL_ARGUMENT` (`desc`, `out` or an array NULL),
+/// `RSMT_STATUS_WRONG_SIZE` (`struct_size`), `RSMT_STATUS_INVALID_ARGUMENT` (no bones, a name
+/// empty, repeated or not UTF-8, a parent out of range or a cycle, a rest rotation not of unit
+/// length, an unknown convention, a pair naming an unknown or already paired joint or bone, the
+/// model's hips unmatched, a matched bone above the rig's hips, a bad scale, or no scale given
+/// for a rig whose hips are not above its root), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite
+/// rest value or scale), the handle statuses for `model`. `rsmt_last_error` names the bone.
+///
+/// # Safety
+/// `desc` must point to a readable `rsmt_rig_desc` whose arrays hold what its fields say;
+/// `out` to a writable `rsmt_retarget`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_create_retarget(
+    model: RsmtModel,
+    desc: *const RsmtRigDesc,
+    out: *mut RsmtRetarget,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(out, "out")?;
+        let d = unsafe { read_struct(desc, RIG_DESC_V1_SIZE, "desc") }?;
+        let conv = convention(d.convention, "desc->convention")?;
+        let m = super::model::get_model(model)?;
+        let k = d.bone_count as usize;
+        if k == 0 {
+            return Err(Error::InvalidArgument("desc->bone_count is 0".into()));
+        }
+        for (p, what) in [
+            (d.bone_names.is_null(), "desc->bone_names"),
+            (d.parents.is_null(), "desc->parents"),
+            (d.rest_rotations.is_null(), "desc->rest_rotations"),
+            (d.rest_offsets.is_null(), "desc->rest_offsets"),
+        ] {
+            if p {
+                return Err(Error::NullArgument(what));
+            }
+        }
+        let names = unsafe { strings(d.bone_names, k, "desc->bone_names") }?;
+        let parents = unsafe { ptr::in_slice(d.parents, k, "desc->parents") }?;
+        let rot = unsafe { ptr::in_slice(d.rest_rotations, 4 * k, "desc->rest_rotations") }?;
+        let off = unsafe { ptr::in_slice(d.rest_offsets, 3 * k, "desc->rest_offsets") }?;
+        check_finite("desc->rest_rotations", rot)?;
+        check_finite("desc->rest_offsets", off)?;
+        let np = d.pair_count as usize;
+        let pairs = if np == 0 {
+            Vec::new()
+        } else {
+            if d.pairs.is_null() {
+                return Err(Error::NullArgument("desc->pairs"));
+            }
+            let n2 = np
+                .checked_mul(2)
+                .ok_or_else(|| Error::InvalidArgument("desc->pair_count is too large".into()))?;
+            let s = unsafe { strings(d.pairs, n2, "desc->pairs") }?;
+            s.chunks_exact(2)
+                .map(|c| (c[0].to_owned(), c[1].to_owned()))
+                .collect()
+        };
+        let scale = if d.scale == 0.0 {
+            None
+        } else if !d.scale.is_finite() {
+            return Err(Error::NotFinite(format!("desc->scale = {}", d.scale)));
+        } else {
+            Some(d.scale)
+        };
+        let rot: Vec<[f32; 4]> = rot
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect();
+        let off: Vec<[f32; 3]> = off.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let rig = Rig::new(&names, parents, &rot, &off, conv)?;
+        let skel = Layout::new(m.manifest())?.skel;
+        let map = RetargetMap::new(&skel, rig, &RetargetOptions { scale, pairs })?;
+        let h = RETARGETS.insert(FfiRetarget { map, model: m })?;
+        unsafe { out.write(h) };
+        Ok(())
+    })
+}
+
+/// Destroys a retarget handle. Characters created with it keep using it. The null handle (0)
+/// is accepted and ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`.
+#[unsafe(no_mangle)]
+pub extern "C" fn rsmt_destroy_retarget(retarget: RsmtRetarget) -> RsmtStatus {
+    ffi_boundary!({
+        if retarget == 0 {
+            return Ok(());
+        }
+        drop(RETARGETS.remove(retarget)?);
+        Ok(())
+    })
+}
+
+/// Writes facts about `retarget` into `*info` (at most `info->struct_size` bytes; set it to
+/// `sizeof(rsmt_retarget_info)` first). `RSMT_STATUS_WRONG_SIZE` for a smaller `struct_size`;
+/// `*info` is unchanged on error.
+///
+/// # Safety
+/// `info` must point to a writable `rsmt_retarget_info` of `info->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_get_retarget_info(
+    retarget: RsmtRetarget,
+    info: *mut RsmtRetargetInfo,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let info = ptr::out_ptr(info, "info")?;
+        let size = unsafe { info.cast::<u32>().read() } as usize;
+        if size < RETARGET_INFO_V1_SIZE {
+            return Err(Error::WrongSize(format!(
+                "info->struct_size = {size}, expected sizeof(rsmt_retarget_info) = {RETARGET_INFO_V1_SIZE}"
+            )));
+        }
+        let r = get_retarget(retarget)?;
+        let v = RsmtRetargetInfo {
+            struct_size: size as u32,
+            bone_count: r.map.rig().num_bones() as u32,
+            pose_floats: r.map.rig_pose_floats() as u32,
+            matched_bones: r.map.matched_bones() as u32,
+            hips_bone: r.map.rig_hips() as u32,
+            scale: r.map.scale(),
+        };
+        let n = size.min(std::mem::size_of::<RsmtRetargetInfo>());
+        // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.
+        unsafe {
+            std::ptr::copy_nonoverlapping(
+                (&v as *const RsmtRetargetInfo).cast::<u8>(),
+                info.cast::<u8>(),
+                n,
+            )
+        };
+        Ok(())
+    })
+}
+
+/// Writes into `*joint` the model joint that drives rig bone `bone` (an index into the model's
+/// joints, `rsmt_model_joint_name`), or -1 when the bone keeps its rest pose.
+/// `RSMT_STATUS_INVALID_ARGUMENT` for a bone out of range; `*joint` is unchanged on error.
+///
+/// # Safety
+/// `joint` must point to a writable `int32_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_retarget_bone_joint(
+    retarget: RsmtRetarget,
+    bone: u32,
+    joint: *mut i32,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(joint, "joint")?;
+        let r = get_retarget(retarget)?;
+        let k = r.map.rig().num_bones();
+        if bone as usize >= k {
+            return Err(Error::InvalidArgument(format!(
+                "bone {bone} out of range (the rig has {k} bones)"
+            )));
+        }
+        let j = r.map.source_joint(bone as usize).map_or(-1, |j| j as i32);
+        unsafe { out.write(j) };
+        Ok(())
+    })
+}
+
+/// One checked pose in and one out, for the direct conversions.
+///
+/// # Safety
+/// As the callers'.
+unsafe fn convert(
+    retarget: RsmtRetarget,
+    conv: u32,
+    src: *const f32,
+    n_src: usize,
+    dst: *mut f32,
+    n_dst: usize,
+    to_rig: bool,
+) -> Result<()> {
+    let conv = convention(conv, "convention")?;
+    if src.is_null() {
+        return Err(Error::NullArgument(if to_rig {
+            "model_pose"
+        } else {
+            "rig_pose"
+        }));
+    }
+    if dst.is_null() {
+        return Err(Error::NullArgument(if to_rig {
+            "rig_pose_out"
+        } else {
+            "model_pose_out"
+        }));
+    }
+    let r = get_retarget(retarget)?;
+    let (ms, rs) = (r.map.model_pose_floats(), r.map.rig_pose_floats());
+    let (want_src, want_dst) = if to_rig { (ms, rs) } else { (rs, ms) };
+    if n_src != want_src || n_dst != want_dst {
+        return Err(Error::WrongSize(format!(
+            "{n_src} floats in and {n_dst} out: this map converts {want_src} into {want_dst}"
+        )));
+    }
+    let s = unsafe { ptr::in_slice(src, n_src, "pose") }?;
+    check_finite("pose", s)?;
+    let d = unsafe { ptr::out_slice(dst, n_dst, "pose_out") }?;
+    let mut io = PoseIo::new(conv, Some(r.clone()));
+    let mut native = vec![0.0; ms];
+    if to_rig {
+        native.copy_from_slice(s);
+        if conv != Convention::Native {
+            conv.pose_from_engine(&mut native)
+                .expect("sizes are checked");
+        }
+        io.from_model(&native, d);
+    } else {
+        io.to_model(s, &mut native);
+        if conv != Convention::Native {
+            conv.pose_to_engine(&mut native).expect("sizes are checked");
+        }
+        d.copy_from_slice(&native);
+    }
+    Ok(())
+}
+
+/// Converts one model pose (`n` floats: the model's `pose_floats`) into a rig pose (`m` floats:
+/// `rsmt_retarget_info.pose_floats`), both in `convention` (`RSMT_CONVENTION_*`): what a
+/// character with this retarget emits. For offline tools; characters do it themselves.
+/// Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`n`, `m`),
+/// `RSMT_STATUS_NOT_FINITE`, `RSMT_STATUS_INVALID_ARGUMENT` (convention, misaligned), the
+/// handle statuses; `rig_pose_out` is unchanged on error.
+///
+/// # Safety
+/// `model_pose` must point to `n` readable floats, `rig_pose_out` to `m` writable ones.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_retarget_to_rig(
+    retarget: RsmtRetarget,
+    convention: u32,
+    model_pose: *const f32,
+    n: usize,
+    rig_pose_out: *mut f32,
+    m: usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        unsafe { convert(retarget, convention, model_pose, n, rig_pose_out, m, true) }
+    })
+}
+
+/// Converts one rig pose (`m` floats) into a model pose (`n` floats), both in `convention`:
+/// what a character with this retarget does with the poses it is given. Model joints without a
+/// rig bone get their rest (identity) rotation. Errors as `rsmt_retarget_to_rig`.
+///
+/// # Safety
+/// `rig_pose` must point to `m` readable floats, `model_pose_out` to `n` writable ones.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_retarget_from_rig(
+    retarget: RsmtRetarget,
+    convention: u32,
+    rig_pose: *const f32,
+    m: usize,
+    model_pose_out: *mut f32,
+    n: usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        unsafe { convert(retarget, convention, rig_pose, m, model_pose_out, n, false) }
+    })
+}
