@@ -4,10 +4,10 @@
 //   * Rsmt.NativeMethods: one [DllImport] per function of include/rsmt.h, same names, same
 //     parameters (raw pointers, size_t as UIntPtr, handles as ulong), Cdecl, every #define of
 //     the header as a constant, and the header's structs (CharacterDesc, ClipView, TargetDesc,
-//     ModelInfo) with the same layout. tests/csharp_binding.rs checks all of it against the
+//     ModelInfo, RigDesc, RetargetInfo) with the same layout. tests/csharp_binding.rs checks all of it against the
 //     header, and the layouts against the C compiler's.
-//   * Idiomatic wrappers: Model, Style, Character (IDisposable, with finalizers), BatchStepper,
-//     RsmtException. Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
+//   * Idiomatic wrappers: Model, Style, Character, Retarget (IDisposable, with finalizers), Rig,
+//     BatchStepper, RsmtException. Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
 //     implicitly); an empty span is passed as NULL.
 //
 // Build: needs unsafe code (mcs -unsafe / "Allow unsafe code" in Unity) and Span<T> (C# 7.2:
@@ -106,6 +106,8 @@ namespace Rsmt
         /// <summary>rsmt_style: 0 picks the model's first built-in style.</summary>
         public ulong Style;
         public float NoiseScale;
+        /// <summary>rsmt_retarget: every pose of the character is a rig pose (0: model joints). ABI 1.1.</summary>
+        public ulong Retarget;
     }
 
     /// <summary>rsmt_clip_view: a borrowed clip of Frames poses at Fps.</summary>
@@ -119,6 +121,44 @@ namespace Rsmt
         /// <summary>const float*: Frames * PoseFloats floats.</summary>
         public float* Poses;
         public uint Convention;
+        /// <summary>rsmt_retarget: the poses are rig poses of this map (0: model joints). ABI 1.1.</summary>
+        public ulong Retarget;
+    }
+
+    /// <summary>rsmt_rig_desc: a user rig to retarget onto. Set StructSize, call rsmt_rig_desc_default.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public unsafe struct RigDesc
+    {
+        public uint StructSize;
+        /// <summary>Convention of the rest transforms (RSMT_CONVENTION_*).</summary>
+        public uint Convention;
+        public uint BoneCount;
+        public uint PairCount;
+        /// <summary>const char* const*: BoneCount NUL-terminated UTF-8 names.</summary>
+        public byte** BoneNames;
+        /// <summary>const int32_t*: BoneCount parents, -1 for a bone without a parent.</summary>
+        public int* Parents;
+        /// <summary>const float*: 4 * BoneCount rest local rotations, x y z w.</summary>
+        public float* RestRotations;
+        /// <summary>const float*: 3 * BoneCount rest local positions, engine units.</summary>
+        public float* RestOffsets;
+        /// <summary>const char* const*: 2 * PairCount names, model joint then rig bone, or null.</summary>
+        public byte** Pairs;
+        /// <summary>Rig lengths per model length; 0 derives it from the hip heights.</summary>
+        public float Scale;
+    }
+
+    /// <summary>rsmt_retarget_info: facts about a retarget map.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public struct RetargetInfo
+    {
+        public uint StructSize;
+        public uint BoneCount;
+        /// <summary>Floats per rig pose, 10 + 4*BoneCount.</summary>
+        public uint PoseFloats;
+        public uint MatchedBones;
+        public uint HipsBone;
+        public float Scale;
     }
 
     /// <summary>rsmt_target_desc. Set StructSize, call rsmt_target_desc_default.</summary>
@@ -173,8 +213,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 0;
-        public const uint RSMT_ABI_VERSION = 65536;
+        public const uint RSMT_ABI_VERSION_MINOR = 1;
+        public const uint RSMT_ABI_VERSION = 65537;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -262,6 +302,22 @@ namespace Rsmt
         public static extern Status rsmt_restore_state(ulong character, void* buf, UIntPtr len);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_step_batch(ulong* characters, UIntPtr count, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
+
+        // Retargeting
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_rig_desc_default(RigDesc* desc);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_create_retarget(ulong model, RigDesc* desc, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_retarget(ulong retarget);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_retarget_info(ulong retarget, RetargetInfo* info);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_retarget_bone_joint(ulong retarget, uint bone, int* joint);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_retarget_to_rig(ulong retarget, uint convention, float* model_pose, UIntPtr n, float* rig_pose_out, UIntPtr m);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_retarget_from_rig(ulong retarget, uint convention, float* rig_pose, UIntPtr m, float* model_pose_out, UIntPtr n);
     }
 
     /// <summary>
@@ -447,6 +503,11 @@ namespace Rsmt
         public Style Style;
         /// <summary>Noise scale (0: most likely motion, 1: the trained distribution), or null.</summary>
         public float? NoiseScale;
+        /// <summary>
+        /// A retarget map of the model, or null: with one, every pose in and out (History,
+        /// targets, pushed frames, steps) is a rig pose of Retarget.PoseFloats floats.
+        /// </summary>
+        public Retarget Retarget;
     }
 
     /// <summary>A loaded bundle: immutable, shareable between threads.</summary>
@@ -554,22 +615,29 @@ namespace Rsmt
         /// <summary>Encodes a clip (whole poses, frame-major, at `fps`) into a new style.</summary>
         public Style CreateStyle(ReadOnlySpan<float> poses, float fps, Convention convention = Convention.Native)
         {
-            int n = PoseFloats;
+            return CreateStyle(poses, fps, convention, null);
+        }
+
+        /// <summary>As CreateStyle, from rig poses of `retarget` (a map of this model; null: model joints).</summary>
+        public Style CreateStyle(ReadOnlySpan<float> poses, float fps, Convention convention, Retarget retarget)
+        {
+            int n = retarget == null ? PoseFloats : retarget.PoseFloats;
             Library.Require(poses.Length % n == 0, Status.WrongSize,
                 "the clip is not a whole number of poses of " + n + " floats");
             ulong h = 0;
             Status s;
             fixed (float* p = &MemoryMarshal.GetReference(poses))
             {
-                ClipView v = Clip(p, poses.Length / n, n, fps, convention);
+                ClipView v = Clip(p, poses.Length / n, n, fps, convention, retarget);
                 s = NativeMethods.rsmt_create_style(Id, &v, &h);
             }
             GC.KeepAlive(this);
+            GC.KeepAlive(retarget);
             Library.Check(s);
             return new Style(h);
         }
 
-        internal static ClipView Clip(float* poses, int frames, int poseFloats, float fps, Convention convention)
+        internal static ClipView Clip(float* poses, int frames, int poseFloats, float fps, Convention convention, Retarget retarget)
         {
             ClipView v = new ClipView();
             v.StructSize = (uint)sizeof(ClipView);
@@ -578,7 +646,15 @@ namespace Rsmt
             v.Fps = fps;
             v.Poses = poses;
             v.Convention = (uint)convention;
+            v.Retarget = retarget == null ? 0 : retarget.Id;
             return v;
+        }
+
+        /// <summary>Matches a user rig to this model's joints (see Rig); shareable by many characters.</summary>
+        public Retarget CreateRetarget(Rig rig)
+        {
+            Library.Require(rig != null, Status.NullArgument, "rig is null");
+            return rig.Create(this);
         }
 
         /// <summary>A character with the defaults, this seed and convention.</summary>
@@ -594,9 +670,10 @@ namespace Rsmt
         public Character CreateCharacter(CharacterOptions options)
         {
             Library.Require(options != null, Status.NullArgument, "options is null");
-            int poseFloats = PoseFloats;
+            int poseFloats = options.Retarget == null ? PoseFloats : options.Retarget.PoseFloats;
             CharacterDesc d = DefaultDesc();
             d.Convention = (uint)options.Convention;
+            if (options.Retarget != null) d.Retarget = options.Retarget.Id;
             d.Seed = options.Seed;
             if (options.Style != null) d.Style = options.Style.Id;
             if (options.NoiseScale.HasValue) d.NoiseScale = options.NoiseScale.Value;
@@ -620,8 +697,9 @@ namespace Rsmt
             }
             GC.KeepAlive(this);
             GC.KeepAlive(options.Style);
+            GC.KeepAlive(options.Retarget);
             Library.Check(s);
-            return new Character(h, poseFloats);
+            return new Character(h, poseFloats, PoseFloats);
         }
 
         /// <summary>rsmt_character_desc with the library defaults.</summary>
@@ -648,9 +726,17 @@ namespace Rsmt
     public sealed unsafe class Character : NativeHandle
     {
         readonly int poseFloats;
+        readonly int modelPoseFloats;
 
         /// <summary>Takes ownership of a raw rsmt_character handle whose poses have `poseFloats` floats.</summary>
-        public Character(ulong handle, int poseFloats) : base(handle) { this.poseFloats = poseFloats; }
+        public Character(ulong handle, int poseFloats) : this(handle, poseFloats, poseFloats) { }
+
+        /// <summary>As above, for a retargeted character: rig poses of `poseFloats`, model poses of `modelPoseFloats`.</summary>
+        public Character(ulong handle, int poseFloats, int modelPoseFloats) : base(handle)
+        {
+            this.poseFloats = poseFloats;
+            this.modelPoseFloats = modelPoseFloats;
+        }
 
         protected override Status DestroyHandle(ulong handle)
         {
@@ -677,18 +763,41 @@ namespace Rsmt
             Done(s);
         }
 
-        /// <summary>Encodes a clip into a style the character owns and attaches it.</summary>
+        /// <summary>Encodes a clip of model-joint poses into a style the character owns and attaches it.</summary>
         public void SetStyleClip(ReadOnlySpan<float> poses, float fps, Convention convention = Convention.Native)
         {
-            Library.Require(poses.Length % poseFloats == 0, Status.WrongSize,
-                "the clip is not a whole number of poses of " + poseFloats + " floats");
+            SetStyleClip(poses, fps, convention, null);
+        }
+
+        /// <summary>As SetStyleClip, from rig poses of `retarget` (null: model-joint poses).</summary>
+        public void SetStyleClip(ReadOnlySpan<float> poses, float fps, Convention convention, Retarget retarget)
+        {
+            int n = retarget == null ? -1 : retarget.PoseFloats;
+            Library.Require(n < 0 || poses.Length % n == 0, Status.WrongSize,
+                "the clip is not a whole number of poses of " + n + " floats");
+            int frames = n < 0 ? 0 : poses.Length / n;
             Status s;
             fixed (float* p = &MemoryMarshal.GetReference(poses))
             {
-                ClipView v = Model.Clip(p, poses.Length / poseFloats, poseFloats, fps, convention);
+                // Without a map the library checks the pose size against the model's.
+                ClipView v = n < 0
+                    ? ClipOfModelPoses(p, poses.Length, fps, convention)
+                    : Model.Clip(p, frames, n, fps, convention, retarget);
                 s = NativeMethods.rsmt_set_style_clip(Id, &v);
             }
+            GC.KeepAlive(retarget);
             Done(s);
+        }
+
+        ClipView ClipOfModelPoses(float* p, int floats, float fps, Convention convention)
+        {
+            // A character's PoseFloats is the rig's when it is retargeted; a model-joint clip
+            // then has the model's pose size, which the library knows: pass one pose's worth
+            // per frame as it divides, else let the library report the mismatch.
+            int n = modelPoseFloats;
+            Library.Require(floats % n == 0, Status.WrongSize,
+                "the clip is not a whole number of poses of " + n + " floats");
+            return Model.Clip(p, floats / n, n, fps, convention, null);
         }
 
         /// <summary>Plans a transition to `pose` over `seconds` (a still target).</summary>
@@ -862,6 +971,175 @@ namespace Rsmt
                 s = NativeMethods.rsmt_restore_state(Id, p, (UIntPtr)blob.Length);
             }
             Done(s);
+        }
+    }
+
+    /// <summary>
+    /// A user rig for Model.CreateRetarget: bones with names, parents and rest local transforms,
+    /// as the engine stores them (in Convention; a bone without a parent relative to the
+    /// character's root). Bones are matched to the model's joints by name (Mixamo, UE
+    /// Mannequin, Unity HumanBodyBones / Godot humanoid names are known; AddPair forces a
+    /// match); bones without a joint keep their rest pose. Nothing is kept by the library.
+    /// </summary>
+    public sealed unsafe class Rig
+    {
+        readonly List<string> names = new List<string>();
+        readonly List<int> parents = new List<int>();
+        readonly List<float> rotations = new List<float>();
+        readonly List<float> offsets = new List<float>();
+        readonly List<string> pairs = new List<string>();
+
+        /// <summary>Convention of the rest transforms (the engine's).</summary>
+        public Convention Convention = Convention.Native;
+        /// <summary>Rig lengths per model length; 0 derives it from the hip heights.</summary>
+        public float Scale;
+
+        public int BoneCount { get { return names.Count; } }
+
+        /// <summary>
+        /// Adds a bone and returns its index: `parent` an earlier or later bone's index or -1;
+        /// rest local rotation (x, y, z, w) and position relative to the parent.
+        /// </summary>
+        public int AddBone(string name, int parent, float qx, float qy, float qz, float qw, float px, float py, float pz)
+        {
+            Library.Require(name != null, Status.NullArgument, "name is null");
+            names.Add(name);
+            parents.Add(parent);
+            rotations.Add(qx); rotations.Add(qy); rotations.Add(qz); rotations.Add(qw);
+            offsets.Add(px); offsets.Add(py); offsets.Add(pz);
+            return names.Count - 1;
+        }
+
+        /// <summary>Forces model joint `modelJoint` (Model.JointName) to drive rig bone `rigBone`.</summary>
+        public void AddPair(string modelJoint, string rigBone)
+        {
+            Library.Require(modelJoint != null && rigBone != null, Status.NullArgument, "a pair name is null");
+            pairs.Add(modelJoint);
+            pairs.Add(rigBone);
+        }
+
+        internal Retarget Create(Model model)
+        {
+            int k = names.Count;
+            int np = pairs.Count;
+            byte[][] utf8 = new byte[k + np][];
+            GCHandle[] pins = new GCHandle[k + np];
+            IntPtr* ptrs = stackalloc IntPtr[k + np + 1];
+            int[] par = parents.ToArray();
+            float[] rot = rotations.ToArray();
+            float[] off = offsets.ToArray();
+            ulong h = 0;
+            Status s;
+            try
+            {
+                for (int i = 0; i < k + np; i++)
+                {
+                    utf8[i] = Library.ToUtf8Z(i < k ? names[i] : pairs[i - k]);
+                    pins[i] = GCHandle.Alloc(utf8[i], GCHandleType.Pinned);
+                    ptrs[i] = pins[i].AddrOfPinnedObject();
+                }
+                RigDesc d = new RigDesc();
+                d.StructSize = (uint)sizeof(RigDesc);
+                Library.Check(NativeMethods.rsmt_rig_desc_default(&d));
+                d.Convention = (uint)Convention;
+                d.BoneCount = (uint)k;
+                d.PairCount = (uint)(np / 2);
+                d.Scale = Scale;
+                fixed (int* pp = par)
+                fixed (float* pr = rot)
+                fixed (float* po = off)
+                {
+                    d.BoneNames = k == 0 ? null : (byte**)ptrs;
+                    d.Pairs = np == 0 ? null : (byte**)(ptrs + k);
+                    d.Parents = pp;
+                    d.RestRotations = pr;
+                    d.RestOffsets = po;
+                    s = NativeMethods.rsmt_create_retarget(model.Id, &d, &h);
+                }
+            }
+            finally
+            {
+                for (int i = 0; i < pins.Length; i++) if (pins[i].IsAllocated) pins[i].Free();
+            }
+            GC.KeepAlive(model);
+            Library.Check(s);
+            return new Retarget(h);
+        }
+    }
+
+    /// <summary>
+    /// A user rig matched to a model's joints: immutable, shareable between characters and
+    /// threads. Characters created with it (CharacterOptions.Retarget) take and give rig poses
+    /// of PoseFloats floats: root position, root rotation, the hips bone's local position, then
+    /// one local rotation per rig bone, in rig order.
+    /// </summary>
+    public sealed unsafe class Retarget : NativeHandle
+    {
+        readonly RetargetInfo info;
+
+        /// <summary>Takes ownership of a raw rsmt_retarget handle.</summary>
+        public Retarget(ulong handle) : base(handle)
+        {
+            RetargetInfo i = new RetargetInfo();
+            i.StructSize = (uint)sizeof(RetargetInfo);
+            Status s = NativeMethods.rsmt_get_retarget_info(handle, &i);
+            if (s != Status.Ok)
+            {
+                string message = Library.LastError();
+                Release();
+                throw new RsmtException(s, message);
+            }
+            info = i;
+        }
+
+        protected override Status DestroyHandle(ulong handle)
+        {
+            return NativeMethods.rsmt_destroy_retarget(handle);
+        }
+
+        public RetargetInfo Info { get { return info; } }
+        public int BoneCount { get { return (int)info.BoneCount; } }
+        /// <summary>Floats per rig pose, 10 + 4 * BoneCount.</summary>
+        public int PoseFloats { get { return (int)info.PoseFloats; } }
+        /// <summary>The rig bone the model's hips drive (its local position is pose floats 7..9).</summary>
+        public int HipsBone { get { return (int)info.HipsBone; } }
+        public float Scale { get { return info.Scale; } }
+
+        /// <summary>The model joint driving rig bone `bone`, or -1 when it keeps its rest pose.</summary>
+        public int BoneJoint(int bone)
+        {
+            Library.Require(bone >= 0, Status.InvalidArgument, "bone is negative");
+            int j = 0;
+            Status s = NativeMethods.rsmt_retarget_bone_joint(Id, (uint)bone, &j);
+            GC.KeepAlive(this);
+            Library.Check(s);
+            return j;
+        }
+
+        /// <summary>A model pose → a rig pose, both in `convention` (what a retargeted character emits).</summary>
+        public void ToRig(ReadOnlySpan<float> modelPose, Span<float> rigPoseOut, Convention convention)
+        {
+            Status s;
+            fixed (float* a = &MemoryMarshal.GetReference(modelPose))
+            fixed (float* b = &MemoryMarshal.GetReference(rigPoseOut))
+            {
+                s = NativeMethods.rsmt_retarget_to_rig(Id, (uint)convention, a, (UIntPtr)modelPose.Length, b, (UIntPtr)rigPoseOut.Length);
+            }
+            GC.KeepAlive(this);
+            Library.Check(s);
+        }
+
+        /// <summary>A rig pose → a model pose, both in `convention`.</summary>
+        public void FromRig(ReadOnlySpan<float> rigPose, Span<float> modelPoseOut, Convention convention)
+        {
+            Status s;
+            fixed (float* a = &MemoryMarshal.GetReference(rigPose))
+            fixed (float* b = &MemoryMarshal.GetReference(modelPoseOut))
+            {
+                s = NativeMethods.rsmt_retarget_from_rig(Id, (uint)convention, a, (UIntPtr)rigPose.Length, b, (UIntPtr)modelPoseOut.Length);
+            }
+            GC.KeepAlive(this);
+            Library.Check(s);
         }
     }
 

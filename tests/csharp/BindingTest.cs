@@ -118,7 +118,8 @@ static unsafe class BindingTest
 
     static void PrintLayouts()
     {
-        Type[] types = { typeof(CharacterDesc), typeof(ClipView), typeof(TargetDesc), typeof(ModelInfo) };
+        Type[] types = { typeof(CharacterDesc), typeof(ClipView), typeof(TargetDesc), typeof(ModelInfo),
+                         typeof(RigDesc), typeof(RetargetInfo) };
         foreach (Type t in types)
         {
             string c = "rsmt_" + Snake(t.Name);
@@ -605,9 +606,146 @@ static unsafe class BindingTest
         Check(c.IsNull && m.IsNull && s.IsNull, "all null");
     }
 
+    /// A rig of the model's joints under an extra "root" bone, all bones +Y-pointing with
+    /// turned rest frames (so nothing lines up with the model), plus a finger the model lacks.
+    static Rig TestRig(Model model, Convention convention)
+    {
+        var rig = new Rig();
+        rig.Convention = convention;
+        int[] parents = model.JointParents();
+        rig.AddBone("root", -1, 0, 0.38941834f, 0, 0.92106099f, 0, 0, 0);
+        for (int j = 0; j < parents.Length; j++)
+        {
+            float a = 0.3f + 0.1f * j, c = (float)Math.Cos(a / 2), sn = (float)Math.Sin(a / 2);
+            rig.AddBone(model.JointName(j), parents[j] + 1, sn, 0, 0, c, 0, j == 0 ? 1.0f : 0.1f, 0);
+        }
+        rig.AddBone("finger", parents.Length, 0, 0, 0, 1, 0, 0.05f, 0);
+        return rig;
+    }
+
+    static void TestRetarget(Model model)
+    {
+        Retarget rt = model.CreateRetarget(TestRig(model, Convention.Unity));
+        int K = (int)info.JointCount + 2;
+        Check(rt.BoneCount == K && rt.PoseFloats == 10 + 4 * K, "retarget sizes");
+        Check(rt.Info.MatchedBones == info.JointCount && rt.HipsBone == 1, "retarget matches");
+        Check(Math.Abs(rt.Scale - 1.0f / 0.95f) < 0.05f, "retarget scale " + rt.Scale);
+        Check(rt.BoneJoint(0) == -1 && rt.BoneJoint(1) == 0 && rt.BoneJoint(K - 1) == -1, "bone joints");
+        Fails(Status.InvalidArgument, "bone out of range", delegate { rt.BoneJoint(K); });
+        Fails(Status.InvalidArgument, "negative bone", delegate { rt.BoneJoint(-1); }, true);
+
+        // a plain and a retargeted character, same seed: the rig's poses map back onto the plain one's
+        var o = new CharacterOptions();
+        o.Seed = 3;
+        o.Convention = Convention.Unity;
+        Character plain = model.CreateCharacter(o);
+        o.Retarget = rt;
+        Character rigged = model.CreateCharacter(o);
+        Check(rigged.PoseFloats == rt.PoseFloats, "rigged pose floats");
+        float[] p = Current(plain);
+        float[] r = Current(rigged);
+        float[] back = new float[N];
+        rt.FromRig(r, back, Convention.Unity);
+        Check(MaxDiff(p, back) < 1e-4f, "rest maps back: " + MaxDiff(p, back));
+        float[] target = (float[])p.Clone();
+        target[2] += 1.5f;
+        float[] targetRig = new float[rt.PoseFloats];
+        rt.ToRig(target, targetRig, Convention.Unity);
+        plain.SetTarget(target, 1.0f);
+        rigged.SetTarget(targetRig, 1.0f);
+        var batch = new BatchStepper();
+        var both = new List<Character> { plain, rigged };
+        float worst = 0;
+        bool arrived = false;
+        for (int f = 0; f < 100 && !arrived; f++)
+        {
+            batch.Step(both);
+            Check(batch.GetFlags(0) == batch.GetFlags(1), "same flags");
+            rt.FromRig(batch.GetPose(1), back, Convention.Unity);
+            worst = Math.Max(worst, MaxDiff(batch.GetPose(0), back));
+            arrived = (batch.GetFlags(0) & StepFlags.Arrived) != 0;
+        }
+        Check(arrived, "rigged arrival");
+        Check(worst < 1e-3f, "rigged transition maps back: " + worst);
+        float[] dp = new float[3], dq = new float[4], ep = new float[3], eq = new float[4];
+        plain.GetRootMotion(dp, dq);
+        rigged.GetRootMotion(ep, eq);
+        Check(Math.Abs(ep[2] - dp[2] * rt.Scale) < 1e-4f, "root motion scaled");
+
+        // pushed frames, style clips and histories in the rig
+        rigged.PushFrame(targetRig);
+        float[] clip = new float[12 * rt.PoseFloats];
+        for (int i = 0; i < 12; i++) Array.Copy(targetRig, 0, clip, i * rt.PoseFloats, rt.PoseFloats);
+        rigged.SetStyleClip(clip, 30, Convention.Unity, rt);
+        Style st = model.CreateStyle(clip, 30, Convention.Unity, rt);
+        st.Dispose();
+        var ho = new CharacterOptions();
+        ho.Convention = Convention.Unity;
+        ho.Retarget = rt;
+        ho.History = clip;
+        Character fromHistory = model.CreateCharacter(ho);
+        float[] h = Current(fromHistory);
+        Check(MaxDiff(h, targetRig) < 1e-4f, "history in the rig: " + MaxDiff(h, targetRig));
+
+        // errors
+        Fails(Status.WrongSize, "model pose into a rigged character", delegate { rigged.PushFrame(p); });
+        Fails(Status.WrongSize, "rig clip without its map", delegate { rigged.SetStyleClip(clip, 30, Convention.Unity); }, true);
+        Fails(Status.WrongSize, "ToRig sizes", delegate { rt.ToRig(targetRig, targetRig, Convention.Unity); });
+        float[] nan = (float[])target.Clone();
+        nan[11] = float.NaN;
+        Fails(Status.NotFinite, "ToRig NaN", delegate { rt.ToRig(nan, targetRig, Convention.Unity); });
+        Fails(Status.InvalidArgument, "ToRig convention", delegate { rt.ToRig(target, targetRig, (Convention)9); });
+        var bad = new Rig();
+        Fails(Status.InvalidArgument, "empty rig", delegate { model.CreateRetarget(bad); });
+        bad.AddBone("b0", -1, 0, 0, 0, 1, 0, 1, 0);
+        Fails(Status.InvalidArgument, "rig without hips", delegate { model.CreateRetarget(bad); });
+        bad.AddPair(model.JointName(0), "b0");
+        Retarget paired = model.CreateRetarget(bad);
+        Check(paired.Info.MatchedBones == 1, "explicit pair");
+        bad.AddPair("no such joint", "b0");
+        Fails(Status.InvalidArgument, "unknown pair joint", delegate { model.CreateRetarget(bad); });
+        var nanRig = new Rig();
+        nanRig.AddBone(model.JointName(0), -1, 0, 0, 0, float.NaN, 0, 1, 0);
+        Fails(Status.NotFinite, "NaN rest rotation", delegate { model.CreateRetarget(nanRig); });
+        var cyc = new Rig();
+        cyc.AddBone(model.JointName(0), 1, 0, 0, 0, 1, 0, 1, 0);
+        cyc.AddBone("b", 0, 0, 0, 0, 1, 0, 1, 0);
+        Fails(Status.InvalidArgument, "parent cycle", delegate { model.CreateRetarget(cyc); });
+        var scaled = TestRig(model, Convention.Unity);
+        scaled.Scale = -2;
+        Fails(Status.InvalidArgument, "negative scale", delegate { model.CreateRetarget(scaled); });
+        Fails(Status.NullArgument, "null rig", delegate { model.CreateRetarget(null); }, true);
+        ulong raw = 0;
+        Is(Status.NullArgument, NativeMethods.rsmt_create_retarget(model.Id, null, &raw), "raw NULL rig desc");
+        RigDesc d = new RigDesc();
+        d.StructSize = 4;
+        Is(Status.WrongSize, NativeMethods.rsmt_rig_desc_default(&d), "rig desc struct size");
+        RetargetInfo ri = new RetargetInfo();
+        ri.StructSize = 4;
+        Is(Status.WrongSize, NativeMethods.rsmt_get_retarget_info(rt.Id, &ri), "retarget info struct size");
+        Model other = Model.Load(modelPath);
+        Retarget foreign = other.CreateRetarget(TestRig(other, Convention.Unity));
+        var fo = new CharacterOptions();
+        fo.Retarget = foreign;
+        Fails(Status.InvalidArgument, "retarget of another model", delegate { model.CreateCharacter(fo); });
+        // the character keeps the map alive
+        rt.Dispose();
+        rigged.Step(r);
+        Fails(Status.NullHandle, "disposed retarget", delegate { rt.BoneJoint(0); });
+        foreign.Dispose();
+        other.Dispose();
+        paired.Dispose();
+        plain.Dispose();
+        rigged.Dispose();
+        fromHistory.Dispose();
+    }
+
+    static string modelPath;
+
     static int Main(string[] args)
     {
         string path = args.Length > 0 ? args[0] : "tests/fixtures/tiny.rsmt";
+        modelPath = path;
         PrintLayouts();
         Model model;
         try
@@ -631,6 +769,7 @@ static unsafe class BindingTest
             TestBatch(model);
             TestSaveRestore(model);
             TestErrors(model, path);
+            TestRetarget(model);
             model.Dispose();
             TestDestroyAll(path);
         }
