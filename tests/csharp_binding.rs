@@ -6,7 +6,8 @@
 //!   `RSMT_*` constants, and fails when a function is missing (or extra), its parameter count or
 //!   a parameter's kind differs (pointer / u32 / u64 / size_t / float / status), a declaration
 //!   is not Cdecl, a struct's fields differ in name, order or kind, or a constant differs.
-//! * `mono_binding_test_passes`: compiles tests/csharp/BindingTest.cs with Rsmt.cs using
+//! * `mono_binding_test_passes`: compiles tests/csharp/BindingTest.cs with Rsmt.cs (and
+//!   tests/csharp/UnityCoreTest.cs with Rsmt.cs and the Unity package's engine-free Runtime/Core) using
 //!   `mcs -unsafe -langversion:7.2 -warnaserror+`, runs it with `mono` against the librsmt that
 //!   `cargo test` built (LD_LIBRARY_PATH), on tests/fixtures/tiny.rsmt, and asserts exit 0 and
 //!   "N passed, 0 failed". It also compares the struct layouts the program prints (Marshal
@@ -691,6 +692,31 @@ fn mono_binding_test_passes() {
     println!("{text}");
     assert!(ok, "the C# binding test failed:\n{text}");
     common::assert_all_passed(&text);
+
+    // The engine-free half of the Unity package, compiled with the bindings, against the library.
+    let core_dir = root().join("samples/unity/com.rsmt.transitions/Runtime/Core");
+    let mut core: Vec<PathBuf> = std::fs::read_dir(&core_dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", core_dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "cs"))
+        .collect();
+    core.sort();
+    assert!(!core.is_empty(), "no .cs files in {}", core_dir.display());
+    let unity_exe = dir.join("UnityCoreTest.exe");
+    let test_cs = root().join("tests/csharp/UnityCoreTest.cs");
+    let mut files: Vec<&Path> = vec![&bindings, &test_cs];
+    files.extend(core.iter().map(PathBuf::as_path));
+    mcs(&[], &unity_exe, &files);
+    let mut cmd = Command::new("mono");
+    cmd.arg("--debug")
+        .arg(&unity_exe)
+        .arg(root().join("tests/fixtures/tiny.rsmt"))
+        .env("LD_LIBRARY_PATH", &path)
+        .env("DYLD_LIBRARY_PATH", &path);
+    let (ok, unity_text) = output(&mut cmd, "running the Unity core test");
+    println!("{unity_text}");
+    assert!(ok, "the Unity core test failed:\n{unity_text}");
+    common::assert_all_passed(&unity_text);
 
     // Struct layouts: Marshal's against the C compiler's.
     let cs: BTreeSet<String> = text

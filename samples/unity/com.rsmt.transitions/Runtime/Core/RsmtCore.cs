@@ -1,0 +1,317 @@
+// Engine-free parts of the Unity package: the math and bookkeeping that RsmtWorld and
+// RsmtCharacter do, with no UnityEngine types, so that tests/csharp_binding.rs compiles and
+// runs them under mono against the real library (mcs -langversion:7.2).
+//
+// Everything here is in the Unity convention (left-handed, +Y up, +Z front, metres): the rig
+// poses of a character created with Convention.Unity.
+
+using System;
+using System.Collections.Generic;
+
+namespace Rsmt.Unity
+{
+    /// <summary>A 3-vector of floats (UnityEngine.Vector3 without the engine).</summary>
+    public struct Vec3f
+    {
+        public float x, y, z;
+        public Vec3f(float x, float y, float z) { this.x = x; this.y = y; this.z = z; }
+        public static Vec3f operator +(Vec3f a, Vec3f b) { return new Vec3f(a.x + b.x, a.y + b.y, a.z + b.z); }
+        public static Vec3f operator -(Vec3f a, Vec3f b) { return new Vec3f(a.x - b.x, a.y - b.y, a.z - b.z); }
+        public static Vec3f operator *(Vec3f a, float s) { return new Vec3f(a.x * s, a.y * s, a.z * s); }
+        public float Length { get { return (float)Math.Sqrt(x * x + y * y + z * z); } }
+        public static Vec3f Lerp(Vec3f a, Vec3f b, float t) { return a + (b - a) * t; }
+    }
+
+    /// <summary>A rotation quaternion x, y, z, w (UnityEngine.Quaternion without the engine).</summary>
+    public struct Quatf
+    {
+        public float x, y, z, w;
+        public Quatf(float x, float y, float z, float w) { this.x = x; this.y = y; this.z = z; this.w = w; }
+        public static readonly Quatf Identity = new Quatf(0, 0, 0, 1);
+
+        public static Quatf operator *(Quatf a, Quatf b)
+        {
+            return new Quatf(
+                a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
+                a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
+                a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w,
+                a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z);
+        }
+
+        public Quatf Inverse { get { return new Quatf(-x, -y, -z, w); } }
+
+        public Vec3f Rotate(Vec3f v)
+        {
+            // v + 2w (q × v) + 2 q × (q × v)
+            float tx = 2 * (y * v.z - z * v.y), ty = 2 * (z * v.x - x * v.z), tz = 2 * (x * v.y - y * v.x);
+            return new Vec3f(v.x + w * tx + (y * tz - z * ty), v.y + w * ty + (z * tx - x * tz), v.z + w * tz + (x * ty - y * tx));
+        }
+
+        public Quatf Normalized
+        {
+            get
+            {
+                float n = (float)Math.Sqrt(x * x + y * y + z * z + w * w);
+                return n > 0 ? new Quatf(x / n, y / n, z / n, w / n) : Identity;
+            }
+        }
+
+        /// <summary>A rotation of `radians` about +Y (the up axis).</summary>
+        public static Quatf Yaw(float radians)
+        {
+            return new Quatf(0, (float)Math.Sin(radians / 2), 0, (float)Math.Cos(radians / 2));
+        }
+
+        /// <summary>The yaw (about +Y) of this rotation's front (+Z) projected on the ground, radians.</summary>
+        public float YawAngle
+        {
+            get
+            {
+                Vec3f f = Rotate(new Vec3f(0, 0, 1));
+                return (float)Math.Atan2(f.x, f.z);
+            }
+        }
+
+        public static Quatf Slerp(Quatf a, Quatf b, float t)
+        {
+            float d = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
+            if (d < 0) { b = new Quatf(-b.x, -b.y, -b.z, -b.w); d = -d; }
+            if (d > 0.9995f)
+                return new Quatf(a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, a.z + (b.z - a.z) * t, a.w + (b.w - a.w) * t).Normalized;
+            float th = (float)Math.Acos(d), s = (float)Math.Sin(th);
+            float wa = (float)Math.Sin((1 - t) * th) / s, wb = (float)Math.Sin(t * th) / s;
+            return new Quatf(a.x * wa + b.x * wb, a.y * wa + b.y * wb, a.z * wa + b.z * wb, a.w * wa + b.w * wb);
+        }
+    }
+
+    /// <summary>Reads and writes the fields of a rig pose (10 + 4*K floats).</summary>
+    public static class RigPose
+    {
+        public static Vec3f RootPosition(ReadOnlySpan<float> p) { return new Vec3f(p[0], p[1], p[2]); }
+        public static Quatf RootRotation(ReadOnlySpan<float> p) { return new Quatf(p[3], p[4], p[5], p[6]); }
+        public static Vec3f HipsPosition(ReadOnlySpan<float> p) { return new Vec3f(p[7], p[8], p[9]); }
+        public static Quatf Local(ReadOnlySpan<float> p, int bone)
+        {
+            int o = 10 + 4 * bone;
+            return new Quatf(p[o], p[o + 1], p[o + 2], p[o + 3]);
+        }
+
+        public static void SetRoot(Span<float> p, Vec3f pos, Quatf rot)
+        {
+            p[0] = pos.x; p[1] = pos.y; p[2] = pos.z;
+            p[3] = rot.x; p[4] = rot.y; p[5] = rot.z; p[6] = rot.w;
+        }
+
+        public static void SetHips(Span<float> p, Vec3f pos) { p[7] = pos.x; p[8] = pos.y; p[9] = pos.z; }
+
+        public static void SetLocal(Span<float> p, int bone, Quatf q)
+        {
+            int o = 10 + 4 * bone;
+            p[o] = q.x; p[o + 1] = q.y; p[o + 2] = q.z; p[o + 3] = q.w;
+        }
+
+        /// <summary>out = a..b at t: positions lerp, rotations slerp (what rsmt_advance does).</summary>
+        public static void Interpolate(ReadOnlySpan<float> a, ReadOnlySpan<float> b, float t, Span<float> output)
+        {
+            Vec3f rp = Vec3f.Lerp(RootPosition(a), RootPosition(b), t);
+            SetRoot(output, rp, Quatf.Slerp(RootRotation(a), RootRotation(b), t));
+            SetHips(output, Vec3f.Lerp(HipsPosition(a), HipsPosition(b), t));
+            int bones = (a.Length - 10) / 4;
+            for (int k = 0; k < bones; k++) SetLocal(output, k, Quatf.Slerp(Local(a, k), Local(b, k), t));
+        }
+
+        /// <summary>
+        /// Bone rotations relative to the character root from a rig pose's local rotations:
+        /// `parents[k]` (-1: the root) must come before k in `order` (any parent-first order).
+        /// Engine code multiplies by the root's world rotation and assigns them.
+        /// </summary>
+        public static void RootSpaceRotations(ReadOnlySpan<float> pose, int[] parents, int[] order, Quatf[] output)
+        {
+            for (int i = 0; i < order.Length; i++)
+            {
+                int k = order[i];
+                Quatf l = Local(pose, k).Normalized;
+                output[k] = parents[k] < 0 ? l : output[parents[k]] * l;
+            }
+        }
+
+        /// <summary>A parent-first order of bones with these parents (a cycle throws).</summary>
+        public static int[] ParentFirstOrder(int[] parents)
+        {
+            var order = new List<int>(parents.Length);
+            var placed = new bool[parents.Length];
+            for (int pass = 0; pass < parents.Length && order.Count < parents.Length; pass++)
+                for (int k = 0; k < parents.Length; k++)
+                    if (!placed[k] && (parents[k] < 0 || placed[parents[k]]))
+                    {
+                        placed[k] = true;
+                        order.Add(k);
+                    }
+            if (order.Count != parents.Length)
+                throw new RsmtException(Status.InvalidArgument, "Rsmt.Unity: the bone parents form a cycle");
+            return order.ToArray();
+        }
+    }
+
+    /// <summary>
+    /// Where rsmt's world sits in the engine's: a yaw and a translation, fixed when a character
+    /// starts, so that the start pose appears at the character's transform. Root positions and
+    /// rotations of poses go through it (root motion then moves the transform), and targets
+    /// given in engine world space come back through it.
+    /// </summary>
+    public struct RootFrame
+    {
+        Quatf yaw;
+        Vec3f offset;
+
+        /// <summary>Places rsmt's pose root (`poseRootPos`, `poseRootRot`) at the engine transform.</summary>
+        public static RootFrame Align(Vec3f enginePos, Quatf engineRot, Vec3f poseRootPos, Quatf poseRootRot)
+        {
+            RootFrame f;
+            f.yaw = Quatf.Yaw(engineRot.YawAngle - poseRootRot.YawAngle);
+            f.offset = enginePos - f.yaw.Rotate(poseRootPos);
+            return f;
+        }
+
+        public Vec3f ToEngine(Vec3f p) { return yaw.Rotate(p) + offset; }
+        public Quatf ToEngine(Quatf q) { return yaw * q; }
+        public Vec3f FromEngine(Vec3f p) { return yaw.Inverse.Rotate(p - offset); }
+        public Quatf FromEngine(Quatf q) { return yaw.Inverse * q; }
+        /// <summary>A displacement (root motion): rotated, not offset.</summary>
+        public Vec3f DeltaToEngine(Vec3f d) { return yaw.Rotate(d); }
+    }
+
+    /// <summary>
+    /// Turns engine frame times into model steps: Tick(dt) says how many model frames are due
+    /// (at most MaxStepsPerTick; a longer stall is dropped, not caught up), Alpha how far the
+    /// engine time is between the last two model frames.
+    /// </summary>
+    public sealed class StepClock
+    {
+        readonly float period;
+        float accumulated;
+        public int MaxStepsPerTick = 4;
+
+        public StepClock(float fps)
+        {
+            if (!(fps > 0)) throw new RsmtException(Status.InvalidArgument, "Rsmt.Unity: fps must be > 0");
+            period = 1.0f / fps;
+        }
+
+        public float Alpha { get { return Math.Min(1f, accumulated / period); } }
+
+        public int Tick(float dt)
+        {
+            if (!(dt >= 0) || float.IsInfinity(dt)) return 0;
+            accumulated += dt;
+            int steps = (int)(accumulated / period);
+            accumulated -= steps * period;
+            if (steps > MaxStepsPerTick) steps = MaxStepsPerTick;
+            return steps;
+        }
+    }
+
+    /// <summary>
+    /// Every character of a world, stepped together with one rsmt_step_batch per model frame,
+    /// keeping each one's last two poses for interpolation. Characters join and leave between
+    /// ticks; a character whose step fails is reported through OnFailure and keeps its pose.
+    /// </summary>
+    public sealed class CharacterSet
+    {
+        sealed class Entry
+        {
+            public Character character;
+            public float[] previous, current;
+            public bool fresh;
+        }
+
+        readonly List<Entry> entries = new List<Entry>();
+        readonly List<Character> order = new List<Character>();
+        readonly BatchStepper stepper = new BatchStepper();
+
+        /// <summary>Called with a character and its status when its batch entry failed.</summary>
+        public Action<Character, Status> OnFailure;
+
+        public int Count { get { return entries.Count; } }
+
+        public void Add(Character c)
+        {
+            if (c == null) throw new RsmtException(Status.NullArgument, "Rsmt.Unity: character is null");
+            if (IndexOf(c) >= 0) return;
+            var e = new Entry();
+            e.character = c;
+            e.previous = c.NewPose();
+            e.current = c.NewPose();
+            e.fresh = true;
+            entries.Add(e);
+        }
+
+        public void Remove(Character c)
+        {
+            int i = IndexOf(c);
+            if (i >= 0) entries.RemoveAt(i);
+        }
+
+        int IndexOf(Character c)
+        {
+            for (int i = 0; i < entries.Count; i++) if (entries[i].character == c) return i;
+            return -1;
+        }
+
+        /// <summary>Steps every character `steps` model frames (one batch call each).</summary>
+        public void Step(int steps)
+        {
+            if (entries.Count == 0) return;
+            order.Clear();
+            for (int i = 0; i < entries.Count; i++) order.Add(entries[i].character);
+            for (int s = 0; s < steps; s++)
+            {
+                try
+                {
+                    stepper.Step(order);
+                }
+                catch (RsmtException e)
+                {
+                    if (e.Status != Status.Partial && OnFailure == null) throw;
+                }
+                for (int i = 0; i < entries.Count; i++)
+                {
+                    Entry e = entries[i];
+                    Status st = stepper.GetStatus(i);
+                    if (st != Status.Ok)
+                    {
+                        if (OnFailure != null) OnFailure(e.character, st);
+                        continue;
+                    }
+                    float[] t = e.previous;
+                    e.previous = e.current;
+                    e.current = t;
+                    stepper.GetPose(i).CopyTo(e.current);
+                    if (e.fresh)
+                    {
+                        Array.Copy(e.current, e.previous, e.current.Length);
+                        e.fresh = false;
+                    }
+                }
+            }
+        }
+
+        /// <summary>The last model frame of `c` (false before its first step).</summary>
+        public bool Latest(Character c, Span<float> output)
+        {
+            int i = IndexOf(c);
+            if (i < 0 || entries[i].fresh) return false;
+            entries[i].current.AsSpan().CopyTo(output);
+            return true;
+        }
+
+        /// <summary>`c`'s pose `alpha` of the way from its previous to its last model frame.</summary>
+        public bool Sample(Character c, float alpha, Span<float> output)
+        {
+            int i = IndexOf(c);
+            if (i < 0 || entries[i].fresh) return false;
+            RigPose.Interpolate(entries[i].previous, entries[i].current, alpha, output);
+            return true;
+        }
+    }
+}

@@ -1,0 +1,115 @@
+// RsmtWorld: owns the rsmt model, steps every RsmtCharacter once per model frame in one batch
+// call, and survives domain reloads (rsmt_destroy_all before scripts reload and when play mode
+// starts without a reload).
+
+using System;
+using System.Collections.Generic;
+using UnityEngine;
+
+namespace Rsmt.Unity
+{
+    [DefaultExecutionOrder(-100)]
+    [AddComponentMenu("rsmt/Rsmt World")]
+    public sealed class RsmtWorld : MonoBehaviour
+    {
+        [Tooltip("The .rsmt bundle, renamed to .rsmt.bytes so that Unity imports it as a TextAsset. " +
+                 "Leave empty to use the model built into the library (the tiny test model unless the " +
+                 "library was built with a trained default).")]
+        public TextAsset model;
+
+        [Tooltip("Model frames stepped at most per rendered frame; a longer stall is dropped.")]
+        public int maxStepsPerFrame = 4;
+
+        static RsmtWorld instance;
+        Model loaded;
+        StepClock clock;
+        readonly CharacterSet characters = new CharacterSet();
+        readonly List<RsmtCharacter> members = new List<RsmtCharacter>();
+
+        /// <summary>The active world (the first enabled one), or null.</summary>
+        public static RsmtWorld Instance { get { return instance; } }
+
+        /// <summary>The loaded model (null before OnEnable).</summary>
+        public Model Model { get { return loaded; } }
+
+        /// <summary>Fraction of the way between the last two model frames, for interpolation.</summary>
+        public float Alpha { get { return clock == null ? 1f : clock.Alpha; } }
+
+        internal CharacterSet Characters { get { return characters; } }
+
+#if UNITY_EDITOR
+        [UnityEditor.InitializeOnLoadMethod]
+        static void HookReload()
+        {
+            UnityEditor.AssemblyReloadEvents.beforeAssemblyReload += Library.DestroyAll;
+        }
+#endif
+
+        // With "Enter Play Mode Options" and no domain reload, statics survive: start clean.
+        [RuntimeInitializeOnLoadMethod(RuntimeInitializeLoadType.SubsystemRegistration)]
+        static void ResetStatics()
+        {
+            instance = null;
+            Library.DestroyAll();
+        }
+
+        void OnEnable()
+        {
+            if (instance != null && instance != this)
+            {
+                Debug.LogError("rsmt: more than one RsmtWorld is enabled; this one is disabled.", this);
+                enabled = false;
+                return;
+            }
+            if (!Library.AbiCompatible)
+            {
+                Debug.LogError("rsmt: the native library's ABI " + Library.AbiVersion.ToString("x") +
+                               " does not match these scripts (" + NativeMethods.RSMT_ABI_VERSION.ToString("x") + ")", this);
+                enabled = false;
+                return;
+            }
+            try
+            {
+                loaded = model == null ? Model.LoadDefault() : Model.LoadFromMemory(model.bytes);
+            }
+            catch (RsmtException e)
+            {
+                Debug.LogError("rsmt: cannot load the model: " + e.Message, this);
+                enabled = false;
+                return;
+            }
+            clock = new StepClock(loaded.Info.Fps);
+            clock.MaxStepsPerTick = Math.Max(1, maxStepsPerFrame);
+            characters.OnFailure = (c, s) => Debug.LogWarning("rsmt: a character did not step: " + s, this);
+            instance = this;
+        }
+
+        void OnDisable()
+        {
+            if (instance != this) return;
+            for (int i = members.Count - 1; i >= 0; i--) members[i].Detach();
+            members.Clear();
+            if (loaded != null) loaded.Dispose();
+            loaded = null;
+            instance = null;
+        }
+
+        internal void Join(RsmtCharacter c, Character character)
+        {
+            members.Add(c);
+            characters.Add(character);
+        }
+
+        internal void Leave(RsmtCharacter c, Character character)
+        {
+            members.Remove(c);
+            if (character != null) characters.Remove(character);
+        }
+
+        void Update()
+        {
+            int steps = clock.Tick(Time.deltaTime);
+            characters.Step(steps);
+        }
+    }
+}

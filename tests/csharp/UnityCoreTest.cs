@@ -1,0 +1,167 @@
+// The engine-free half of the Unity package (samples/unity/com.rsmt.transitions/Runtime/Core)
+// against the real librsmt (args[0]: tests/fixtures/tiny.rsmt), under mono: the math helpers,
+// the step clock, the root frame, and a CharacterSet of retargeted characters stepped in
+// batches, compared with characters stepped one by one. Prints "N passed, M failed".
+
+using System;
+using System.Collections.Generic;
+using Rsmt;
+using Rsmt.Unity;
+
+static class UnityCoreTest
+{
+    static int passed, failed;
+
+    static void Check(bool ok, string what)
+    {
+        if (ok) { passed++; return; }
+        failed++;
+        Console.WriteLine("FAILED {0}", what);
+    }
+
+    static bool Near(float a, float b, float tol) { return Math.Abs(a - b) <= tol; }
+
+    static void TestMath()
+    {
+        Quatf a = Quatf.Yaw(0.5f), b = Quatf.Yaw(-1.2f);
+        Check(Near((a * b).YawAngle, -0.7f, 1e-5f), "yaw composes");
+        Vec3f v = Quatf.Yaw((float)Math.PI / 2).Rotate(new Vec3f(0, 0, 1));
+        Check(Near(v.x, 1, 1e-6f) && Near(v.z, 0, 1e-6f), "+90 yaw turns +Z to +X");
+        Quatf h = Quatf.Slerp(Quatf.Identity, Quatf.Yaw(1.0f), 0.5f);
+        Check(Near(h.YawAngle, 0.5f, 1e-5f), "slerp halfway");
+        Vec3f r = (a.Inverse * a).Rotate(new Vec3f(1, 2, 3));
+        Check(Near(r.x, 1, 1e-5f) && Near(r.y, 2, 1e-5f) && Near(r.z, 3, 1e-5f), "inverse");
+
+        int[] order = RigPose.ParentFirstOrder(new[] { 2, -1, 1, 0 });
+        Check(order.Length == 4 && order[0] == 1 && order[1] == 2 && order[2] == 0 && order[3] == 3, "parent-first order");
+        bool threw = false;
+        try { RigPose.ParentFirstOrder(new[] { 1, 0 }); } catch (RsmtException) { threw = true; }
+        Check(threw, "cycle throws");
+
+        var clock = new StepClock(30);
+        Check(clock.Tick(1f / 60) == 0 && clock.Tick(1f / 60) == 1, "two 60 Hz frames make a 30 Hz step");
+        Check(clock.Tick(10f) == clock.MaxStepsPerTick, "a stall is capped");
+        Check(clock.Tick(float.NaN) == 0 && clock.Tick(-1) == 0, "bad dt is ignored");
+        threw = false;
+        try { new StepClock(0); } catch (RsmtException) { threw = true; }
+        Check(threw, "fps 0 throws");
+
+        RootFrame f = RootFrame.Align(new Vec3f(5, 1, -2), Quatf.Yaw(1.0f), new Vec3f(0.3f, 0, 0.1f), Quatf.Yaw(0.2f));
+        Vec3f at = f.ToEngine(new Vec3f(0.3f, 0, 0.1f));
+        Check(Near(at.x, 5, 1e-5f) && Near(at.y, 1, 1e-5f) && Near(at.z, -2, 1e-5f), "root frame places the start");
+        Check(Near(f.ToEngine(Quatf.Yaw(0.2f)).YawAngle, 1.0f, 1e-5f), "root frame turns the start");
+        Vec3f back = f.FromEngine(f.ToEngine(new Vec3f(1, 2, 3)));
+        Check(Near(back.x, 1, 1e-5f) && Near(back.y, 2, 1e-5f) && Near(back.z, 3, 1e-5f), "root frame round trip");
+    }
+
+    static Rig TestRig(Model model)
+    {
+        // A Unity-Humanoid-named rig would be typical; here the model's names under a root, in
+        // other rest frames, as RsmtCharacter builds it from transforms.
+        var rig = new Rig();
+        rig.Convention = Convention.Unity;
+        int[] parents = model.JointParents();
+        rig.AddBone("Armature", -1, 0, 0, 0, 1, 0, 0, 0);
+        for (int j = 0; j < parents.Length; j++)
+        {
+            Quatf q = Quatf.Yaw(0.2f * j);
+            rig.AddBone(model.JointName(j), parents[j] + 1, q.x, q.y, q.z, q.w, 0, j == 0 ? 0.9f : 0.12f, 0);
+        }
+        return rig;
+    }
+
+    static void TestCharacterSet(Model model)
+    {
+        Retarget rt = model.CreateRetarget(TestRig(model));
+        var set = new CharacterSet();
+        var batched = new List<Character>();
+        var single = new List<Character>();
+        for (int i = 0; i < 3; i++)
+        {
+            var o = new CharacterOptions();
+            o.Convention = Convention.Unity;
+            o.Retarget = rt;
+            o.Seed = (ulong)i;
+            batched.Add(model.CreateCharacter(o));
+            single.Add(model.CreateCharacter(o));
+            set.Add(batched[i]);
+        }
+        set.Add(batched[0]); // twice is once
+        Check(set.Count == 3, "set count");
+        float[] pose = batched[0].NewPose();
+        Check(!set.Latest(batched[0], pose) && !set.Sample(batched[0], 0.5f, pose), "nothing before the first step");
+        set.Step(1);
+        float[] p0 = single[0].NewPose();
+        for (int i = 0; i < 3; i++) single[i].Step(p0);
+        // a target for each, 1 m ahead in rsmt's world
+        for (int i = 0; i < 3; i++)
+        {
+            Check(set.Latest(batched[i], pose), "latest " + i);
+            pose[2] += 1.0f + i;
+            batched[i].SetTarget(pose, 1.0f);
+            single[i].SetTarget(pose, 1.0f);
+        }
+        float worst = 0;
+        float[] a = batched[0].NewPose(), b = batched[0].NewPose(), prev = batched[0].NewPose(), mid = batched[0].NewPose();
+        for (int f = 0; f < 20; f++)
+        {
+            set.Latest(batched[1], prev);
+            set.Step(1);
+            for (int i = 0; i < 3; i++)
+            {
+                single[i].Step(b);
+                set.Latest(batched[i], a);
+                for (int k = 0; k < a.Length; k++) worst = Math.Max(worst, Math.Abs(a[k] - b[k]));
+            }
+            set.Sample(batched[1], 0.5f, mid);
+            set.Latest(batched[1], a);
+            float want = 0.5f * (prev[2] + a[2]);
+            Check(Near(mid[2], want, 1e-5f), "sample halfway " + f);
+        }
+        Check(worst < 1e-4f, "batched set equals single steps: " + worst);
+
+        // a failing member is reported, the others step
+        var failures = new List<Status>();
+        set.OnFailure = (c, s) => failures.Add(s);
+        batched[2].Dispose();
+        set.Latest(batched[0], prev);
+        set.Step(1);
+        set.Latest(batched[0], a);
+        Check(failures.Count == 1 && failures[0] == Status.NullHandle, "failure reported: " + (failures.Count > 0 ? failures[0].ToString() : "none"));
+        Check(a[2] != prev[2], "the others stepped");
+        set.Remove(batched[2]);
+        Check(set.Count == 2, "removed");
+
+        // root-space rotations of a pose, as RsmtCharacter writes them
+        int[] parents = new int[rt.BoneCount];
+        parents[0] = -1;
+        int[] mp = model.JointParents();
+        for (int j = 0; j < mp.Length; j++) parents[j + 1] = mp[j] + 1;
+        int[] order = RigPose.ParentFirstOrder(parents);
+        var rs = new Quatf[rt.BoneCount];
+        RigPose.RootSpaceRotations(a, parents, order, rs);
+        Quatf chained = RigPose.Local(a, 0).Normalized * RigPose.Local(a, 1).Normalized;
+        Check(Near(rs[1].x, chained.x, 1e-6f) && Near(rs[1].w, chained.w, 1e-6f), "root-space rotations chain");
+        foreach (Character c in single) c.Dispose();
+        batched[0].Dispose();
+        batched[1].Dispose();
+        rt.Dispose();
+    }
+
+    static int Main(string[] args)
+    {
+        string path = args.Length > 0 ? args[0] : "tests/fixtures/tiny.rsmt";
+        try
+        {
+            TestMath();
+            using (Model model = Model.Load(path)) TestCharacterSet(model);
+        }
+        catch (Exception e)
+        {
+            failed++;
+            Console.WriteLine("FAILED: unexpected {0}", e);
+        }
+        Console.WriteLine("{0} passed, {1} failed", passed, failed);
+        return failed == 0 ? 0 : 1;
+    }
+}
