@@ -717,6 +717,19 @@ fn mono_binding_test_passes() {
     println!("{unity_text}");
     assert!(ok, "the Unity core test failed:\n{unity_text}");
     common::assert_all_passed(&unity_text);
+    // The MonoBehaviours and the sample, type-checked against a stub of the UnityEngine types
+    // they use (compiled, not run).
+    let pkg = root().join("samples/unity/com.rsmt.transitions");
+    let stub = root().join("tests/csharp/UnityEngineStub.cs");
+    let scripts = [
+        pkg.join("Runtime/RsmtWorld.cs"),
+        pkg.join("Runtime/RsmtCharacter.cs"),
+        pkg.join("Samples~/Basic/RsmtWanderDemo.cs"),
+    ];
+    let mut files: Vec<&Path> = vec![&bindings, &stub];
+    files.extend(core.iter().map(PathBuf::as_path));
+    files.extend(scripts.iter().map(PathBuf::as_path));
+    mcs(&["-target:library"], &dir.join("RsmtUnity.dll"), &files);
 
     // Struct layouts: Marshal's against the C compiler's.
     let cs: BTreeSet<String> = text
