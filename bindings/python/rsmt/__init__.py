@@ -12,6 +12,11 @@ Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the repository's
 ``target/debug/deps/librsmt.so`` (``cargo test`` updates only the latter). Build it with
 ``cargo build`` (or ``cargo build --release``).
 
+Retargeting: :meth:`Model.retarget` matches a user rig (bone names, parents, rest local
+rotations and offsets) to the model's joints; a :class:`Character` created with
+``retarget=`` takes and gives rig poses (``10 + 4*K`` floats for K bones), and
+:meth:`Retarget.to_rig` / :meth:`Retarget.from_rig` convert poses offline.
+
 Every failing call raises :class:`RsmtError` with the status number, its name and the
 library's detailed message. Objects own C handles: close them with ``close()`` or use them as
 context managers; the garbage collector closes forgotten ones.
@@ -44,7 +49,7 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 __all__ = [
-    "RsmtError", "Model", "ModelInfo", "Style", "Character", "step_batch", "library", "library_path",
+    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "step_batch", "library", "library_path",
     "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
 ]
@@ -103,13 +108,25 @@ class _ModelInfo(ctypes.Structure):
 
 class _ClipView(ctypes.Structure):
     _fields_ = [("struct_size", c_uint32), ("frames", c_uint32), ("pose_floats", c_uint32), ("fps", c_float),
-                ("poses", POINTER(c_float)), ("convention", c_uint32)]
+                ("poses", POINTER(c_float)), ("convention", c_uint32), ("retarget", c_uint64)]
 
 
 class _CharacterDesc(ctypes.Structure):
     _fields_ = [("struct_size", c_uint32), ("convention", c_uint32), ("start_name", c_char_p),
                 ("history", POINTER(c_float)), ("history_frames", c_uint32), ("pose_floats", c_uint32),
-                ("seed", c_uint64), ("style", c_uint64), ("noise_scale", c_float)]
+                ("seed", c_uint64), ("style", c_uint64), ("noise_scale", c_float), ("retarget", c_uint64)]
+
+
+class _RigDesc(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("convention", c_uint32), ("bone_count", c_uint32),
+                ("pair_count", c_uint32), ("bone_names", POINTER(c_char_p)), ("parents", POINTER(c_int32)),
+                ("rest_rotations", POINTER(c_float)), ("rest_offsets", POINTER(c_float)),
+                ("pairs", POINTER(c_char_p)), ("scale", c_float)]
+
+
+class _RetargetInfo(ctypes.Structure):
+    _fields_ = [(n, c_uint32) for n in ("struct_size", "bone_count", "pose_floats", "matched_bones",
+                                        "hips_bone")] + [("scale", c_float)]
 
 
 class _TargetDesc(ctypes.Structure):
@@ -197,6 +214,13 @@ def _declare(lib):
         "rsmt_save_state": ([h, c_void_p, sz, POINTER(sz)], st),
         "rsmt_restore_state": ([h, c_void_p, sz], st),
         "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
+        "rsmt_rig_desc_default": ([POINTER(_RigDesc)], st),
+        "rsmt_create_retarget": ([h, POINTER(_RigDesc), POINTER(h)], st),
+        "rsmt_destroy_retarget": ([h], st),
+        "rsmt_get_retarget_info": ([h, POINTER(_RetargetInfo)], st),
+        "rsmt_retarget_bone_joint": ([h, u32, POINTER(c_int32)], st),
+        "rsmt_retarget_to_rig": ([h, u32, fp, sz, fpm, sz], st),
+        "rsmt_retarget_from_rig": ([h, u32, fp, sz, fpm, sz], st),
     }
     for name, (args, res) in sigs.items():
         try:
@@ -435,10 +459,11 @@ class Model(_Handle):
         _call("rsmt_get_builtin_style", self._live(), name.encode(), byref(h))
         return Style(h.value, self)
 
-    def create_style(self, clip, fps: Optional[float] = None, convention: Union[str, int] = "native") -> "Style":
+    def create_style(self, clip, fps: Optional[float] = None, convention: Union[str, int] = "native",
+                     retarget: Optional["Retarget"] = None) -> "Style":
         """Encodes a clip of poses ``(frames, pose_floats)`` at ``fps`` (default: the model's) into a
-        shareable style."""
-        view, keep = _clip_view(clip, self.pose_floats, fps or self.fps, convention)
+        shareable style. With ``retarget`` the clip holds rig poses ``(frames, retarget.pose_floats)``."""
+        view, keep = _clip_view(clip, self.pose_floats, fps or self.fps, convention, retarget)
         h = c_uint64(0)
         _call("rsmt_create_style", self._live(), byref(view), byref(h))
         del keep
@@ -448,11 +473,19 @@ class Model(_Handle):
         """``Character(self, **kw)``."""
         return Character(self, **kw)
 
+    def retarget(self, names: Sequence[str], parents, rest_rotations, rest_offsets,
+                 convention: Union[str, int] = "native", scale: Optional[float] = None,
+                 pairs: Optional[Sequence[Sequence[str]]] = None) -> "Retarget":
+        """Matches a user rig to this model's joints: :class:`Retarget` (see there)."""
+        return Retarget(self, names, parents, rest_rotations, rest_offsets, convention, scale, pairs)
+
     def __repr__(self):
         return f"<rsmt.Model handle={self._h:#x} joints={self.info.joint_count} fps={self.info.fps}>"
 
 
-def _clip_view(clip, pose_floats: int, fps: float, convention):
+def _clip_view(clip, pose_floats: int, fps: float, convention, retarget=None):
+    if retarget is not None:
+        pose_floats = retarget.pose_floats
     a = _f32(clip, "clip", pose_floats)
     if a.ndim != 2:
         raise RsmtError(STATUS["WRONG_SIZE"], f"clip: shape {a.shape}, expected (frames, {pose_floats})")
@@ -463,6 +496,7 @@ def _clip_view(clip, pose_floats: int, fps: float, convention):
     v.fps = float(fps)
     v.poses = _ptr(a)
     v.convention = _convention(convention)
+    v.retarget = 0 if retarget is None else retarget._live()
     return v, a
 
 
@@ -482,11 +516,15 @@ class Character(_Handle):
     ``(frames, pose_floats)`` in ``convention``; with neither, the model's first start clip.
     ``seed`` seeds the noise; ``noise_scale`` 0 gives the most likely motion, 1 the trained
     distribution; ``style`` a :class:`Style` (default: the model's first built-in style).
+    ``retarget``: a :class:`Retarget` of the model; then every pose in and out (``history``,
+    targets, pushed frames, steps) is a rig pose of ``retarget.pose_floats`` floats, and
+    ``pose_floats`` is that.
     """
     _destroy = "rsmt_destroy_character"
 
     def __init__(self, model: Model, start: Optional[str] = None, history=None, seed: int = 0,
-                 convention: Union[str, int] = "native", noise_scale: float = 1.0, style: Optional[Style] = None):
+                 convention: Union[str, int] = "native", noise_scale: float = 1.0, style: Optional[Style] = None,
+                 retarget: Optional["Retarget"] = None):
         lib = library()
         d = _CharacterDesc()
         d.struct_size = ctypes.sizeof(_CharacterDesc)
@@ -495,11 +533,14 @@ class Character(_Handle):
         d.seed = int(seed) & 0xFFFF_FFFF_FFFF_FFFF
         d.noise_scale = float(noise_scale)
         keep = None
+        n = model.pose_floats if retarget is None else retarget.pose_floats
+        if retarget is not None:
+            d.retarget = retarget._live()
         if start is not None:
             d.start_name = start.encode()
         if history is not None:
-            keep = _f32(history, "history", model.pose_floats)
-            keep = keep.reshape(-1, model.pose_floats)
+            keep = _f32(history, "history", n)
+            keep = keep.reshape(-1, n)
             d.history = _ptr(keep)
             d.history_frames = keep.shape[0]
             d.pose_floats = keep.shape[1]
@@ -510,7 +551,8 @@ class Character(_Handle):
         super().__init__(h.value)
         del keep
         self.model = model
-        self.pose_floats = model.pose_floats
+        self.retarget = retarget
+        self.pose_floats = n
         self.convention = d.convention
         self._out = np.zeros(self.pose_floats, dtype=np.float32)
         self._flags = c_uint32(0)
@@ -519,11 +561,15 @@ class Character(_Handle):
         """Attaches ``style`` from the next step on (also mid-transition)."""
         _call("rsmt_set_style", self._live(), style._live())
 
-    def set_style_clip(self, clip, fps: Optional[float] = None, convention: Union[str, int, None] = None):
+    def set_style_clip(self, clip, fps: Optional[float] = None, convention: Union[str, int, None] = None,
+                       retarget: Union["Retarget", None, bool] = True):
         """Encodes ``clip`` ``(frames, pose_floats)`` into a style the character owns and attaches it.
-        ``convention`` defaults to the character's."""
+        ``convention`` defaults to the character's; the clip is in the character's layout (its
+        rig when it has a retarget map) unless ``retarget`` names another map, or is ``None``
+        for model-joint poses."""
         conv = self.convention if convention is None else convention
-        view, keep = _clip_view(clip, self.pose_floats, fps or self.model.fps, conv)
+        rt = self.retarget if retarget is True else retarget
+        view, keep = _clip_view(clip, self.model.pose_floats, fps or self.model.fps, conv, rt)
         _call("rsmt_set_style_clip", self._live(), byref(view))
         del keep
 
@@ -617,6 +663,102 @@ class Character(_Handle):
 
     def __repr__(self):
         return f"<rsmt.Character handle={self._h:#x}>"
+
+
+class Retarget(_Handle):
+    """A user rig matched to a model's joints (``rsmt_create_retarget``): immutable, shareable by
+    any number of characters of the model (``Character(..., retarget=...)``).
+
+    The rig: ``names`` (K unique bone names), ``parents`` (K ints, -1 for a bone without a
+    parent; any order), ``rest_rotations`` ``(K, 4)`` each bone's rest local rotation x y z w,
+    ``rest_offsets`` ``(K, 3)`` its rest local position (relative to its parent; a bone without a
+    parent relative to the character's root), all in ``convention``. Bones are matched to the
+    model's joints by name (Mixamo, UE Mannequin, Unity / Godot humanoid, 100STYLE and Bandai
+    Namco names; the spine spread between hips and neck; then equal names); ``pairs``
+    ``[(model joint, rig bone), ...]`` are matched first. Bones without a joint keep their rest
+    pose. ``scale`` is rig lengths per model length (default: the hip heights' ratio).
+
+    A rig pose has ``pose_floats = 10 + 4*K`` floats: root position, root rotation, the rig
+    hips bone's local position (``hips_bone``), then one local rotation per rig bone.
+    """
+    _destroy = "rsmt_destroy_retarget"
+
+    def __init__(self, model: Model, names: Sequence[str], parents, rest_rotations, rest_offsets,
+                 convention: Union[str, int] = "native", scale: Optional[float] = None,
+                 pairs: Optional[Sequence[Sequence[str]]] = None):
+        lib = library()
+        names = [str(n) for n in names]
+        k = len(names)
+        par = np.ascontiguousarray(parents, dtype=np.int32).reshape(-1)
+        rot = _f32(rest_rotations, "rest_rotations", 4).reshape(-1, 4)
+        off = _f32(rest_offsets, "rest_offsets", 3).reshape(-1, 3)
+        if not (len(par) == len(rot) == len(off) == k):
+            raise RsmtError(STATUS["WRONG_SIZE"], f"rig of {k} names: {len(par)} parents, "
+                            f"{len(rot)} rest rotations, {len(off)} rest offsets")
+        name_bytes = (c_char_p * max(k, 1))(*[n.encode() for n in names])
+        flat_pairs = [s.encode() for p in (pairs or []) for s in p]
+        if len(flat_pairs) % 2:
+            raise ValueError("pairs: each pair is (model joint name, rig bone name)")
+        pair_bytes = (c_char_p * max(len(flat_pairs), 1))(*flat_pairs)
+        d = _RigDesc()
+        d.struct_size = ctypes.sizeof(_RigDesc)
+        _check(lib.rsmt_rig_desc_default(byref(d)), "rsmt_rig_desc_default")
+        d.convention = _convention(convention)
+        d.bone_count = k
+        d.bone_names = name_bytes
+        d.parents = par.ctypes.data_as(POINTER(c_int32))
+        d.rest_rotations = _ptr(rot)
+        d.rest_offsets = _ptr(off)
+        d.pair_count = len(flat_pairs) // 2
+        d.pairs = pair_bytes if flat_pairs else None
+        d.scale = 0.0 if scale is None else float(scale)
+        h = c_uint64(0)
+        _check(lib.rsmt_create_retarget(model._live(), byref(d), byref(h)), "rsmt_create_retarget")
+        super().__init__(h.value)
+        self.model = model
+        #: The rig's bone names, rig order.
+        self.names = names
+        raw = _RetargetInfo()
+        raw.struct_size = ctypes.sizeof(_RetargetInfo)
+        _call("rsmt_get_retarget_info", self._h, byref(raw))
+        self.bone_count = raw.bone_count
+        self.pose_floats = raw.pose_floats
+        self.matched_bones = raw.matched_bones
+        self.hips_bone = raw.hips_bone
+        self.scale = raw.scale
+
+    @property
+    def bone_joints(self) -> np.ndarray:
+        """The model joint driving each rig bone (``-1``: the bone keeps its rest pose)."""
+        out = np.zeros(self.bone_count, dtype=np.int32)
+        v = c_int32(0)
+        for b in range(self.bone_count):
+            _call("rsmt_retarget_bone_joint", self._live(), b, byref(v))
+            out[b] = v.value
+        return out
+
+    def _convert(self, fn: str, poses, n_in: int, n_out: int, convention) -> np.ndarray:
+        a = _f32(poses, "poses", n_in)
+        rows = a.reshape(-1, n_in)
+        out = np.empty((len(rows), n_out), dtype=np.float32)
+        conv = _convention(convention)
+        for i, r in enumerate(rows):
+            _call(fn, self._live(), conv, _ptr(r), n_in, _ptr(out[i]), n_out)
+        return out.reshape(a.shape[:-1] + (n_out,))
+
+    def to_rig(self, model_poses, convention: Union[str, int] = "native") -> np.ndarray:
+        """Model poses ``(..., model.pose_floats)`` → rig poses ``(..., pose_floats)``, both in
+        ``convention`` (what a character with this map emits)."""
+        return self._convert("rsmt_retarget_to_rig", model_poses, self.model.pose_floats, self.pose_floats,
+                             convention)
+
+    def from_rig(self, rig_poses, convention: Union[str, int] = "native") -> np.ndarray:
+        """Rig poses → model poses (model joints without a bone get their rest rotation)."""
+        return self._convert("rsmt_retarget_from_rig", rig_poses, self.pose_floats, self.model.pose_floats,
+                             convention)
+
+    def __repr__(self):
+        return f"<rsmt.Retarget handle={self._h:#x} bones={self.bone_count} matched={self.matched_bones}>"
 
 
 def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None):
