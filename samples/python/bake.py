@@ -9,6 +9,13 @@ The character starts on a built-in start clip (``--start``, default the first), 
 The BVH is written at the model's frame rate in ``--scale`` length units per metre (100: cm).
 The bundle is read for the skeleton's rest offsets (the C API does not expose them); the
 library is found as the binding documents (``$RSMT_LIB`` or the repository's target/).
+
+With ``--rig CHARACTER.bvh`` the motion is baked onto that BVH's skeleton instead (its
+hierarchy and rest offsets; the rest pose is the BVH's zero rotations), through the library's
+retargeting: bones are matched by name (Mixamo, UE Mannequin, Unity humanoid, 100STYLE and
+Bandai Namco names, or ``--pair MODEL_JOINT=BONE``), unmatched bones keep their rest pose, and
+positions scale with the rig's hip height. The output then uses the rig's names, offsets and
+units (``--rig-scale`` units per metre, default 100).
 """
 from __future__ import annotations
 
@@ -113,6 +120,57 @@ def write_bvh_small(path, names, parents, offsets, hip_pos, local_rot, fps):
     Path(path).write_text("\n".join(lines) + "\n")
 
 
+def read_bvh_rig(path: Path):
+    """(names, parents, offsets (file units), hips rest height (file units)) of a BVH hierarchy.
+    The hips height is the ROOT's OFFSET y, or the first frame's Y position when that is 0."""
+    tokens = Path(path).read_text().split()
+    names, parents, offsets, stack = [], [], [], []
+    i, in_end, root_channels = 0, 0, []
+    while i < len(tokens) and tokens[i] != "MOTION":
+        t = tokens[i]
+        if t in ("ROOT", "JOINT"):
+            names.append(tokens[i + 1])
+            parents.append(stack[-1] if stack else -1)
+            offsets.append([0.0, 0.0, 0.0])
+            i += 2
+        elif t == "End":
+            in_end += 1
+            i += 2
+        elif t == "{":
+            if not in_end:
+                stack.append(len(names) - 1)
+            i += 1
+        elif t == "}":
+            if in_end:
+                in_end -= 1
+            else:
+                stack.pop()
+            i += 1
+        elif t == "OFFSET":
+            if not in_end:
+                offsets[-1] = [float(x) for x in tokens[i + 1:i + 4]]
+            i += 4
+        elif t == "CHANNELS":
+            n = int(tokens[i + 1])
+            if len(names) == 1:
+                root_channels = tokens[i + 2:i + 2 + n]
+            i += 2 + n
+        else:
+            i += 1
+    if not names:
+        raise ValueError(f"{path}: no ROOT in the hierarchy")
+    height = offsets[0][1]
+    if abs(height) < 1e-9 and "Yposition" in root_channels:
+        # MOTION Frames: n Frame Time: t <values of frame 0>
+        try:
+            at = tokens.index("MOTION")
+            first = tokens[at + 6:at + 6 + len(root_channels)]
+            height = float(first[root_channels.index("Yposition")])
+        except (ValueError, IndexError):
+            pass
+    return names, parents, np.asarray(offsets, dtype=np.float64), height
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bundle", type=Path, default=default_bundle(), help="the .rsmt model (default: %(default)s)")
@@ -124,6 +182,10 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=int, default=10, help="frames held after arriving (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scale", type=float, default=100.0, help="BVH length units per metre (default %(default)s: cm)")
+    ap.add_argument("--rig", type=Path, default=None, help="bake onto this BVH's skeleton (see above)")
+    ap.add_argument("--rig-scale", type=float, default=100.0, help="the rig BVH's units per metre (default %(default)s)")
+    ap.add_argument("--pair", action="append", default=[], metavar="JOINT=BONE",
+                    help="match model joint JOINT to rig bone BONE (repeatable)")
     a = ap.parse_args(argv)
     if not (a.seconds > 0 and np.isfinite(a.seconds)):
         ap.error(f"--seconds {a.seconds}: a transition must last a positive time")
@@ -143,8 +205,31 @@ def main(argv=None) -> int:
         except rsmt.RsmtError as e:
             print(f"bake.py: --style {a.style}: {e.message}", file=sys.stderr)
             return 2
+        retarget = None
+        if a.rig is not None:
+            try:
+                rig_names, rig_parents, rig_off, height = read_bvh_rig(a.rig)
+            except (OSError, ValueError) as e:
+                print(f"bake.py: --rig {a.rig}: {e}", file=sys.stderr)
+                return 2
+            pairs = []
+            for p in a.pair:
+                if "=" not in p:
+                    ap.error(f"--pair {p}: expected MODEL_JOINT=BONE")
+                pairs.append(tuple(p.split("=", 1)))
+            rest_off = rig_off / a.rig_scale
+            # The root bone stands above the character's root at its rest height.
+            rest_off[0] = [0.0, height / a.rig_scale, 0.0]
+            rest_rot = np.tile([0.0, 0.0, 0.0, 1.0], (len(rig_names), 1))
+            try:
+                retarget = model.retarget(rig_names, rig_parents, rest_rot, rest_off, pairs=pairs)
+            except rsmt.RsmtError as e:
+                print(f"bake.py: --rig {a.rig}: {e.message}", file=sys.stderr)
+                return 2
+            print(f"rig {a.rig}: {retarget.matched_bones} of {retarget.bone_count} bones matched, "
+                  f"scale {retarget.scale:.3f}")
         try:
-            ch = model.character(start=a.start, seed=a.seed, style=style)
+            ch = model.character(start=a.start, seed=a.seed, style=style, retarget=retarget)
         except rsmt.RsmtError as e:
             print(f"bake.py: --start {a.start}: {e.message}", file=sys.stderr)
             return 2
@@ -166,11 +251,16 @@ def main(argv=None) -> int:
             for _ in range(a.hold):
                 frames.append(ch.step()[0].copy())
         poses = np.stack(frames).astype(np.float64)
-        sk = model.manifest["skeleton"]
-        names, parents = model.joint_names, [int(p) for p in model.parents]
-        offsets = np.asarray(sk["offsets"], dtype=np.float64) * a.scale
+        if retarget is None:
+            sk = model.manifest["skeleton"]
+            names, parents = model.joint_names, [int(p) for p in model.parents]
+            offsets = np.asarray(sk["offsets"], dtype=np.float64) * a.scale
+            units = a.scale
+        else:
+            names, parents, offsets, units = rig_names, rig_parents, rig_off, a.rig_scale
+            retarget.close()
         hip_pos, local = poses_to_bvh_channels(poses, len(names))
-        hip_pos *= a.scale
+        hip_pos *= units
         try:
             from rsmt_train.bvh import write_bvh
         except ImportError:

@@ -210,3 +210,55 @@ def test_errors_carry_the_library_message(model):
     with pytest.raises(rsmt.RsmtError) as e:
         rt.to_rig(np.zeros(model.pose_floats))
     assert e.value.name == "NULL_HANDLE"
+
+
+def test_bake_onto_a_rig_bvh_matches_the_model_bake(tmp_path, model):
+    """samples/python/bake.py --rig: a UE-Mannequin-named rig BVH 1.2 times the model's size,
+    with a finger the model lacks, gets the model bake's joint positions times 1.2 (1 mm)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    bvh = pytest.importorskip("rsmt_train.bvh", reason="rsmt_train (training/) is not installed")
+    spec = importlib.util.spec_from_file_location("bake", ROOT / "samples/python/bake.py")
+    bake = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bake)
+    ue = {"Hips": "pelvis", "LeftHip": "thigh_l", "LeftKnee": "calf_l", "LeftAnkle": "foot_l",
+          "LeftToe": "ball_l", "RightHip": "thigh_r", "RightKnee": "calf_r", "RightAnkle": "foot_r",
+          "RightToe": "ball_r", "Chest": "spine_01", "Chest2": "spine_02", "Chest3": "spine_03",
+          "Chest4": "spine_04", "Neck": "neck_01", "Head": "head", "LeftCollar": "clavicle_l",
+          "LeftShoulder": "upperarm_l", "LeftElbow": "lowerarm_l", "LeftWrist": "hand_l",
+          "RightCollar": "clavicle_r", "RightShoulder": "upperarm_r", "RightElbow": "lowerarm_r",
+          "RightWrist": "hand_r"}
+    names = [ue[n] for n in model.joint_names] + ["index_01_l"]
+    parents = [int(p) for p in model.parents] + [model.joint_names.index("LeftWrist")]
+    offsets = np.asarray(model.manifest["skeleton"]["offsets"]) * 120.0
+    offsets = np.vstack([offsets, [[8.0, 0.0, 0.0]]])
+    rig = tmp_path / "rig.bvh"
+    bake.write_bvh_small(rig, names, parents, offsets, np.zeros((1, 3)),
+                         np.tile([0.0, 0.0, 0.0, 1.0], (1, len(names), 1)), 30.0)
+    rig.write_text(rig.read_text().replace("OFFSET 0 0 0", f"OFFSET 0 {offsets[0][1]:.6f} 0", 1))
+
+    def run(*extra):
+        r = subprocess.run([sys.executable, str(ROOT / "samples/python/bake.py"), "--bundle", str(TINY),
+                            "--seconds", "2.0", "--seed", "3", *extra], capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout + r.stderr
+        return r.stdout
+
+    run("--out", str(tmp_path / "model.bvh"))
+    msg = run("--out", str(tmp_path / "rig_out.bvh"), "--rig", str(rig), "--distance", "2.4")
+    assert f"{len(names) - 1} of {len(names)} bones matched, scale 1.200" in msg, msg
+    a, b = bvh.read_bvh(tmp_path / "model.bvh"), bvh.read_bvh(tmp_path / "rig_out.bvh")
+    pa, _ = a.fk()
+    pb, _ = b.fk()
+    assert len(pa) == len(pb) > 30
+    ia = [a.index(n) for n in model.joint_names]
+    ib = [b.index(ue[n]) for n in model.joint_names]
+    err = np.abs(pb[:, ib] / 1.2 - pa[:, ia]).max()
+    assert err < 0.1, f"{err} cm"
+    assert np.abs(pa[-1, 0] - pa[0, 0]).max() > 20  # it moved (the tiny random model does not walk 2 m)
+    # a bad rig file or pair is a clear error
+    r = subprocess.run([sys.executable, str(ROOT / "samples/python/bake.py"), "--bundle", str(TINY),
+                        "--out", str(tmp_path / "x.bvh"), "--rig", str(rig), "--pair", "Nope=pelvis"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Nope" in r.stderr
