@@ -347,6 +347,31 @@ struct Clip {
     uint32_t pose_floats = 0;
     float fps = 0.0f;
     uint32_t convention = RSMT_CONVENTION_NATIVE;
+    /// The poses are rig poses of this retarget map (Retarget::id()); 0 for model joints.
+    rsmt_retarget retarget = 0;
+};
+
+/// One bone of a user rig (see Rig).
+struct RigBone {
+    std::string name;
+    /// Another bone's index, or -1 for a bone without a parent (relative to the character root).
+    int32_t parent = -1;
+    /// Rest local rotation x, y, z, w.
+    std::array<float, 4> rest_rotation{{0.0f, 0.0f, 0.0f, 1.0f}};
+    /// Rest local position relative to the parent, engine units.
+    std::array<float, 3> rest_offset{{0.0f, 0.0f, 0.0f}};
+};
+
+/// A user rig for Model::create_retarget: bones as the engine stores them, in `convention`.
+/// Bones are matched to the model's joints by name (Mixamo, UE Mannequin, Unity / Godot
+/// humanoid names are known; `pairs` (model joint, rig bone) are matched first); bones without
+/// a joint keep their rest pose. Only read during the call.
+struct Rig {
+    std::vector<RigBone> bones;
+    std::vector<std::pair<std::string, std::string>> pairs;
+    uint32_t convention = RSMT_CONVENTION_NATIVE;
+    /// Rig lengths per model length; 0 derives it from the hip heights.
+    float scale = 0.0f;
 };
 
 /// A transition request for Character::set_target.
@@ -373,6 +398,86 @@ struct RootMotion {
 
 class Model;
 class Character;
+
+// ---------------------------------------------------------------------------------------------
+// Retarget
+
+/// A user rig matched to a model's joints (rsmt_retarget): immutable, shareable between
+/// characters and threads. Owns its handle; move-only; characters keep it alive. Characters
+/// created with it (rsmt_character_desc::retarget) take and give rig poses of pose_floats()
+/// floats: root position, root rotation, the hips bone's local position, one local rotation
+/// per rig bone.
+class Retarget {
+  public:
+    Retarget() noexcept = default;
+    static Retarget adopt(rsmt_retarget handle) noexcept { return Retarget(handle); }
+    Retarget(Retarget &&other) noexcept : id_(other.id_), info_(other.info_) { other.id_ = 0; }
+    Retarget &operator=(Retarget &&other) noexcept {
+        if (this != &other) {
+            reset();
+            id_ = other.id_;
+            info_ = other.info_;
+            other.id_ = 0;
+        }
+        return *this;
+    }
+    Retarget(const Retarget &) = delete;
+    Retarget &operator=(const Retarget &) = delete;
+    ~Retarget() { reset(); }
+
+    rsmt_retarget id() const noexcept { return id_; }
+    explicit operator bool() const noexcept { return id_ != 0; }
+    rsmt_retarget release() noexcept {
+        const rsmt_retarget h = id_;
+        id_ = 0;
+        return h;
+    }
+    void reset() noexcept {
+        if (id_ != 0) rsmt_destroy_retarget(id_);
+        id_ = 0;
+    }
+    Ret<void> destroy() {
+        const rsmt_retarget h = release();
+        RSMT_HPP_CHECK_(rsmt_destroy_retarget(h));
+        return detail::ok();
+    }
+
+    /// Facts read when the map was made: bone_count, pose_floats, matched_bones, hips_bone, scale.
+    const rsmt_retarget_info &info() const noexcept { return info_; }
+    uint32_t pose_floats() const noexcept { return id_ == 0 ? 0u : info_.pose_floats; }
+
+    /// The model joint driving rig bone `bone`, or -1 when it keeps its rest pose.
+    Ret<int32_t> bone_joint(uint32_t bone) const {
+        int32_t j = -1;
+        RSMT_HPP_CHECK_(rsmt_retarget_bone_joint(id_, bone, &j));
+        return j;
+    }
+    /// A model pose into a rig pose, both in `convention`.
+    Ret<void> to_rig(Span<const float> model_pose, Span<float> rig_pose_out,
+                     uint32_t convention) const {
+        RSMT_HPP_CHECK_(rsmt_retarget_to_rig(id_, convention, model_pose.data(), model_pose.size(),
+                                             rig_pose_out.data(), rig_pose_out.size()));
+        return detail::ok();
+    }
+    /// A rig pose into a model pose, both in `convention`.
+    Ret<void> from_rig(Span<const float> rig_pose, Span<float> model_pose_out,
+                       uint32_t convention) const {
+        RSMT_HPP_CHECK_(rsmt_retarget_from_rig(id_, convention, rig_pose.data(), rig_pose.size(),
+                                               model_pose_out.data(), model_pose_out.size()));
+        return detail::ok();
+    }
+
+  private:
+    friend class Model;
+    explicit Retarget(rsmt_retarget handle) noexcept : id_(handle) {
+        std::memset(&info_, 0, sizeof info_);
+        info_.struct_size = static_cast<uint32_t>(sizeof info_);
+        if (handle != 0 && rsmt_get_retarget_info(handle, &info_) != RSMT_STATUS_OK)
+            info_.pose_floats = 0;
+    }
+    rsmt_retarget id_ = 0;
+    rsmt_retarget_info info_{};
+};
 
 // ---------------------------------------------------------------------------------------------
 // Style
@@ -589,6 +694,7 @@ inline rsmt_clip_view clip_view(const Clip &clip) noexcept {
     v.fps = clip.fps;
     v.poses = clip.poses.data();
     v.convention = clip.convention;
+    v.retarget = clip.retarget;
     return v;
 }
 inline bool clip_whole(const Clip &clip) noexcept {
@@ -712,7 +818,8 @@ class Model {
     }
 
     /// Creates a character from `desc` (start from character_desc_default() and change what
-    /// you need; pointers in it are only read during the call).
+    /// you need; pointers in it are only read during the call). With desc.retarget set, its
+    /// poses are rig poses.
     Ret<Character> create_character(const rsmt_character_desc &desc) const {
         ModelInfo info;
         std::memset(&info, 0, sizeof info);
@@ -720,7 +827,60 @@ class Model {
         RSMT_HPP_CHECK_(rsmt_get_model_info(id_, &info));
         rsmt_character h = 0;
         RSMT_HPP_CHECK_(rsmt_create_character(id_, &desc, &h));
-        return Character(h, info.pose_floats);
+        uint32_t pose_floats = info.pose_floats;
+        if (desc.retarget != 0) {
+            rsmt_retarget_info ri;
+            std::memset(&ri, 0, sizeof ri);
+            ri.struct_size = static_cast<uint32_t>(sizeof ri);
+            if (rsmt_get_retarget_info(desc.retarget, &ri) == RSMT_STATUS_OK)
+                pose_floats = ri.pose_floats;
+        }
+        return Character(h, pose_floats);
+    }
+    /// A character on a user rig (see Retarget), with this seed and convention.
+    Ret<Character> create_character(const Retarget &retarget, uint64_t seed,
+                                    uint32_t convention) const {
+        rsmt_character_desc desc = character_desc_default();
+        desc.seed = seed;
+        desc.convention = convention;
+        desc.retarget = retarget.id();
+        return create_character(desc);
+    }
+
+    /// Matches a user rig to this model's joints (microseconds).
+    Ret<Retarget> create_retarget(const Rig &rig) const {
+        const size_t k = rig.bones.size();
+        std::vector<const char *> names(k);
+        std::vector<int32_t> parents(k);
+        std::vector<float> rot(4 * k), off(3 * k);
+        for (size_t i = 0; i < k; i++) {
+            const RigBone &b = rig.bones[i];
+            names[i] = b.name.c_str();
+            parents[i] = b.parent;
+            for (size_t c = 0; c < 4; c++) rot[4 * i + c] = b.rest_rotation[c];
+            for (size_t c = 0; c < 3; c++) off[3 * i + c] = b.rest_offset[c];
+        }
+        std::vector<const char *> pairs;
+        for (const auto &p : rig.pairs) {
+            pairs.push_back(p.first.c_str());
+            pairs.push_back(p.second.c_str());
+        }
+        rsmt_rig_desc d;
+        std::memset(&d, 0, sizeof d);
+        d.struct_size = static_cast<uint32_t>(sizeof d);
+        RSMT_HPP_CHECK_(rsmt_rig_desc_default(&d));
+        d.convention = rig.convention;
+        d.bone_count = static_cast<uint32_t>(k);
+        d.bone_names = k ? names.data() : nullptr;
+        d.parents = k ? parents.data() : nullptr;
+        d.rest_rotations = k ? rot.data() : nullptr;
+        d.rest_offsets = k ? off.data() : nullptr;
+        d.pair_count = static_cast<uint32_t>(rig.pairs.size());
+        d.pairs = pairs.empty() ? nullptr : pairs.data();
+        d.scale = rig.scale;
+        rsmt_retarget h = 0;
+        RSMT_HPP_CHECK_(rsmt_create_retarget(id_, &d, &h));
+        return Retarget(h);
     }
     /// A character with the defaults, this seed and convention.
     Ret<Character> create_character(uint64_t seed = 0,

@@ -1,6 +1,7 @@
 // The C++ wrapper (bindings/cpp/rsmt.hpp) on a bundle (argv[1], tests/fixtures/tiny.rsmt): load,
 // model queries, characters, built-in and clip styles, targets, single, advance and batch steps
-// (batch equal to single), arrival on the planned frame, save/restore, move semantics (moved-from
+// (batch equal to single), retargeting to a user rig (rig poses map back onto the model
+// character's, rig clips, errors), arrival on the planned frame, save/restore, move semantics (moved-from
 // objects are null; destroying them does nothing), and every error surfacing as rsmt::Error with
 // the library's status and message. Builds as C++17 and C++20, with exceptions (the default) or
 // with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
@@ -690,6 +691,109 @@ void test_destroy_all(const char *path) {
     // c and m are destroyed at scope exit: stale, ignored.
 }
 
+// A rig of the model's joints under a "root" bone, every bone +Y-pointing in turned rest frames,
+// plus a finger the model lacks, in the Unreal convention.
+rsmt::Rig test_rig(const rsmt::Model &model) {
+    rsmt::Rig rig;
+    rig.convention = RSMT_CONVENTION_UNREAL;
+    const std::vector<int32_t> parents = V(model.joint_parents());
+    rsmt::RigBone root;
+    root.name = "root";
+    rig.bones.push_back(root);
+    for (size_t j = 0; j < parents.size(); j++) {
+        rsmt::RigBone b;
+        b.name = V(model.joint_name(static_cast<uint32_t>(j)));
+        b.parent = parents[j] + 1;
+        const float a = 0.3f + 0.1f * static_cast<float>(j);
+        b.rest_rotation = {{0.0f, std::sin(a / 2), 0.0f, std::cos(a / 2)}};
+        b.rest_offset = {{0.0f, 0.0f, j == 0 ? 100.0f : 10.0f}}; // Unreal: +Z up, cm
+        rig.bones.push_back(b);
+    }
+    rsmt::RigBone finger;
+    finger.name = "index_01_l";
+    finger.parent = static_cast<int32_t>(parents.size());
+    finger.rest_offset = {{0.0f, 0.0f, 5.0f}};
+    rig.bones.push_back(finger);
+    return rig;
+}
+
+void test_retarget(const rsmt::Model &model) {
+    rsmt::Retarget rt = V(model.create_retarget(test_rig(model)));
+    const uint32_t k = info.joint_count + 2;
+    CHECK(rt.info().bone_count == k && rt.pose_floats() == 10 + 4 * k);
+    CHECK(rt.info().matched_bones == info.joint_count && rt.info().hips_bone == 1);
+    CHECK(V(rt.bone_joint(0)) == -1 && V(rt.bone_joint(1)) == 0 && V(rt.bone_joint(k - 1)) == -1);
+    EXPECT_ERROR(rt.bone_joint(k), RSMT_STATUS_INVALID_ARGUMENT);
+
+    rsmt::Character plain = make(model, 5, RSMT_CONVENTION_UNREAL);
+    rsmt::Character rigged = V(model.create_character(rt, 5, RSMT_CONVENTION_UNREAL));
+    CHECK(rigged.pose_floats() == rt.pose_floats());
+    std::vector<float> p = current(plain);
+    std::vector<float> r = current(rigged);
+    std::vector<float> back(N);
+    V(rt.from_rig(r, back, RSMT_CONVENTION_UNREAL));
+    CHECK(max_diff(p.data(), back.data(), N) < 1e-3f); // cm
+    std::vector<float> target = p;
+    target[0] += 150.0f; // 1.5 m forward (Unreal +X, cm)
+    std::vector<float> target_rig(rt.pose_floats());
+    V(rt.to_rig(target, target_rig, RSMT_CONVENTION_UNREAL));
+    rsmt::Target t;
+    t.pose = target;
+    V(plain.set_target(t));
+    t.pose = target_rig;
+    V(rigged.set_target(t));
+    rsmt::BatchStepper batch;
+    std::vector<rsmt::Character> both;
+    both.push_back(std::move(plain));
+    both.push_back(std::move(rigged));
+    float worst = 0.0f;
+    bool arrived = false;
+    for (int f = 0; f < 100 && !arrived; f++) {
+        V(batch.step(both));
+        CHECK(batch.flags(0) == batch.flags(1));
+        V(rt.from_rig(batch.pose(1), back, RSMT_CONVENTION_UNREAL));
+        const float d = max_diff(batch.pose(0).data(), back.data(), N);
+        if (d > worst) worst = d;
+        arrived = (batch.flags(0) & RSMT_FLAG_ARRIVED) != 0;
+    }
+    CHECK(arrived);
+    CHECK(worst < 0.1f); // cm
+    // A rig clip, and the errors.
+    std::vector<float> clip;
+    for (int i = 0; i < 12; i++) clip.insert(clip.end(), target_rig.begin(), target_rig.end());
+    rsmt::Clip c;
+    c.poses = clip;
+    c.pose_floats = rt.pose_floats();
+    c.fps = 30.0f;
+    c.convention = RSMT_CONVENTION_UNREAL;
+    c.retarget = rt.id();
+    V(both[1].set_style_clip(c));
+    rsmt::Style st = V(model.create_style(c));
+    CHECK(static_cast<bool>(st));
+    c.retarget = 0;
+    EXPECT_ERROR(model.create_style(c), RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(both[1].push_frame(target), RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(rt.to_rig(target_rig, target_rig, RSMT_CONVENTION_UNREAL), RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(model.create_retarget(rsmt::Rig()), RSMT_STATUS_INVALID_ARGUMENT);
+    rsmt::Rig bad = test_rig(model);
+    bad.pairs.push_back(std::make_pair(std::string("no-such-joint"), std::string("root")));
+    EXPECT_ERROR(model.create_retarget(bad), RSMT_STATUS_INVALID_ARGUMENT);
+    bad = test_rig(model);
+    bad.bones[1].name = "pelvis_renamed";
+    EXPECT_ERROR(model.create_retarget(bad), RSMT_STATUS_INVALID_ARGUMENT);
+    bad.pairs.push_back(std::make_pair(V(model.joint_name(0)), std::string("pelvis_renamed")));
+    rsmt::Retarget paired = V(model.create_retarget(bad));
+    CHECK(paired.info().matched_bones == info.joint_count);
+    bad.bones[2].rest_rotation[3] = NAN;
+    EXPECT_ERROR(model.create_retarget(bad), RSMT_STATUS_NOT_FINITE);
+    // Move semantics: the moved-from map is null; characters keep theirs.
+    rsmt::Retarget moved = std::move(rt);
+    CHECK(!rt && moved && rt.pose_floats() == 0);
+    moved.reset();
+    std::vector<float> out(both[1].pose_floats());
+    CHECK(V(both[1].step(out)) != 0u);
+}
+
 } // namespace
 
 int main(int argc, char **argv) {
@@ -731,6 +835,7 @@ int main(int argc, char **argv) {
         test_batch(model);
         test_save_restore(model);
         test_errors(model, path);
+        test_retarget(model);
         test_destroy_all(path);
 #if !defined(RSMT_NO_EXCEPTIONS)
     } catch (const rsmt::Error &e) {
