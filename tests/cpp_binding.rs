@@ -6,6 +6,8 @@
 //! target/<profile>), run on tests/fixtures/tiny.rsmt, and must exit 0 with "N passed, 0 failed".
 //! With `RSMT_VALGRIND=1` (CI) the C++17 program runs under valgrind and must report no errors
 //! and no definite leaks. Without a C++ compiler the tests print SKIPPED and pass.
+//! `unreal_rig_math_passes` builds tests/cpp/unreal_math_test.cpp the same way (C++17), the
+//! engine-free half of the Unreal plugin (samples/unreal/Rsmt/Source/Rsmt/Public/RsmtRigMath.h).
 
 mod common;
 
@@ -32,27 +34,32 @@ fn tmp() -> PathBuf {
     d
 }
 
-/// Compiles the test into `exe` with `flags`, linked with librsmt in `lib`.
-fn build(exe: &Path, lib: &Path, flags: &[&str]) {
+/// Compiles `source` into `exe` with `flags`, linked with librsmt in `lib`.
+fn build(source: &str, exe: &Path, lib: &Path, flags: &[&str]) {
     let mut cmd = Command::new(cxx());
     cmd.args(flags)
         .args(["-Wall", "-Wextra", "-pedantic", "-Werror", "-g", "-O1"])
         .arg(format!("-I{}", root().join("include").display()))
         .arg(format!("-I{}", root().join("bindings/cpp").display()))
-        .arg(root().join("tests/cpp/binding_test.cpp"))
+        .arg(format!(
+            "-I{}",
+            root().join("samples/unreal/Rsmt/Source/Rsmt/Public").display()
+        ))
+        .arg(root().join(source))
         .arg("-o")
         .arg(exe)
         .arg(format!("-L{}", lib.display()))
         .arg("-lrsmt")
         .arg(format!("-Wl,-rpath,{}", lib.display()));
     let (ok, text) = output(&mut cmd, "compiling");
-    assert!(
-        ok,
-        "compiling tests/cpp/binding_test.cpp with {flags:?} failed:\n{text}"
-    );
+    assert!(ok, "compiling {source} with {flags:?} failed:\n{text}");
 }
 
 fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
+    build_and_run_source("tests/cpp/binding_test.cpp", name, flags, valgrind);
+}
+
+fn build_and_run_source(source: &str, name: &str, flags: &[&str], valgrind: bool) {
     if !have_cxx() {
         eprintln!(
             "SKIPPED: no C++ compiler ({} --version failed); install g++ or set CXX",
@@ -65,8 +72,18 @@ fn build_and_run(name: &str, flags: &[&str], valgrind: bool) {
         return;
     };
     let exe = tmp().join(name);
-    build(&exe, &lib, flags);
-    common::run_test_program(&exe, &format!("the C++ binding test ({flags:?})"), valgrind);
+    build(source, &exe, &lib, flags);
+    common::run_test_program(&exe, &format!("{source} ({flags:?})"), valgrind);
+}
+
+#[test]
+fn unreal_rig_math_passes() {
+    build_and_run_source(
+        "tests/cpp/unreal_math_test.cpp",
+        "unreal_math_test",
+        &["-std=c++17"],
+        false,
+    );
 }
 
 #[test]

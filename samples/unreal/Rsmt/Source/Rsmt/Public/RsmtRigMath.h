@@ -1,0 +1,232 @@
+// Engine-free helpers of the Unreal plugin, over rsmt.hpp: the bookkeeping that
+// URsmtSubsystem and URsmtCharacterComponent do, with no Unreal types, so that
+// tests/cpp_binding.rs builds and runs it with g++ against the real library
+// (tests/cpp/unreal_math_test.cpp).
+//
+// Everything is in the Unreal convention (actor space: left-handed, +Z up, +X front,
+// centimetres): the rig poses of a character created with RSMT_CONVENTION_UNREAL.
+#pragma once
+
+#include "rsmt.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+namespace rsmt {
+namespace ue {
+
+struct Vec3 {
+    float x = 0, y = 0, z = 0;
+};
+
+/// x, y, z, w.
+struct Quat {
+    float x = 0, y = 0, z = 0, w = 1;
+};
+
+inline Quat mul(const Quat &a, const Quat &b) {
+    return {a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y, a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x,
+            a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w, a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z};
+}
+inline Quat inverse(const Quat &q) { return {-q.x, -q.y, -q.z, q.w}; }
+inline Quat normalized(const Quat &q) {
+    const float n = std::sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w);
+    return n > 0 ? Quat{q.x / n, q.y / n, q.z / n, q.w / n} : Quat{};
+}
+inline Vec3 rotate(const Quat &q, const Vec3 &v) {
+    const float tx = 2 * (q.y * v.z - q.z * v.y), ty = 2 * (q.z * v.x - q.x * v.z), tz = 2 * (q.x * v.y - q.y * v.x);
+    return {v.x + q.w * tx + (q.y * tz - q.z * ty), v.y + q.w * ty + (q.z * tx - q.x * tz),
+            v.z + q.w * tz + (q.x * ty - q.y * tx)};
+}
+/// A turn of `radians` about Unreal's up axis (+Z).
+inline Quat yaw(float radians) { return {0, 0, std::sin(radians / 2), std::cos(radians / 2)}; }
+/// The yaw of a rotation's front (+X) on the ground, radians.
+inline float yaw_angle(const Quat &q) {
+    const Vec3 f = rotate(q, {1, 0, 0});
+    return std::atan2(f.y, f.x);
+}
+inline Quat slerp(Quat a, Quat b, float t) {
+    float d = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
+    if (d < 0) {
+        b = {-b.x, -b.y, -b.z, -b.w};
+        d = -d;
+    }
+    if (d > 0.9995f)
+        return normalized({a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, a.z + (b.z - a.z) * t, a.w + (b.w - a.w) * t});
+    const float th = std::acos(d), s = std::sin(th);
+    const float wa = std::sin((1 - t) * th) / s, wb = std::sin(t * th) / s;
+    return {a.x * wa + b.x * wb, a.y * wa + b.y * wb, a.z * wa + b.z * wb, a.w * wa + b.w * wb};
+}
+
+/// Fields of a rig pose (10 + 4*K floats).
+inline Vec3 root_position(const float *p) { return {p[0], p[1], p[2]}; }
+inline Quat root_rotation(const float *p) { return {p[3], p[4], p[5], p[6]}; }
+inline Vec3 hips_position(const float *p) { return {p[7], p[8], p[9]}; }
+inline Quat local(const float *p, size_t bone) {
+    const float *q = p + 10 + 4 * bone;
+    return {q[0], q[1], q[2], q[3]};
+}
+inline void set_root(float *p, const Vec3 &pos, const Quat &rot) {
+    p[0] = pos.x, p[1] = pos.y, p[2] = pos.z;
+    p[3] = rot.x, p[4] = rot.y, p[5] = rot.z, p[6] = rot.w;
+}
+
+/// out = a..b at t (positions lerp, rotations slerp), `n` floats.
+inline void interpolate(const float *a, const float *b, float t, float *out, size_t n) {
+    for (size_t i : {0u, 1u, 2u, 7u, 8u, 9u}) out[i] = a[i] + (b[i] - a[i]) * t;
+    const Quat r = slerp(root_rotation(a), root_rotation(b), t);
+    out[3] = r.x, out[4] = r.y, out[5] = r.z, out[6] = r.w;
+    for (size_t k = 0; 10 + 4 * k + 4 <= n; k++) {
+        const Quat q = slerp(local(a, k), local(b, k), t);
+        float *o = out + 10 + 4 * k;
+        o[0] = q.x, o[1] = q.y, o[2] = q.z, o[3] = q.w;
+    }
+}
+
+/// A parent-first order of bones with these parents (empty when they form a cycle).
+inline std::vector<int32_t> parent_first_order(const std::vector<int32_t> &parents) {
+    std::vector<int32_t> order;
+    std::vector<bool> placed(parents.size(), false);
+    for (size_t pass = 0; pass < parents.size() && order.size() < parents.size(); pass++)
+        for (size_t k = 0; k < parents.size(); k++)
+            if (!placed[k] && (parents[k] < 0 || placed[static_cast<size_t>(parents[k])])) {
+                placed[k] = true;
+                order.push_back(static_cast<int32_t>(k));
+            }
+    if (order.size() != parents.size()) order.clear();
+    return order;
+}
+
+/// Where rsmt's world sits in the engine's (a yaw about +Z and an offset), fixed when a
+/// character starts so that its start pose appears at the actor.
+struct RootFrame {
+    Quat turn;
+    Vec3 offset;
+    static RootFrame align(const Vec3 &actor_pos, const Quat &actor_rot, const Vec3 &pose_pos, const Quat &pose_rot) {
+        RootFrame f;
+        f.turn = yaw(yaw_angle(actor_rot) - yaw_angle(pose_rot));
+        const Vec3 r = rotate(f.turn, pose_pos);
+        f.offset = {actor_pos.x - r.x, actor_pos.y - r.y, actor_pos.z - r.z};
+        return f;
+    }
+    Vec3 to_engine(const Vec3 &p) const {
+        const Vec3 r = rotate(turn, p);
+        return {r.x + offset.x, r.y + offset.y, r.z + offset.z};
+    }
+    Quat to_engine(const Quat &q) const { return mul(turn, q); }
+    Vec3 from_engine(const Vec3 &p) const {
+        return rotate(inverse(turn), {p.x - offset.x, p.y - offset.y, p.z - offset.z});
+    }
+    Quat from_engine(const Quat &q) const { return mul(inverse(turn), q); }
+};
+
+/// Engine frame time into model steps (at most max_steps per tick; a longer stall is dropped).
+class StepClock {
+  public:
+    explicit StepClock(float fps) : period_(fps > 0 ? 1.0f / fps : 0.0f) {}
+    int max_steps = 4;
+    int tick(float dt) {
+        if (!(period_ > 0) || !(dt >= 0) || !std::isfinite(dt)) return 0;
+        accumulated_ += dt;
+        int steps = static_cast<int>(accumulated_ / period_);
+        accumulated_ -= static_cast<float>(steps) * period_;
+        return std::min(steps, max_steps);
+    }
+    float alpha() const { return period_ > 0 ? std::min(1.0f, accumulated_ / period_) : 1.0f; }
+
+  private:
+    float period_;
+    float accumulated_ = 0;
+};
+
+/// Characters stepped together, one rsmt_step_batch per model frame, keeping each one's last
+/// two poses for interpolation. Holds the characters by handle (they are owned elsewhere).
+class CharacterSet {
+  public:
+    /// Adds a character (whose poses have `pose_floats` floats); returns its slot.
+    size_t add(const Character &c) {
+        Entry e;
+        e.handle = c.id();
+        e.previous.assign(c.pose_floats(), 0.0f);
+        e.current.assign(c.pose_floats(), 0.0f);
+        entries_.push_back(std::move(e));
+        return entries_.size() - 1;
+    }
+    void remove(rsmt_character handle) {
+        entries_.erase(std::remove_if(entries_.begin(), entries_.end(),
+                                      [&](const Entry &e) { return e.handle == handle; }),
+                       entries_.end());
+    }
+    size_t size() const { return entries_.size(); }
+
+    /// Steps every character `steps` model frames; returns the characters that failed (their
+    /// poses stay as they were).
+    std::vector<rsmt_character> step(int steps) {
+        std::vector<rsmt_character> failed;
+        const size_t n = entries_.size();
+        if (n == 0) return failed;
+        size_t stride = 1;
+        for (const Entry &e : entries_) stride = std::max(stride, e.current.size());
+        handles_.resize(n);
+        for (size_t i = 0; i < n; i++) handles_[i] = entries_[i].handle;
+        poses_.assign(n * stride, 0.0f);
+        flags_.assign(n, 0u);
+        status_.assign(n, RSMT_STATUS_OK);
+        for (int s = 0; s < steps; s++) {
+            rsmt_step_batch(handles_.data(), n, poses_.data(), stride, flags_.data(), status_.data());
+            for (size_t i = 0; i < n; i++) {
+                Entry &e = entries_[i];
+                if (status_[i] != RSMT_STATUS_OK) {
+                    if (std::find(failed.begin(), failed.end(), e.handle) == failed.end()) failed.push_back(e.handle);
+                    continue;
+                }
+                e.previous.swap(e.current);
+                std::copy(poses_.begin() + static_cast<std::ptrdiff_t>(i * stride),
+                          poses_.begin() + static_cast<std::ptrdiff_t>(i * stride + e.current.size()), e.current.begin());
+                if (e.fresh) {
+                    e.previous = e.current;
+                    e.fresh = false;
+                }
+            }
+        }
+        return failed;
+    }
+
+    /// The last model frame of `handle` (false before its first step).
+    bool latest(rsmt_character handle, std::vector<float> &out) const {
+        const Entry *e = find(handle);
+        if (!e || e->fresh) return false;
+        out = e->current;
+        return true;
+    }
+    /// `handle`'s pose `alpha` of the way from its previous to its last model frame.
+    bool sample(rsmt_character handle, float alpha, std::vector<float> &out) const {
+        const Entry *e = find(handle);
+        if (!e || e->fresh) return false;
+        out.resize(e->current.size());
+        interpolate(e->previous.data(), e->current.data(), alpha, out.data(), out.size());
+        return true;
+    }
+
+  private:
+    struct Entry {
+        rsmt_character handle = 0;
+        std::vector<float> previous, current;
+        bool fresh = true;
+    };
+    const Entry *find(rsmt_character h) const {
+        for (const Entry &e : entries_)
+            if (e.handle == h) return &e;
+        return nullptr;
+    }
+    std::vector<Entry> entries_;
+    std::vector<rsmt_character> handles_;
+    std::vector<float> poses_;
+    std::vector<uint32_t> flags_;
+    std::vector<rsmt_status> status_;
+};
+
+} // namespace ue
+} // namespace rsmt

@@ -1,0 +1,125 @@
+// The engine-free half of the Unreal plugin (samples/unreal/Rsmt/Source/Rsmt/Public/RsmtRigMath.h)
+// against the real librsmt (argv[1]: tests/fixtures/tiny.rsmt): quaternion helpers in Unreal's
+// axes, the step clock, the root frame, and a CharacterSet of retargeted characters stepped in
+// batches against the same characters stepped one by one. Prints "N passed, M failed".
+#include "RsmtRigMath.h"
+
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+namespace {
+
+int passed = 0;
+int failed = 0;
+
+void check(bool ok, const char *what, int line) {
+    if (ok) {
+        passed++;
+    } else {
+        failed++;
+        std::printf("FAILED line %d: %s\n", line, what);
+    }
+}
+#define CHECK(c) check(static_cast<bool>(c), #c, __LINE__)
+
+bool near(float a, float b, float tol) { return std::fabs(a - b) <= tol; }
+
+void test_math() {
+    using namespace rsmt::ue;
+    const Vec3 left = rotate(yaw(static_cast<float>(M_PI) / 2), {1, 0, 0});
+    CHECK(near(left.x, 0, 1e-6f) && near(left.y, 1, 1e-6f)); // +90° about +Z: front to +Y
+    CHECK(near(yaw_angle(mul(yaw(0.5f), yaw(-1.2f))), -0.7f, 1e-5f));
+    CHECK(near(yaw_angle(slerp(Quat{}, yaw(1.0f), 0.5f)), 0.5f, 1e-5f));
+    const std::vector<int32_t> order = parent_first_order({2, -1, 1, 0});
+    CHECK(order.size() == 4 && order[0] == 1 && order[1] == 2 && order[2] == 0 && order[3] == 3);
+    CHECK(parent_first_order({1, 0}).empty());
+    StepClock clock(30);
+    CHECK(clock.tick(1.0f / 60) == 0 && clock.tick(1.0f / 60) == 1);
+    CHECK(clock.tick(10.0f) == clock.max_steps);
+    CHECK(clock.tick(NAN) == 0 && clock.tick(-1) == 0);
+    CHECK(StepClock(0).tick(1.0f) == 0);
+    const RootFrame f = RootFrame::align({500, 100, 0}, yaw(1.0f), {30, 10, 0}, yaw(0.2f));
+    const Vec3 at = f.to_engine(Vec3{30, 10, 0});
+    CHECK(near(at.x, 500, 1e-3f) && near(at.y, 100, 1e-3f) && near(at.z, 0, 1e-3f));
+    CHECK(near(yaw_angle(f.to_engine(yaw(0.2f))), 1.0f, 1e-5f));
+    const Vec3 back = f.from_engine(f.to_engine(Vec3{1, 2, 3}));
+    CHECK(near(back.x, 1, 1e-3f) && near(back.y, 2, 1e-3f) && near(back.z, 3, 1e-3f));
+}
+
+void test_character_set(const char *path) {
+    rsmt::Model model = rsmt::Model::load(path);
+    rsmt::Rig rig;
+    rig.convention = RSMT_CONVENTION_UNREAL;
+    const std::vector<int32_t> parents = model.joint_parents();
+    rsmt::RigBone root;
+    root.name = "root";
+    rig.bones.push_back(root);
+    for (size_t j = 0; j < parents.size(); j++) {
+        rsmt::RigBone b;
+        b.name = model.joint_name(static_cast<uint32_t>(j));
+        b.parent = parents[j] + 1;
+        b.rest_offset = {{0.0f, 0.0f, j == 0 ? 95.0f : 12.0f}};
+        rig.bones.push_back(b);
+    }
+    rsmt::Retarget rt = model.create_retarget(rig);
+    std::vector<rsmt::Character> batched, single;
+    rsmt::ue::CharacterSet set;
+    for (uint64_t i = 0; i < 3; i++) {
+        batched.push_back(model.create_character(rt, i, RSMT_CONVENTION_UNREAL));
+        single.push_back(model.create_character(rt, i, RSMT_CONVENTION_UNREAL));
+        set.add(batched.back());
+    }
+    CHECK(set.size() == 3);
+    std::vector<float> pose, a, b(rt.pose_floats()), prev, mid;
+    CHECK(!set.latest(batched[0].id(), pose) && !set.sample(batched[0].id(), 0.5f, pose));
+    CHECK(set.step(1).empty());
+    for (size_t i = 0; i < 3; i++) {
+        single[i].step(b);
+        CHECK(set.latest(batched[i].id(), pose));
+        pose[0] += 100.0f * static_cast<float>(i + 1); // forward, cm
+        rsmt::Target t;
+        t.pose = pose;
+        batched[i].set_target(t);
+        single[i].set_target(t);
+    }
+    float worst = 0;
+    for (int f = 0; f < 20; f++) {
+        set.latest(batched[1].id(), prev);
+        CHECK(set.step(1).empty());
+        for (size_t i = 0; i < 3; i++) {
+            single[i].step(b);
+            set.latest(batched[i].id(), a);
+            for (size_t k = 0; k < a.size(); k++) worst = std::max(worst, std::fabs(a[k] - b[k]));
+        }
+        set.sample(batched[1].id(), 0.5f, mid);
+        set.latest(batched[1].id(), a);
+        CHECK(near(mid[0], 0.5f * (prev[0] + a[0]), 1e-3f));
+    }
+    CHECK(worst < 1e-2f); // cm
+    // a destroyed member fails alone; the others step
+    const rsmt_character gone = batched[2].id();
+    batched[2].reset();
+    set.latest(batched[0].id(), prev);
+    const std::vector<rsmt_character> failed_now = set.step(1);
+    CHECK(failed_now.size() == 1 && failed_now[0] == gone);
+    set.latest(batched[0].id(), a);
+    CHECK(a[0] != prev[0]);
+    set.remove(gone);
+    CHECK(set.size() == 2);
+}
+
+} // namespace
+
+int main(int argc, char **argv) {
+    const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
+    try {
+        test_math();
+        test_character_set(path);
+    } catch (const rsmt::Error &e) {
+        std::printf("FAILED: unexpected rsmt::Error %u: %s\n", static_cast<unsigned>(e.status()), e.what());
+        failed++;
+    }
+    std::printf("%d passed, %d failed\n", passed, failed);
+    return failed == 0 ? 0 : 1;
+}
