@@ -1,0 +1,22 @@
+#pragma once
+
+#include "CoreMinimal.h"
+#include "Engine/DeveloperSettings.h"
+#include "RsmtSettings.generated.h"
+
+/// Project Settings → Plugins → rsmt.
+UCLASS(Config = Game, DefaultConfig, meta = (DisplayName = "rsmt"))
+class RSMT_API URsmtSettings : public UDeveloperSettings
+{
+	GENERATED_BODY()
+
+public:
+	/// The .rsmt bundle, relative to the project directory (add its folder to "Additional
+	/// Non-Asset Directories to Copy" so packaged builds carry it). Empty: the library's built-in model.
+	UPROPERTY(Config, EditAnywhere, Category = "Model")
+	FString ModelFile;
+
+	/// Model frames stepped at most per engine frame; a longer stall is dropped.
+	UPROPERTY(Config, EditAnywhere, Category = "Stepping", meta = (ClampMin = 1))
+	int32 MaxStepsPerFrame = 4;
+};
