@@ -1,7 +1,7 @@
 /* The C API from C: the whole lifecycle on a bundle (argv[1], tests/fixtures/tiny.rsmt), every
  * error path, batch against single steps, save/restore, the four conventions (converted here
- * from the formulas in DESIGN section 5, independently of the library), and bringing a
- * character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
+ * from the formulas in DESIGN section 5, independently of the library), retargeting to a user
+ * rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
  * C11; includes only rsmt.h (and the C library). */
 #include <math.h>
 #include <stdint.h>
@@ -718,6 +718,129 @@ static void test_conventions(void) {
     free(t_conv);
 }
 
+/* Retargeting: a rig of the model's joints under a "root" bone (all bones pointing +Y, so
+ * nothing lines up with the model's rest pose) plus a finger; its characters' poses map back
+ * onto a plain character's. Then the error paths. */
+static void test_retarget(void) {
+    enum { MAXB = 130 };
+    uint32_t J = info.joint_count, K = J + 2;
+    char names[MAXB][64];
+    const char *name_ptrs[MAXB];
+    int32_t parents[MAXB], mparents[MAXB];
+    float rot[4 * MAXB], off[3 * MAXB];
+    size_t needed = 0;
+    rsmt_rig_desc rd;
+    rsmt_retarget rt = 0, bad = 0;
+    rsmt_retarget_info ri;
+    rsmt_character plain, rigged = 0;
+    rsmt_character_desc d;
+    rsmt_target_desc t;
+    float *p = (float *)calloc(N, sizeof(float)), *back = (float *)calloc(N, sizeof(float));
+    float *r, *tr, worst = 0.0f;
+    int32_t joint = 7;
+    if (K > MAXB) {
+        CHECK(!"the harness handles rigs of at most 130 bones");
+        return;
+    }
+    OK(rsmt_model_joint_parents(model, mparents, J, &needed));
+    strcpy(names[0], "root");
+    parents[0] = -1;
+    for (uint32_t j = 0; j < J; j++) {
+        OK(rsmt_model_joint_name(model, j, names[j + 1], sizeof names[0], &needed));
+        parents[j + 1] = mparents[j] + 1;
+    }
+    strcpy(names[K - 1], "finger");
+    parents[K - 1] = (int32_t)J;
+    for (uint32_t k = 0; k < K; k++) {
+        name_ptrs[k] = names[k];
+        rot[4 * k] = rot[4 * k + 1] = rot[4 * k + 2] = 0.0f;
+        rot[4 * k + 3] = 1.0f;
+        off[3 * k] = off[3 * k + 2] = 0.0f;
+        off[3 * k + 1] = k == 1 ? 1.0f : (k == 0 ? 0.0f : 0.1f);
+    }
+    memset(&rd, 0xEE, sizeof rd);
+    rd.struct_size = (uint32_t)sizeof rd;
+    OK(rsmt_rig_desc_default(&rd));
+    CHECK(rd.bone_count == 0 && rd.scale == 0.0f && rd.pairs == NULL && rd.convention == 0);
+    rd.bone_count = K;
+    rd.bone_names = name_ptrs;
+    rd.parents = parents;
+    rd.rest_rotations = rot;
+    rd.rest_offsets = off;
+    OK(rsmt_create_retarget(model, &rd, &rt));
+    memset(&ri, 0, sizeof ri);
+    ri.struct_size = (uint32_t)sizeof ri;
+    OK(rsmt_get_retarget_info(rt, &ri));
+    CHECK(ri.bone_count == K && ri.pose_floats == 10 + 4 * K && ri.matched_bones == J && ri.hips_bone == 1);
+    OK(rsmt_retarget_bone_joint(rt, 0, &joint));
+    CHECK(joint == -1);
+    OK(rsmt_retarget_bone_joint(rt, 1, &joint));
+    CHECK(joint == 0);
+    r = (float *)calloc(ri.pose_floats, sizeof(float));
+    tr = (float *)calloc(ri.pose_floats, sizeof(float));
+    plain = make(21, RSMT_CONVENTION_NATIVE);
+    d = char_desc(21, RSMT_CONVENTION_NATIVE);
+    d.retarget = rt;
+    OK(rsmt_create_character(model, &d, &rigged));
+    OK(rsmt_destroy_retarget(rt)); /* the character keeps the map; conversions need a handle */
+    OK(rsmt_create_retarget(model, &rd, &rt));
+    step(plain, p);
+    OK(rsmt_step(rigged, r, ri.pose_floats, NULL));
+    p[2] += 1.2f;
+    t = target_desc(p, 0.7f);
+    OK(rsmt_set_target(plain, &t));
+    OK(rsmt_retarget_to_rig(rt, RSMT_CONVENTION_NATIVE, p, N, tr, ri.pose_floats));
+    t = target_desc(tr, 0.7f);
+    t.pose_floats = ri.pose_floats;
+    OK(rsmt_set_target(rigged, &t));
+    for (int k = 0; k < 25; k++) {
+        uint32_t fp = step(plain, p), fr = 0;
+        OK(rsmt_step(rigged, r, ri.pose_floats, &fr));
+        CHECK(fp == fr);
+        OK(rsmt_retarget_from_rig(rt, RSMT_CONVENTION_NATIVE, r, ri.pose_floats, back, N));
+        {
+            float e = max_diff(back, p, N);
+            if (e > worst) worst = e;
+        }
+    }
+    printf("retarget: max |difference| from the model's character %.3g\n", worst);
+    CHECK(worst <= 1e-4f);
+    /* errors */
+    FAILS(rsmt_step(rigged, p, N, NULL), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_push_frame(rigged, p, N), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_retarget_to_rig(rt, RSMT_CONVENTION_NATIVE, p, N, tr, N), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_retarget_to_rig(rt, 77, p, N, tr, ri.pose_floats), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_retarget_from_rig(rt, 0, NULL, ri.pose_floats, back, N), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_retarget_bone_joint(rt, K, &joint), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_create_retarget(model, NULL, &bad), RSMT_STATUS_NULL_ARGUMENT);
+    rd.rest_offsets = NULL;
+    FAILS(rsmt_create_retarget(model, &rd, &bad), RSMT_STATUS_NULL_ARGUMENT);
+    rd.rest_offsets = off;
+    rot[7] = NAN;
+    FAILS(rsmt_create_retarget(model, &rd, &bad), RSMT_STATUS_NOT_FINITE);
+    rot[7] = 1.0f;
+    rd.pair_count = 1;
+    FAILS(rsmt_create_retarget(model, &rd, &bad), RSMT_STATUS_NULL_ARGUMENT);
+    rd.pair_count = 0;
+    parents[2] = 5;
+    parents[5] = 2; /* a cycle */
+    FAILS(rsmt_create_retarget(model, &rd, &bad), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(bad == 0);
+    ri.struct_size = 8;
+    FAILS(rsmt_get_retarget_info(rt, &ri), RSMT_STATUS_WRONG_SIZE);
+    ri.struct_size = (uint32_t)sizeof ri;
+    FAILS(rsmt_get_retarget_info(plain, &ri), RSMT_STATUS_WRONG_HANDLE_KIND);
+    OK(rsmt_destroy_retarget(rt));
+    FAILS(rsmt_retarget_bone_joint(rt, 0, &joint), RSMT_STATUS_STALE_HANDLE);
+    OK(rsmt_destroy_retarget(0));
+    OK(rsmt_destroy_character(plain));
+    OK(rsmt_destroy_character(rigged));
+    free(p);
+    free(back);
+    free(r);
+    free(tr);
+}
+
 /* A model destroyed under a live character, then rsmt_destroy_all. */
 static void test_teardown(const char *path) {
     rsmt_model m = 0;
@@ -768,6 +891,7 @@ int main(int argc, char **argv) {
     test_batch();
     test_save_restore();
     test_conventions();
+    test_retarget();
     test_teardown(path);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;
