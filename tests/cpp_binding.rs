@@ -43,7 +43,9 @@ fn build(source: &str, exe: &Path, lib: &Path, flags: &[&str]) {
         .arg(format!("-I{}", root().join("bindings/cpp").display()))
         .arg(format!(
             "-I{}",
-            root().join("samples/unreal/Rsmt/Source/Rsmt/Public").display()
+            root()
+                .join("samples/unreal/Rsmt/Source/Rsmt/Public")
+                .display()
         ))
         .arg(root().join(source))
         .arg("-o")

@@ -682,16 +682,21 @@ fn mono_binding_test_passes() {
     if let Ok(old) = std::env::var("LD_LIBRARY_PATH") {
         path = format!("{path}:{old}");
     }
-    let mut cmd = Command::new("mono");
-    cmd.arg("--debug")
-        .arg(&exe)
-        .arg(root().join("tests/fixtures/tiny.rsmt"))
-        .env("LD_LIBRARY_PATH", &path)
-        .env("DYLD_LIBRARY_PATH", &path);
-    let (ok, text) = output(&mut cmd, "running the C# binding test");
-    println!("{text}");
-    assert!(ok, "the C# binding test failed:\n{text}");
-    common::assert_all_passed(&text);
+    // Runs a test program on the fixture with the library on the search path; it must pass.
+    let run = |exe: &Path, what: &str| -> String {
+        let mut cmd = Command::new("mono");
+        cmd.arg("--debug")
+            .arg(exe)
+            .arg(root().join("tests/fixtures/tiny.rsmt"))
+            .env("LD_LIBRARY_PATH", &path)
+            .env("DYLD_LIBRARY_PATH", &path);
+        let (ok, text) = output(&mut cmd, what);
+        println!("{text}");
+        assert!(ok, "{what} failed:\n{text}");
+        common::assert_all_passed(&text);
+        text
+    };
+    let text = run(&exe, "the C# binding test");
 
     // The engine-free half of the Unity package, compiled with the bindings, against the library.
     let core_dir = root().join("samples/unity/com.rsmt.transitions/Runtime/Core");
@@ -707,16 +712,7 @@ fn mono_binding_test_passes() {
     let mut files: Vec<&Path> = vec![&bindings, &test_cs];
     files.extend(core.iter().map(PathBuf::as_path));
     mcs(&[], &unity_exe, &files);
-    let mut cmd = Command::new("mono");
-    cmd.arg("--debug")
-        .arg(&unity_exe)
-        .arg(root().join("tests/fixtures/tiny.rsmt"))
-        .env("LD_LIBRARY_PATH", &path)
-        .env("DYLD_LIBRARY_PATH", &path);
-    let (ok, unity_text) = output(&mut cmd, "running the Unity core test");
-    println!("{unity_text}");
-    assert!(ok, "the Unity core test failed:\n{unity_text}");
-    common::assert_all_passed(&unity_text);
+    run(&unity_exe, "the Unity core test");
     // The MonoBehaviours and the sample, type-checked against a stub of the UnityEngine types
     // they use (compiled, not run).
     let pkg = root().join("samples/unity/com.rsmt.transitions");

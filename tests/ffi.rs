@@ -8,7 +8,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::ffi::{CString, c_char, c_void};
+use std::ffi::{CString, c_void};
 use std::ptr::{null, null_mut};
 use std::sync::Mutex;
 
@@ -16,7 +16,6 @@ use rsmt::convention::Convention;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::*;
-use rsmt::ffi::status::rsmt_last_error;
 use rsmt::ffi::style::*;
 use rsmt::ffi::*;
 
@@ -47,6 +46,10 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static COUNTING: Counting = Counting;
 
+#[path = "common/ffi.rs"]
+mod ffi_helpers;
+use ffi_helpers::{fails, last_error, ok};
+
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -59,25 +62,6 @@ fn fixture_path() -> CString {
         "/tests/fixtures/tiny.rsmt"
     ))
     .unwrap()
-}
-
-fn last_error() -> String {
-    let mut buf = vec![0u8; 4096];
-    let mut needed = 0usize;
-    unsafe { rsmt_last_error(buf.as_mut_ptr() as *mut c_char, buf.len(), &mut needed) };
-    let end = buf.iter().position(|&b| b == 0).unwrap_or(0);
-    String::from_utf8_lossy(&buf[..end]).into_owned()
-}
-
-#[track_caller]
-fn ok(s: S) {
-    assert_eq!(s, S::Ok, "expected OK, got {s:?}: {}", last_error());
-}
-
-#[track_caller]
-fn fails(s: S, want: S) -> String {
-    assert_eq!(s, want, "expected {want:?}: {}", last_error());
-    last_error()
 }
 
 fn load() -> RsmtModel {

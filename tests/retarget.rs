@@ -17,35 +17,19 @@ use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::*;
 use rsmt::ffi::retarget::*;
-use rsmt::ffi::status::rsmt_last_error;
 use rsmt::ffi::style::*;
 use rsmt::ffi::*;
 use rsmt::geometry::quat_from_axis_angle;
 use rsmt::skeleton::Skeleton;
 
+#[path = "common/ffi.rs"]
+mod ffi_helpers;
+use ffi_helpers::{fails, ok};
+
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn last_error() -> String {
-    let mut buf = vec![0u8; 4096];
-    let mut needed = 0usize;
-    unsafe { rsmt_last_error(buf.as_mut_ptr() as *mut c_char, buf.len(), &mut needed) };
-    let end = buf.iter().position(|&b| b == 0).unwrap_or(0);
-    String::from_utf8_lossy(&buf[..end]).into_owned()
-}
-
-#[track_caller]
-fn ok(s: S) {
-    assert_eq!(s, S::Ok, "expected OK, got {s:?}: {}", last_error());
-}
-
-#[track_caller]
-fn fails(s: S, want: S) -> String {
-    assert_eq!(s, want, "expected {want:?}: {}", last_error());
-    last_error()
 }
 
 fn load() -> RsmtModel {

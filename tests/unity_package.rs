@@ -62,14 +62,23 @@ fn every_asset_has_a_meta_with_a_unique_guid() {
                 guid.len() == 32 && guid.chars().all(|c| c.is_ascii_hexdigit()),
                 "{p}: guid {guid:?}"
             );
-            assert!(guids.insert(guid.to_string()), "{p}: guid {guid} is repeated");
+            assert!(
+                guids.insert(guid.to_string()),
+                "{p}: guid {guid} is repeated"
+            );
             let is_dir = pkg().join(asset).is_dir();
             assert_eq!(text.contains("folderAsset: yes"), is_dir, "{p}");
         } else {
-            assert!(set.contains(format!("{p}.meta").as_str()), "{p} has no .meta");
+            assert!(
+                set.contains(format!("{p}.meta").as_str()),
+                "{p} has no .meta"
+            );
         }
     }
-    for staged_meta in ["Runtime/Rsmt.cs.meta", "Runtime/Plugins/Linux/x86_64/librsmt.so.meta"] {
+    for staged_meta in [
+        "Runtime/Rsmt.cs.meta",
+        "Runtime/Plugins/Linux/x86_64/librsmt.so.meta",
+    ] {
         assert!(set.contains(staged_meta), "{staged_meta} missing");
     }
 }
@@ -81,7 +90,10 @@ fn manifest_and_assembly() {
             .unwrap();
     assert_eq!(m["name"], "com.rsmt.transitions");
     assert!(m["version"].as_str().unwrap().split('.').count() == 3);
-    assert!(m["unity"].as_str().unwrap() >= "2021.2", "Span<T> needs 2021.2+");
+    assert!(
+        m["unity"].as_str().unwrap() >= "2021.2",
+        "Span<T> needs 2021.2+"
+    );
     let samples = m["samples"].as_array().unwrap();
     assert!(!samples.is_empty());
     for s in samples {
@@ -100,8 +112,16 @@ fn manifest_and_assembly() {
 fn each_plugin_meta_enables_its_platform_only() {
     // (folder, the one enabled target line, targets that must stay off)
     let cases = [
-        ("Linux/x86_64/librsmt.so", "Standalone: Linux64", "OS: Linux"),
-        ("Windows/x86_64/rsmt.dll", "Standalone: Win64", "OS: Windows"),
+        (
+            "Linux/x86_64/librsmt.so",
+            "Standalone: Linux64",
+            "OS: Linux",
+        ),
+        (
+            "Windows/x86_64/rsmt.dll",
+            "Standalone: Win64",
+            "OS: Windows",
+        ),
         ("macOS/librsmt.dylib", "Standalone: OSXUniversal", "OS: OSX"),
         ("iOS/librsmt.a", "iPhone: iOS", ""),
         ("Android/arm64-v8a/librsmt.so", "Android: Android", ""),

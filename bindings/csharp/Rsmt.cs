@@ -1119,24 +1119,24 @@ namespace Rsmt
         /// <summary>A model pose → a rig pose, both in `convention` (what a retargeted character emits).</summary>
         public void ToRig(ReadOnlySpan<float> modelPose, Span<float> rigPoseOut, Convention convention)
         {
-            Status s;
-            fixed (float* a = &MemoryMarshal.GetReference(modelPose))
-            fixed (float* b = &MemoryMarshal.GetReference(rigPoseOut))
-            {
-                s = NativeMethods.rsmt_retarget_to_rig(Id, (uint)convention, a, (UIntPtr)modelPose.Length, b, (UIntPtr)rigPoseOut.Length);
-            }
-            GC.KeepAlive(this);
-            Library.Check(s);
+            Convert(true, modelPose, rigPoseOut, convention);
         }
 
         /// <summary>A rig pose → a model pose, both in `convention`.</summary>
         public void FromRig(ReadOnlySpan<float> rigPose, Span<float> modelPoseOut, Convention convention)
         {
+            Convert(false, rigPose, modelPoseOut, convention);
+        }
+
+        void Convert(bool toRig, ReadOnlySpan<float> src, Span<float> dst, Convention convention)
+        {
             Status s;
-            fixed (float* a = &MemoryMarshal.GetReference(rigPose))
-            fixed (float* b = &MemoryMarshal.GetReference(modelPoseOut))
+            fixed (float* a = &MemoryMarshal.GetReference(src))
+            fixed (float* b = &MemoryMarshal.GetReference(dst))
             {
-                s = NativeMethods.rsmt_retarget_from_rig(Id, (uint)convention, a, (UIntPtr)rigPose.Length, b, (UIntPtr)modelPoseOut.Length);
+                s = toRig
+                    ? NativeMethods.rsmt_retarget_to_rig(Id, (uint)convention, a, (UIntPtr)src.Length, b, (UIntPtr)dst.Length)
+                    : NativeMethods.rsmt_retarget_from_rig(Id, (uint)convention, a, (UIntPtr)src.Length, b, (UIntPtr)dst.Length);
             }
             GC.KeepAlive(this);
             Library.Check(s);

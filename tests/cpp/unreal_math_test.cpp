@@ -3,6 +3,7 @@
 // axes, the step clock, the root frame, and a CharacterSet of retargeted characters stepped in
 // batches against the same characters stepped one by one. Prints "N passed, M failed".
 #include "RsmtRigMath.h"
+#include "check.h"
 
 #include <cmath>
 #include <cstdio>
@@ -10,18 +11,8 @@
 
 namespace {
 
-int passed = 0;
-int failed = 0;
-
-void check(bool ok, const char *what, int line) {
-    if (ok) {
-        passed++;
-    } else {
-        failed++;
-        std::printf("FAILED line %d: %s\n", line, what);
-    }
-}
-#define CHECK(c) check(static_cast<bool>(c), #c, __LINE__)
+using test::failed;
+using test::passed;
 
 bool near(float a, float b, float tol) { return std::fabs(a - b) <= tol; }
 

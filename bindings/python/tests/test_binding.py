@@ -17,20 +17,6 @@ FIXTURES = ROOT / "tests" / "fixtures"
 TINY = FIXTURES / "tiny.rsmt"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def lib():
-    try:
-        return rsmt.library()
-    except OSError as e:
-        pytest.skip(f"the rsmt shared library is not built ({e}); run `cargo build` first")
-
-
-@pytest.fixture(scope="module")
-def model():
-    with rsmt.Model.load(TINY) as m:
-        yield m
-
-
 def planned_frames(model, seconds):
     raw = math.floor(seconds * model.fps + 0.5)
     return min(max(raw, model.info.min_duration_frames), model.info.max_duration_frames)

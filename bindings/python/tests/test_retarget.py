@@ -17,20 +17,6 @@ TINY = ROOT / "tests" / "fixtures" / "tiny.rsmt"
 SCALE = 1.3
 
 
-@pytest.fixture(scope="module", autouse=True)
-def lib():
-    try:
-        return rsmt.library()
-    except OSError as e:
-        pytest.skip(f"the rsmt shared library is not built ({e}); run `cargo build` first")
-
-
-@pytest.fixture(scope="module")
-def model():
-    with rsmt.Model.load(TINY) as m:
-        yield m
-
-
 def qmul(a, b):
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
