@@ -6,8 +6,6 @@
 //! The registries are process-wide and `rsmt_destroy_all` clears them, so the tests take one
 //! lock and run one at a time.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::ffi::{CString, c_void};
 use std::ptr::{null, null_mut};
 use std::sync::Mutex;
@@ -19,32 +17,9 @@ use rsmt::ffi::model::*;
 use rsmt::ffi::style::*;
 use rsmt::ffi::*;
 
-struct Counting;
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-fn allocs() -> usize {
-    ALLOCS.with(|c| c.get())
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc_zeroed(l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(p, l, n) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
-#[global_allocator]
-static COUNTING: Counting = Counting;
+#[path = "common/alloc.rs"]
+mod alloc_count;
+use alloc_count::allocs;
 
 #[path = "common/ffi.rs"]
 mod ffi_helpers;

@@ -2,7 +2,8 @@
 //! 1.3 times its size, with extra bones (a root above the hips, a finger), described in the
 //! Unity convention, drives a character whose world-space joint motion must equal, within
 //! 1 mm (after dividing out the scale), that of a twin character on the model's own joints:
-//! steps, batch steps, pushed frames, targets, style clips, root motion. Then the error paths.
+//! steps, batch steps, pushed frames, targets, style clips, root motion. Then the error paths,
+//! and allocations: a retargeted step allocates no more than a plain one.
 //!
 //! The registries are process-wide, so the tests take one lock and run one at a time.
 
@@ -22,8 +23,11 @@ use rsmt::ffi::*;
 use rsmt::geometry::quat_from_axis_angle;
 use rsmt::skeleton::Skeleton;
 
+#[path = "common/alloc.rs"]
+mod alloc_count;
 #[path = "common/ffi.rs"]
 mod ffi_helpers;
+use alloc_count::allocs;
 use ffi_helpers::{fails, ok};
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -613,4 +617,58 @@ fn retarget_errors_leave_nothing_behind() {
         unsafe { rsmt_get_retarget_info(rt, &mut i) },
         S::StaleHandle,
     );
+}
+
+#[test]
+fn a_retargeted_step_allocates_no_more_than_a_plain_one() {
+    let _g = serial();
+    ok(rsmt_destroy_all());
+    let m = load();
+    let skel = skeleton(m);
+    let rig = test_rig(&skel);
+    let rt = create_retarget(m, &rig);
+    let n = 10 + 4 * skel.num_joints();
+    let nr = info(rt).pose_floats as usize;
+    let plain = character(m, RSMT_CONVENTION_NATIVE, 0);
+    let rigged = character(m, CONV as u32, rt);
+    let (p, _) = step(plain, n);
+    let (mut r, _) = step(rigged, nr);
+    let a0 = allocs();
+    let mut f = 0;
+    ok(unsafe { rsmt_step(rigged, r.as_mut_ptr(), nr, &mut f) });
+    assert_eq!(allocs() - a0, 0, "a holding retargeted step allocated");
+    let a0 = allocs();
+    ok(unsafe { rsmt_push_frame(rigged, r.as_ptr(), nr) });
+    assert_eq!(allocs() - a0, 0, "a retargeted push allocated");
+    let mut target = p.clone();
+    target[2] += 1.0;
+    let target_rig = to_rig(rt, &target, nr);
+    set_target(plain, &target, 2.0);
+    let mut d = RsmtTargetDesc {
+        struct_size: std::mem::size_of::<RsmtTargetDesc>() as u32,
+        ..Default::default()
+    };
+    ok(unsafe { rsmt_target_desc_default(&mut d) });
+    d.pose_floats = nr as u32;
+    d.target = target_rig.as_ptr();
+    d.seconds = 2.0;
+    let a0 = allocs();
+    ok(unsafe { rsmt_set_target(rigged, &d) });
+    assert_eq!(allocs() - a0, 0, "a retargeted set_target allocated");
+    let mut out = vec![0.0f32; n];
+    for _ in 0..3 {
+        ok(unsafe { rsmt_step(plain, out.as_mut_ptr(), n, &mut f) });
+        ok(unsafe { rsmt_step(rigged, r.as_mut_ptr(), nr, &mut f) });
+    }
+    let a0 = allocs();
+    ok(unsafe { rsmt_step(plain, out.as_mut_ptr(), n, &mut f) });
+    let plain_allocs = allocs() - a0;
+    let a0 = allocs();
+    ok(unsafe { rsmt_step(rigged, r.as_mut_ptr(), nr, &mut f) });
+    let rigged_allocs = allocs() - a0;
+    assert!(
+        rigged_allocs <= plain_allocs,
+        "retargeted step {rigged_allocs} allocations, plain {plain_allocs}"
+    );
+    ok(rsmt_destroy_all());
 }
