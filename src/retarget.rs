@@ -379,11 +379,12 @@ impl NameFamily {
         }
     }
 
-    /// The family whose names most of `names` match (normalised), if at least 3 match.
+    /// The family whose names most of `names` match (normalised), if at least 2 match (the
+    /// first of equals in [`NameFamily::ALL`] order).
     pub fn detect<S: AsRef<str>>(names: &[S]) -> Option<NameFamily> {
         let norm: Vec<String> = names.iter().map(|n| normalize_name(n.as_ref())).collect();
         let mut best = None;
-        let mut best_hits = 2;
+        let mut best_hits = 1;
         for f in NameFamily::ALL {
             let hits = f
                 .slot_names()
@@ -1193,6 +1194,92 @@ mod tests {
         let mut s = m.scratch();
         let mut out = vec![0.0; 10];
         assert!(m.to_rig(&[0.0; 102], &mut out, &mut s).is_err());
+    }
+
+    /// The Bandai Namco skeleton of the shipped models (21 joints, two spine joints).
+    fn bandai() -> Skeleton {
+        let names = [
+            "Hips",
+            "Spine",
+            "Chest",
+            "Neck",
+            "Head",
+            "Shoulder_L",
+            "UpperArm_L",
+            "LowerArm_L",
+            "Hand_L",
+            "Shoulder_R",
+            "UpperArm_R",
+            "LowerArm_R",
+            "Hand_R",
+            "UpperLeg_L",
+            "LowerLeg_L",
+            "Foot_L",
+            "Toes_L",
+            "UpperLeg_R",
+            "LowerLeg_R",
+            "Foot_R",
+            "Toes_R",
+        ];
+        let parents = [
+            -1, 0, 1, 2, 3, 2, 5, 6, 7, 2, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19,
+        ];
+        let off = [[0.0, 0.1, 0.0]; 21];
+        Skeleton::new(&names, &parents, &off, 100.0, &[0], &[], &[], [13, 17]).unwrap()
+    }
+
+    #[test]
+    fn the_shipped_skeleton_matches_mixamo_ue_and_unity_rigs() {
+        let skel = bandai();
+        assert_eq!(
+            NameFamily::detect(&skel.names),
+            Some(NameFamily::BandaiNamco)
+        );
+        let chain = |names: &[&str]| {
+            let parents: Vec<i32> = (0..names.len() as i32).map(|i| i - 1).collect();
+            let rot = vec![[0.0, 0.0, 0.0, 1.0]; names.len()];
+            let off = vec![[0.0, 0.1, 0.0]; names.len()];
+            Rig::new(names, &parents, &rot, &off, Convention::Native).unwrap()
+        };
+        // Spine chains of three (Mixamo, Unity) and five (UE5) bones over the model's two.
+        for (names, want) in [
+            (
+                &[
+                    "mixamorig:Hips",
+                    "mixamorig:Spine",
+                    "mixamorig:Spine1",
+                    "mixamorig:Spine2",
+                    "mixamorig:Neck",
+                ][..],
+                [Some(0), Some(1), None, Some(2), Some(3)].as_slice(),
+            ),
+            (
+                &["Hips", "Spine", "Chest", "UpperChest", "Neck"][..],
+                [Some(0), Some(1), None, Some(2), Some(3)].as_slice(),
+            ),
+            (
+                &[
+                    "pelvis", "spine_01", "spine_02", "spine_03", "spine_04", "spine_05", "neck_01",
+                ][..],
+                [Some(0), Some(1), None, None, None, Some(2), Some(3)].as_slice(),
+            ),
+        ] {
+            let m = RetargetMap::new(&skel, chain(names), &Default::default()).unwrap();
+            let got: Vec<Option<usize>> = (0..names.len()).map(|b| m.source_joint(b)).collect();
+            assert_eq!(got, want, "{names:?}");
+        }
+        // limbs by slot
+        let rig = chain(&[
+            "mixamorig:Hips",
+            "mixamorig:LeftShoulder",
+            "mixamorig:LeftArm",
+            "mixamorig:LeftForeArm",
+        ]);
+        let m = RetargetMap::new(&skel, rig, &Default::default()).unwrap();
+        assert_eq!(
+            (m.source_joint(1), m.source_joint(2), m.source_joint(3)),
+            (Some(5), Some(6), Some(7))
+        );
     }
 
     #[test]
