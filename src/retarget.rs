@@ -938,9 +938,9 @@ mod tests {
             map.to_rig(&pose, &mut rig_pose, &mut s).unwrap();
             pose_to_global(skel, &pose, &mut gp, &mut gr);
             let w = rig_world(map.rig(), map.rig_hips(), &rig_pose);
-            for j in 0..n {
+            for (j, g) in gp.iter().enumerate() {
                 let b = map.bone_of_joint(j).unwrap();
-                let e = (w[b] / map.scale() - gp[j] / skel.model_per_metre).length();
+                let e = (w[b] / map.scale() - *g / skel.model_per_metre).length();
                 worst = worst.max(e);
             }
         }
