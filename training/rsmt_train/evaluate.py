@@ -420,10 +420,16 @@ def run_rsmt(bundle_path, jobs: list, clips: dict, fps: float, batch: int = 512,
 
     def style_for(key):
         if key not in styles:
-            styles[key] = model.create_style(np.ascontiguousarray(clips[key], dtype=np.float32), fps)
+            if key[0] == BUILTIN:
+                styles[key] = model.builtin_style(key[1])
+            else:
+                styles[key] = model.create_style(np.ascontiguousarray(clips[key], dtype=np.float32), fps)
         return styles[key]
 
-    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].frames, len(clips[jobs[i].style])))
+    def style_len(key):
+        return -1 if key[0] == BUILTIN else len(clips[key])
+
+    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].frames, style_len(jobs[i].style)))
     out = [None] * len(jobs)
     bar = Progress(sum(j.frames for j in jobs), "runtime steps") if progress else None
     try:
@@ -748,6 +754,15 @@ def evaluate(bundle_path, data_dir, dataset: str, out_dir, cache_dir=None, backe
                                 seed=1_000_003 * s + i, noise_scale=ns,
                                 phase=cd.gt_phase[i] if use_phase else None))
                 slots.append((name, m, i))
+    # the built-in style of each seen window's style, by name (the default-model issue's per-style check)
+    builtin = set(b.styles) if backend == "rsmt" else set()
+    if BUILTIN_COND in cds and builtin:
+        cd = cds[BUILTIN_COND]
+        for i, st in enumerate(cd.windows.style):
+            if st in builtin:
+                jobs.append(Job(cd.history[i], cd.target[i], cd.target_prev[i], cd.frames, (BUILTIN, st),
+                                seed=i, noise_scale=0.0, phase=None))
+                slots.append((BUILTIN_COND, "rsmt_builtin", i))
     print(f"evaluate: {len(jobs)} transitions ({sum(j.frames for j in jobs)} character-steps) over "
           f"{len(cds)} conditions, {len(clip_poses)} style clips; backend {backend}", file=sys.stderr, flush=True)
     t_run = time.time()
@@ -763,6 +778,7 @@ def evaluate(bundle_path, data_dir, dataset: str, out_dir, cache_dir=None, backe
 
     # per-window terms
     terms = {}
+    builtin_hip = None
     for name, cd in cds.items():
         B = len(cd.windows)
         meas = Measure(cd, skel, std, clf, ground)
@@ -771,6 +787,8 @@ def evaluate(bundle_path, data_dir, dataset: str, out_dir, cache_dir=None, backe
         for m in ("rsmt", "rsmt_gtphase"):
             if (name, m) in gen:
                 outputs[m] = to_global(gen[(name, m)], B)
+        if (name, "rsmt_builtin") in gen:
+            builtin_hip = builtin_arrival(cd, gen[(name, "rsmt_builtin")], skel, info.scale)
         outputs["interp"] = interp_method(cd, skel)
         outputs["hold"] = hold_method(cd, skel)
         if cd.cond.has_gt:
@@ -818,6 +836,7 @@ def evaluate(bundle_path, data_dir, dataset: str, out_dir, cache_dir=None, backe
                  "windows_by_style": {name: _count(cd.windows.style) for name, cd in cds.items()}},
         "seen_styles": seen_styles,
         "unseen_styles": unseen_styles,
+        "by_builtin_style": by_builtin_style(cds.get(BUILTIN_COND), terms.get(BUILTIN_COND, {}), builtin_hip),
         "frames": {name: int(cd.frames) for name, cd in cds.items()},
         "bundle": {"path": str(bundle_path), "name": b.manifest.get("name"),
                    "provenance": {k: b.manifest.get("provenance", {}).get(k)
@@ -840,6 +859,34 @@ def evaluate(bundle_path, data_dir, dataset: str, out_dir, cache_dir=None, backe
     (out_dir / "report.md").write_text(report_markdown(report))
     write_plots(out_dir, report, curves)
     return report
+
+
+BUILTIN = "builtin"  # style key of a job that uses the bundle's built-in style of that name
+BUILTIN_COND = "gap40"
+
+
+def builtin_arrival(cd: CondData, gen: dict, skel: Skeleton, scale: float) -> dict:
+    """{window: hip_last_cm} of the windows run with their style's built-in cache."""
+    idx = sorted(gen)
+    gpos, _ = ft.pose_to_global(np.stack([gen[i] for i in idx]).astype(np.float64), skel, scale)
+    d = mt.hip_distance_cm(gpos[:, -1, 0], cd.target_hip[idx])
+    return dict(zip(idx, np.asarray(d, np.float64).tolist()))
+
+
+def by_builtin_style(cd, terms: dict, builtin_hip: dict | None) -> dict:
+    """Per style at gap40: median hip_last_cm with the window's clip (`rsmt`) and with the bundle's
+    built-in style of that name (`rsmt_builtin`), and the window count."""
+    if cd is None or not builtin_hip:
+        return {}
+    out = {}
+    styles = np.asarray(cd.windows.style)
+    for st in sorted(set(styles[list(builtin_hip)])):
+        idx = [i for i in builtin_hip if styles[i] == st]
+        out[st] = {"windows": len(idx),
+                   "rsmt_builtin": {"hip_last_cm_median": float(np.median([builtin_hip[i] for i in idx]))}}
+        if "rsmt" in terms:
+            out[st]["rsmt"] = {"hip_last_cm_median": float(np.median(np.asarray(terms["rsmt"]["hip_last"])[idx]))}
+    return out
 
 
 def _count(styles) -> dict:
@@ -919,6 +966,11 @@ def quality_targets(report: dict) -> list:
           "unseen l2p gap40 <= 1.3 x seen")
     v = get(seen, "gap40", "rsmt", "style_acc")
     add("seen: style_acc gap40 >= 0.7", v, 0.7, None if v is None else v >= 0.7)
+    per = report.get("by_builtin_style") or {}
+    if per:
+        worst = max(per, key=lambda st: per[st]["rsmt_builtin"]["hip_last_cm_median"])
+        v = per[worst]["rsmt_builtin"]["hip_last_cm_median"]
+        add(f"every built-in style: median hip_last_cm gap40 <= 10 (worst: {worst})", v, 10.0, v <= 10.0)
     return out
 
 
@@ -979,6 +1031,16 @@ def report_markdown(r: dict) -> str:
             L += _tables_md(c, {k: _group_windows(r, k, grp) for k in c})
         else:
             L += ["(none in this data)", ""]
+    per = r.get("by_builtin_style") or {}
+    if per:
+        L += ["## Arrival per built-in style (gap40)", "",
+              "Median distance (cm) of the last frame's hip from the target's, with the window's style clip "
+              "(`rsmt`) and with the bundle's built-in style of that name (`rsmt_builtin`).", "",
+              "| style | windows | rsmt | rsmt_builtin |", "|---|---|---|---|"]
+        for st, v in per.items():
+            L.append(f"| {st} | {v['windows']} | {_fmt(v.get('rsmt', {}).get('hip_last_cm_median'))} | "
+                     f"{_fmt(v['rsmt_builtin']['hip_last_cm_median'])} |")
+        L.append("")
     clf = r.get("classifier")
     if clf:
         L += ["## Style classifier", "",

@@ -144,7 +144,59 @@ def export_graph(model: Model, name: str) -> bytes:
                                  verbose=False, report=False)
     buf = io.BytesIO()
     prog.save(buf)
-    return buf.getvalue()
+    return name_initializers(buf.getvalue(), model)
+
+
+TRANSPOSED = "__T"  # initializer-name suffix: the tensor is the named parameter transposed
+
+
+def name_initializers(onnx_bytes: bytes, model: Model) -> bytes:
+    """Give the initializers that dynamo renamed (transposed weights become `t_3`, reshaped buffers
+    `unsqueeze_1`) the name of the parameter they hold, with TRANSPOSED appended when transposed,
+    so that training can restore a model from a bundle (`train --init-from`; the manifold encoder is
+    training-only and in no graph, so it is the one part a bundle cannot restore). A tensor is named
+    only when exactly one parameter holds those values; the graph computes the same either way."""
+    import onnx
+    from onnx import numpy_helper
+
+    m = onnx.load_from_string(onnx_bytes)
+    g = m.graph
+    state, seen = {}, set()
+    for k, v in model.state_dict(keep_vars=True).items():  # a shared module's tensors once
+        if v.is_floating_point() and v.data_ptr() not in seen:
+            seen.add(v.data_ptr())
+            state[k] = v.detach().cpu().numpy()
+    taken = {i.name for i in g.initializer}
+    rename = {}
+    for init in g.initializer:
+        if init.name in state:
+            continue
+        arr = numpy_helper.to_array(init)
+        if arr.dtype != np.float32 or arr.size < 2:
+            continue
+        hits = []
+        for k, v in state.items():
+            if v.size != arr.size:
+                continue
+            if arr.shape == v.shape and np.array_equal(arr, v):
+                hits.append(k)
+            elif v.ndim == 2 and arr.shape == v.T.shape and np.array_equal(arr, v.T):
+                hits.append(k + TRANSPOSED)
+            elif v.ndim != 2 and arr.shape != v.shape and np.array_equal(arr.reshape(-1), v.reshape(-1)):
+                hits.append(k)  # a reshaped buffer (e.g. a per-channel mean unsqueezed to (1, C, 1))
+        if len(hits) == 1 and hits[0] not in taken:
+            rename[init.name] = hits[0]
+            taken.add(hits[0])
+    if not rename:
+        return onnx_bytes
+    for init in g.initializer:
+        init.name = rename.get(init.name, init.name)
+    for node in g.node:
+        for i, x in enumerate(node.input):
+            if x in rename:
+                node.input[i] = rename[x]
+    onnx.checker.check_model(m)
+    return m.SerializeToString()
 
 
 def to_f16_storage(onnx_bytes: bytes) -> bytes:

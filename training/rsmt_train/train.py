@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -61,7 +62,11 @@ class TrainData:
 
 def load_data(dataset: str, data_dir: Path, cache: Path, heldout=()) -> TrainData:
     cfg = DATASETS[dataset]
-    prep = preprocess(cfg, data_dir, cache, heldout_styles=tuple(heldout))
+    return train_data(preprocess(cfg, data_dir, cache, heldout_styles=tuple(heldout)))
+
+
+def train_data(prep: Prepared) -> TrainData:
+    """Global positions and rotations, PAE inputs and style features of every prepared take."""
     skel = prep.skeleton
     gpos = np.empty(prep.hip_pos.shape[:1] + (skel.num_joints, 3), np.float32)
     grot = np.empty(prep.local_rot.shape, np.float32)
@@ -181,32 +186,62 @@ class Run:
 
 
 def init_from_bundle(model: Model, bundle_path: Path) -> int:
-    """Copy every ONNX initializer of a bundle whose name is a model parameter (shape-matched)."""
+    """Copy every ONNX initializer of a bundle whose name is a model parameter (shape-matched).
+
+    The phase autoencoder is never read back: its exported convolutions carry their batch norms
+    folded in under the same names, so copying them would apply each norm twice. A run that needs
+    the PAE keeps `phase.pt` (or retrains the phase stage, a few minutes)."""
     import onnx
     from onnx import numpy_helper
 
     from .bundle import read_bundle
+    from .export import TRANSPOSED
 
     b = read_bundle(bundle_path)
-    prefixes = {"sampler.": "sampler.", "est.": "phase_estimator.", "pae.": "pae."}
+    # graph initializer prefix -> model key prefix (export.name_initializers names by model key)
+    prefixes = {"sampler.": "sampler.", "est.": "phase_estimator.", "phase_estimator.": "phase_estimator.",
+                "manifold.": "manifold."}
     state = model.state_dict()
     n = 0
     for data in b.graphs.values():
         m = onnx.load_from_string(data)
         for init in m.graph.initializer:
             name = init.name[:-5] if init.name.endswith("__f16") else init.name
+            transposed = name.endswith(TRANSPOSED)
+            name = name[:-len(TRANSPOSED)] if transposed else name
             for src, dst in prefixes.items():
                 if name.startswith(src):
                     key = dst + name[len(src):]
                     if key in state:
                         arr = torch.from_numpy(numpy_helper.to_array(init).astype(np.float32).copy())
-                        if arr.shape != state[key].shape and arr.T.shape == state[key].shape:
+                        if transposed:
                             arr = arr.T
+                        elif arr.shape != state[key].shape and arr.numel() == state[key].numel() \
+                                and state[key].dim() != 2:
+                            arr = arr.reshape(state[key].shape)  # an unsqueezed buffer
                         if arr.shape == state[key].shape:
                             state[key].copy_(arr)
                             n += 1
     model.load_state_dict(state)
     return n
+
+
+def share_phase(model: Model, run: Run, other: Path) -> int:
+    """Copy the phase autoencoder and phase estimator weights, and the labels, of another run."""
+    ck = other / "phase-estimator.pt"
+    if not ck.exists() or not (other / "labels.npz").exists():
+        raise SystemExit(f"{other} has no finished phase-estimator stage and labels")
+    src = torch.load(ck, map_location="cpu", weights_only=False)["model"]
+    state = model.state_dict()
+    keys = [k for k in src if k.startswith(("pae.", "phase_estimator."))]
+    for k in keys:
+        if k not in state or state[k].shape != src[k].shape:
+            raise SystemExit(f"{other}: {k} does not fit this config's phase networks")
+        state[k].copy_(src[k])
+    model.load_state_dict(state)
+    if not (run.path / "labels.npz").exists():
+        shutil.copyfile(other / "labels.npz", run.path / "labels.npz")
+    return len(keys)
 
 
 def plot_losses(run: Run, stage: str, history: list):
@@ -360,12 +395,20 @@ def stage_phase(model, data, run, args):
 
 def stage_label(model, data, run, args):
     """Phase, amplitude and frequency for every frame of every take (padded at the ends)."""
+    t0 = time.time()
+    labels = compute_labels(model, data)
+    np.savez_compressed(run.path / "labels.npz", **labels)
+    print(f"label: {data.gpos.shape[0]} frames labelled in {time.time() - t0:.1f} s -> {run.path / 'labels.npz'}")
+    return []
+
+
+def compute_labels(model, data) -> dict:
+    """The phase autoencoder's labels: "phase" (F, 2P), "amp" (F, P), "freq" (F, P) per frame."""
     pae = model.pae.eval()
     P = model.cfg.phase
     Fr = data.gpos.shape[0]
     phase = np.zeros((Fr, 2 * P), np.float32)
     amp = np.zeros((Fr, P), np.float32)
-    t0 = time.time()
     with torch.no_grad():
         for t in range(data.prep.num_takes):
             a, n = int(data.prep.take_start[t]), int(data.prep.take_length[t])
@@ -384,9 +427,7 @@ def stage_label(model, data, run, args):
         dS = (dS + 0.5) % 1.0 - 0.5
         freq[a + 1:a + n] = dS * FPS
         freq[a] = freq[a + 1] if n > 1 else 0
-    np.savez_compressed(run.path / "labels.npz", phase=phase, amp=amp, freq=freq)
-    print(f"label: {Fr} frames labelled in {time.time() - t0:.1f} s -> {run.path / 'labels.npz'}")
-    return []
+    return {"phase": phase, "amp": amp, "freq": freq}
 
 
 def load_labels(data, run):
@@ -554,14 +595,18 @@ class SamplerBatches:
                 torch.from_numpy(np.stack(clips)), L, s)
 
 
-def sampler_rollout(model, geo, tables, batch, est_prob=0.5, noise=True):
-    """The reference loop of rollout.py in torch, over a batch, with the training losses."""
+def sampler_rollout(model, geo, tables, batch, est_prob=0.5, noise=True, caches=None):
+    """The reference loop of rollout.py in torch, over a batch, with the training losses.
+    `caches` (the eight style tensors at batch 1) replaces encoding the batch's style clips."""
     p, r6, lab, ctx, clip, L, _ = batch
     S = model.sampler
     cfg, Jp, P = model.cfg, model.layout.pos_joints, model.cfg.phase
     B = p.shape[0]
     enc_t, sty_t, lam_t = tables
-    caches = S.encode_style(clip)
+    if caches is None:
+        caches = S.encode_style(clip)
+    else:
+        caches = [c.expand(B, *c.shape[1:]) for c in caches]
     tp, tr = p[:, 9 + L], r6[:, 9 + L]
     s_t = torch.cat([tp - tp[:, 0:3].repeat(1, Jp), tp - p[:, 8 + L], tr], dim=-1)
     latent = S.encode_target(s_t)
@@ -816,6 +861,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=float, default=180.0, help="seconds between checkpoints")
     ap.add_argument("--init-from", type=Path, help="start from the weights of a bundle")
+    ap.add_argument("--phase-from", type=Path, help="take the phase autoencoder, its labels and the phase "
+                    "estimator from another run on the same data (configs that share them, e.g. a size study)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -837,6 +884,9 @@ def main(argv=None):
     if args.init_from:
         n = init_from_bundle(model, args.init_from)
         print(f"{args.stage}: {n} tensors from {args.init_from}")
+    if args.phase_from and state is None:
+        n = share_phase(model, run, args.phase_from)
+        print(f"{args.stage}: {n} phase tensors and the labels from {args.phase_from}")
     fn = {"phase": stage_phase, "label": stage_label, "phase-estimator": stage_phase_estimator,
           "manifold": stage_manifold, "sampler": stage_sampler}[args.stage]
     fn(model, data, run, args)

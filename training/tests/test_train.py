@@ -41,27 +41,97 @@ def run_stage(stage, run, data, steps, extra=()):
     return [r for r in log if r["stage"] == stage]
 
 
-def test_every_stage_lowers_its_loss_and_exports(synthetic_data, tmp_path):
+@pytest.fixture(scope="module")
+def trained_run(synthetic_data, tmp_path_factory):
+    """A tiny run through every stage: (run dir, {stage: log records})."""
     torch.set_num_threads(1)
-    run = tmp_path / "run"
+    run = tmp_path_factory.mktemp("train") / "run"
+    logs = {}
     for stage, steps in (("phase", 200), ("label", 0), ("phase-estimator", 300), ("manifold", 150),
                          ("sampler", 100)):
-        log = run_stage(stage, run, synthetic_data, steps)
+        logs[stage] = run_stage(stage, run, synthetic_data, steps)
+    return run, logs
+
+
+@pytest.fixture(scope="module")
+def trained_bundle(trained_run, tmp_path_factory):
+    from rsmt_train.export import main as export_main
+
+    run, _ = trained_run
+    out = tmp_path_factory.mktemp("bundle") / "trained.rsmt"
+    assert export_main(["--config", "tiny", "--run", str(run), "--out", str(out)]) == 0
+    return out
+
+
+def test_every_stage_lowers_its_loss_and_exports(trained_run, trained_bundle, synthetic_data):
+    run, logs = trained_run
+    assert (run / "labels.npz").exists()
+    for stage, log in logs.items():
         if stage == "label":
-            assert (run / "labels.npz").exists()
             continue
         first, last = log[0]["loss"], log[-1]["loss"]
         assert last < first, f"{stage}: loss {first:.4g} -> {last:.4g}"
         assert (run / f"{stage.replace('-', '_')}_loss.png").exists()
-    # resume: asking for more steps continues from the checkpoint
-    log = run_stage("phase-estimator", run, synthetic_data, 350)
-    assert log[-1]["step"] == 350 and log[0]["step"] <= 300
     from rsmt_train.check import check
-    from rsmt_train.export import main as export_main
 
-    out = tmp_path / "trained.rsmt"
-    assert export_main(["--config", "tiny", "--run", str(run), "--out", str(out)]) == 0
-    assert check(out, run=run)
+    assert check(trained_bundle, run=run)
+
+
+def test_a_stage_resumes_from_its_checkpoint(synthetic_data, tmp_path):
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    run_stage("phase", run, synthetic_data, 60)
+    log = run_stage("phase", run, synthetic_data, 90)
+    assert log[-1]["step"] == 90 and log[0]["step"] <= 60
+
+
+def test_init_from_bundle_restores_the_sampler_but_never_the_phase_autoencoder(trained_run, trained_bundle):
+    """The exported PAE convolutions have their batch norms folded in under the same names."""
+    from rsmt_train.train import init_from_bundle, load_run_model
+
+    run, _ = trained_run
+    trained = load_run_model(run).state_dict()
+    model = load_run_model(run)
+    for p in model.sampler.parameters():
+        torch.nn.init.normal_(p)
+    pae_before = {k: v.clone() for k, v in model.state_dict().items() if k.startswith("pae.")}
+    assert init_from_bundle(model, trained_bundle) > 0
+    state = model.state_dict()
+    for k, v in pae_before.items():
+        assert torch.equal(state[k], v), k
+    for k, v in trained.items():
+        if k.startswith("sampler.") and v.is_floating_point():
+            assert torch.allclose(state[k], v, atol=1e-6), k
+
+
+def test_finetune_fits_only_the_new_style(trained_run, trained_bundle, synthetic_data, tmp_path):
+    from rsmt_train.bundle import read_bundle
+    from rsmt_train.finetune import main as finetune_main
+    from rsmt_train.nets import CACHE_NAMES
+
+    run, _ = trained_run
+    clips = sorted((synthetic_data / "100STYLE" / "Turny").glob("*.bvh"))
+    out, report = tmp_path / "ft.rsmt", tmp_path / "ft.json"
+    assert finetune_main(["--bundle", str(trained_bundle), "--run", str(run), "--dataset", "style100",
+                          "--clips", *map(str, clips[:3]), "--val-clips", str(clips[3]), "--style", "turny-ft",
+                          "--steps", "40", "--batch", "8", "--out", str(out), "--report", str(report)]) == 0
+    a, b = read_bundle(trained_bundle), read_bundle(out)
+    assert a.graphs == b.graphs
+    for k in a.stats:
+        assert np.array_equal(a.stats[k], b.stats[k])
+    assert set(b.styles) == set(a.styles) | {"turny-ft"}
+    for name, caches in a.styles.items():
+        for k, v in caches.items():
+            assert np.array_equal(v, b.styles[name][k]), (name, k)
+    new = b.styles["turny-ft"]
+    assert list(new) == list(CACHE_NAMES)
+    rep = json.loads(report.read_text())
+    assert rep["train_loss_finetuned"] < rep["train_loss_encoded"]
+    assert np.isfinite(rep["val_loss_finetuned"]) and np.isfinite(rep["val_loss_encoded"])
+    # a name that exists is refused unless --replace
+    with pytest.raises(SystemExit):
+        finetune_main(["--bundle", str(out), "--run", str(run), "--dataset", "style100", "--clips", str(clips[0]),
+                       "--style", "turny-ft", "--steps", "1", "--out", str(tmp_path / "x.rsmt")])
 
 
 @pytest.mark.parametrize("config,f16", [("tiny", False), ("tiny", True), ("compact", False), ("compact", True)])

@@ -1,0 +1,195 @@
+"""Few-shot styles (paper §5.4): fit one new built-in style's cache to a few clips of it.
+
+    python -m rsmt_train.finetune --bundle B.rsmt --run RUNDIR --clips DIR_OR_BVH... --style NAME --out B2.rsmt
+
+The new style starts as the clips encoded by the bundle's style encoder (AdaIN parameters averaged
+over the clips, attention keys and values concatenated, as for every built-in style), then only
+those eight tensors are optimised with the sampler's training loss on transitions cut from the
+same clips. Every network weight and every other style stays bit-identical; B2 is B plus the new
+`style.NAME.*` tensors. RUNDIR provides the torch networks of the run B was exported from (their
+weights are reloaded from B itself, so the fine-tune sees exactly what ships).
+
+`--val-clips` scores the plain encoded cache and the fitted one on transitions from other clips of
+the style (a 40-frame gap, causal phase, no noise) and prints both losses.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .bundle import read_bundle, write_bundle
+from .bvh import read_bvh
+from .datasets import CONFIGS as DATASETS
+from .datasets import convert_bvh, resample_fps
+from .geometry import quat_unroll
+from .nets import CACHE_NAMES
+from .preprocess import prepare_motions
+from .skeleton import Motion, Skeleton
+from .train import (STYLE_CLIP_FRAMES, LossGeometry, SamplerBatches, combine_style_caches, compute_labels,
+                    init_from_bundle, load_run_model, sampler_rollout, train_data, tta_tables)
+
+STYLE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789-_")
+
+
+def bvh_files(paths) -> list:
+    out = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(p.rglob("*.bvh"))
+        elif p.suffix.lower() == ".bvh":
+            out.append(p)
+        else:
+            raise SystemExit(f"{p}: not a BVH file or a directory")
+    if not out:
+        raise SystemExit(f"no BVH files in {', '.join(map(str, paths))}")
+    return out
+
+
+def load_clips(files, dataset: str, skel: Skeleton, style: str, min_frames: int):
+    """BVH files -> TrainData on the model's skeleton (a file that can't be used is skipped, named)."""
+    cfg = DATASETS[dataset]
+    motions = []
+    for f in files:
+        try:
+            b = read_bvh(f)
+            t = convert_bvh(cfg, b)
+            if tuple(t.names) != tuple(skel.names):
+                raise ValueError(f"joints {list(t.names)} are not the model's {list(skel.names)}")
+            hip, rot = resample_fps(t.hip_pos, t.local_rot, b.fps, cfg.target_fps)
+            if hip.shape[0] < min_frames:
+                raise ValueError(f"{hip.shape[0]} frames at {cfg.target_fps} fps; at least {min_frames} needed")
+            motions.append(Motion(skeleton=skel, hip_pos=hip, local_rot=quat_unroll(rot, axis=0), fps=cfg.target_fps,
+                                  name=f.stem, style=style, content="clip",
+                                  meta={"take": f.stem, "set": "finetune", "source": str(f)}))
+        except Exception as e:  # noqa: BLE001 - report the file and go on with the others
+            print(f"finetune: skipping {f}: {e}", file=sys.stderr)
+    if not motions:
+        raise SystemExit("finetune: none of the clips could be used")
+    prep = prepare_motions(motions, augment=False, val_fraction=0.0)
+    data = train_data(prep)
+    data.train_takes = np.arange(prep.num_takes)
+    return data
+
+
+def encode_clips(model, data) -> dict:
+    caches = []
+    for t in range(data.prep.num_takes):
+        n = int(data.prep.take_length[t])
+        L = min(STYLE_CLIP_FRAMES, n)
+        a = (n - L) // 2
+        x = torch.from_numpy(data.style_feat[t][None, :, a:a + L - 1])
+        with torch.no_grad():
+            caches.append({k: v.numpy() for k, v in zip(CACHE_NAMES, model.sampler.encode_style(x))})
+    return combine_style_caches(caches)
+
+
+def score(model, geo, tables, data, cache: dict, batches: int, gap: int) -> float:
+    """Mean sampler loss over fixed-seed transitions of `data` with the given style cache."""
+    b = SamplerBatches(data, data.train_takes, np.random.default_rng(7), model.cfg, 16)
+    tensors = [torch.from_numpy(np.asarray(cache[k])) for k in CACHE_NAMES]
+    with torch.no_grad():
+        return float(np.mean([float(sampler_rollout(model, geo, tables, b.sample(gap), est_prob=1.0, noise=False,
+                                                    caches=tensors)["loss"]) for _ in range(batches)]))
+
+
+def finetune(model, data, init: dict, steps: int, lr: float, batch: int, seed: int, max_gap: int, log=print) -> dict:
+    """Optimise the eight cache tensors (and nothing else) on transitions cut from `data`."""
+    for p in model.parameters():
+        p.requires_grad_(False)
+    model.train()
+    params = [torch.nn.Parameter(torch.from_numpy(np.array(init[k], dtype=np.float32))) for k in CACHE_NAMES]
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng(seed)
+    geo = LossGeometry(data.skel)
+    tables = tta_tables(model.cfg, model.cfg.max_frames + 10)
+    b = SamplerBatches(data, data.train_takes, rng, model.cfg, batch)
+    lo = model.cfg.min_frames
+    t0 = time.time()
+    for step in range(steps):
+        L = int(rng.integers(lo, max(lo, max_gap) + 1))
+        out = sampler_rollout(model, geo, tables, b.sample(L), caches=params)
+        opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        if step % 25 == 0 or step == steps - 1:
+            log(f"finetune: step {step + 1}/{steps} loss {float(out['loss'].detach()):.4f} ({time.time() - t0:.0f} s)")
+    model.eval()
+    return {k: p.detach().numpy().astype(np.float32) for k, p in zip(CACHE_NAMES, params)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bundle", type=Path, required=True)
+    ap.add_argument("--run", type=Path, required=True, help="the training run the bundle was exported from")
+    ap.add_argument("--clips", nargs="+", required=True, help="BVH files or directories of the new style")
+    ap.add_argument("--style", required=True, help="the new built-in style's name (lower-case, unique)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--dataset", default="bandai", help="the data set config whose joint mapping the clips use")
+    ap.add_argument("--val-clips", nargs="+", help="other clips of the style to score before and after")
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--max-gap", type=int, default=40, help="longest transition cut from the clips, frames")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--replace", action="store_true", help="overwrite a built-in style of the same name")
+    ap.add_argument("--report", type=Path, help="write the losses and settings as JSON")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+
+    name = args.style
+    if not name or set(name) - STYLE_NAME_CHARS:
+        raise SystemExit(f"style name {name!r}: use lower-case letters, digits, '-' and '_'")
+    bundle = read_bundle(args.bundle)
+    if name in bundle.styles and not args.replace:
+        raise SystemExit(f"{args.bundle} already has a style {name!r} (pass --replace to overwrite it)")
+    model = load_run_model(args.run)
+    n = init_from_bundle(model, args.bundle)
+    if n == 0:
+        raise SystemExit(f"{args.bundle}: no weights fit the networks of {args.run}")
+    skel = Skeleton.from_manifest(bundle.manifest["skeleton"], 100.0)
+    need = 10 + model.cfg.min_frames
+    data = load_clips(bvh_files(args.clips), args.dataset, skel, name, need)
+    data.labels = compute_labels(model, data)
+    init = encode_clips(model, data)
+    fitted = finetune(model, data, init, args.steps, args.lr, args.batch, args.seed, args.max_gap)
+
+    geo = LossGeometry(skel)
+    tables = tta_tables(model.cfg, model.cfg.max_frames + 10)
+    gap = min(40, int(data.prep.take_length.max()) - 10)
+    report = {"style": name, "clips": [str(s) for s in data.prep.take_source], "steps": args.steps, "lr": args.lr,
+              "batch": args.batch,
+              "train_loss_encoded": score(model, geo, tables, data, init, 4, gap),
+              "train_loss_finetuned": score(model, geo, tables, data, fitted, 4, gap)}
+    print(f"finetune: loss on the clips {report['train_loss_encoded']:.4f} encoded -> "
+          f"{report['train_loss_finetuned']:.4f} fine-tuned")
+    if args.val_clips:
+        val = load_clips(bvh_files(args.val_clips), args.dataset, skel, name, 10 + 40)
+        val.labels = compute_labels(model, val)
+        report["val_clips"] = [str(s) for s in val.prep.take_source]
+        report["val_loss_encoded"] = score(model, geo, tables, val, init, 8, 40)
+        report["val_loss_finetuned"] = score(model, geo, tables, val, fitted, 8, 40)
+        print(f"finetune: validation loss {report['val_loss_encoded']:.4f} encoded -> "
+              f"{report['val_loss_finetuned']:.4f} fine-tuned")
+    bundle.styles[name] = fitted  # batch-1 shapes, as encoded
+    prov = bundle.manifest.get("provenance")
+    if isinstance(prov, dict):
+        prov.setdefault("finetuned_styles", {})[name] = {
+            "clips": [Path(s).name for s in data.prep.take_source], "steps": args.steps, "lr": args.lr}
+    write_bundle(args.out, bundle)
+    print(f"finetune: wrote {args.out} with style {name!r} ({len(bundle.styles)} styles)")
+    if args.report:
+        args.report.write_text(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
