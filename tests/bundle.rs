@@ -1082,7 +1082,7 @@ mod c_api {
         assert_eq!(held.manifest().joint_count(), man.joint_count());
         drop(held);
 
-        // The embedded default model (the fixture, until models/default.rsmt exists).
+        // The embedded default model (models/default.rsmt, or the fixture where it is absent).
         let mut d: RsmtModel = 0;
         let s = unsafe { rsmt_load_default_model(&mut d) };
         if rsmt::model::default_bundle_bytes().is_some() {
