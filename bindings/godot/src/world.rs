@@ -1,0 +1,564 @@
+//! The characters of a scene, advanced together by engine time (engine-free; `RsmtWorld` is the
+//! Godot face of it).
+//!
+//! [`World::tick`] does for every character what [`Character::advance`] does for one: the
+//! model frames that `dt` makes due are stepped, and the pose shown is interpolated between the
+//! last two model frames (positions lerp, rotations slerp), one model frame behind the newest.
+//! The difference is batching: the due steps of all characters run through
+//! [`rsmt::batch::step_batch`], one tract run per model and style length, instead of one run per
+//! character. With 60 engine frames a second and a 30 fps model that is one batched run every
+//! other frame. The result equals per-character `advance` within 1e-5 (tested below).
+//!
+//! Characters are addressed by [`CharacterId`], a generational index: an id stays invalid after
+//! its character is removed, even when the slot is reused.
+
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use rsmt::batch::{BatchScratch, step_batch};
+use rsmt::character::{Character, RootMotion, StepFlags};
+use rsmt::error::{Error, Result};
+use rsmt::style::lerp_pose;
+
+/// A character's id in a [`World`]: slot index and the slot's generation at insertion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct CharacterId {
+    index: u32,
+    generation: u32,
+}
+
+impl CharacterId {
+    /// Packs the id into one non-zero integer (for Godot, which stores it as an `int`).
+    pub fn to_bits(self) -> i64 {
+        ((self.generation as i64) << 32) | self.index as i64
+    }
+    /// The inverse of [`CharacterId::to_bits`]; `None` for values no id packs to.
+    pub fn from_bits(bits: i64) -> Option<CharacterId> {
+        let generation = (bits >> 32) as u32;
+        (bits >= 0 && generation != 0).then_some(CharacterId {
+            index: bits as u32,
+            generation,
+        })
+    }
+}
+
+/// The engine-time clock of one character: the last two model frames and the fraction of a
+/// model frame elapsed since the newest.
+#[derive(Debug)]
+struct Clock {
+    ready: bool,
+    /// Model frames elapsed since `cur`, in [0, 1) after a tick.
+    acc: f64,
+    prev: Vec<f32>,
+    cur: Vec<f32>,
+}
+
+#[derive(Debug)]
+struct Slot {
+    generation: u32,
+    entry: Option<Entry>,
+}
+
+#[derive(Debug)]
+struct Entry {
+    ch: Character,
+    clock: Clock,
+    /// The pose shown after the last tick (native convention, metres).
+    shown: Vec<f32>,
+    /// The root of the previous shown pose, for root motion.
+    shown_root: (Vec3, Quat),
+    motion: RootMotion,
+    flags: StepFlags,
+    /// The duration of the transition in progress or planned was clamped.
+    clamped: bool,
+    /// Steps left to take in this tick.
+    due: u32,
+    /// This tick stepped it at least once / a batched run with it failed.
+    stepped: bool,
+    failed: bool,
+}
+
+/// Characters stepped together (see the module docs).
+#[derive(Debug, Default)]
+pub struct World {
+    slots: Vec<Slot>,
+    free: Vec<u32>,
+    scratch: BatchScratch,
+    /// Per-tick buffers, reused: the batch's slot indices, poses and flags.
+    batch: Vec<u32>,
+    outs: Vec<f32>,
+    flags: Vec<StepFlags>,
+}
+
+fn root_of(pose: &[f32]) -> (Vec3, Quat) {
+    let q = Quat::from_xyzw(pose[3], pose[4], pose[5], pose[6]);
+    (Vec3::new(pose[0], pose[1], pose[2]), q.normalize())
+}
+
+/// The root's motion from `a` to `b`, as [`RootMotion`] defines it.
+fn root_motion(a: (Vec3, Quat), b: (Vec3, Quat)) -> RootMotion {
+    let d = b.0 - a.0;
+    let local = a.1.inverse() * d;
+    let dq = a.1.inverse() * b.1;
+    let mut yaw = 2.0 * dq.y.atan2(dq.w);
+    if yaw > std::f32::consts::PI {
+        yaw -= std::f32::consts::TAU;
+    } else if yaw <= -std::f32::consts::PI {
+        yaw += std::f32::consts::TAU;
+    }
+    RootMotion {
+        delta_pos: d.to_array(),
+        delta_pos_local: local.to_array(),
+        delta_yaw: yaw,
+    }
+}
+
+impl World {
+    pub fn new() -> World {
+        World::default()
+    }
+
+    /// Number of characters.
+    pub fn len(&self) -> usize {
+        self.slots.iter().filter(|s| s.entry.is_some()).count()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Adds a character; it shows its newest history pose until the first tick steps it.
+    pub fn add(&mut self, ch: Character) -> CharacterId {
+        let n = ch.pose_floats();
+        let shown = ch.current_pose().to_vec();
+        let entry = Entry {
+            clock: Clock {
+                ready: false,
+                acc: 0.0,
+                prev: vec![0.0; n],
+                cur: vec![0.0; n],
+            },
+            shown_root: root_of(&shown),
+            shown,
+            motion: RootMotion::default(),
+            flags: ch.flags(),
+            clamped: false,
+            due: 0,
+            stepped: false,
+            failed: false,
+            ch,
+        };
+        let index = match self.free.pop() {
+            Some(i) => i,
+            None => {
+                self.slots.push(Slot {
+                    generation: 0,
+                    entry: None,
+                });
+                (self.slots.len() - 1) as u32
+            }
+        };
+        let slot = &mut self.slots[index as usize];
+        // Generations start at 1 so that no id packs to 0; they wrap past u32::MAX to 1.
+        slot.generation = slot.generation.checked_add(1).unwrap_or(1);
+        slot.entry = Some(entry);
+        CharacterId {
+            index,
+            generation: slot.generation,
+        }
+    }
+
+    /// Removes a character and returns it; `None` for a stale or unknown id.
+    pub fn remove(&mut self, id: CharacterId) -> Option<Character> {
+        let slot = self.slots.get_mut(id.index as usize)?;
+        if slot.generation != id.generation {
+            return None;
+        }
+        let e = slot.entry.take()?;
+        self.free.push(id.index);
+        Some(e.ch)
+    }
+
+    fn entry(&self, id: CharacterId) -> Result<&Entry> {
+        self.slots
+            .get(id.index as usize)
+            .filter(|s| s.generation == id.generation)
+            .and_then(|s| s.entry.as_ref())
+            .ok_or_else(|| stale(id))
+    }
+    fn entry_mut(&mut self, id: CharacterId) -> Result<&mut Entry> {
+        self.slots
+            .get_mut(id.index as usize)
+            .filter(|s| s.generation == id.generation)
+            .and_then(|s| s.entry.as_mut())
+            .ok_or_else(|| stale(id))
+    }
+
+    /// The character, for reading its model, style and state.
+    pub fn character(&self, id: CharacterId) -> Result<&Character> {
+        Ok(&self.entry(id)?.ch)
+    }
+
+    /// Plans a transition, as [`Character::set_target`] (same arguments and errors).
+    pub fn set_target(
+        &mut self,
+        id: CharacterId,
+        target: &[f32],
+        target_prev: Option<&[f32]>,
+        root_velocity: Option<[f32; 3]>,
+        seconds: f32,
+    ) -> Result<StepFlags> {
+        let e = self.entry_mut(id)?;
+        let f =
+            e.ch.set_target(target, target_prev, root_velocity, seconds)?;
+        e.clamped = f.contains(StepFlags::CLAMPED);
+        Ok(f)
+    }
+
+    /// Attaches a style (see [`Character::set_style`]).
+    pub fn set_style(&mut self, id: CharacterId, style: Arc<rsmt::style::Style>) -> Result<()> {
+        self.entry_mut(id)?.ch.set_style(style)
+    }
+
+    /// Scales the noise of the next targets (see [`Character::set_noise_scale`]).
+    pub fn set_noise_scale(&mut self, id: CharacterId, scale: f32) -> Result<()> {
+        self.entry_mut(id)?.ch.set_noise_scale(scale)
+    }
+
+    /// Appends a frame the engine animated (see [`Character::push_frame`]): it is shown at once,
+    /// any transition ends, and the clock restarts from it.
+    pub fn push_frame(&mut self, id: CharacterId, pose: &[f32]) -> Result<()> {
+        let e = self.entry_mut(id)?;
+        e.ch.push_frame(pose)?;
+        e.clock.ready = false;
+        e.shown.copy_from_slice(pose);
+        e.shown_root = root_of(pose);
+        e.motion = RootMotion::default();
+        e.flags = StepFlags::HOLDING;
+        e.clamped = false;
+        Ok(())
+    }
+
+    /// The pose shown after the last tick: `10 + 4·J` floats, native convention, metres.
+    pub fn pose(&self, id: CharacterId) -> Result<&[f32]> {
+        Ok(&self.entry(id)?.shown)
+    }
+    /// Flags of the last tick: the union of the steps taken, or the current status when none
+    /// was due (as [`Character::advance`]).
+    pub fn flags(&self, id: CharacterId) -> Result<StepFlags> {
+        Ok(self.entry(id)?.flags)
+    }
+    /// The root's motion between the poses shown after the last two ticks.
+    pub fn root_motion(&self, id: CharacterId) -> Result<RootMotion> {
+        Ok(self.entry(id)?.motion)
+    }
+
+    /// Advances every character by `dt_seconds` of engine time (see the module docs). At most
+    /// one second of model frames is stepped per character; a longer gap is dropped, as in
+    /// [`Character::advance`]. When a batched run fails, the characters in it stay where they
+    /// were (their poses unchanged), the others advance, and the first error
+    /// is returned; their flags read [`StepFlags::NONE`] and their clocks keep the elapsed
+    /// time, so the next tick steps them again.
+    pub fn tick(&mut self, dt_seconds: f32) -> Result<()> {
+        if !(dt_seconds.is_finite() && dt_seconds >= 0.0) {
+            return Err(Error::InvalidArgument(format!(
+                "dt = {dt_seconds} s must be finite and >= 0"
+            )));
+        }
+        let mut stride = 0;
+        let mut rounds = 0;
+        for e in self.slots.iter_mut().filter_map(|s| s.entry.as_mut()) {
+            let fps = e.ch.model().manifest().fps as f64;
+            let c = &mut e.clock;
+            if !c.ready {
+                c.prev.copy_from_slice(e.ch.current_pose());
+                c.cur.copy_from_slice(e.ch.current_pose());
+                c.acc = 0.0;
+                c.ready = true;
+            }
+            let max_steps = fps.ceil().max(1.0);
+            c.acc += dt_seconds as f64 * fps;
+            if c.acc >= max_steps + 1.0 {
+                c.acc = max_steps + c.acc.fract();
+            }
+            e.due = c.acc.floor() as u32;
+            e.stepped = false;
+            e.failed = false;
+            e.flags = StepFlags::NONE;
+            rounds = rounds.max(e.due);
+            stride = stride.max(e.ch.pose_floats());
+        }
+        let mut first_err = None;
+        for _ in 0..rounds {
+            if let Err(err) = self.step_round(stride) {
+                first_err.get_or_insert(err);
+            }
+        }
+        for e in self.slots.iter_mut().filter_map(|s| s.entry.as_mut()) {
+            if e.failed {
+                continue;
+            }
+            if !e.stepped {
+                e.flags = if e.ch.is_in_transition() {
+                    StepFlags::IN_TRANSITION
+                        | if e.clamped {
+                            StepFlags::CLAMPED
+                        } else {
+                            StepFlags::NONE
+                        }
+                } else {
+                    StepFlags::HOLDING
+                };
+            }
+            let c = &e.clock;
+            lerp_pose(&c.prev, &c.cur, c.acc as f32, &mut e.shown);
+            let root = root_of(&e.shown);
+            e.motion = root_motion(e.shown_root, root);
+            e.shown_root = root;
+        }
+        match first_err {
+            None => Ok(()),
+            Some(e) => Err(e),
+        }
+    }
+
+    /// One batched step of every character with a step still due this tick.
+    fn step_round(&mut self, stride: usize) -> Result<()> {
+        self.batch.clear();
+        for (i, s) in self.slots.iter().enumerate() {
+            if s.entry.as_ref().is_some_and(|e| e.due > 0) {
+                self.batch.push(i as u32);
+            }
+        }
+        let n = self.batch.len();
+        self.outs.resize(n * stride, 0.0);
+        self.flags.clear();
+        self.flags.resize(n, StepFlags::NONE);
+        let r = {
+            let mut chars: Vec<&mut Character> = Vec::with_capacity(n);
+            let mut want = self.batch.iter().peekable();
+            for (i, s) in self.slots.iter_mut().enumerate() {
+                if want.peek().is_some_and(|&&w| w as usize == i) {
+                    want.next();
+                    chars.push(&mut s.entry.as_mut().expect("batched slot").ch);
+                }
+            }
+            step_batch(
+                &mut self.scratch,
+                &mut chars,
+                &mut self.outs,
+                stride,
+                &mut self.flags,
+            )
+        };
+        for (k, &i) in self.batch.iter().enumerate() {
+            let e = self.slots[i as usize].entry.as_mut().expect("batched slot");
+            let f = self.flags[k];
+            if f == StepFlags::NONE {
+                // Not advanced: its group's run failed. It takes no more steps this tick and
+                // keeps its pose; the elapsed time stays on its clock for the next tick.
+                e.due = 0;
+                e.failed = true;
+                e.flags = StepFlags::NONE;
+                continue;
+            }
+            let n = e.ch.pose_floats();
+            let c = &mut e.clock;
+            std::mem::swap(&mut c.prev, &mut c.cur);
+            c.cur
+                .copy_from_slice(&self.outs[k * stride..k * stride + n]);
+            c.acc -= 1.0;
+            e.flags |= f;
+            e.clamped = f.contains(StepFlags::CLAMPED);
+            e.stepped = true;
+            e.due -= 1;
+        }
+        r
+    }
+}
+
+fn stale(id: CharacterId) -> Error {
+    Error::InvalidArgument(format!(
+        "no character {} (generation {}) in this world: removed or never added",
+        id.index, id.generation
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::tiny;
+    use rsmt::character::Start;
+
+    /// A target `metres` ahead of the character's newest pose, turned by `yaw`.
+    fn target_ahead(ch: &Character, metres: f32, yaw: f32) -> Vec<f32> {
+        let mut t = ch.current_pose().to_vec();
+        let (p, q) = root_of(&t);
+        let front = q * Vec3::Z;
+        let p = p + front * metres;
+        let q = Quat::from_rotation_y(yaw) * q;
+        t[0..3].copy_from_slice(&p.to_array());
+        t[3..7].copy_from_slice(&q.to_array());
+        t
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    /// Three characters with their own seeds and targets, ticked by an uneven engine clock,
+    /// show what `Character::advance` shows for each alone.
+    #[test]
+    fn tick_matches_per_character_advance() {
+        let model = tiny();
+        let mut world = World::new();
+        let mut alone = Vec::new();
+        let mut ids = Vec::new();
+        for (seed, metres, yaw, seconds) in
+            [(1, 1.5, 0.0, 1.0), (2, 2.0, 1.0, 1.6), (3, 0.8, -2.0, 0.7)]
+        {
+            let mut a = Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap();
+            let b = Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap();
+            let t = target_ahead(&a, metres, yaw);
+            a.set_target(&t, None, None, seconds).unwrap();
+            let id = world.add(b);
+            world.set_target(id, &t, None, None, seconds).unwrap();
+            ids.push(id);
+            alone.push(a);
+        }
+        let n = model.manifest().pose_floats();
+        let mut out = vec![0.0; n];
+        let dts = [
+            1.0 / 60.0,
+            1.0 / 60.0,
+            1.0 / 30.0,
+            0.05,
+            0.0,
+            1.0 / 144.0,
+            0.1,
+        ];
+        let mut arrived = [false; 3];
+        for frame in 0..150 {
+            let dt = dts[frame % dts.len()];
+            world.tick(dt).unwrap();
+            for (k, (id, a)) in ids.iter().zip(alone.iter_mut()).enumerate() {
+                let f = a.advance(dt, &mut out).unwrap();
+                let d = max_diff(world.pose(*id).unwrap(), &out);
+                assert!(d <= 1e-5, "frame {frame}, character {k}: differs by {d}");
+                assert_eq!(world.flags(*id).unwrap(), f, "frame {frame}, character {k}");
+                let (m, r) = (world.root_motion(*id).unwrap(), a.root_motion());
+                for i in 0..3 {
+                    assert!(
+                        (m.delta_pos[i] - r.delta_pos[i]).abs() <= 1e-5,
+                        "{m:?} vs {r:?}"
+                    );
+                    assert!(
+                        (m.delta_pos_local[i] - r.delta_pos_local[i]).abs() <= 1e-5,
+                        "{m:?} vs {r:?}"
+                    );
+                }
+                assert!((m.delta_yaw - r.delta_yaw).abs() <= 1e-5, "{m:?} vs {r:?}");
+                arrived[k] |= f.contains(StepFlags::ARRIVED);
+            }
+        }
+        assert_eq!(arrived, [true; 3], "every character reached its target");
+    }
+
+    /// A 60 Hz engine clock on a 30 fps model: one batched step every other tick, and a long
+    /// hitch steps at most a second of model frames.
+    #[test]
+    fn steps_follow_the_engine_clock() {
+        let model = tiny();
+        let fps = model.manifest().fps;
+        let mut world = World::new();
+        let mut ch = Character::new(model.clone(), Start::Builtin("walk"), 7).unwrap();
+        let t = target_ahead(&ch, 30.0, 0.0);
+        ch.set_target(&t, None, None, 80.0 / fps).unwrap();
+        let id = world.add(ch);
+        let frames_left = |w: &World| w.character(id).unwrap().frames_left();
+        let start = frames_left(&world);
+        for _ in 0..10 {
+            world.tick(0.5 / fps).unwrap();
+        }
+        // The first step of a plan resolves it (frames_left counts the plan until then).
+        assert_eq!(
+            start - frames_left(&world),
+            5,
+            "ten half-frame ticks make five steps"
+        );
+        let before = frames_left(&world);
+        world.tick(10.0).unwrap();
+        let taken = before - frames_left(&world);
+        assert_eq!(
+            taken as f32,
+            fps.ceil(),
+            "a 10 s hitch steps one second of frames"
+        );
+        let before = frames_left(&world);
+        world.tick(0.0).unwrap();
+        assert_eq!(frames_left(&world), before, "dt = 0 steps nothing");
+        assert!(world.flags(id).unwrap().contains(StepFlags::IN_TRANSITION));
+    }
+
+    #[test]
+    fn ids_go_stale_when_removed() {
+        let model = tiny();
+        let mut world = World::new();
+        let a = world.add(Character::new(model.clone(), Start::Builtin("walk"), 1).unwrap());
+        assert_eq!(world.len(), 1);
+        assert_eq!(CharacterId::from_bits(a.to_bits()), Some(a));
+        assert!(world.remove(a).is_some());
+        assert!(world.remove(a).is_none(), "removing twice");
+        let b = world.add(Character::new(model.clone(), Start::Builtin("walk"), 2).unwrap());
+        assert_eq!(b.index, a.index, "the slot is reused");
+        assert_ne!(b, a);
+        let err = world.pose(a).unwrap_err().to_string();
+        assert!(err.contains("no character"), "{err}");
+        assert!(world.set_target(a, &[0.0; 3], None, None, 1.0).is_err());
+        assert!(world.pose(b).is_ok());
+        assert_eq!(CharacterId::from_bits(0), None);
+        assert_eq!(CharacterId::from_bits(-5), None);
+        assert_eq!(
+            CharacterId::from_bits(7),
+            None,
+            "generation 0 is never issued"
+        );
+    }
+
+    /// Bad input is refused and changes nothing.
+    #[test]
+    fn bad_input_changes_nothing() {
+        let model = tiny();
+        let mut world = World::new();
+        let id = world.add(Character::new(model.clone(), Start::Builtin("walk"), 1).unwrap());
+        world.tick(0.1).unwrap();
+        let shown = world.pose(id).unwrap().to_vec();
+        assert!(world.tick(f32::NAN).is_err());
+        assert!(world.tick(-0.1).is_err());
+        let n = shown.len();
+        let mut bad = shown.clone();
+        bad[12] = f32::INFINITY;
+        assert!(world.set_target(id, &bad, None, None, 1.0).is_err());
+        assert!(
+            world
+                .set_target(id, &shown[..n - 1], None, None, 1.0)
+                .is_err()
+        );
+        assert!(world.set_target(id, &shown, None, None, 0.0).is_err());
+        assert!(world.push_frame(id, &bad).is_err());
+        assert!(world.set_noise_scale(id, -1.0).is_err());
+        assert_eq!(world.pose(id).unwrap(), &shown[..]);
+        assert!(!world.character(id).unwrap().is_in_transition());
+        // A pushed frame shows at once and restarts the clock from it.
+        let mut pushed = shown.clone();
+        pushed[0] += 0.25;
+        world.push_frame(id, &pushed).unwrap();
+        assert_eq!(world.pose(id).unwrap(), &pushed[..]);
+        world.tick(0.0).unwrap();
+        assert!(max_diff(world.pose(id).unwrap(), &pushed) <= 1e-6);
+        assert_eq!(world.flags(id).unwrap(), StepFlags::HOLDING);
+    }
+}
