@@ -115,15 +115,23 @@ impl ISkeletonModifier3D for RsmtCharacter {
         let skel_global = affine_in(skeleton.get_global_transform());
         let live = self.live.as_mut().expect("ensure_live");
         let old_root = live.root();
-        {
+        let in_world = {
             let mut world = RsmtWorld::singleton();
             let mut w = world.bind_mut();
             w.tick_frame(frame, delta);
-            let Ok(pose) = w.core.pose(live.id) else {
-                return;
-            };
-            live.pose.copy_from_slice(pose);
-            live.flags = w.core.flags(live.id).unwrap_or_default();
+            match (w.core.pose(live.id), w.core.flags(live.id)) {
+                (Ok(pose), Ok(flags)) => {
+                    live.pose.copy_from_slice(pose);
+                    live.flags = flags;
+                    true
+                }
+                _ => false,
+            }
+        };
+        if !in_world {
+            // The world no longer has it (a hot reload made a new world): rebuild next frame.
+            self.live = None;
+            return;
         }
         if live
             .map
@@ -154,7 +162,11 @@ impl ISkeletonModifier3D for RsmtCharacter {
         if let (RootMode::OnNode, Some(mut node)) = (mode, node) {
             let g = affine_in(node.get_global_transform());
             let moved = rig::carried_node(g, skel_global, old_root, new_root, scale);
-            node.set_global_transform(affine_out(moved));
+            // Deferred: the skeleton is being updated below that node right now.
+            node.call_deferred(
+                "set_global_transform",
+                &[affine_out(moved).to_variant()],
+            );
         }
         if live.flags.contains(StepFlags::ARRIVED) {
             self.base_mut()
