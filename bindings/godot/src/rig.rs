@@ -17,7 +17,8 @@
 use glam::{Affine3A, Quat, Vec3};
 use rsmt::convention::Convention;
 use rsmt::error::{Error, Result};
-use rsmt::retarget::{RetargetMap, RetargetOptions, Rig};
+use rsmt::features::{global_to_pose, pose_to_global};
+use rsmt::retarget::{RetargetMap, RetargetOptions, RetargetScratch, Rig};
 use rsmt::skeleton::Skeleton;
 
 /// A `Skeleton3D`'s bones: `get_bone_name`, `get_bone_parent` and `get_bone_rest` per bone.
@@ -114,6 +115,70 @@ pub fn bone_poses(
             rotation,
         });
     }
+    Ok(())
+}
+
+/// The inverse of [`bone_poses`]: the model pose (model space, native, metres) of a skeleton's
+/// local bone poses `local` (position, rotation per bone, as `get_bone_pose_position/rotation`
+/// give them, for instance an animation's). `root` is the shown root (model space), needed
+/// for [`RootMode::OnNode`], where the bones are relative to it. The root of the result is
+/// derived from the body as the runtime does for every pose (the hips on the ground, the
+/// facing joints' yaw), so it need not come from the bones. `rig_pose` is scratch of
+/// [`RetargetMap::rig_pose_floats`] floats.
+#[allow(clippy::too_many_arguments)]
+pub fn model_pose_from_bones(
+    map: &RetargetMap,
+    skel: &SkeletonDesc,
+    model: &Skeleton,
+    local: &[(Vec3, Quat)],
+    mode: RootMode,
+    root: (Vec3, Quat),
+    scratch: &mut RetargetScratch,
+    rig_pose: &mut [f32],
+    out: &mut [f32],
+) -> Result<()> {
+    let k_n = skel.names.len();
+    if local.len() != k_n || rig_pose.len() != map.rig_pose_floats() {
+        return Err(Error::WrongSize(format!(
+            "{} bone poses for {k_n} bones, rig pose of {} floats",
+            local.len(),
+            rig_pose.len()
+        )));
+    }
+    let s = map.scale();
+    let hips = map.rig_hips();
+    let mut top = hips;
+    while skel.parents[top] >= 0 {
+        top = skel.parents[top] as usize;
+    }
+    for (k, (_, q)) in local.iter().enumerate() {
+        rig_pose[10 + 4 * k..14 + 4 * k].copy_from_slice(&q.normalize().to_array());
+    }
+    // The character root the bones hang from (rig lengths). The hips' top bone carries it
+    // when it is not the hips (a `Root` bone keeps its rest under it); otherwise the hips
+    // pose is taken relative to the identity and the root is derived below.
+    let bone = |k: usize| Affine3A::from_rotation_translation(local[k].1, local[k].0);
+    let rest = |k: usize| {
+        Affine3A::from_rotation_translation(skel.rest_rotations[k], skel.rest_positions[k])
+    };
+    let mut x = match mode {
+        RootMode::InBones => Affine3A::IDENTITY,
+        RootMode::OnNode => root_affine(root, s),
+    };
+    if top != hips {
+        x = x * bone(top) * rest(top).inverse();
+        rig_pose[10 + 4 * top..14 + 4 * top].copy_from_slice(&skel.rest_rotations[top].to_array());
+    }
+    let (_, xr, xt) = x.to_scale_rotation_translation();
+    rig_pose[0..3].copy_from_slice(&xt.to_array());
+    rig_pose[3..7].copy_from_slice(&xr.to_array());
+    rig_pose[7..10].copy_from_slice(&local[hips].0.to_array());
+    map.from_rig(rig_pose, out, scratch)?;
+    // Re-derive the root from the body.
+    let j = model.num_joints();
+    let (mut gp, mut gr) = (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]);
+    pose_to_global(model, out, &mut gp, &mut gr);
+    global_to_pose(model, &gp, &gr, out);
     Ok(())
 }
 
@@ -324,6 +389,76 @@ mod tests {
             worst = worst.max(place.to_global_point(hips_model).distance(hips_skel));
         }
         assert!(worst <= 1e-3, "a joint is {worst} m off");
+    }
+
+    /// Bone poses read back from a skeleton give the model pose that made them: posing the
+    /// rig again from it lands every bone within 1 mm, for a rig with other rest frames and
+    /// size and for the demo rig (a `Root` bone above the hips), in both root modes.
+    #[test]
+    fn bones_read_back_give_the_same_pose() {
+        let model = tiny();
+        let model_skel = model_skeleton(&model);
+        let demo = crate::sample_files::demo_skeleton();
+        for (skel, scale) in [(rotated_rig(&model, 1.7), Some(1.7)), (demo, None)] {
+            let map = skel.retarget_map(&model_skel, Vec::new(), scale).unwrap();
+            let mut scratch = map.scratch();
+            let mut ch = Character::new(Arc::clone(&model), Start::Builtin("walk"), 5).unwrap();
+            let mut target = ch.current_pose().to_vec();
+            target[0] += 1.0;
+            ch.set_target(&target, None, None, 1.0).unwrap();
+            let n = ch.pose_floats();
+            let (mut pose, mut back) = (vec![0.0; n], vec![0.0; n]);
+            let mut rig_pose = vec![0.0; map.rig_pose_floats()];
+            let (mut poses, mut again) = (Vec::new(), Vec::new());
+            let mut worst = 0.0f32;
+            for _ in 0..20 {
+                ch.step(&mut pose).unwrap();
+                let root = (Vec3::from_slice(&pose[0..3]), Quat::from_slice(&pose[3..7]));
+                for mode in [RootMode::InBones, RootMode::OnNode] {
+                    map.to_rig(&pose, &mut rig_pose, &mut scratch).unwrap();
+                    bone_poses(&skel, map.rig_hips(), &rig_pose, mode, &mut poses).unwrap();
+                    let local: Vec<(Vec3, Quat)> = poses
+                        .iter()
+                        .map(|b| {
+                            (
+                                b.position.unwrap_or(skel.rest_positions[b.bone]),
+                                b.rotation,
+                            )
+                        })
+                        .collect();
+                    model_pose_from_bones(
+                        &map,
+                        &skel,
+                        &model_skel,
+                        &local,
+                        mode,
+                        root,
+                        &mut scratch,
+                        &mut rig_pose,
+                        &mut back,
+                    )
+                    .unwrap();
+                    let back_root = (Vec3::from_slice(&back[0..3]), Quat::from_slice(&back[3..7]));
+                    map.to_rig(&back, &mut rig_pose, &mut scratch).unwrap();
+                    bone_poses(&skel, map.rig_hips(), &rig_pose, mode, &mut again).unwrap();
+                    let (a, b) = (godot_fk(&skel, &poses), godot_fk(&skel, &again));
+                    // On a node the bones are relative to each pose's own root.
+                    let s = map.scale();
+                    let (ra, rb) = match mode {
+                        RootMode::InBones => (Affine3A::IDENTITY, Affine3A::IDENTITY),
+                        RootMode::OnNode => (root_affine(root, s), root_affine(back_root, s)),
+                    };
+                    for (p, q) in a.iter().zip(&b) {
+                        let d = ra.transform_point3(*p).distance(rb.transform_point3(*q));
+                        worst = worst.max(d);
+                    }
+                }
+            }
+            assert!(
+                worst <= 1e-3,
+                "a bone is {worst} m off after the round trip"
+            );
+        }
     }
 
     #[test]

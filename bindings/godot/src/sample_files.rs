@@ -116,11 +116,16 @@ fn tscn_skeleton(text: &str) -> SkeletonDesc {
     d
 }
 
+/// The demo scene's rig.
+pub(crate) fn demo_skeleton() -> SkeletonDesc {
+    tscn_skeleton(&read("samples/godot/demo/demo.tscn"))
+}
+
 /// The demo rig (Godot humanoid-profile names, A-pose, a Root bone, finger bones) driven by
 /// the bundle at `path`: every humanoid bone gets a joint, Root and the fingers keep their
 /// rest, and the retargeted start pose stands upright on the ground, left hand on the left.
 fn demo_rig_retargets_from(path: &str) {
-    let skel = tscn_skeleton(&read("samples/godot/demo/demo.tscn"));
+    let skel = demo_skeleton();
     assert_eq!(skel.names.len(), 25);
     let bone = |n: &str| skel.names.iter().position(|b| b == n).unwrap();
     {

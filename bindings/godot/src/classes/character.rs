@@ -9,6 +9,7 @@ use rsmt::character::{Character, StepFlags};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
 use rsmt::retarget::{RetargetMap, RetargetScratch};
+use rsmt::skeleton::Skeleton;
 use rsmt::style::Style;
 
 use super::{RsmtModel, RsmtWorld, affine_in, affine_out, quat_out, rotation_in, vec_in, vec_out};
@@ -65,6 +66,11 @@ pub struct RsmtCharacter {
     /// root bones carry the motion.
     #[export]
     root_motion_node: NodePath,
+    /// While on, the modifier leaves the bones to whatever animates them (an AnimationPlayer,
+    /// say) and records that motion, at the model's frame rate, as the character's history,
+    /// so the next target starts from it. Setting a target turns it off.
+    #[export]
+    follow_animation: bool,
 
     live: Option<Live>,
     /// Set-up failed; not retried until a property changes.
@@ -79,7 +85,10 @@ struct Live {
     model: Arc<Model>,
     skel: SkeletonDesc,
     map: RetargetMap,
+    model_skel: Skeleton,
     scratch: RetargetScratch,
+    /// Model frames of engine time since the last frame recorded while following.
+    follow_acc: f64,
     rig_pose: Vec<f32>,
     bones: Vec<BonePose>,
     /// The shown pose (model space), kept for targets and root motion.
@@ -113,8 +122,17 @@ impl ISkeletonModifier3D for RsmtCharacter {
         let mode = self.root_mode();
         let node = self.motion_node();
         let skel_global = affine_in(skeleton.get_global_transform());
+        let follow = self.follow_animation;
         let live = self.live.as_mut().expect("ensure_live");
         let old_root = live.root();
+        if follow {
+            let r = record(live, &skeleton, mode, frame, delta);
+            if let Err(e) = r {
+                self.follow_animation = false;
+                self.report(e);
+            }
+            return;
+        }
         let in_world = {
             let mut world = RsmtWorld::singleton();
             let mut w = world.bind_mut();
@@ -163,10 +181,7 @@ impl ISkeletonModifier3D for RsmtCharacter {
             let g = affine_in(node.get_global_transform());
             let moved = rig::carried_node(g, skel_global, old_root, new_root, scale);
             // Deferred: the skeleton is being updated below that node right now.
-            node.call_deferred(
-                "set_global_transform",
-                &[affine_out(moved).to_variant()],
-            );
+            node.call_deferred("set_global_transform", &[affine_out(moved).to_variant()]);
         }
         if live.flags.contains(StepFlags::ARRIVED) {
             self.base_mut()
@@ -395,7 +410,8 @@ impl RsmtCharacter {
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
         let scale = (self.rig_scale > 0.0).then_some(self.rig_scale);
-        let map = skel.retarget_map(&model_skeleton(&model)?, pairs, scale)?;
+        let model_skel = model_skeleton(&model)?;
+        let map = skel.retarget_map(&model_skel, pairs, scale)?;
         let history = start_history(&model, &self.start.to_string())?;
         let mut ch = Character::new(
             Arc::clone(&model),
@@ -417,6 +433,8 @@ impl RsmtCharacter {
             model,
             skel,
             map,
+            model_skel,
+            follow_acc: 0.0,
             pose,
             flags,
             motion_pos: Vec3::ZERO,
@@ -480,6 +498,7 @@ impl RsmtCharacter {
         };
         let target_root = place.root_from_global(position, facing)?;
         let velocity = place.velocity_from_global(v);
+        self.follow_animation = false;
         let live = self.live.as_ref().expect("placement set it up");
         let mut target = vec![0.0; live.pose.len()];
         rig::with_root(&live.pose, target_root, &mut target);
@@ -489,6 +508,49 @@ impl RsmtCharacter {
             .core
             .set_target(live.id, &target, None, vel, seconds)
     }
+}
+
+/// Follows the animation (see `follow_animation`): ticks the world, then, when a model frame
+/// is due, reads the skeleton's bone poses and pushes them as the character's newest frame.
+fn record(
+    live: &mut Live,
+    skeleton: &Gd<Skeleton3D>,
+    mode: RootMode,
+    frame: u64,
+    delta: f64,
+) -> Result<()> {
+    let mut world = RsmtWorld::singleton();
+    let mut w = world.bind_mut();
+    w.tick_frame(frame, delta);
+    live.follow_acc += delta * live.model.manifest().fps as f64;
+    if live.follow_acc < 1.0 {
+        return Ok(());
+    }
+    live.follow_acc = live.follow_acc.fract();
+    let local: Vec<(Vec3, Quat)> = (0..live.skel.names.len() as i32)
+        .map(|k| {
+            let q = skeleton.get_bone_pose_rotation(k);
+            let p = vec_in(skeleton.get_bone_pose_position(k));
+            (p, Quat::from_xyzw(q.x, q.y, q.z, q.w))
+        })
+        .collect();
+    let root = live.root();
+    let mut pose = std::mem::take(&mut live.pose);
+    let r = rig::model_pose_from_bones(
+        &live.map,
+        &live.skel,
+        &live.model_skel,
+        &local,
+        mode,
+        root,
+        &mut live.scratch,
+        &mut live.rig_pose,
+        &mut pose,
+    )
+    .and_then(|()| w.core.push_frame(live.id, &pose));
+    live.pose = pose;
+    live.flags = StepFlags::HOLDING;
+    r
 }
 
 /// The bones of a Skeleton3D.
