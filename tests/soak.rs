@@ -2,6 +2,9 @@
 //! --nocapture`): characters re-targeted continually for 100 000 frames each. The resident set
 //! size must stay flat (measured after a warm-up and at the end), no pose may hold a NaN or an
 //! infinity, and the root must stay within a sane range of where the targets lead it.
+//! The model is the work-in-progress snapshot of the trained model (models/wip), whose roots
+//! follow their targets, or `RSMT_SOAK_BUNDLE`; the tiny random fixture (`RSMT_SOAK_BUNDLE=tiny`)
+//! drifts where its random weights take it, so for it only the per-frame bound applies.
 //! `RSMT_SOAK_FRAMES` and `RSMT_SOAK_CHARACTERS` change the length and the crowd.
 
 mod capi;
@@ -9,6 +12,7 @@ mod capi;
 use capi::*;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
+use rsmt::ffi::model::rsmt_load_model;
 
 /// Resident set size in KiB (Linux: /proc/self/statm); None elsewhere.
 fn rss_kib() -> Option<u64> {
@@ -29,8 +33,24 @@ fn env(name: &str, default: usize) -> usize {
 fn continual_retargeting_for_100k_frames() {
     let frames = env("RSMT_SOAK_FRAMES", 100_000);
     let count = env("RSMT_SOAK_CHARACTERS", 8);
-    let m = load();
+    let bundle = std::env::var("RSMT_SOAK_BUNDLE").unwrap_or_else(|_| {
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/wip/compact-bandai.rsmt"
+        )
+        .into()
+    });
+    let (m, radius) = if bundle == "tiny" {
+        (load(), f32::INFINITY)
+    } else {
+        let path = std::ffi::CString::new(bundle.as_str()).unwrap();
+        let mut m = 0;
+        ok(unsafe { rsmt_load_model(path.as_ptr(), &mut m) });
+        (m, 10.0)
+    };
     let n = model_info(m).pose_floats as usize;
+    let mut last = vec![f32::NAN; count * 3];
+    let mut worst_move = 0.0f32;
     let chars: Vec<u64> = (0..count).map(|i| character(m, i as u64, 0)).collect();
     let mut poses = vec![0.0f32; count * n];
     let mut st = vec![S::Panic; count];
@@ -68,10 +88,23 @@ fn continual_retargeting_for_100k_frames() {
             let r = (p[0] * p[0] + p[2] * p[2]).sqrt();
             worst_radius = worst_radius.max(r);
             assert!(
-                r < 20.0 && p[1].abs() < 5.0,
+                r < radius && p[1].abs() < 5.0,
                 "frame {f} character {i}: root at {:?}",
                 &p[..3]
             );
+            // At most 0.5 m a frame (15 m/s at 30 fps), for any model.
+            let step = (0..3)
+                .map(|k| (p[k] - last[i * 3 + k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            if step.is_finite() {
+                worst_move = worst_move.max(step);
+                assert!(
+                    step < 0.5,
+                    "frame {f} character {i}: the root jumped {step} m"
+                );
+            }
+            last[i * 3..i * 3 + 3].copy_from_slice(&p[..3]);
             if f == retarget_at[i] {
                 let a = next(6283) as f32 / 1000.0;
                 let goal = [3.0 * a.cos() - p[0], 0.0, 3.0 * a.sin() - p[2]];
@@ -88,7 +121,8 @@ fn continual_retargeting_for_100k_frames() {
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "soak: {count} characters × {frames} frames in {secs:.1} s ({:.0} character-frames/s); \
-         RSS after warm-up {rss_warm:?} KiB, at the end {rss_end:?} KiB; farthest root {worst_radius:.2} m",
+         RSS after warm-up {rss_warm:?} KiB, at the end {rss_end:?} KiB; farthest root {worst_radius:.2} m, \
+         largest root move in a frame {worst_move:.3} m ({bundle})",
         (count * frames) as f64 / secs
     );
     if let (Some(a), Some(b)) = (rss_warm, rss_end) {
