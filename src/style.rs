@@ -82,14 +82,7 @@ impl Style {
             )));
         }
         let frames_in = clip.len() / n;
-        let frames = resampled_frames(frames_in, fps, lay.fps);
-        if frames < lay.style_min_frames || frames > lay.style_max_frames {
-            return Err(Error::InvalidArgument(format!(
-                "style clip: {frames_in} poses at {fps} fps give {frames} poses at the model's {} fps; \
-                 between {} and {} are accepted",
-                lay.fps, lay.style_min_frames, lay.style_max_frames
-            )));
-        }
+        let frames = clip_length(&lay, frames_in, fps)?;
         let resampled;
         let poses = if frames == frames_in && (fps - lay.fps).abs() <= 1e-6 * lay.fps {
             clip
@@ -188,6 +181,21 @@ impl Style {
             .upgrade()
             .is_some_and(|m| m.manifest() == model.manifest())
     }
+}
+
+/// The poses a clip of `frames_in` poses at `fps` has at the model's rate, or the error when
+/// that is outside the model's range of style-clip lengths. It reads no pose, so a caller can
+/// refuse an over-long clip before touching its buffer.
+pub fn clip_length(lay: &Layout, frames_in: usize, fps: f32) -> Result<usize> {
+    let frames = resampled_frames(frames_in, fps, lay.fps);
+    if frames < lay.style_min_frames || frames > lay.style_max_frames {
+        return Err(Error::InvalidArgument(format!(
+            "style clip: {frames_in} poses at {fps} fps give {frames} poses at the model's {} fps; \
+             between {} and {} are accepted",
+            lay.fps, lay.style_min_frames, lay.style_max_frames
+        )));
+    }
+    Ok(frames)
 }
 
 /// Poses after resampling `frames_in` poses from `from_fps` to `to_fps`: the model frames that

@@ -645,3 +645,50 @@ fn damaged_bundles_fail_cleanly_and_live_characters_carry_on() {
     t.unchanged("damaged bundles");
     t.destroy();
 }
+
+#[test]
+fn clip_frame_counts_outside_the_range_are_refused_before_any_pose_is_read() {
+    let m = load();
+    let info = model_info(m);
+    let t = Twins::new(m, 18);
+    let n = t.n;
+    let clip = walk_clip(m);
+    // One real pose behind a view that claims 2^32 - 1 of them: refused on the count alone
+    // (reading them would walk off the buffer).
+    let one = &clip[..n];
+    let mut st = 0;
+    for frames in [u32::MAX, 1 << 24, info.max_style_clip_frames + 1] {
+        let view = RsmtClipView {
+            frames,
+            ..clip_view(one, n)
+        };
+        let msg = status(
+            unsafe { rsmt_create_style(m, &view, &mut st) },
+            S::InvalidArgument,
+        );
+        assert!(msg.contains("between"), "{msg}");
+        status(
+            unsafe { rsmt_set_style_clip(t.a, &view) },
+            S::InvalidArgument,
+        );
+    }
+    // Too few, and a rate that stretches a real clip beyond the range or squeezes it below.
+    for (frames, fps) in [
+        (info.min_style_clip_frames - 1, 30.0),
+        (30, 1e-30),
+        (30, 1e30),
+    ] {
+        let view = RsmtClipView {
+            frames,
+            fps,
+            ..clip_view(&clip, n)
+        };
+        status(
+            unsafe { rsmt_create_style(m, &view, &mut st) },
+            S::InvalidArgument,
+        );
+    }
+    assert_eq!(st, 0, "out written on error");
+    t.unchanged("clip frame counts");
+    t.destroy();
+}

@@ -428,7 +428,7 @@ pub unsafe extern "C" fn rsmt_set_style_clip(
 ) -> RsmtStatus {
     ffi_boundary!({
         with_character(character, |c| {
-            let (poses, fps) = unsafe { clip_in(clip, c.ch.pose_floats()) }?;
+            let (poses, fps) = unsafe { clip_in(clip, &c.ch.model) }?;
             c.ch.set_style_clip(&poses, fps).map(drop)
         })
     })

@@ -11,7 +11,9 @@ use super::status::RsmtStatus;
 use super::{RsmtModel, RsmtStyle};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
-use crate::style::Style;
+use crate::features::Layout;
+use crate::model::Model;
+use crate::style::{Style, clip_length};
 
 /// Every live style handle. A character using a style holds its own `Arc`, so destroying the
 /// handle never pulls a style from under a character.
@@ -167,10 +169,8 @@ pub(crate) unsafe fn poses_in(
 /// # Safety
 /// `clip`, if not NULL, must point to a readable `rsmt_clip_view` whose `poses` holds
 /// `frames * pose_floats` floats.
-pub(crate) unsafe fn clip_in(
-    clip: *const RsmtClipView,
-    pose_floats: usize,
-) -> Result<(Vec<f32>, f32)> {
+pub(crate) unsafe fn clip_in(clip: *const RsmtClipView, model: &Model) -> Result<(Vec<f32>, f32)> {
+    let pose_floats = model.manifest().pose_floats();
     let c = unsafe { read_struct(clip, std::mem::size_of::<RsmtClipView>(), "clip") }?;
     let conv = convention(c.convention, "clip->convention")?;
     if !(c.fps.is_finite() && c.fps > 0.0) {
@@ -182,6 +182,11 @@ pub(crate) unsafe fn clip_in(
     }
     if c.frames == 0 {
         return Err(Error::InvalidArgument("clip->frames is 0".into()));
+    }
+    // A clip too long (or too short) for the model is refused before its poses are read: a huge
+    // `frames` never makes the library walk off the end of the caller's buffer.
+    if !c.poses.is_null() && c.pose_floats as usize == pose_floats {
+        clip_length(&Layout::new(model.manifest())?, c.frames as usize, c.fps)?;
     }
     let poses = unsafe {
         poses_in(
@@ -221,7 +226,7 @@ pub unsafe extern "C" fn rsmt_create_style(
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
         let m = super::model::get_model(model)?;
-        let (poses, fps) = unsafe { clip_in(clip, m.manifest().pose_floats()) }?;
+        let (poses, fps) = unsafe { clip_in(clip, &m) }?;
         let s = Style::encode(&m, &poses, fps)?;
         let h = STYLES.insert_arc(s)?;
         unsafe { out.write(h) };
