@@ -116,6 +116,13 @@ fn continual_retargeting_for_100k_frames() {
         if f == frames / 10 {
             rss_warm = rss_kib();
         }
+        if f % 10_000 == 0 {
+            println!(
+                "soak: frame {f}, RSS {:?} KiB, {:.0} s",
+                rss_kib(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
     }
     let rss_end = rss_kib();
     let secs = t0.elapsed().as_secs_f64();
