@@ -31,7 +31,7 @@ from .geometry import quat_unroll
 from .nets import CACHE_NAMES
 from .preprocess import prepare_motions
 from .skeleton import Motion, Skeleton
-from .train import (STYLE_CLIP_FRAMES, LossGeometry, SamplerBatches, combine_style_caches, compute_labels,
+from .train import (LossGeometry, SamplerBatches, combine_style_caches, compute_labels, encode_take,
                     init_from_bundle, load_run_model, sampler_rollout, train_data, tta_tables)
 
 STYLE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789-_")
@@ -78,15 +78,8 @@ def load_clips(files, dataset: str, skel: Skeleton, style: str, min_frames: int)
 
 
 def encode_clips(model, data) -> dict:
-    caches = []
-    for t in range(data.prep.num_takes):
-        n = int(data.prep.take_length[t])
-        L = min(STYLE_CLIP_FRAMES, n)
-        a = (n - L) // 2
-        x = torch.from_numpy(data.style_feat[t][None, :, a:a + L - 1])
-        with torch.no_grad():
-            caches.append({k: v.numpy() for k, v in zip(CACHE_NAMES, model.sampler.encode_style(x))})
-    return combine_style_caches(caches)
+    """The clips encoded and combined as every built-in style is (train.combine_style_caches)."""
+    return combine_style_caches([encode_take(model, data, t) for t in range(data.prep.num_takes)])
 
 
 def score(model, geo, tables, data, cache: dict, batches: int, gap: int) -> float:

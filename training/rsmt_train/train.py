@@ -750,16 +750,18 @@ def builtin_styles(model: Model, data: TrainData) -> dict:
         if not takes:
             continue
         takes.sort(key=lambda t: -int(data.prep.take_length[t]))
-        caches = []
-        for t in takes[:STYLE_CLIPS_PER_CACHE]:
-            n = int(data.prep.take_length[t])
-            L = min(STYLE_CLIP_FRAMES, n)
-            a = (n - L) // 2
-            x = torch.from_numpy(data.style_feat[t][None, :, a:a + L - 1])
-            with torch.no_grad():
-                caches.append({k: v.numpy() for k, v in zip(CACHE_NAMES, model.sampler.encode_style(x))})
-        styles[name] = combine_style_caches(caches)
+        styles[name] = combine_style_caches([encode_take(model, data, t) for t in takes[:STYLE_CLIPS_PER_CACHE]])
     return styles
+
+
+def encode_take(model: Model, data: TrainData, t: int) -> dict:
+    """The style caches of the middle STYLE_CLIP_FRAMES frames of take t (batch 1)."""
+    n = int(data.prep.take_length[t])
+    L = min(STYLE_CLIP_FRAMES, n)
+    a = (n - L) // 2
+    x = torch.from_numpy(data.style_feat[t][None, :, a:a + L - 1])
+    with torch.no_grad():
+        return {k: v.numpy() for k, v in zip(CACHE_NAMES, model.sampler.encode_style(x))}
 
 
 def builtin_starts(data: TrainData) -> dict:
