@@ -6,6 +6,7 @@
 //! rsmt bake --out t.bvh --preview t.png      # plus a picture (or t.gif, animated)
 //! rsmt bake --out t.bvh --target-move 0,3,90 --then 1,2,-45 --style neutral
 //! rsmt info [X.rsmt]
+//! rsmt bench --bundle X.rsmt --json out.json   # step cost, roofline, allocations
 //! ```
 //!
 //! Errors are one line on stderr naming the file, the frame and the fix; bad arguments exit
@@ -19,12 +20,18 @@ use clap::{Args, Parser, Subcommand};
 // The crate root is src/bin/rsmt.rs, so its modules would be looked for in src/bin/.
 #[path = "rsmt/bake.rs"]
 mod bake;
+#[path = "rsmt/bench.rs"]
+mod bench;
 #[path = "rsmt/info.rs"]
 mod info;
 #[path = "rsmt/motion.rs"]
 mod motion;
 
 use motion::Move;
+
+/// Counts allocations for `rsmt bench` (allocations per step); otherwise the system allocator.
+#[global_allocator]
+static ALLOCATOR: bench::CountingAlloc = bench::CountingAlloc;
 
 /// A one-line error and the exit code it gives.
 #[derive(Debug)]
@@ -68,6 +75,9 @@ enum Cmd {
     Bake(BakeArgs),
     /// Describe a model bundle (the embedded one without an argument).
     Info(InfoArgs),
+    /// Measure the step per character at batch 1-256 on one thread, the machine's roofline and
+    /// the allocations per step, as JSON (benches/onnxruntime_peer.py adds onnxruntime's).
+    Bench(bench::BenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -266,7 +276,7 @@ fn clap_one_line(e: &clap::Error) -> String {
     let mut parts: Vec<String> = Vec::new();
     let sub = std::env::args()
         .nth(1)
-        .filter(|a| a == "bake" || a == "info");
+        .filter(|a| a == "bake" || a == "info" || a == "bench");
     let mut help = sub.map_or_else(|| "rsmt --help".to_string(), |s| format!("rsmt {s} --help"));
     for l in rendered.lines().map(str::trim).filter(|l| !l.is_empty()) {
         if let Some(u) = l.strip_prefix("Usage: ") {
@@ -322,6 +332,7 @@ fn main() -> ExitCode {
     let r = match cli.cmd {
         Cmd::Bake(a) => bake::run(&a),
         Cmd::Info(a) => info::run(&a),
+        Cmd::Bench(a) => bench::run(&a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

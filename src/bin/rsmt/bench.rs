@@ -1,0 +1,500 @@
+//! `rsmt bench`: the step's cost per character at batch 1, 16, 64 and 256 on one thread, the
+//! machine's roofline (tract's own MatMul, memory bandwidth), style encoding, re-planning and
+//! load times, and the allocations of one steady-state step, as one JSON file.
+//!
+//! `benches/onnxruntime_peer.py --merge OUT.json` then fills the onnxruntime and OpenBLAS keys
+//! (`ort_us_per_char`, `ratio_vs_ort`, `fraction_of_peak`, `peak.openblas_sgemm_gflops`), which
+//! this command writes as `null`.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::{Value, json};
+use tract_onnx::prelude::*;
+
+use rsmt::batch::{BatchScratch, step_batch};
+use rsmt::bundle::{Dim, Manifest};
+use rsmt::character::{Character, Start, StepFlags};
+use rsmt::model::Model;
+use rsmt::style::Style;
+
+use crate::CliError;
+use crate::motion::{read_input, show};
+
+/// The global allocator of the `rsmt` binary: the system allocator, counting every allocation
+/// (`alloc`, `alloc_zeroed` and `realloc` calls) so that the bench can report them per step.
+pub struct CountingAlloc;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call is forwarded unchanged to the system allocator.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+fn allocations() -> u64 {
+    ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+/// The batch sizes of the `step` table.
+pub const BATCHES: [usize; 4] = [1, 16, 64, 256];
+
+#[derive(Args, Debug)]
+#[command(after_help = "\
+Runs on one thread. Build with `--profile bench` (or `--release`): the dev profile's own code is \
+barely optimised. Then run benches/onnxruntime_peer.py --bundle X.rsmt --merge OUT.json for the \
+onnxruntime and OpenBLAS numbers.")]
+pub struct BenchArgs {
+    /// Model bundle; default: the model embedded in this build.
+    #[arg(long, value_name = "X.rsmt")]
+    pub bundle: Option<PathBuf>,
+    /// Where to write the JSON results.
+    #[arg(long, value_name = "OUT.json")]
+    pub json: PathBuf,
+    /// Timed steady-state frames per batch size.
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u32).range(3..))]
+    pub frames: u32,
+    /// A few frames per measurement and a small roofline, for tests (the numbers are noisy).
+    #[arg(long)]
+    pub quick: bool,
+    /// Print nothing but errors.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+fn fail(what: &str) -> impl Fn(rsmt::error::Error) -> CliError + '_ {
+    move |e| CliError::fail(format!("{what}: {e}"))
+}
+
+fn tract_fail(what: &str) -> impl Fn(TractError) -> CliError + '_ {
+    move |e| CliError::fail(format!("{what}: {e:#}"))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    quantile(v, 0.5)
+}
+
+/// The `q` quantile by rank (nearest, no interpolation); `v` gets sorted.
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((v.len() - 1) as f64 * q).round() as usize;
+    v[i.min(v.len() - 1)]
+}
+
+/// `machine`: the CPU model and its flags, from /proc/cpuinfo (empty strings elsewhere).
+fn machine() -> Value {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |key: &str| {
+        info.lines()
+            .find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                (k.trim() == key).then(|| v.trim().to_string())
+            })
+            .unwrap_or_default()
+    };
+    json!({ "cpu": field("model name"), "flags": field("flags") })
+}
+
+/// tract's optimised MatMul on `m × k` by a constant `k × n`, GFLOP/s (best of `reps` runs).
+pub fn tract_matmul_gflops(m: usize, k: usize, n: usize, reps: usize) -> TractResult<f64> {
+    let mut model = TypedModel::default();
+    let a = model.add_source("a", f32::fact([m, k]))?;
+    let w = Tensor::from_shape(
+        &[k, n],
+        &(0..k * n)
+            .map(|i| ((i % 97) as f32 - 48.0) / 97.0)
+            .collect::<Vec<f32>>(),
+    )?;
+    let w = model.add_const("w", w)?;
+    let axes: tract_onnx::tract_core::axes::AxesMapping = "mk,kn->mn".parse()?;
+    let y = model.wire_node(
+        "matmul",
+        tract_onnx::tract_core::ops::einsum::EinSum::new(axes, f32::datum_type()),
+        &[a, w],
+    )?;
+    model.select_output_outlets(&y)?;
+    let plan = model.into_optimized()?.into_runnable()?;
+    let mut state = plan.spawn()?;
+    let input: TValue = Tensor::from_shape(&[m, k], &vec![0.5f32; m * k])?.into();
+    let mut best = f64::INFINITY;
+    for _ in 0..reps.max(1) + 1 {
+        let t = Instant::now();
+        let out = state.run(tvec![input.clone()])?;
+        best = best.min(t.elapsed().as_secs_f64());
+        drop(out);
+    }
+    Ok(2.0 * (m * k * n) as f64 / best / 1e9)
+}
+
+/// Read bandwidth of one thread over `bytes` bytes, GB/s (best of `reps` passes).
+fn bandwidth_gbs(bytes: usize, reps: usize) -> f64 {
+    let words = bytes / 8;
+    let buf: Vec<u64> = (0..words as u64).collect();
+    let mut best = f64::INFINITY;
+    let mut sink = 0u64;
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        // Eight independent lanes: the loop vectorises and is bound by memory, not by a chain
+        // of dependent adds.
+        let mut acc = [0u64; 8];
+        for c in buf.chunks_exact(8) {
+            for (a, x) in acc.iter_mut().zip(c) {
+                *a = a.wrapping_add(*x);
+            }
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+        sink = sink.wrapping_add(acc.iter().fold(0, |s, x| s.wrapping_add(*x)));
+    }
+    std::hint::black_box(sink);
+    (words * 8) as f64 / best / 1e9
+}
+
+/// FLOPs (2 per multiply-add) and bytes of f32 weights of one character-step, from tract's cost
+/// model of the decluttered `step` graph at batch 1 (f16 initializers are folded to f32 there, as
+/// at run time) with `style_frames` key/value frames.
+fn step_cost(model: &Model, style_frames: usize) -> TractResult<(f64, f64)> {
+    let bytes = model
+        .bundle()
+        .graph_bytes("step")
+        .ok_or_else(|| TractError::msg("the bundle has no step graph"))?;
+    let typed = tract_onnx::onnx()
+        .with_ignore_output_shapes(true)
+        .model_for_read(&mut &bytes[..])?
+        .into_typed()?
+        .into_decluttered()?;
+    let mut values = SymbolValues::default();
+    for sym in typed.symbols.all_symbols() {
+        match format!("{sym}").as_str() {
+            "batch" => values.set(&sym, 1),
+            "style_frames" => values.set(&sym, style_frames as i64),
+            _ => {}
+        }
+    }
+    let mut fma = 0f64;
+    let mut weights = 0f64;
+    for node in typed.nodes() {
+        if let Some(c) = node.op_as::<tract_onnx::tract_core::ops::konst::Const>() {
+            let t = c.val();
+            if t.datum_type().is_float() && t.len() > 1 {
+                weights += (t.len() * 4) as f64;
+            }
+            continue;
+        }
+        let facts = typed.node_input_facts(node.id)?;
+        for (cost, count) in node.op.cost(&facts)? {
+            if let tract_onnx::tract_core::ops::Cost::FMA(_) = cost {
+                fma += count.eval(&values).to_i64()? as f64;
+            }
+        }
+    }
+    Ok((2.0 * fma, weights))
+}
+
+/// A walking clip of `frames` poses for the style encoder: a character's own transition.
+fn style_clip(model: &Arc<Model>, frames: usize) -> Result<Vec<f32>, CliError> {
+    let m = model.manifest();
+    let start = m
+        .starts
+        .first()
+        .ok_or_else(|| CliError::fail("the bundle has no start clip"))?;
+    let mut ch =
+        Character::new(model.clone(), Start::Builtin(start), 7).map_err(fail("character"))?;
+    let n = m.pose_floats();
+    let mut clip = Vec::with_capacity(frames * n);
+    let mut target = vec![0f32; n];
+    let mut out = vec![0f32; n];
+    while clip.len() < frames * n {
+        if !ch.is_in_transition() {
+            retarget(&mut ch, &mut target, m)?;
+        }
+        ch.step(&mut out).map_err(fail("step"))?;
+        clip.extend_from_slice(&out);
+    }
+    Ok(clip)
+}
+
+/// A new target 2 m ahead of the current pose, the longest duration the model takes.
+fn retarget(ch: &mut Character, target: &mut [f32], m: &Manifest) -> Result<(), CliError> {
+    target.copy_from_slice(ch.current_pose());
+    target[2] += 2.0;
+    let seconds = m.durations.max_frames as f32 / m.fps;
+    ch.set_target(target, None, None, seconds)
+        .map(|_| ())
+        .map_err(fail("set_target"))
+}
+
+struct StepTimes {
+    median_us: f64,
+    p90_us: f64,
+    /// Allocations of one steady-state `step_batch` call (the last timed frame).
+    allocs: u64,
+}
+
+/// Times `frames` steady-state `step_batch` calls over `batch` characters of one built-in style
+/// (frames right after a re-plan, which run the 8 warm-up steps, are not counted).
+fn time_steps(model: &Arc<Model>, batch: usize, frames: usize) -> Result<StepTimes, CliError> {
+    let m = model.manifest();
+    let start = m
+        .starts
+        .first()
+        .ok_or_else(|| CliError::fail("the bundle has no start clip"))?;
+    let n = m.pose_floats();
+    let mut chars: Vec<Character> = (0..batch)
+        .map(|i| Character::new(model.clone(), Start::Builtin(start), i as u64))
+        .collect::<Result<_, _>>()
+        .map_err(fail("character"))?;
+    let mut target = vec![0f32; n];
+    let mut scratch = BatchScratch::new();
+    let mut outs = vec![0f32; n * batch];
+    let mut flags = vec![StepFlags(0); batch];
+    let mut times = Vec::with_capacity(frames);
+    let mut allocs = 0;
+    let mut replanned = true;
+    while times.len() < frames {
+        for c in chars.iter_mut() {
+            if !c.is_in_transition() {
+                retarget(c, &mut target, m)?;
+                replanned = true;
+            }
+        }
+        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
+        let a0 = allocations();
+        let t = Instant::now();
+        step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).map_err(fail("step"))?;
+        let dt = t.elapsed().as_secs_f64();
+        let da = allocations() - a0;
+        if !replanned {
+            times.push(dt * 1e6 / batch as f64);
+            allocs = da;
+        }
+        replanned = false;
+    }
+    Ok(StepTimes {
+        median_us: median(&mut times.clone()),
+        p90_us: quantile(&mut times, 0.9),
+        allocs,
+    })
+}
+
+/// Allocations inside one steady-state run of the bare tract plan of the `step` graph at `batch`
+/// (zero inputs; allocation depends on shapes only), inputs built before counting.
+fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> TractResult<u64> {
+    let bytes = model
+        .bundle()
+        .graph_bytes("step")
+        .ok_or_else(|| TractError::msg("the bundle has no step graph"))?;
+    let plan = tract_onnx::onnx()
+        .with_ignore_output_shapes(true)
+        .model_for_read(&mut &bytes[..])?
+        .into_optimized()?
+        .into_runnable()?;
+    let desc = model
+        .manifest()
+        .graphs
+        .get("step")
+        .ok_or_else(|| TractError::msg("the manifest lists no step graph"))?;
+    let inputs = || -> TractResult<TVec<TValue>> {
+        desc.inputs
+            .iter()
+            .map(|d| {
+                let shape: Vec<usize> = d
+                    .shape
+                    .iter()
+                    .map(|x| match x {
+                        Dim::Fixed(v) => usize::try_from(*v).unwrap_or(usize::MAX),
+                        Dim::Symbol(s) if s == "style_frames" => style_frames,
+                        Dim::Symbol(_) => batch,
+                    })
+                    .collect();
+                Ok(Tensor::zero::<f32>(&shape)?.into())
+            })
+            .collect()
+    };
+    let mut state = plan.spawn()?;
+    let mut counted = 0;
+    for _ in 0..3 {
+        let tv = inputs()?;
+        let a0 = allocations();
+        let out = state.run(tv)?;
+        counted = allocations() - a0;
+        drop(out);
+    }
+    Ok(counted)
+}
+
+pub fn run(a: &BenchArgs) -> Result<(), CliError> {
+    let say = |s: String| {
+        if !a.quiet {
+            eprintln!("{s}");
+        }
+    };
+    let (bytes, source): (Vec<u8>, String) = match &a.bundle {
+        Some(p) => (read_input(p, "--bundle")?, show(p)),
+        None => (
+            rsmt::model::default_bundle_bytes()
+                .ok_or_else(|| {
+                    CliError::usage("this build has no embedded model; pass --bundle X.rsmt")
+                })?
+                .to_vec(),
+            format!(
+                "embedded {}",
+                rsmt::model::default_bundle_source().unwrap_or("?")
+            ),
+        ),
+    };
+    let frames = if a.quick { 3 } else { a.frames as usize };
+    let reps = if a.quick { 1 } else { 5 };
+
+    // load: parse, graph loading and optimisation, checks and the dry run (bytes in memory).
+    let mut load = Vec::new();
+    let mut model = None;
+    for _ in 0..reps.min(3) {
+        let t = Instant::now();
+        let m = Model::from_bytes(&bytes)
+            .map_err(|e| CliError::usage(format!("{source}: not a usable model bundle: {e}")))?;
+        load.push(t.elapsed().as_secs_f64() * 1e3);
+        model = Some(m);
+    }
+    let model = Arc::new(model.expect("loaded at least once"));
+    let load_ms = median(&mut load);
+    let m = model.manifest();
+    say(format!("bench {} ({source}), load {load_ms:.1} ms", m.name));
+
+    // style encoding of a 4 s clip (or the longest the model takes).
+    let clip_frames = (4.0 * m.fps).round() as usize;
+    let clip_frames = clip_frames.clamp(
+        m.style_clip.min_frames as usize,
+        m.style_clip.max_frames as usize,
+    );
+    let clip = style_clip(&model, clip_frames)?;
+    let mut enc = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        let s = Style::encode(&model, &clip, m.fps).map_err(fail("style encode"))?;
+        enc.push(t.elapsed().as_secs_f64() * 1e3);
+        drop(s);
+    }
+    let style_encode_ms = median(&mut enc);
+    let style_frames = Style::builtin(
+        &model,
+        m.styles
+            .first()
+            .ok_or_else(|| CliError::fail("the bundle has no built-in style"))?,
+    )
+    .map_err(fail("style"))?
+    .style_frames();
+
+    let (flops, weight_bytes) =
+        step_cost(&model, style_frames).map_err(tract_fail("step graph cost"))?;
+    say(format!(
+        "step: {:.2} MFLOP, {:.2} MB of weights per character-step (T' = {style_frames})",
+        flops / 1e6,
+        weight_bytes / 1e6
+    ));
+
+    let mut step = serde_json::Map::new();
+    let mut allocs_rsmt = 0u64;
+    let mut batch1_us = f64::NAN;
+    for batch in BATCHES {
+        let t = time_steps(&model, batch, frames)?;
+        if batch == 1 {
+            batch1_us = t.median_us;
+        }
+        if batch == 64 {
+            allocs_rsmt = t.allocs;
+        }
+        say(format!(
+            "batch {batch:>3}: {:9.1} us per character-step (median), p90 {:9.1} us, {} allocations",
+            t.median_us, t.p90_us, t.allocs
+        ));
+        step.insert(
+            batch.to_string(),
+            json!({
+                "rsmt_us_per_char": t.median_us,
+                "rsmt_p90_us": t.p90_us,
+                "ort_us_per_char": null,
+                "ratio_vs_ort": null,
+                "gflops": flops / (t.median_us * 1e3),
+                "fraction_of_peak": null,
+            }),
+        );
+    }
+
+    // set_target and its deferred plan (target and phase graphs, 8 warm-up steps), which runs
+    // inside the next step: that step's time less a steady step's, at batch 1.
+    let set_target_us = {
+        let start = m.starts.first().expect("checked above");
+        let n = m.pose_floats();
+        let mut ch =
+            Character::new(model.clone(), Start::Builtin(start), 3).map_err(fail("character"))?;
+        let (mut target, mut out) = (vec![0f32; n], vec![0f32; n]);
+        let mut t = Vec::new();
+        for _ in 0..reps.max(3) {
+            let t0 = Instant::now();
+            retarget(&mut ch, &mut target, m)?;
+            ch.step(&mut out).map_err(fail("step"))?;
+            t.push(t0.elapsed().as_secs_f64() * 1e6 - batch1_us);
+        }
+        median(&mut t)
+    };
+
+    let tract_allocs =
+        tract_step_allocs(&model, 64, style_frames).map_err(tract_fail("bare step graph"))?;
+    // The bare tract run is part of every steady step: what is left is rsmt's own.
+    let allocs_rsmt_own = allocs_rsmt.saturating_sub(tract_allocs);
+
+    let size = if a.quick { 256 } else { 1024 };
+    let tract_gflops =
+        tract_matmul_gflops(size, size, size, reps).map_err(tract_fail("tract MatMul"))?;
+    let bw = bandwidth_gbs(if a.quick { 32 << 20 } else { 512 << 20 }, reps.min(3));
+    say(format!(
+        "style encode {style_encode_ms:.2} ms, set_target {set_target_us:.0} us; tract MatMul {size}³ \
+         {tract_gflops:.1} GFLOP/s, read bandwidth {bw:.1} GB/s; allocations per step: rsmt \
+         {allocs_rsmt_own}, tract {tract_allocs}"
+    ));
+
+    let out = json!({
+        "machine": machine(),
+        "peak": {
+            "openblas_sgemm_gflops": null,
+            "tract_matmul_gflops": tract_gflops,
+            "bandwidth_gbs": bw,
+        },
+        "bundle": {
+            "name": m.name,
+            "flops_per_step": flops,
+            "weight_bytes_per_step": weight_bytes,
+        },
+        "step": Value::Object(step),
+        "style_encode_ms": style_encode_ms,
+        "set_target_us": set_target_us,
+        "load_ms": load_ms,
+        "allocs_per_step": { "rsmt": allocs_rsmt_own, "tract": tract_allocs },
+    });
+    let text = serde_json::to_string_pretty(&out).expect("JSON of plain values") + "\n";
+    std::fs::write(&a.json, text)
+        .map_err(|e| CliError::fail(format!("{}: cannot write: {e}", show(&a.json))))?;
+    say(format!("wrote {}", show(&a.json)));
+    Ok(())
+}
