@@ -23,12 +23,14 @@ use crate::style::Style;
 
 const STEP_INPUTS: usize = io::step::INPUTS;
 
-/// Input buffers of the `step` graph, `rows × per-row floats` each.
+/// Row layout of the `step` graph's inputs, written in place into one [`GraphState`]'s input
+/// tensors (no copy per run). The style caches are the large inputs (`T' × style` floats per
+/// row, four of them per FiLM block): a row's are written only when its style changes, and kept
+/// while the run's sizes repeat.
 #[derive(Debug)]
 struct StepInputs {
     lens: [usize; STEP_INPUTS],
-    inp: Vec<Vec<f32>>,
-    /// T' the film buffers are laid out for, and the style each film row holds.
+    /// T' the film rows are laid out for, and the style each film row holds.
     tp: usize,
     film_rows: Vec<Option<Arc<Style>>>,
     style_width: usize,
@@ -44,15 +46,15 @@ impl StepInputs {
         lens[..fixed.len()].copy_from_slice(&fixed);
         StepInputs {
             lens,
-            inp: vec![Vec::new(); STEP_INPUTS],
             tp: 0,
             film_rows: Vec::new(),
             style_width: l.style,
         }
     }
 
-    /// Room for `rows` rows of style length `tp`.
-    fn ensure(&mut self, rows: usize, tp: usize) {
+    /// Shapes `st`'s inputs for `rows` rows of style length `tp`; forgets the film rows when
+    /// their tensors were replaced.
+    fn prepare(&mut self, st: &mut GraphState, rows: usize, tp: usize) -> Result<()> {
         if tp != self.tp {
             self.tp = tp;
             for k in 0..8 {
@@ -64,25 +66,37 @@ impl StepInputs {
             }
             self.film_rows.iter_mut().for_each(|r| *r = None);
         }
+        let sizes = Sizes {
+            batch: rows,
+            frames: 0,
+            style_frames: tp,
+        };
+        if st.prepare(&sizes)? {
+            self.film_rows.iter_mut().for_each(|r| *r = None);
+        }
         if self.film_rows.len() < rows {
             self.film_rows.resize(rows, None);
         }
-        for (b, &len) in self.inp.iter_mut().zip(self.lens.iter()) {
-            if b.len() < rows * len {
-                b.resize(rows * len, 0.0);
-            }
-        }
+        Ok(())
     }
 
-    fn row(&mut self, i: usize, r: usize) -> &mut [f32] {
+    /// Calls `f` on row `r` of input `i`.
+    fn row(
+        &self,
+        st: &mut GraphState,
+        i: usize,
+        r: usize,
+        f: impl FnOnce(&mut [f32]),
+    ) -> Result<()> {
         let len = self.lens[i];
-        &mut self.inp[i][r * len..(r + 1) * len]
+        st.with_input_mut(i, |b| f(&mut b[r * len..(r + 1) * len]))
     }
 
     /// Writes row `r`: the state (pos, vel, rot) given, the rest from `tr` and the style.
     #[allow(clippy::too_many_arguments)]
     fn fill(
         &mut self,
+        st: &mut GraphState,
         r: usize,
         l: &Layout,
         tr: &Transition,
@@ -91,39 +105,38 @@ impl StepInputs {
         rot: &[f32],
         tau: u32,
         style: &Arc<Style>,
-    ) {
+    ) -> Result<()> {
         use io::step::*;
-        self.row(POS, r).copy_from_slice(pos);
+        self.row(st, POS, r, |o| o.copy_from_slice(pos))?;
         match vel {
-            Vel::Given(v) => self.row(VEL, r).copy_from_slice(v),
-            Vel::Diff(prev) => {
-                for ((o, a), b) in self.row(VEL, r).iter_mut().zip(pos).zip(prev) {
+            Vel::Given(v) => self.row(st, VEL, r, |o| o.copy_from_slice(v))?,
+            Vel::Diff(prev) => self.row(st, VEL, r, |o| {
+                for ((o, a), b) in o.iter_mut().zip(pos).zip(prev) {
                     *o = a - b;
                 }
-            }
+            })?,
         }
-        self.row(ROT, r).copy_from_slice(rot);
-        self.row(PHASE, r).copy_from_slice(&tr.phase);
-        self.row(H, r).copy_from_slice(&tr.h);
-        self.row(C, r).copy_from_slice(&tr.c);
-        self.row(TARGET_POS, r).copy_from_slice(&tr.target_pos);
-        self.row(TARGET_ROT, r).copy_from_slice(&tr.target_rot);
-        self.row(TARGET_LATENT, r).copy_from_slice(&tr.latent);
-        tta_embedding(tau, l.tta_max, self.row(TTA_ENC, r));
-        tta_embedding(tau, l.tta_max, self.row(TTA_STYLE, r));
+        self.row(st, ROT, r, |o| o.copy_from_slice(rot))?;
+        self.row(st, PHASE, r, |o| o.copy_from_slice(&tr.phase))?;
+        self.row(st, H, r, |o| o.copy_from_slice(&tr.h))?;
+        self.row(st, C, r, |o| o.copy_from_slice(&tr.c))?;
+        self.row(st, TARGET_POS, r, |o| o.copy_from_slice(&tr.target_pos))?;
+        self.row(st, TARGET_ROT, r, |o| o.copy_from_slice(&tr.target_rot))?;
+        self.row(st, TARGET_LATENT, r, |o| o.copy_from_slice(&tr.latent))?;
+        self.row(st, TTA_ENC, r, |o| tta_embedding(tau, l.tta_max, o))?;
+        self.row(st, TTA_STYLE, r, |o| tta_embedding(tau, l.tta_max, o))?;
         let lam = noise_lambda(tau, l.t_zero, l.t_period);
-        scaled_noise(lam, &tr.eps, self.row(NOISE, r));
+        self.row(st, NOISE, r, |o| scaled_noise(lam, &tr.eps, o))?;
         let same = matches!(&self.film_rows[r], Some(s) if Arc::ptr_eq(s, style));
         if !same {
+            // Forget the row first: a failure half-way leaves it unknown, not stale.
+            self.film_rows[r] = None;
             for (k, c) in style.caches().iter().enumerate() {
-                self.row(FILM_FIRST + k, r).copy_from_slice(c);
+                self.row(st, FILM_FIRST + k, r, |o| o.copy_from_slice(c))?;
             }
             self.film_rows[r] = Some(style.clone());
         }
-    }
-
-    fn inputs(&self, rows: usize) -> [&[f32]; STEP_INPUTS] {
-        std::array::from_fn(|i| &self.inp[i][..rows * self.lens[i]])
+        Ok(())
     }
 }
 
@@ -148,11 +161,12 @@ fn check_out(what: &str, v: &[f32]) -> Result<()> {
 pub(crate) struct Engine {
     model: Weak<Model>,
     step: GraphState,
-    /// A separate state for warm-up runs (batches of another size), or `None` to share `step`.
-    warm: Option<GraphState>,
+    bufs: StepInputs,
+    /// A separate state for warm-up runs (batches of another size) and its row layout, or
+    /// `None` to share `step`.
+    warm: Option<(GraphState, StepInputs)>,
     target: GraphState,
     phase: GraphState,
-    bufs: StepInputs,
     target_in: Vec<f32>,
     phase_in: Vec<f32>,
     pend: Vec<usize>,
@@ -174,14 +188,14 @@ impl Engine {
         Ok(Engine {
             model: Arc::downgrade(model),
             step: nets.step.spawn()?,
+            bufs: StepInputs::new(l),
             warm: if separate_warmup {
-                Some(nets.step.spawn()?)
+                Some((nets.step.spawn()?, StepInputs::new(l)))
             } else {
                 None
             },
             target: nets.target.spawn()?,
             phase: nets.phase.spawn()?,
-            bufs: StepInputs::new(l),
             target_in: vec![0.0; rows * l.state],
             phase_in: vec![0.0; rows * phase_len],
             pend: Vec::with_capacity(rows),
@@ -213,12 +227,13 @@ impl Engine {
             .extend(idx.iter().copied().filter(|&i| chars[i].st.tr.active));
         let n = self.rows.len();
         if n > 0 {
-            self.bufs.ensure(n, tp);
+            self.bufs.prepare(&mut self.step, n, tp)?;
             for r in 0..n {
                 let ch = &*chars[self.rows[r]];
                 let (tr, l) = (&ch.st.tr, &ch.lay);
                 let style = ch.st.style.as_ref().expect("checked");
                 self.bufs.fill(
+                    &mut self.step,
                     r,
                     l,
                     tr,
@@ -227,14 +242,9 @@ impl Engine {
                     &tr.rot,
                     tr.len - tr.k,
                     style,
-                );
+                )?;
             }
-            let sizes = Sizes {
-                batch: n,
-                frames: 0,
-                style_frames: tp,
-            };
-            self.step.run(&sizes, &self.bufs.inputs(n))?;
+            self.step.run_prepared()?;
             use io::step::*;
             for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
                 check_out("step graph output", self.step.output(o)?)?;
@@ -339,13 +349,12 @@ impl Engine {
             }
         }
         // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c.
-        self.bufs.ensure(np, tp);
-        let sizes = Sizes {
-            batch: np,
-            frames: 0,
-            style_frames: tp,
+        let (st, bufs) = match self.warm.as_mut() {
+            Some((st, bufs)) => (st, bufs),
+            None => (&mut self.step, &mut self.bufs),
         };
         for t in 1..=WARMUP {
+            bufs.prepare(st, np, tp)?;
             for r in 0..np {
                 let ch = &*chars[self.pend[r]];
                 let (l, sc) = (&ch.lay, &ch.sc);
@@ -354,11 +363,9 @@ impl Engine {
                 let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
                 let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
                 let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
-                self.bufs
-                    .fill(r, l, &sc.next, pos, Vel::Diff(prev), rot, tau, style);
+                bufs.fill(st, r, l, &sc.next, pos, Vel::Diff(prev), rot, tau, style)?;
             }
-            let st = self.warm.as_mut().unwrap_or(&mut self.step);
-            st.run(&sizes, &self.bufs.inputs(np))?;
+            st.run_prepared()?;
             let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);
             check_out("step graph output (warm-up)", h)?;
             check_out("step graph output (warm-up)", c)?;

@@ -259,8 +259,8 @@ impl Graph {
             graph: self.clone(),
             state,
             inputs: vec![None; self.inner.inputs.len()],
-            outputs: TVec::new(),
-            pending: Vec::with_capacity(self.inner.inputs.len()),
+            prepared: None,
+            has_outputs: false,
         })
     }
 }
@@ -364,18 +364,22 @@ fn io_name(model: &TypedModel, side: &str, outlet: OutletId) -> String {
     }
 }
 
-/// Per-user run state of one [`Graph`]: tract's state plus reusable input tensors.
+/// Per-user run state of one [`Graph`]: tract's state plus its input tensors, which persist
+/// between runs. Callers either pass slices to [`GraphState::run`] (copied in), or write the
+/// tensors in place ([`GraphState::prepare`], [`GraphState::input_mut`],
+/// [`GraphState::run_prepared`]): what they leave untouched keeps its value from the previous
+/// run, so large inputs that rarely change (the style caches) are written once.
 /// `Send`, not shared: one per character or per batch.
 #[derive(Debug)]
 pub struct GraphState {
     graph: Graph,
     state: State,
-    /// Input tensors by canonical index, reused when the shape repeats and tract let go of them.
+    /// Input tensors by canonical index, shaped for `prepared`.
     inputs: Vec<Option<Arc<Tensor>>>,
-    /// The last run's outputs, ONNX order.
-    outputs: TVec<TValue>,
-    /// Scratch for ordering inputs, kept to avoid an allocation per run.
-    pending: Vec<Option<TValue>>,
+    /// The sizes the input tensors have, once [`GraphState::prepare`]d.
+    prepared: Option<Sizes>,
+    /// Whether tract holds the outputs of a successful run.
+    has_outputs: bool,
 }
 
 impl GraphState {
@@ -383,9 +387,10 @@ impl GraphState {
         &self.graph
     }
 
-    /// Runs the graph. `inputs[i]` holds canonical input `i`, exactly `graph.input_len(i)` floats
-    /// for `sizes`. The outputs stay readable through [`GraphState::output`] until the next run.
-    pub fn run(&mut self, sizes: &Sizes, inputs: &[&[f32]]) -> Result<()> {
+    /// Shapes the input tensors for `sizes`: those of another shape are replaced by zeros,
+    /// the others keep their contents. Returns whether any was replaced. Ends the readability
+    /// of the last run's outputs. Allocates nothing when the sizes repeat.
+    pub fn prepare(&mut self, sizes: &Sizes) -> Result<bool> {
         let g = &self.graph.inner;
         if sizes.batch == 0 {
             return Err(Error::InvalidArgument(format!(
@@ -393,26 +398,23 @@ impl GraphState {
                 g.name
             )));
         }
-        if inputs.len() != g.inputs.len() {
-            return Err(Error::InvalidArgument(format!(
-                "graph `{}` takes {} inputs, got {}",
-                g.name,
-                g.inputs.len(),
-                inputs.len()
-            )));
+        // Tract holds the inputs and outputs of the last run until its turn is reset.
+        if self.has_outputs {
+            self.has_outputs = false;
+            let _ = self.state.reset_turn();
         }
-        self.outputs.clear();
-        let mut onnx_inputs = std::mem::take(&mut self.pending);
-        onnx_inputs.clear();
-        onnx_inputs.resize(inputs.len(), None);
+        if self.prepared.as_ref() == Some(sizes) {
+            return Ok(false);
+        }
+        self.prepared = None;
+        let mut replaced = false;
         let mut shape: TVec<usize> = TVec::new();
-        for (i, data) in inputs.iter().enumerate() {
-            let desc = &g.inputs[i];
+        for (i, desc) in g.inputs.iter().enumerate() {
             shape.clear();
             for d in &desc.shape {
                 shape.push(sizes.resolve(d)?);
             }
-            let len = shape
+            shape
                 .iter()
                 .try_fold(1usize, |a, &b| a.checked_mul(b))
                 .ok_or_else(|| {
@@ -421,83 +423,134 @@ impl GraphState {
                         g.name, desc.name
                     ))
                 })?;
-            if data.len() != len {
-                return Err(Error::WrongSize(format!(
-                    "graph `{}` input `{}`: {} floats given, {} expected for shape {:?}",
-                    g.name,
-                    desc.name,
-                    data.len(),
-                    len,
-                    &shape[..]
-                )));
+            if !matches!(&self.inputs[i], Some(t) if t.shape() == &shape[..]) {
+                self.inputs[i] = Some(Arc::new(Tensor::zero::<f32>(&shape).map_err(|e| {
+                    Error::Inference(format!("allocating `{}`: {e:#}", desc.name))
+                })?));
+                replaced = true;
             }
-            // Reuse the previous tensor when tract released it and the shape is the same.
-            let mut arc =
-                match self.inputs[i].take() {
-                    Some(t) if t.shape() == &shape[..] && Arc::strong_count(&t) == 1 => t,
-                    _ => Arc::new(Tensor::zero::<f32>(&shape).map_err(|e| {
-                        Error::Inference(format!("allocating `{}`: {e:#}", desc.name))
-                    })?),
-                };
-            let Some(target) = Arc::get_mut(&mut arc) else {
-                return Err(Error::Inference(format!(
-                    "input `{}`: tensor unexpectedly shared",
-                    desc.name
-                )));
-            };
-            let mut view = target
-                .try_as_plain_ram_mut()
-                .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", desc.name)))?;
-            view.as_slice_mut::<f32>()
-                .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", desc.name)))?
-                .copy_from_slice(data);
-            onnx_inputs[g.input_to_onnx[i]] = Some(TValue::from_const(arc.clone()));
-            self.inputs[i] = Some(arc);
         }
-        // The one allocation of ours per run (tract takes its inputs as a TVec by value).
-        let tv: TVec<TValue> = onnx_inputs.iter_mut().filter_map(Option::take).collect();
-        self.pending = onnx_inputs;
-        if tv.len() != g.inputs.len() {
-            return Err(Error::Inference(format!(
-                "graph `{}`: input permutation is incomplete",
+        self.prepared = Some(*sizes);
+        Ok(replaced)
+    }
+
+    /// Calls `f` on canonical input `i`, as [`GraphState::prepare`] shaped it, to write it in
+    /// place.
+    pub fn with_input_mut<R>(&mut self, i: usize, f: impl FnOnce(&mut [f32]) -> R) -> Result<R> {
+        let g = &self.graph.inner;
+        if self.prepared.is_none() || self.has_outputs {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{}`: prepare the inputs first",
+                g.name
+            )));
+        }
+        let name = |i: usize| g.inputs.get(i).map_or("?", |d| d.name.as_str());
+        let t = self
+            .inputs
+            .get_mut(i)
+            .and_then(Option::as_mut)
+            .ok_or_else(|| {
+                Error::InvalidArgument(format!("graph `{}` has no input {i}", g.name))
+            })?;
+        let t = Arc::get_mut(t).ok_or_else(|| {
+            Error::Inference(format!("input `{}`: tensor unexpectedly shared", name(i)))
+        })?;
+        let mut view = t
+            .try_as_plain_ram_mut()
+            .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", name(i))))?;
+        let slice = view
+            .as_slice_mut::<f32>()
+            .map_err(|e| Error::Inference(format!("input `{}`: {e:#}", name(i))))?;
+        Ok(f(slice))
+    }
+
+    /// Runs the graph on the input tensors as they are. The outputs stay readable through
+    /// [`GraphState::output`] until the next [`GraphState::prepare`] or run.
+    pub fn run_prepared(&mut self) -> Result<()> {
+        let g = &self.graph.inner;
+        if self.prepared.is_none() || self.has_outputs {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{}`: prepare the inputs first",
                 g.name
             )));
         }
         let name = &g.name;
-        let r = catch_unwind(AssertUnwindSafe(|| self.state.run(tv)));
-        if !matches!(r, Ok(Ok(_))) {
-            // A failed run leaves values and resolved symbols behind (a later run at another
-            // batch size would clash with them): reset, or start afresh after a panic.
-            match &r {
-                Ok(Err(_)) => {
-                    let _ = self.state.reset_turn();
-                }
-                _ => {
-                    if let Ok(st) = g.plan.spawn() {
-                        self.state = st;
-                    }
-                }
+        // Inputs go in one by one (no vector of them to allocate); the outputs stay in tract's
+        // state, read by reference, and are released by the next `prepare`.
+        let (state, inputs) = (&mut self.state, &self.inputs);
+        let r = catch_unwind(AssertUnwindSafe(|| -> TractResult<()> {
+            for (i, t) in inputs.iter().enumerate() {
+                let t = t
+                    .as_ref()
+                    .ok_or_else(|| TractError::msg("input not prepared"))?;
+                state.set_input(g.input_to_onnx[i], TValue::from_const(t.clone()))?;
             }
-        }
-        self.outputs = match r {
-            Ok(Ok(o)) => o,
-            Ok(Err(e)) => return Err(Error::Inference(format!("graph `{name}`: {e:#}"))),
+            state.exec()
+        }));
+        match r {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                // A failed run leaves values and resolved symbols behind (a later run at
+                // another batch size would clash with them): reset.
+                let _ = self.state.reset_turn();
+                return Err(Error::Inference(format!("graph `{name}`: {e:#}")));
+            }
             Err(p) => {
+                // Start afresh after a panic.
+                if let Ok(st) = g.plan.spawn() {
+                    self.state = st;
+                }
                 return Err(Error::Inference(format!(
                     "graph `{name}`: tract panicked: {}",
                     panic_message(&*p)
                 )));
             }
-        };
-        if self.outputs.len() != g.outputs.len() {
-            let n = self.outputs.len();
-            self.outputs.clear();
-            return Err(Error::Inference(format!(
-                "graph `{name}` produced {n} outputs, expected {}",
-                g.outputs.len()
-            )));
+        }
+        self.has_outputs = true;
+        for i in 0..g.outputs.len() {
+            if let Err(e) = self.output_tensor(i) {
+                self.has_outputs = false;
+                let _ = self.state.reset_turn();
+                return Err(Error::Inference(format!(
+                    "graph `{name}` produced no output `{}`: {e}",
+                    g.outputs[i].name
+                )));
+            }
         }
         Ok(())
+    }
+
+    /// Runs the graph. `inputs[i]` holds canonical input `i`, exactly `graph.input_len(i)` floats
+    /// for `sizes`. The outputs stay readable through [`GraphState::output`] until the next run.
+    pub fn run(&mut self, sizes: &Sizes, inputs: &[&[f32]]) -> Result<()> {
+        let g = self.graph.clone();
+        let g = &g.inner;
+        if inputs.len() != g.inputs.len() {
+            return Err(Error::InvalidArgument(format!(
+                "graph `{}` takes {} inputs, got {}",
+                g.name,
+                g.inputs.len(),
+                inputs.len()
+            )));
+        }
+        self.prepare(sizes)?;
+        for (i, data) in inputs.iter().enumerate() {
+            let len = self.with_input_mut(i, |target| {
+                if data.len() == target.len() {
+                    target.copy_from_slice(data);
+                }
+                target.len()
+            })?;
+            if data.len() != len {
+                return Err(Error::WrongSize(format!(
+                    "graph `{}` input `{}`: {} floats given, {len} expected for {sizes:?}",
+                    g.name,
+                    g.inputs[i].name,
+                    data.len(),
+                )));
+            }
+        }
+        self.run_prepared()
     }
 
     /// Canonical output `i` of the last successful run, C order.
@@ -518,9 +571,16 @@ impl GraphState {
         let k = *g.output_to_onnx.get(i).ok_or_else(|| {
             Error::InvalidArgument(format!("graph `{}` has no output {i}", g.name))
         })?;
-        self.outputs.get(k).map(|v| &**v).ok_or_else(|| {
-            Error::Inference(format!("graph `{}`: no outputs yet (run first)", g.name))
-        })
+        if !self.has_outputs {
+            return Err(Error::Inference(format!(
+                "graph `{}`: no outputs (run first)",
+                g.name
+            )));
+        }
+        self.state
+            .output(k)
+            .map(|v| &**v)
+            .map_err(|e| Error::Inference(format!("graph `{}` output {i}: {e:#}", g.name)))
     }
 
     /// Runs and copies every output into `outputs` (canonical order, exact lengths).

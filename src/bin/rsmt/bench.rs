@@ -17,9 +17,10 @@ use serde_json::{Value, json};
 use tract_onnx::prelude::*;
 
 use rsmt::batch::{BatchScratch, step_batch};
-use rsmt::bundle::{Dim, Manifest};
+use rsmt::bundle::Manifest;
 use rsmt::character::{Character, Start, StepFlags};
 use rsmt::model::Model;
+use rsmt::nets::Sizes;
 use rsmt::style::Style;
 
 use crate::CliError;
@@ -297,48 +298,21 @@ fn time_steps(model: &Arc<Model>, batch: usize, frames: usize) -> Result<StepTim
     })
 }
 
-/// Allocations inside one steady-state run of the bare tract plan of the `step` graph at `batch`
-/// (zero inputs; allocation depends on shapes only), inputs built before counting.
-fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> TractResult<u64> {
-    let bytes = model
-        .bundle()
-        .graph_bytes("step")
-        .ok_or_else(|| TractError::msg("the bundle has no step graph"))?;
-    let plan = tract_onnx::onnx()
-        .with_ignore_output_shapes(true)
-        .model_for_read(&mut &bytes[..])?
-        .into_optimized()?
-        .into_runnable()?;
-    let desc = model
-        .manifest()
-        .graphs
-        .get("step")
-        .ok_or_else(|| TractError::msg("the manifest lists no step graph"))?;
-    let inputs = || -> TractResult<TVec<TValue>> {
-        desc.inputs
-            .iter()
-            .map(|d| {
-                let shape: Vec<usize> = d
-                    .shape
-                    .iter()
-                    .map(|x| match x {
-                        Dim::Fixed(v) => usize::try_from(*v).unwrap_or(usize::MAX),
-                        Dim::Symbol(s) if s == "style_frames" => style_frames,
-                        Dim::Symbol(_) => batch,
-                    })
-                    .collect();
-                Ok(Tensor::zero::<f32>(&shape)?.into())
-            })
-            .collect()
+/// Allocations inside one steady-state run of the `step` graph at `batch` as the runtime runs
+/// it (inputs written in place beforehand, zeros: allocation depends on shapes only): tract's.
+fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> rsmt::error::Result<u64> {
+    let mut st = model.nets().step.spawn()?;
+    let sizes = Sizes {
+        batch,
+        frames: 0,
+        style_frames,
     };
-    let mut state = plan.spawn()?;
     let mut counted = 0;
     for _ in 0..3 {
-        let tv = inputs()?;
+        st.prepare(&sizes)?;
         let a0 = allocations();
-        let out = state.run(tv)?;
+        st.run_prepared()?;
         counted = allocations() - a0;
-        drop(out);
     }
     Ok(counted)
 }
@@ -459,9 +433,8 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
         median(&mut t)
     };
 
-    let tract_allocs =
-        tract_step_allocs(&model, 64, style_frames).map_err(tract_fail("bare step graph"))?;
-    // The bare tract run is part of every steady step: what is left is rsmt's own.
+    let tract_allocs = tract_step_allocs(&model, 64, style_frames).map_err(fail("step graph"))?;
+    // The step graph's run is part of every steady step: what is left is rsmt's own.
     let allocs_rsmt_own = allocs_rsmt.saturating_sub(tract_allocs);
 
     let size = if a.quick { 256 } else { 1024 };
