@@ -1,0 +1,179 @@
+//! `rsmt bench` on the tiny fixture in quick mode: the JSON has exactly the keys of the
+//! performance contract (benches/RESULTS.md), the rsmt numbers are measured, the peer's are
+//! left null, and a steady-state step allocates nothing in rsmt's own code. With a Python that
+//! has the peer's packages (`RSMT_PYTHON`, or `.venv/bin/python`), the onnxruntime peer merges
+//! its numbers and the ratios are computed from the raw ones.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_rsmt");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny.rsmt");
+const BATCHES: [&str; 4] = ["1", "16", "64", "256"];
+const STEP_KEYS: [&str; 6] = [
+    "rsmt_us_per_char",
+    "rsmt_p90_us",
+    "ort_us_per_char",
+    "ratio_vs_ort",
+    "gflops",
+    "fraction_of_peak",
+];
+
+fn keys(v: &Value) -> BTreeSet<&str> {
+    v.as_object()
+        .unwrap_or_else(|| panic!("not an object: {v}"))
+        .keys()
+        .map(String::as_str)
+        .collect()
+}
+
+fn set<'a>(k: &[&'a str]) -> BTreeSet<&'a str> {
+    k.iter().copied().collect()
+}
+
+fn positive(v: &Value, what: &str) -> f64 {
+    let x = v
+        .as_f64()
+        .unwrap_or_else(|| panic!("{what} is not a number: {v}"));
+    assert!(x.is_finite() && x > 0.0, "{what} = {x}");
+    x
+}
+
+fn check_shape(j: &Value) {
+    assert_eq!(
+        keys(j),
+        set(&[
+            "machine",
+            "peak",
+            "bundle",
+            "step",
+            "style_encode_ms",
+            "set_target_us",
+            "load_ms",
+            "allocs_per_step"
+        ])
+    );
+    assert_eq!(keys(&j["machine"]), set(&["cpu", "flags"]));
+    assert_eq!(
+        keys(&j["peak"]),
+        set(&[
+            "openblas_sgemm_gflops",
+            "tract_matmul_gflops",
+            "bandwidth_gbs"
+        ])
+    );
+    assert_eq!(
+        keys(&j["bundle"]),
+        set(&["name", "flops_per_step", "weight_bytes_per_step"])
+    );
+    assert_eq!(keys(&j["step"]), set(&BATCHES));
+    for b in BATCHES {
+        assert_eq!(keys(&j["step"][b]), set(&STEP_KEYS), "step {b}");
+    }
+    assert_eq!(keys(&j["allocs_per_step"]), set(&["rsmt", "tract"]));
+}
+
+fn bench(out: &Path) -> Value {
+    let o = Command::new(BIN)
+        .args(["bench", "--bundle", FIXTURE, "--quick", "--quiet", "--json"])
+        .arg(out)
+        .output()
+        .expect("runs the rsmt binary");
+    assert!(
+        o.status.success(),
+        "rsmt bench failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&std::fs::read(out).unwrap()).expect("the bench writes JSON")
+}
+
+/// A Python with the peer script's packages, if there is one.
+fn peer_python() -> Option<PathBuf> {
+    let p = std::env::var_os("RSMT_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    let ok = Command::new(&p)
+        .args([
+            "-c",
+            "import numpy, onnxruntime, safetensors, threadpoolctl",
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    ok.then_some(p)
+}
+
+#[test]
+fn bench_json_has_exactly_the_contract_keys_and_merges_the_peer() {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let out = d.join("tiny.json");
+    let j = bench(&out);
+    check_shape(&j);
+
+    assert_eq!(j["bundle"]["name"], "tiny-random");
+    let flops = positive(&j["bundle"]["flops_per_step"], "flops_per_step");
+    positive(
+        &j["bundle"]["weight_bytes_per_step"],
+        "weight_bytes_per_step",
+    );
+    positive(&j["peak"]["tract_matmul_gflops"], "tract_matmul_gflops");
+    positive(&j["peak"]["bandwidth_gbs"], "bandwidth_gbs");
+    assert!(j["peak"]["openblas_sgemm_gflops"].is_null());
+    for k in ["style_encode_ms", "set_target_us", "load_ms"] {
+        positive(&j[k], k);
+    }
+    for b in BATCHES {
+        let row = &j["step"][b];
+        let us = positive(&row["rsmt_us_per_char"], "rsmt_us_per_char");
+        assert!(positive(&row["rsmt_p90_us"], "rsmt_p90_us") >= us);
+        let gf = positive(&row["gflops"], "gflops");
+        assert!(
+            (gf - flops / (us * 1e3)).abs() <= 1e-9 * gf.max(1.0),
+            "gflops {gf} is not flops_per_step / rsmt_us_per_char"
+        );
+        for k in ["ort_us_per_char", "ratio_vs_ort", "fraction_of_peak"] {
+            assert!(row[k].is_null(), "step {b} {k} is filled by the peer");
+        }
+    }
+    // DESIGN §4: rsmt's own code allocates nothing in a steady-state step.
+    assert_eq!(j["allocs_per_step"]["rsmt"], 0);
+    assert!(j["allocs_per_step"]["tract"].as_u64().is_some());
+
+    let Some(py) = peer_python() else {
+        eprintln!(
+            "note: no Python with numpy, onnxruntime, safetensors and threadpoolctl \
+             (RSMT_PYTHON or .venv/bin/python): the onnxruntime peer was not run"
+        );
+        return;
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/onnxruntime_peer.py");
+    let o = Command::new(py)
+        .arg(script)
+        .args(["--bundle", FIXTURE, "--quick", "--merge"])
+        .arg(&out)
+        .output()
+        .expect("runs python");
+    assert!(
+        o.status.success(),
+        "onnxruntime_peer.py failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let m: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    check_shape(&m);
+    let peak = positive(&m["peak"]["openblas_sgemm_gflops"], "openblas_sgemm_gflops");
+    for b in BATCHES {
+        let (row, before) = (&m["step"][b], &j["step"][b]);
+        assert_eq!(row["rsmt_us_per_char"], before["rsmt_us_per_char"]);
+        let ort = positive(&row["ort_us_per_char"], "ort_us_per_char");
+        let us = row["rsmt_us_per_char"].as_f64().unwrap();
+        let ratio = positive(&row["ratio_vs_ort"], "ratio_vs_ort");
+        assert!((ratio - us / ort).abs() <= 1e-9 * ratio);
+        let frac = positive(&row["fraction_of_peak"], "fraction_of_peak");
+        let gf = row["gflops"].as_f64().unwrap();
+        assert!((frac - gf / peak).abs() <= 1e-9 * frac.max(1e-6));
+    }
+}
