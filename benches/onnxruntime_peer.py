@@ -30,6 +30,7 @@ import json, time, sys
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 n = int(sys.argv[1]); reps = int(sys.argv[2])
+clock = time.thread_time if sys.argv[3] == "thread" else time.perf_counter
 with threadpool_limits(limits=1, user_api="blas"):
     blas = [i for i in threadpool_info() if i.get("user_api") == "blas"]
     rng = np.random.default_rng(0)
@@ -38,16 +39,16 @@ with threadpool_limits(limits=1, user_api="blas"):
     c = a @ b
     best = float("inf")
     for _ in range(reps):
-        t = time.perf_counter(); c = a @ b; best = min(best, time.perf_counter() - t)
+        t = clock(); c = a @ b; best = min(best, clock() - t)
 print(json.dumps({"gflops": 2 * n ** 3 / best / 1e9, "blas": blas}))
 """
 
 
-def sgemm_peak(n: int, reps: int) -> float:
+def sgemm_peak(n: int, reps: int, clock: str) -> float:
     """numpy/OpenBLAS n³ sgemm GFLOP/s on one thread, in a clean-environment subprocess."""
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
     env["OPENBLAS_NUM_THREADS"] = "1"
-    out = subprocess.run([sys.executable, "-c", SGEMM, str(n), str(reps)], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", SGEMM, str(n), str(reps), clock], env=env, check=True,
                          capture_output=True, text=True).stdout
     r = json.loads(out.strip().splitlines()[-1])
     blas = r["blas"]
@@ -93,7 +94,7 @@ def step_inputs(man: dict, caches: dict, batch: int, rng) -> dict:
     return feeds
 
 
-def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int) -> float:
+def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int, clock) -> float:
     """Median µs per character of one step run at `batch` on one intra-op thread."""
     import onnxruntime as ort
 
@@ -108,9 +109,9 @@ def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int
         sess.run(None, feeds)
     times = []
     for _ in range(frames):
-        t = time.perf_counter()
+        t = clock()
         sess.run(None, feeds)
-        times.append((time.perf_counter() - t) * 1e6 / batch)
+        times.append((clock() - t) * 1e6 / batch)
     return float(np.median(times))
 
 
@@ -129,6 +130,9 @@ def main(argv=None) -> int:
     ap.add_argument("--merge", required=True, metavar="OUT.json", help="rsmt bench's JSON, updated in place")
     ap.add_argument("--frames", type=int, default=40, help="timed runs per batch size")
     ap.add_argument("--quick", action="store_true", help="3 runs per batch, a 256³ sgemm (for tests)")
+    ap.add_argument("--clock", choices=["wall", "thread"], default="wall",
+                    help="as rsmt bench's --clock: wall time, or this thread's CPU time (onnxruntime "
+                         "runs on the calling thread with one intra-op thread)")
     a = ap.parse_args(argv)
     with open(a.merge) as f:
         out = json.load(f)
@@ -139,9 +143,10 @@ def main(argv=None) -> int:
     frames = 3 if a.quick else a.frames
     ort_us = {}
     for b in out["step"]:
-        ort_us[b] = time_ort(step, man, caches, int(b), frames)
+        clock = time.perf_counter if a.clock == "wall" else time.thread_time
+        ort_us[b] = time_ort(step, man, caches, int(b), frames, clock)
         print(f"onnxruntime batch {int(b):>3}: {ort_us[b]:9.1f} us per character-step (median)", file=sys.stderr)
-    peak = sgemm_peak(256 if a.quick else 1024, 3 if a.quick else 10)
+    peak = sgemm_peak(256 if a.quick else 1024, 3 if a.quick else 10, a.clock)
     print(f"numpy/OpenBLAS sgemm: {peak:.1f} GFLOP/s on one thread", file=sys.stderr)
     merge(out, ort_us, peak)
     with open(a.merge, "w") as f:

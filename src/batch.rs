@@ -16,7 +16,7 @@ use std::sync::{Arc, Weak};
 
 use crate::character::{Character, StepFlags, Transition};
 use crate::error::{Error, Result};
-use crate::features::{CONTEXT, Layout, WARMUP, noise_lambda, scaled_noise, tta_embedding};
+use crate::features::{CONTEXT, Layout, TtaTable, WARMUP, noise_lambda, scaled_noise};
 use crate::model::Model;
 use crate::nets::{GraphState, Sizes, io};
 use crate::style::Style;
@@ -105,6 +105,7 @@ impl StepInputs {
         rot: &[f32],
         tau: u32,
         style: &Arc<Style>,
+        tta: &[TtaTable; 2],
     ) -> Result<()> {
         use io::step::*;
         self.row(st, POS, r, |o| o.copy_from_slice(pos))?;
@@ -123,8 +124,8 @@ impl StepInputs {
         self.row(st, TARGET_POS, r, |o| o.copy_from_slice(&tr.target_pos))?;
         self.row(st, TARGET_ROT, r, |o| o.copy_from_slice(&tr.target_rot))?;
         self.row(st, TARGET_LATENT, r, |o| o.copy_from_slice(&tr.latent))?;
-        self.row(st, TTA_ENC, r, |o| tta_embedding(tau, l.tta_max, o))?;
-        self.row(st, TTA_STYLE, r, |o| tta_embedding(tau, l.tta_max, o))?;
+        self.row(st, TTA_ENC, r, |o| o.copy_from_slice(tta[0].row(tau)))?;
+        self.row(st, TTA_STYLE, r, |o| o.copy_from_slice(tta[1].row(tau)))?;
         let lam = noise_lambda(tau, l.t_zero, l.t_period);
         self.row(st, NOISE, r, |o| scaled_noise(lam, &tr.eps, o))?;
         let same = matches!(&self.film_rows[r], Some(s) if Arc::ptr_eq(s, style));
@@ -242,6 +243,7 @@ impl Engine {
                     &tr.rot,
                     tr.len - tr.k,
                     style,
+                    ch.model.tta_tables(),
                 )?;
             }
             self.step.run_prepared()?;
@@ -363,7 +365,19 @@ impl Engine {
                 let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
                 let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
                 let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
-                bufs.fill(st, r, l, &sc.next, pos, Vel::Diff(prev), rot, tau, style)?;
+                let tta = ch.model.tta_tables();
+                bufs.fill(
+                    st,
+                    r,
+                    l,
+                    &sc.next,
+                    pos,
+                    Vel::Diff(prev),
+                    rot,
+                    tau,
+                    style,
+                    tta,
+                )?;
             }
             st.run_prepared()?;
             let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);

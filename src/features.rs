@@ -292,6 +292,35 @@ pub fn tta_embedding(tau: u32, tta_max: u32, out: &mut [f32]) {
     }
 }
 
+/// [`tta_embedding`] of every `τ` up to `tta_max` for one width, computed once per model: the
+/// step copies rows from it instead of evaluating `2·width` sines and cosines per character.
+#[derive(Debug, Clone)]
+pub struct TtaTable {
+    width: usize,
+    tta_max: u32,
+    rows: Vec<f32>,
+}
+
+impl TtaTable {
+    pub fn new(width: usize, tta_max: u32) -> TtaTable {
+        let mut rows = vec![0.0; (tta_max as usize + 1) * width];
+        for (tau, row) in rows.chunks_exact_mut(width.max(1)).enumerate() {
+            tta_embedding(tau as u32, tta_max, row);
+        }
+        TtaTable {
+            width,
+            tta_max,
+            rows,
+        }
+    }
+
+    /// `E_d(min(τ, tta_max))`, `width` floats, equal to [`tta_embedding`]'s.
+    pub fn row(&self, tau: u32) -> &[f32] {
+        let t = tau.min(self.tta_max) as usize;
+        &self.rows[t * self.width..(t + 1) * self.width]
+    }
+}
+
 /// `λ(τ)`: 0 below `t_zero`, then `(τ − t_zero)/(t_period − t_zero)` up to 1 (f64).
 pub fn noise_lambda(tau: u32, t_zero: f32, t_period: f32) -> f64 {
     let tau = tau as f64;
@@ -313,6 +342,17 @@ pub fn scaled_noise(lambda: f64, eps: &[f32], out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_tta_table_equals_the_embedding_and_saturates() {
+        let t = TtaTable::new(6, 20);
+        let mut e = [0f32; 6];
+        for tau in [0u32, 1, 7, 20, 21, 500] {
+            tta_embedding(tau, 20, &mut e);
+            assert_eq!(t.row(tau), &e[..], "tau {tau}");
+        }
+        assert_ne!(t.row(3), t.row(4));
+    }
 
     fn layout() -> Layout {
         let bytes = std::fs::read(concat!(

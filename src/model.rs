@@ -6,12 +6,15 @@ use std::sync::Arc;
 
 use crate::bundle::{Bundle, Manifest};
 use crate::error::{Error, Result};
+use crate::features::{Layout, TtaTable};
 use crate::nets::Nets;
 
 #[derive(Debug)]
 pub struct Model {
     bundle: Bundle,
     nets: Arc<Nets>,
+    /// Time-to-arrival embeddings of the step's `tta_enc` and `tta_style` inputs, per τ.
+    tta: [TtaTable; 2],
 }
 
 impl Model {
@@ -20,9 +23,14 @@ impl Model {
     pub fn from_bundle(bundle: Bundle) -> Result<Model> {
         let nets = Nets::from_bundle(&bundle)?;
         nets.dry_run(bundle.manifest())?;
+        let l = Layout::new(bundle.manifest())?;
         Ok(Model {
             bundle,
             nets: Arc::new(nets),
+            tta: [
+                TtaTable::new(l.enc, l.tta_max),
+                TtaTable::new(l.style, l.tta_max),
+            ],
         })
     }
 
@@ -63,6 +71,11 @@ impl Model {
 
     pub fn nets(&self) -> &Arc<Nets> {
         &self.nets
+    }
+
+    /// The step's time-to-arrival embeddings: `[tta_enc, tta_style]` (enc and style widths).
+    pub fn tta_tables(&self) -> &[TtaTable; 2] {
+        &self.tta
     }
 }
 

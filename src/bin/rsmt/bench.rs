@@ -76,9 +76,44 @@ pub struct BenchArgs {
     /// A few frames per measurement and a small roofline, for tests (the numbers are noisy).
     #[arg(long)]
     pub quick: bool,
+    /// The clock of the step times: `wall`, or `thread` (this thread's CPU time, which leaves
+    /// out the time other processes take on a busy machine; pass the same to the peer script).
+    #[arg(long, value_enum, default_value_t = Clock::Wall)]
+    pub clock: Clock,
     /// Print nothing but errors.
     #[arg(short, long)]
     pub quiet: bool,
+}
+
+/// The clock of the step times.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clock {
+    Wall,
+    Thread,
+}
+
+impl Clock {
+    /// Seconds since an arbitrary origin.
+    fn now(self) -> f64 {
+        match self {
+            Clock::Wall => {
+                static ORIGIN: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+                ORIGIN.get_or_init(Instant::now).elapsed().as_secs_f64()
+            }
+            Clock::Thread => {
+                let mut ts = libc::timespec {
+                    tv_sec: 0,
+                    tv_nsec: 0,
+                };
+                // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
+                let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+                if rc != 0 {
+                    return f64::NAN;
+                }
+                ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+            }
+        }
+    }
 }
 
 fn fail(what: &str) -> impl Fn(rsmt::error::Error) -> CliError + '_ {
@@ -118,7 +153,13 @@ fn machine() -> Value {
 }
 
 /// tract's optimised MatMul on `m × k` by a constant `k × n`, GFLOP/s (best of `reps` runs).
-pub fn tract_matmul_gflops(m: usize, k: usize, n: usize, reps: usize) -> TractResult<f64> {
+pub fn tract_matmul_gflops(
+    m: usize,
+    k: usize,
+    n: usize,
+    reps: usize,
+    clock: Clock,
+) -> TractResult<f64> {
     let mut model = TypedModel::default();
     let a = model.add_source("a", f32::fact([m, k]))?;
     let w = Tensor::from_shape(
@@ -140,22 +181,22 @@ pub fn tract_matmul_gflops(m: usize, k: usize, n: usize, reps: usize) -> TractRe
     let input: TValue = Tensor::from_shape(&[m, k], &vec![0.5f32; m * k])?.into();
     let mut best = f64::INFINITY;
     for _ in 0..reps.max(1) + 1 {
-        let t = Instant::now();
+        let t = clock.now();
         let out = state.run(tvec![input.clone()])?;
-        best = best.min(t.elapsed().as_secs_f64());
+        best = best.min(clock.now() - t);
         drop(out);
     }
     Ok(2.0 * (m * k * n) as f64 / best / 1e9)
 }
 
 /// Read bandwidth of one thread over `bytes` bytes, GB/s (best of `reps` passes).
-fn bandwidth_gbs(bytes: usize, reps: usize) -> f64 {
+fn bandwidth_gbs(bytes: usize, reps: usize, clock: Clock) -> f64 {
     let words = bytes / 8;
     let buf: Vec<u64> = (0..words as u64).collect();
     let mut best = f64::INFINITY;
     let mut sink = 0u64;
     for _ in 0..reps.max(1) {
-        let t = Instant::now();
+        let t = clock.now();
         // Eight independent lanes: the loop vectorises and is bound by memory, not by a chain
         // of dependent adds.
         let mut acc = [0u64; 8];
@@ -164,7 +205,7 @@ fn bandwidth_gbs(bytes: usize, reps: usize) -> f64 {
                 *a = a.wrapping_add(*x);
             }
         }
-        best = best.min(t.elapsed().as_secs_f64());
+        best = best.min(clock.now() - t);
         sink = sink.wrapping_add(acc.iter().fold(0, |s, x| s.wrapping_add(*x)));
     }
     std::hint::black_box(sink);
@@ -254,7 +295,12 @@ struct StepTimes {
 
 /// Times `frames` steady-state `step_batch` calls over `batch` characters of one built-in style
 /// (frames right after a re-plan, which run the 8 warm-up steps, are not counted).
-fn time_steps(model: &Arc<Model>, batch: usize, frames: usize) -> Result<StepTimes, CliError> {
+fn time_steps(
+    model: &Arc<Model>,
+    batch: usize,
+    frames: usize,
+    clock: Clock,
+) -> Result<StepTimes, CliError> {
     let m = model.manifest();
     let start = m
         .starts
@@ -281,9 +327,9 @@ fn time_steps(model: &Arc<Model>, batch: usize, frames: usize) -> Result<StepTim
         }
         let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
         let a0 = allocations();
-        let t = Instant::now();
+        let t = clock.now();
         step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).map_err(fail("step"))?;
-        let dt = t.elapsed().as_secs_f64();
+        let dt = clock.now() - t;
         let da = allocations() - a0;
         if !replanned {
             times.push(dt * 1e6 / batch as f64);
@@ -353,7 +399,10 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     let model = Arc::new(model.expect("loaded at least once"));
     let load_ms = median(&mut load);
     let m = model.manifest();
-    say(format!("bench {} ({source}), load {load_ms:.1} ms", m.name));
+    say(format!(
+        "bench {} ({source}), load {load_ms:.1} ms; step times on the {:?} clock",
+        m.name, a.clock
+    ));
 
     // style encoding of a 4 s clip (or the longest the model takes).
     let clip_frames = (4.0 * m.fps).round() as usize;
@@ -391,7 +440,7 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     let mut allocs_rsmt = 0u64;
     let mut batch1_us = f64::NAN;
     for batch in BATCHES {
-        let t = time_steps(&model, batch, frames)?;
+        let t = time_steps(&model, batch, frames, a.clock)?;
         if batch == 1 {
             batch1_us = t.median_us;
         }
@@ -439,8 +488,12 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
 
     let size = if a.quick { 256 } else { 1024 };
     let tract_gflops =
-        tract_matmul_gflops(size, size, size, reps).map_err(tract_fail("tract MatMul"))?;
-    let bw = bandwidth_gbs(if a.quick { 32 << 20 } else { 512 << 20 }, reps.min(3));
+        tract_matmul_gflops(size, size, size, reps, a.clock).map_err(tract_fail("tract MatMul"))?;
+    let bw = bandwidth_gbs(
+        if a.quick { 32 << 20 } else { 512 << 20 },
+        reps.min(3),
+        a.clock,
+    );
     say(format!(
         "style encode {style_encode_ms:.2} ms, set_target {set_target_us:.0} us; tract MatMul {size}³ \
          {tract_gflops:.1} GFLOP/s, read bandwidth {bw:.1} GB/s; allocations per step: rsmt \
