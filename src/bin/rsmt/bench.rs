@@ -345,19 +345,24 @@ fn time_steps(
 }
 
 /// Allocations inside one steady-state run of the `step` graph at `batch` as the runtime runs
-/// it (inputs written in place beforehand, zeros: allocation depends on shapes only): tract's.
+/// it ([`rsmt::nets::GraphState::run`] on zeros, which writes the inputs into its own tensors
+/// and allocates nothing itself; allocation depends on shapes only): tract's.
 fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> rsmt::error::Result<u64> {
-    let mut st = model.nets().step.spawn()?;
+    let step = &model.nets().step;
+    let mut st = step.spawn()?;
     let sizes = Sizes {
         batch,
         frames: 0,
         style_frames,
     };
+    let data = (0..step.inputs().len())
+        .map(|i| Ok(vec![0f32; step.input_len(i, &sizes)?]))
+        .collect::<rsmt::error::Result<Vec<_>>>()?;
+    let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
     let mut counted = 0;
     for _ in 0..3 {
-        st.prepare(&sizes)?;
         let a0 = allocations();
-        st.run_prepared()?;
+        st.run(&sizes, &refs)?;
         counted = allocations() - a0;
     }
     Ok(counted)
