@@ -76,8 +76,8 @@ pub struct BenchArgs {
     /// A few frames per measurement and a small roofline, for tests (the numbers are noisy).
     #[arg(long)]
     pub quick: bool,
-    /// The clock of the step times: `wall`, or `thread` (this thread's CPU time, which leaves
-    /// out the time other processes take on a busy machine; pass the same to the peer script).
+    /// The clock of every time: `wall`, or `thread` (this thread's CPU time, which leaves out
+    /// the time other processes take on a busy machine; pass the same to the peer script).
     #[arg(long, value_enum, default_value_t = Clock::Wall)]
     pub clock: Clock,
     /// Print nothing but errors.
@@ -395,17 +395,17 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     let mut load = Vec::new();
     let mut model = None;
     for _ in 0..reps.min(3) {
-        let t = Instant::now();
+        let t = a.clock.now();
         let m = Model::from_bytes(&bytes)
             .map_err(|e| CliError::usage(format!("{source}: not a usable model bundle: {e}")))?;
-        load.push(t.elapsed().as_secs_f64() * 1e3);
+        load.push((a.clock.now() - t) * 1e3);
         model = Some(m);
     }
     let model = Arc::new(model.expect("loaded at least once"));
     let load_ms = median(&mut load);
     let m = model.manifest();
     say(format!(
-        "bench {} ({source}), load {load_ms:.1} ms; step times on the {:?} clock",
+        "bench {} ({source}), load {load_ms:.1} ms; times on the {:?} clock",
         m.name, a.clock
     ));
 
@@ -418,9 +418,9 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     let clip = style_clip(&model, clip_frames)?;
     let mut enc = Vec::new();
     for _ in 0..reps {
-        let t = Instant::now();
+        let t = a.clock.now();
         let s = Style::encode(&model, &clip, m.fps).map_err(fail("style encode"))?;
-        enc.push(t.elapsed().as_secs_f64() * 1e3);
+        enc.push((a.clock.now() - t) * 1e3);
         drop(s);
     }
     let style_encode_ms = median(&mut enc);
@@ -479,10 +479,10 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
         let (mut target, mut out) = (vec![0f32; n], vec![0f32; n]);
         let mut t = Vec::new();
         for _ in 0..reps.max(3) {
-            let t0 = Instant::now();
+            let t0 = a.clock.now();
             retarget(&mut ch, &mut target, m)?;
             ch.step(&mut out).map_err(fail("step"))?;
-            t.push(t0.elapsed().as_secs_f64() * 1e6 - batch1_us);
+            t.push((a.clock.now() - t0) * 1e6 - batch1_us);
         }
         median(&mut t)
     };
