@@ -297,6 +297,7 @@ pub mod style_clip {
                 poses.as_ptr()
             },
             convention,
+            retarget: 0, // the model's own layout (retargeting has its own tests)
         };
         let mut style = 0;
         let s = unsafe { rsmt_create_style(f.model, &view, &mut style) };
