@@ -27,10 +27,15 @@
 //! the root's frame) is `G_j · C_k`, where `G_j` is the model joint's global rotation (the
 //! model's rest pose has identity rotations) and `C_k = A_k⁻¹ · R_k` with `R_k` the bone's rest
 //! global rotation and `A_k` the shortest rotation from the model's rest bone direction (joint
-//! j to the next matched joint down the chain) to the rig's. So a rig whose bones have other
-//! rest frames, or whose rest posture differs (an A-pose against the model's T-pose), moves its
-//! bones along the model's bone directions. Bones with several matched children (hips, upper
-//! chest) and leaves take the correction of their nearest matched ancestor (none for the hips).
+//! j to the next matched joint down the chain) to the rig's. A bone with several matched
+//! children (hips, upper chest) has its `A_k` fixed by all their directions at once: the
+//! rotation that best turns the model's rest directions to them onto the rig's (least squares,
+//! exact when the rig's are the model's turned), so the model's hips rest frame comes from its
+//! geometry (spine and legs), whatever its axes (the Bandai Namco skeleton's rest pose has its
+//! spine along +X, a Godot or Mixamo rig's along +Y). So a rig whose bones have other rest
+//! frames, or whose rest posture differs (an A-pose against the model's T-pose), moves its
+//! bones along the model's bone directions. Leaves take the correction of their nearest
+//! matched ancestor (none for a hips bone without one).
 //! Rig bones without a joint keep their rest local rotation (fingers, twist bones, a `root`
 //! bone); model joints without a bone get the identity (their rest) on the way in.
 //!
@@ -412,6 +417,59 @@ impl NameFamily {
     }
 }
 
+/// Whether the model's directions in `dirs` (model, rig) are not all on one line, so that they
+/// fix a whole rotation.
+fn spans_a_plane(dirs: &[(Vec3, Vec3)]) -> bool {
+    let first = dirs[0].0.normalize();
+    dirs[1..]
+        .iter()
+        .any(|(dm, _)| first.cross(dm.normalize()).length() > 1e-3)
+}
+
+/// The rotation that best turns each model direction onto its rig direction (`dirs`: (model,
+/// rig) pairs, compared as unit vectors): the least-squares rotation of Horn's quaternion
+/// method, the dominant eigenvector of his 4×4 matrix (found by repeated squaring, in f64).
+/// Exact when the rig's directions are the model's rotated; directions on one line leave the
+/// turn about that line undetermined (callers check [`spans_a_plane`]).
+fn best_rotation(dirs: &[(Vec3, Vec3)]) -> Quat {
+    let mut s = glam::DMat3::ZERO;
+    for (dm, dr) in dirs {
+        let (m, r) = (dm.normalize().as_dvec3(), dr.normalize().as_dvec3());
+        // s[a][b] = Σ m_a r_b (column b, row a)
+        s += glam::DMat3::from_cols(m * r.x, m * r.y, m * r.z);
+    }
+    let e = |a: usize, b: usize| s.col(b)[a];
+    let (xx, xy, xz) = (e(0, 0), e(0, 1), e(0, 2));
+    let (yx, yy, yz) = (e(1, 0), e(1, 1), e(1, 2));
+    let (zx, zy, zz) = (e(2, 0), e(2, 1), e(2, 2));
+    // Horn's symmetric N over (w, x, y, z); its eigenvalues lie in [-n, n] for n unit pairs,
+    // so N + n·I is positive semi-definite and its powers tend to the top eigenvector's.
+    let n = glam::DMat4::from_cols_array_2d(&[
+        [xx + yy + zz, yz - zy, zx - xz, xy - yx],
+        [yz - zy, xx - yy - zz, xy + yx, zx + xz],
+        [zx - xz, xy + yx, -xx + yy - zz, yz + zy],
+        [xy - yx, zx + xz, yz + zy, -xx - yy + zz],
+    ]);
+    let mut p = n + glam::DMat4::IDENTITY * dirs.len() as f64;
+    for _ in 0..48 {
+        p = p * p;
+        let top = (0..4)
+            .map(|c| p.col(c).abs().max_element())
+            .fold(0.0, f64::max);
+        if top > 0.0 {
+            p *= 1.0 / top;
+        }
+    }
+    let v = (0..4)
+        .map(|c| p.col(c))
+        .max_by(|a, b| a.length_squared().total_cmp(&b.length_squared()))
+        .unwrap()
+        .normalize();
+    quat_normalize(Quat::from_xyzw(
+        v.y as f32, v.z as f32, v.w as f32, v.x as f32,
+    ))
+}
+
 /// A bone name for matching: what follows the last `:` or `|`, a `mixamorig` prefix (with its
 /// digits) dropped, lower case, letters and digits only.
 pub fn normalize_name(name: &str) -> String {
@@ -648,17 +706,17 @@ impl RetargetMap {
                     None => stack.extend_from_slice(&rig_children[c]),
                 }
             }
-            let a = match found.as_slice() {
-                [(c, jc)] if b != rig_hips => {
-                    let dr = rest_gpos[*c] - rest_gpos[b];
-                    let dm = mpos[*jc] - mpos[j];
-                    if dr.length() > 1e-6 && dm.length() > 1e-6 {
-                        quat_between(dm, dr)
-                    } else {
-                        inherited
-                    }
-                }
-                _ => inherited,
+            // Rest directions to the matched children: (model's, rig's).
+            let dirs: Vec<(Vec3, Vec3)> = found
+                .iter()
+                .map(|&(c, jc)| (mpos[jc] - mpos[j], rest_gpos[c] - rest_gpos[b]))
+                .filter(|(dm, dr)| dm.length() > 1e-6 && dr.length() > 1e-6)
+                .collect();
+            let a = match dirs.as_slice() {
+                [] => inherited,
+                [(dm, dr)] => quat_between(*dm, *dr),
+                _ if spans_a_plane(&dirs) => best_rotation(&dirs),
+                [(dm, dr), ..] => quat_between(*dm, *dr),
             };
             align[b] = a;
             corr[b] = quat_normalize(quat_mul(quat_inv(a), rest_grot[b]));
@@ -843,8 +901,12 @@ impl RetargetMap {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::pose_to_global;
+    use std::sync::Arc;
+
+    use crate::character::{Character, Start};
+    use crate::features::{Layout, pose_to_global};
     use crate::geometry::{quat_from_axis_angle, yaw_quat};
+    use crate::model::Model;
 
     struct Lcg(u64);
     impl Lcg {
@@ -1280,6 +1342,365 @@ mod tests {
             (m.source_joint(1), m.source_joint(2), m.source_joint(3)),
             (Some(5), Some(6), Some(7))
         );
+    }
+
+    #[test]
+    fn best_rotation_recovers_a_turn() {
+        let turn = Quat::from_euler(glam::EulerRot::YXZ, 0.7, -1.2, 2.9);
+        // Two legs and a spine (coplanar), and the same with a non-coplanar third direction.
+        for dirs in [
+            [
+                Vec3::X,
+                Vec3::new(-0.3, -0.9, 0.0),
+                Vec3::new(-0.3, 0.9, 0.0),
+            ],
+            [
+                Vec3::Y,
+                Vec3::new(0.1, -0.2, 0.8),
+                Vec3::new(-0.5, 0.0, -0.1),
+            ],
+        ] {
+            let pairs: Vec<(Vec3, Vec3)> = dirs.iter().map(|&d| (d, turn * d * 1.7)).collect();
+            assert!(spans_a_plane(&pairs));
+            let q = best_rotation(&pairs);
+            assert!(q.dot(turn).abs() > 1.0 - 1e-6, "{q} for {turn}");
+        }
+        // Not an exact match: the least-squares turn lies between the two it would need.
+        let a = Quat::from_rotation_y(0.2);
+        let b = Quat::from_rotation_y(-0.2);
+        let pairs = [(Vec3::X, a * Vec3::X), (Vec3::Z, b * Vec3::Z)];
+        assert!(best_rotation(&pairs).abs_diff_eq(Quat::IDENTITY, 1e-5));
+        assert!(!spans_a_plane(&[
+            (Vec3::X, Vec3::Y),
+            (Vec3::X * 2.0, Vec3::Y)
+        ]));
+    }
+
+    /// A test rig bone: name, parent, where it sits ([`posed_rig`]).
+    type Bone = (&'static str, i32, Option<(usize, usize, f32)>);
+
+    /// The shipped default model (models/default.rsmt).
+    fn default_model() -> Arc<Model> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt");
+        Arc::new(Model::from_file(path).unwrap())
+    }
+
+    /// Model poses of the default model: its "stand" start clip's last pose and every 5th
+    /// pose of its "walk" clip (recorded motion, the count of these is returned too), then
+    /// every 4th frame of a generated transition from standing to the walk's last pose 1.5 m
+    /// away.
+    fn default_model_poses(model: &Arc<Model>) -> (Vec<Vec<f32>>, usize) {
+        let mut ch = Character::new(Arc::clone(model), Start::Builtin("stand"), 5).unwrap();
+        let n = ch.pose_floats();
+        let mut poses = vec![ch.current_pose().to_vec()];
+        let (_, walk) = model.bundle().start_clip("walk").unwrap();
+        poses.extend(walk.chunks(n).step_by(5).map(<[f32]>::to_vec));
+        let recorded = poses.len();
+        let mut target = walk[walk.len() - n..].to_vec();
+        let (start, end) = (Vec3::from_slice(&poses[0][0..3]), Vec3::from_slice(&target));
+        let ahead = Vec3::new(1.0, 0.0, 1.1) - end + start;
+        for (i, x) in ahead.to_array().iter().enumerate() {
+            target[i] += if i == 1 { 0.0 } else { *x };
+        }
+        ch.set_target(&target, None, None, 1.2).unwrap();
+        let mut out = vec![0.0; n];
+        let mut frame = 0;
+        while ch.is_in_transition() {
+            ch.step(&mut out).unwrap();
+            frame += 1;
+            if frame % 4 == 0 {
+                poses.push(out.clone());
+            }
+        }
+        assert!(poses.len() > recorded + 5, "{} poses", poses.len());
+        (poses, recorded)
+    }
+
+    /// A rig built on the model skeleton in `posture` (model local rotations, which should
+    /// stand it upright): `bones` are (name, parent, where) with `where` `Some((a, b, t))` the
+    /// point `t` of the way from joint a to joint b (a == b: the bone sits on that joint; else
+    /// an unmatched bone: an extra spine bone, a finger) or `None` for the character root's
+    /// origin (a root bone). Rest global frames are the
+    /// identity (`frames` false, as Godot's and Unity's rigs) or random. `scale` rig lengths
+    /// per model metre, axes and units of `conv`.
+    fn posed_rig(
+        skel: &Skeleton,
+        posture: &[Quat],
+        bones: &[Bone],
+        frames: bool,
+        scale: f32,
+        conv: Convention,
+    ) -> Rig {
+        let n = skel.num_joints();
+        let mut pg = vec![Quat::IDENTITY; n];
+        skel.local_to_global(posture, &mut pg);
+        let mut pos = vec![Vec3::ZERO; n];
+        pos[0] = skel.offsets[0] / skel.model_per_metre;
+        for j in 1..n {
+            let p = skel.parents[j] as usize;
+            pos[j] = pos[p] + pg[p] * (skel.offsets[j] / skel.model_per_metre);
+        }
+        let mut rng = Lcg(7);
+        let at: Vec<Vec3> = bones
+            .iter()
+            .map(|&(_, _, w)| w.map_or(Vec3::ZERO, |(a, b, t)| pos[a] + (pos[b] - pos[a]) * t))
+            .map(|x| x * scale)
+            .collect();
+        let rest_g: Vec<Quat> = bones
+            .iter()
+            .map(|_| {
+                if frames {
+                    rng.quat(3.0)
+                } else {
+                    Quat::IDENTITY
+                }
+            })
+            .collect();
+        let (mut rot, mut off) = (Vec::new(), Vec::new());
+        for (k, &(_, p, _)) in bones.iter().enumerate() {
+            let (r, o) = if p < 0 {
+                (rest_g[k], at[k])
+            } else {
+                let q = rest_g[p as usize].inverse();
+                (q * rest_g[k], q * (at[k] - at[p as usize]))
+            };
+            rot.push(conv.quat_to_engine(r).to_array());
+            off.push(conv.pos_to_engine(o).to_array());
+        }
+        let names: Vec<&str> = bones.iter().map(|b| b.0).collect();
+        let parents: Vec<i32> = bones.iter().map(|b| b.1).collect();
+        Rig::new(&names, &parents, &rot, &off, conv).unwrap()
+    }
+
+    /// The rig's world positions (divided by the map's scale) against the model's: the worst
+    /// joint's distance over `poses`, metres; and the lowest "up" of the rig's hips over
+    /// `poses[..upright]`: their rest up axis (+Y, the rig standing in its rest pose) turned
+    /// by their rotation from rest, dotted with +Y.
+    fn world_error_and_hips_up(
+        skel: &Skeleton,
+        map: &RetargetMap,
+        poses: &[Vec<f32>],
+        upright: usize,
+    ) -> (f32, f32) {
+        let n = skel.num_joints();
+        let (mut gp, mut gr) = (vec![Vec3::ZERO; n], vec![Quat::IDENTITY; n]);
+        let mut s = map.scratch();
+        let mut rig_pose = vec![0.0; map.rig_pose_floats()];
+        let (mut worst, mut lowest_up) = (0.0f32, 1.0f32);
+        let hips = map.rig_hips();
+        for (i, pose) in poses.iter().enumerate() {
+            map.to_rig(pose, &mut rig_pose, &mut s).unwrap();
+            pose_to_global(skel, pose, &mut gp, &mut gr);
+            let w = rig_world(map.rig(), hips, &rig_pose);
+            for (j, g) in gp.iter().enumerate() {
+                let b = map.bone_of_joint(j).unwrap();
+                let e = (w[b] / map.scale() - *g / skel.model_per_metre).length();
+                worst = worst.max(e);
+            }
+            if i < upright {
+                let mut g = Quat::from_slice(&rig_pose[3..7]);
+                let mut chain = vec![hips];
+                while let Some(p) = map.rig().parent(*chain.last().unwrap()) {
+                    chain.push(p);
+                }
+                for &b in chain.iter().rev() {
+                    g = g * Quat::from_slice(&rig_pose[10 + 4 * b..]);
+                }
+                let up = g * map.rest_grot[hips].inverse() * Vec3::Y;
+                lowest_up = lowest_up.min(up.y);
+            }
+        }
+        (worst, lowest_up)
+    }
+
+    /// The "stand" pose of the default model as a rig posture (local rotations), its upper
+    /// arms lowered or raised by `arms` radians about the forward axis (an A-pose).
+    fn standing_posture(model: &Model, skel: &Skeleton, arms: f32) -> Vec<Quat> {
+        let n = skel.num_joints();
+        let (_, stand) = model.bundle().start_clip("stand").unwrap();
+        let last = &stand[stand.len() - pose_size(n)..];
+        let mut local: Vec<Quat> = (0..n)
+            .map(|j| Quat::from_slice(&last[10 + 4 * j..]).normalize())
+            .collect();
+        let mut g = vec![Quat::IDENTITY; n];
+        skel.local_to_global(&local, &mut g);
+        for (arm, angle) in [("UpperArm_L", arms), ("UpperArm_R", -arms)] {
+            let j = skel.index(arm).unwrap();
+            let p = skel.parents[j] as usize;
+            local[j] = g[p].inverse() * Quat::from_rotation_z(angle) * g[j];
+        }
+        local
+    }
+
+    /// Bone list of a Godot/Unity-humanoid rig on the Bandai Namco skeleton: a Root bone, an
+    /// UpperChest between Chest and Neck (the model's Chest drives it), index fingers.
+    fn humanoid_bones(skel: &Skeleton) -> Vec<Bone> {
+        let j = |n: &str| skel.index(n).unwrap();
+        let on = |n: &str| Some((j(n), j(n), 0.0));
+        vec![
+            ("Root", -1, None),
+            ("Hips", 0, on("Hips")),
+            ("Spine", 1, on("Spine")),
+            ("Chest", 2, Some((j("Spine"), j("Chest"), 0.5))),
+            ("UpperChest", 3, on("Chest")),
+            ("Neck", 4, on("Neck")),
+            ("Head", 5, on("Head")),
+            ("LeftShoulder", 4, on("Shoulder_L")),
+            ("LeftUpperArm", 7, on("UpperArm_L")),
+            ("LeftLowerArm", 8, on("LowerArm_L")),
+            ("LeftHand", 9, on("Hand_L")),
+            (
+                "LeftIndexProximal",
+                10,
+                Some((j("LowerArm_L"), j("Hand_L"), 1.3)),
+            ),
+            ("RightShoulder", 4, on("Shoulder_R")),
+            ("RightUpperArm", 12, on("UpperArm_R")),
+            ("RightLowerArm", 13, on("LowerArm_R")),
+            ("RightHand", 14, on("Hand_R")),
+            (
+                "RightIndexProximal",
+                15,
+                Some((j("LowerArm_R"), j("Hand_R"), 1.3)),
+            ),
+            ("LeftUpperLeg", 1, on("UpperLeg_L")),
+            ("LeftLowerLeg", 17, on("LowerLeg_L")),
+            ("LeftFoot", 18, on("Foot_L")),
+            ("LeftToes", 19, on("Toes_L")),
+            ("RightUpperLeg", 1, on("UpperLeg_R")),
+            ("RightLowerLeg", 21, on("LowerLeg_R")),
+            ("RightFoot", 22, on("Foot_R")),
+            ("RightToes", 23, on("Toes_R")),
+        ]
+    }
+
+    /// Bone list of a Mixamo rig on the Bandai Namco skeleton: an Armature root, Spine1
+    /// between Spine and Spine2 (the model's Chest drives Spine2), end bones, index fingers.
+    fn mixamo_bones(skel: &Skeleton) -> Vec<Bone> {
+        let j = |n: &str| skel.index(n).unwrap();
+        let on = |n: &str| Some((j(n), j(n), 0.0));
+        let past = |a: &str, b: &str| Some((j(a), j(b), 1.4));
+        vec![
+            ("Armature", -1, None),
+            ("mixamorig:Hips", 0, on("Hips")),
+            ("mixamorig:Spine", 1, on("Spine")),
+            ("mixamorig:Spine1", 2, Some((j("Spine"), j("Chest"), 0.4))),
+            ("mixamorig:Spine2", 3, on("Chest")),
+            ("mixamorig:Neck", 4, on("Neck")),
+            ("mixamorig:Head", 5, on("Head")),
+            ("mixamorig:HeadTop_End", 6, past("Neck", "Head")),
+            ("mixamorig:LeftShoulder", 4, on("Shoulder_L")),
+            ("mixamorig:LeftArm", 8, on("UpperArm_L")),
+            ("mixamorig:LeftForeArm", 9, on("LowerArm_L")),
+            ("mixamorig:LeftHand", 10, on("Hand_L")),
+            ("mixamorig:LeftHandIndex1", 11, past("LowerArm_L", "Hand_L")),
+            ("mixamorig:RightShoulder", 4, on("Shoulder_R")),
+            ("mixamorig:RightArm", 13, on("UpperArm_R")),
+            ("mixamorig:RightForeArm", 14, on("LowerArm_R")),
+            ("mixamorig:RightHand", 15, on("Hand_R")),
+            (
+                "mixamorig:RightHandIndex1",
+                16,
+                past("LowerArm_R", "Hand_R"),
+            ),
+            ("mixamorig:LeftUpLeg", 1, on("UpperLeg_L")),
+            ("mixamorig:LeftLeg", 18, on("LowerLeg_L")),
+            ("mixamorig:LeftFoot", 19, on("Foot_L")),
+            ("mixamorig:LeftToeBase", 20, on("Toes_L")),
+            ("mixamorig:LeftToe_End", 21, past("Foot_L", "Toes_L")),
+            ("mixamorig:RightUpLeg", 1, on("UpperLeg_R")),
+            ("mixamorig:RightLeg", 23, on("LowerLeg_R")),
+            ("mixamorig:RightFoot", 24, on("Foot_R")),
+            ("mixamorig:RightToeBase", 25, on("Toes_R")),
+            ("mixamorig:RightToe_End", 26, past("Foot_R", "Toes_R")),
+        ]
+    }
+
+    /// The Bandai Namco skeleton of models/default.rsmt has identity rest rotations with its
+    /// spine (and left leg) along +X; a Godot/Unity-humanoid rig in an A-pose with identity
+    /// rest frames (Godot's demo rig) and a Mixamo rig in random rest frames, both upright,
+    /// follow its world-space motion within 1 mm (recorded clips, a generated transition,
+    /// random poses), their hips up in the recorded motion. (The generated transition's own
+    /// hips pitch by up to 57°, so "up" is held to the recorded clips.)
+    #[test]
+    fn the_shipped_bandai_model_drives_upright_humanoid_and_mixamo_rigs() {
+        let model = default_model();
+        let skel = Layout::new(model.manifest()).unwrap().skel;
+        assert_eq!(
+            NameFamily::detect(&skel.names),
+            Some(NameFamily::BandaiNamco)
+        );
+        assert!(skel.offsets[1].normalize().x > 0.99, "{}", skel.offsets[1]);
+        let (mut all, upright) = default_model_poses(&model);
+        let mut rng = Lcg(21);
+        all.extend((0..10).map(|_| random_pose(&skel, &mut rng, 1.2)));
+        let humanoid = posed_rig(
+            &skel,
+            &standing_posture(&model, &skel, 0.6),
+            &humanoid_bones(&skel),
+            false,
+            0.9,
+            Convention::Godot,
+        );
+        let mixamo = posed_rig(
+            &skel,
+            &standing_posture(&model, &skel, 0.0),
+            &mixamo_bones(&skel),
+            true,
+            1.1,
+            Convention::Unreal,
+        );
+        let undriven_humanoid = ["Root", "Chest", "LeftIndexProximal", "RightIndexProximal"];
+        let undriven_mixamo = ["Armature", "mixamorig:Spine1", "mixamorig:LeftToe_End"];
+        for (what, rig, scale, undriven) in [
+            ("humanoid", humanoid, 0.9, &undriven_humanoid[..]),
+            ("mixamo", mixamo, 1.1, &undriven_mixamo[..]),
+        ] {
+            // The automatic scale (rest hip heights) is near the rig's size; the exact one
+            // makes the comparison exact.
+            let auto = RetargetMap::new(&skel, rig.clone(), &Default::default()).unwrap();
+            assert!(
+                (auto.scale() / scale - 1.0).abs() < 0.1,
+                "{what}: {}",
+                auto.scale()
+            );
+            let opts = RetargetOptions {
+                scale: Some(scale),
+                ..Default::default()
+            };
+            let map = RetargetMap::new(&skel, rig, &opts).unwrap();
+            assert_eq!(map.matched_bones(), 21, "{what}");
+            for b in undriven {
+                assert_eq!(map.source_joint(map.rig().index(b).unwrap()), None, "{b}");
+            }
+            let (e, up) = world_error_and_hips_up(&skel, &map, &all, upright);
+            assert!(e < 1e-3, "{what}: {e} m");
+            assert!(up > 0.9, "{what}: hips up {up}");
+            // Poses read back from the rig are the model's.
+            let mut s = map.scratch();
+            let mut rp = vec![0.0; map.rig_pose_floats()];
+            let mut back = vec![0.0; map.model_pose_floats()];
+            for pose in &all {
+                map.to_rig(pose, &mut rp, &mut s).unwrap();
+                map.from_rig(&rp, &mut back, &mut s).unwrap();
+                for i in 0..10 {
+                    assert!((back[i] - pose[i]).abs() < 1e-4, "{what}: float {i}");
+                }
+                for j in 0..skel.num_joints() {
+                    let a = Quat::from_slice(&pose[10 + 4 * j..]).normalize();
+                    let b = Quat::from_slice(&back[10 + 4 * j..]);
+                    assert!(a.dot(b).abs() > 1.0 - 1e-5, "{what}: joint {j}");
+                }
+            }
+            // The hips taking the rig's rest frame as the model's (no rest correction) turn
+            // the body 90° about the forward axis: the test can fail.
+            let mut broken = map.clone();
+            let h = map.rig_hips();
+            broken.corr[h] = broken.rest_grot[h];
+            broken.corr_inv[h] = broken.rest_grot[h].inverse();
+            let (e, up) = world_error_and_hips_up(&skel, &broken, &all, upright);
+            assert!(e > 0.1 && up < 0.5, "{what}: {e} m, up {up}");
+        }
     }
 
     #[test]
