@@ -123,7 +123,8 @@ pub(crate) fn demo_skeleton() -> SkeletonDesc {
 
 /// The demo rig (Godot humanoid-profile names, A-pose, a Root bone, finger bones) driven by
 /// the bundle at `path`: every humanoid bone gets a joint, Root and the fingers keep their
-/// rest, and the retargeted start pose stands upright on the ground, left hand on the left.
+/// rest, and the retargeted start pose stands upright on the ground, feet level, left hand on
+/// the left.
 fn demo_rig_retargets_from(path: &str) {
     let skel = demo_skeleton();
     assert_eq!(skel.names.len(), 25);
@@ -171,6 +172,9 @@ fn demo_rig_retargets_from(path: &str) {
         );
         assert!(hips.y > 0.6 && hips.y < 1.2, "{path}: hips at {hips}");
         assert!(lf.y < 0.25 && rf.y < 0.25, "{path}: feet at {lf}, {rf}");
+        // A hips bone turned about the forward axis lifts one leg (18 cm with the Bandai Namco
+        // model before the core derived its hips rest frame from the skeleton).
+        assert!((lf.y - rf.y).abs() < 0.05, "{path}: feet at {lf}, {rf}");
         assert!(
             Vec3::new(hips.x, 0.0, hips.z).length() < 0.3,
             "{path}: hips at {hips}"
@@ -186,14 +190,11 @@ fn demo_rig_retargets_from_the_test_model() {
     demo_rig_retargets_from("tests/fixtures/tiny.rsmt");
 }
 
-/// Fails today: the core's retarget map gives the hips no rest correction, and the Bandai
-/// Namco skeleton's rest pose (identity rotations) has its spine along +X, so the demo rig's
-/// hips come out turned 90° about Z (spine sideways, one leg 18 cm up). `cargo test -p
-/// rsmt-godot -- --ignored` runs it.
+/// The shipped model: its Bandai Namco skeleton has identity rest rotations with the spine
+/// along +X, so the core must derive the hips' rest frame from the spine and legs.
 #[test]
-#[ignore = "core retarget: no hips rest correction for the Bandai Namco rest pose (spine along +X)"]
 fn demo_rig_retargets_from_the_bandai_model() {
-    demo_rig_retargets_from("models/wip/compact-bandai.rsmt");
+    demo_rig_retargets_from("models/default.rsmt");
 }
 
 /// Names registered by a class: `#[func]` and `#[signal]` functions and `#[export]` fields.

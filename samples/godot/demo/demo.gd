@@ -3,10 +3,10 @@ extends Node3D
 ## arrives, in the model's next built-in style. The skeleton has no mesh; its bones are drawn
 ## as lines.
 
-## The model: copy models/wip/compact-bandai.rsmt here (README step 3). Without it the model
-## built into the extension is used, which in this build may be the tiny random test model
-## (it moves, but not like a person).
-const BUNDLE := "res://models/compact-bandai.rsmt"
+## The model: a bundle copied here (README step 2), e.g. one you trained. Without it the model
+## built into the extension is used: models/default.rsmt (20 Bandai Namco styles) when the
+## extension was built with it, else the tiny random test model (it moves, but not like a person).
+const BUNDLE := "res://models/default.rsmt"
 
 @onready var skeleton: Skeleton3D = $Character/Skeleton3D
 @onready var character: RsmtCharacter = $Character/Skeleton3D/RsmtCharacter
