@@ -123,9 +123,10 @@ pub(crate) fn demo_skeleton() -> SkeletonDesc {
 
 /// The demo rig (Godot humanoid-profile names, A-pose, a Root bone, finger bones) driven by
 /// the bundle at `path`: every humanoid bone gets a joint, Root and the fingers keep their
-/// rest, and the retargeted start pose stands upright on the ground, feet level, left hand on
-/// the left.
-fn demo_rig_retargets_from(path: &str) {
+/// rest, and the retargeted start pose stands upright on the ground, left hand on the left,
+/// and (`level_feet`, for a trained model whose start pose is a person standing) both feet at
+/// one height.
+fn demo_rig_retargets_from(path: &str, level_feet: bool) {
     let skel = demo_skeleton();
     assert_eq!(skel.names.len(), 25);
     let bone = |n: &str| skel.names.iter().position(|b| b == n).unwrap();
@@ -174,7 +175,9 @@ fn demo_rig_retargets_from(path: &str) {
         assert!(lf.y < 0.25 && rf.y < 0.25, "{path}: feet at {lf}, {rf}");
         // A hips bone turned about the forward axis lifts one leg (18 cm with the Bandai Namco
         // model before the core derived its hips rest frame from the skeleton).
-        assert!((lf.y - rf.y).abs() < 0.05, "{path}: feet at {lf}, {rf}");
+        if level_feet {
+            assert!((lf.y - rf.y).abs() < 0.05, "{path}: feet at {lf}, {rf}");
+        }
         assert!(
             Vec3::new(hips.x, 0.0, hips.z).length() < 0.3,
             "{path}: hips at {hips}"
@@ -187,14 +190,14 @@ fn demo_rig_retargets_from(path: &str) {
 
 #[test]
 fn demo_rig_retargets_from_the_test_model() {
-    demo_rig_retargets_from("tests/fixtures/tiny.rsmt");
+    demo_rig_retargets_from("tests/fixtures/tiny.rsmt", false);
 }
 
 /// The shipped model: its Bandai Namco skeleton has identity rest rotations with the spine
 /// along +X, so the core must derive the hips' rest frame from the spine and legs.
 #[test]
 fn demo_rig_retargets_from_the_bandai_model() {
-    demo_rig_retargets_from("models/default.rsmt");
+    demo_rig_retargets_from("models/default.rsmt", true);
 }
 
 /// Names registered by a class: `#[func]` and `#[signal]` functions and `#[export]` fields.
