@@ -33,9 +33,8 @@ fn env(name: &str, default: usize) -> usize {
 fn continual_retargeting_for_100k_frames() {
     let frames = env("RSMT_SOAK_FRAMES", 100_000);
     let count = env("RSMT_SOAK_CHARACTERS", 8);
-    let bundle = std::env::var("RSMT_SOAK_BUNDLE").unwrap_or_else(|_| {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt").into()
-    });
+    let bundle = std::env::var("RSMT_SOAK_BUNDLE")
+        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt").into());
     let (m, radius) = if bundle == "tiny" {
         (load(), f32::INFINITY)
     } else {
