@@ -600,21 +600,7 @@ pub unsafe extern "C" fn rsmt_step(
     n: usize,
     flags: *mut u32,
 ) -> RsmtStatus {
-    ffi_boundary!({
-        if pose_out.is_null() {
-            return Err(Error::NullArgument("pose_out"));
-        }
-        let flags = opt_out(flags, "flags")?;
-        with_character(character, |c| {
-            let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
-            let f = c.ch.step(&mut c.native_out)?;
-            c.io.from_model(&c.native_out, out);
-            if let Some(p) = flags {
-                unsafe { p.write(f.bits()) };
-            }
-            Ok(())
-        })
-    })
+    ffi_boundary!({ unsafe { step_into(character, pose_out, n, flags, |ch, out| ch.step(out)) } })
 }
 
 /// Advances by `dt_seconds` of engine time (finite, >= 0): steps the model as many frames as
@@ -643,16 +629,38 @@ pub unsafe extern "C" fn rsmt_advance(
         if !dt_seconds.is_finite() {
             return Err(Error::NotFinite(format!("dt_seconds = {dt_seconds}")));
         }
-        let flags = opt_out(flags, "flags")?;
-        with_character(character, |c| {
-            let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
-            let f = c.ch.advance(dt_seconds, &mut c.native_out)?;
-            c.io.from_model(&c.native_out, out);
-            if let Some(p) = flags {
-                unsafe { p.write(f.bits()) };
-            }
-            Ok(())
-        })
+        unsafe {
+            step_into(character, pose_out, n, flags, |ch, out| {
+                ch.advance(dt_seconds, out)
+            })
+        }
+    })
+}
+
+/// The shared body of `rsmt_step` and `rsmt_advance`: checks the outputs, runs `run` into the
+/// character's native buffer, converts the pose into the caller's layout and writes the flags.
+///
+/// # Safety
+/// As `rsmt_step`.
+unsafe fn step_into(
+    character: RsmtCharacter,
+    pose_out: *mut f32,
+    n: usize,
+    flags: *mut u32,
+    run: impl FnOnce(&mut Character, &mut [f32]) -> Result<StepFlags>,
+) -> Result<()> {
+    if pose_out.is_null() {
+        return Err(Error::NullArgument("pose_out"));
+    }
+    let flags = opt_out(flags, "flags")?;
+    with_character(character, |c| {
+        let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
+        let f = run(&mut c.ch, &mut c.native_out)?;
+        c.io.from_model(&c.native_out, out);
+        if let Some(p) = flags {
+            unsafe { p.write(f.bits()) };
+        }
+        Ok(())
     })
 }
 

@@ -8,21 +8,18 @@ use std::ptr::null_mut;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::*;
-use rsmt::ffi::status::last_error;
 use rsmt::ffi::style::*;
+
+#[path = "../common/ffi.rs"]
+mod ffi_helpers;
+pub use ffi_helpers::{fails, last_error, ok};
 
 pub const TINY: &[u8] = include_bytes!("../fixtures/tiny.rsmt");
 
-#[track_caller]
-pub fn ok(s: S) {
-    assert_eq!(s, S::Ok, "{}", last_error());
-}
-
-/// Asserts the status and returns this thread's message for it.
+/// Asserts the status and returns this thread's message for it, which must not be empty.
 #[track_caller]
 pub fn status(s: S, want: S) -> String {
-    assert_eq!(s, want, "{}", last_error());
-    let m = last_error();
+    let m = fails(s, want);
     assert!(!m.is_empty(), "{want:?} without a message");
     m
 }
