@@ -4,11 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const GENERATED: &str = env!("RSMT_GENERATED_HEADER");
+mod common;
+use common::root;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+const GENERATED: &str = env!("RSMT_GENERATED_HEADER");
 
 #[test]
 fn committed_header_is_up_to_date() {
@@ -59,19 +58,8 @@ fn tmp() -> PathBuf {
 
 #[track_caller]
 fn run(cmd: &mut Command, what: &str) -> String {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "{what} failed ({:?}):\n{text}",
-        out.status
-    );
+    let (ok, text) = common::output(cmd, what);
+    assert!(ok, "{what} failed:\n{text}");
     text
 }
 
