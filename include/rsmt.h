@@ -62,13 +62,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 1
+#define RSMT_ABI_VERSION_MINOR 2
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65537
+#define RSMT_ABI_VERSION 65538
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -116,6 +116,24 @@
  * the target is the target moved back by `root_velocity / fps`). `target_prev` must be NULL.
  */
 #define RSMT_TARGET_USE_ROOT_VELOCITY 1
+
+/**
+ * `rsmt_rig_desc.reference`: whichever of the two below is nearer the rig's rest pose (the
+ * smaller mean angle between the model's and the rig's matched bone directions).
+ */
+#define RSMT_REFERENCE_AUTO 0
+
+/**
+ * `rsmt_rig_desc.reference`: the model standing upright (the last frame of its `stand` start
+ * clip, else of its first): for rigs that rest in a T- or A-pose, as engines import humanoids.
+ */
+#define RSMT_REFERENCE_UPRIGHT 1
+
+/**
+ * `rsmt_rig_desc.reference`: the model skeleton's rest pose: for rigs built from the model's
+ * own skeleton (its BVH imported into an engine).
+ */
+#define RSMT_REFERENCE_MODEL_REST 2
 
 /**
  * The result of every `rsmt_*` call that can fail. 32-bit; numbers are stable and never reused
@@ -508,6 +526,16 @@ typedef struct rsmt_rig_desc {
      * the model's. Otherwise finite and > 0.
      */
     float scale;
+    /**
+     * Ignored (keeps the ABI 1.1 layout, whose struct ended with 4 bytes of padding here).
+     */
+    uint32_t reserved;
+    /**
+     * The model posture the rig's rest pose is matched against, which sets each bone's roll
+     * about its own axis: one of `RSMT_REFERENCE_*`. Default `RSMT_REFERENCE_AUTO`. (ABI 1.2;
+     * an ABI 1.1 `struct_size` gets the default.)
+     */
+    uint32_t reference;
 } rsmt_rig_desc;
 
 /**
@@ -539,6 +567,11 @@ typedef struct rsmt_retarget_info {
      * Rig lengths per model length in use (given or derived).
      */
     float scale;
+    /**
+     * The reference in use: `RSMT_REFERENCE_UPRIGHT` or `RSMT_REFERENCE_MODEL_REST` (what
+     * `RSMT_REFERENCE_AUTO` chose). ABI 1.2.
+     */
+    uint32_t reference;
 } rsmt_retarget_info;
 
 #ifdef __cplusplus

@@ -661,6 +661,17 @@ impl Bundle {
         self.starts.get(i).map(|c| (c.frames, c.poses.as_slice()))
     }
 
+    /// The model standing upright, facing +Z in its root's frame (native, `10 + 4·J` floats):
+    /// the last frame of its `stand` start clip, else of its first start clip. Retargeting
+    /// matches rigs that rest in a T- or A-pose against it ([`crate::retarget::Reference`]).
+    pub fn upright_pose(&self) -> Option<&[f32]> {
+        let (frames, poses) = self
+            .start_clip("stand")
+            .or_else(|| self.starts.first().map(|c| (c.frames, c.poses.as_slice())))?;
+        let n = poses.len().checked_div(frames)?;
+        poses.get(poses.len() - n..)
+    }
+
     /// Built-in start clips in manifest order, paired with their names.
     pub fn starts(&self) -> impl Iterator<Item = (&str, &StartClip)> {
         self.manifest

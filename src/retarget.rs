@@ -23,19 +23,26 @@
 //! proportionally when the counts differ; then equal names (case, `_`, `-`, `.`, spaces and a
 //! `prefix:` ignored). The model's hips (joint 0) must be matched.
 //!
-//! **Rest-pose compensation**: for a matched bone k of joint j, the rig's global rotation (in
-//! the root's frame) is `G_j · C_k`, where `G_j` is the model joint's global rotation (the
-//! model's rest pose has identity rotations) and `C_k = A_k⁻¹ · R_k` with `R_k` the bone's rest
-//! global rotation and `A_k` the shortest rotation from the model's rest bone direction (joint
-//! j to the next matched joint down the chain) to the rig's. A bone with several matched
-//! children (hips, upper chest) has its `A_k` fixed by all their directions at once: the
-//! rotation that best turns the model's rest directions to them onto the rig's (least squares,
-//! exact when the rig's are the model's turned), so the model's hips rest frame comes from its
-//! geometry (spine and legs), whatever its axes (the Bandai Namco skeleton's rest pose has its
-//! spine along +X, a Godot or Mixamo rig's along +Y). So a rig whose bones have other rest
-//! frames, or whose rest posture differs (an A-pose against the model's T-pose), moves its
-//! bones along the model's bone directions. Leaves take the correction of their nearest
-//! matched ancestor (none for a hips bone without one).
+//! **Rest-pose compensation**: the rig's rest pose is taken to be the model in a *reference
+//! posture* P with global rotations `P_j` (root frame), its bones swung onto the rig's
+//! directions. For a matched bone k of joint j, the rig's global rotation (in the root's frame)
+//! is `G_j · C_k`, where `G_j` is the model joint's global rotation and
+//! `C_k = P_j⁻¹ · A_k⁻¹ · R_k`, with `R_k` the bone's rest global rotation and `A_k` the
+//! shortest rotation from the model's bone direction in P (joint j to the next matched joint
+//! down the chain) to the rig's rest one. So when the model is in P, the rig is in its rest
+//! pose but for those swings, roll included; and in any pose every bone points along the
+//! model's. A bone with several matched children (hips, upper chest) has its `A_k` fixed by
+//! all their directions at once: the rotation that best turns the model's directions to them
+//! onto the rig's (least squares, exact when the rig's are the model's turned). Leaves take
+//! the swing of their nearest matched ancestor (none for a hips bone without one).
+//!
+//! The reference ([`Reference`]) is the model's rest pose (all `P_j` identity: right for a rig
+//! made from the model's own skeleton) or its upright pose ([`RetargetOptions::upright`], the
+//! last frame of its `stand` start: right for a rig resting in a T- or A-pose). By default the
+//! nearer of the two to the rig's rest pose is used. The roll matters because joint positions
+//! can't show it but a skinned mesh does: the Bandai Namco skeleton's rest pose has every bone
+//! along ±X (spine and left limbs +X, right limbs −X), so swinging its rest onto an upright
+//! rig's leaves forearms and legs twisted by up to 180°.
 //! Rig bones without a joint keep their rest local rotation (fingers, twist bones, a `root`
 //! bone); model joints without a bone get the identity (their rest) on the way in.
 //!
@@ -239,6 +246,40 @@ pub struct RetargetOptions {
     pub scale: Option<f32>,
     /// Explicit `(model joint name, rig bone name)` pairs, matched first (exact names).
     pub pairs: Vec<(String, String)>,
+    /// The model standing upright and facing +Z in its root's frame: a model pose (native;
+    /// only its joint rotations are read), usually [`Bundle::upright_pose`](crate::bundle::Bundle::upright_pose).
+    /// Rigs that rest upright are matched against it. `None`: the model's rest pose is the only
+    /// reference.
+    pub upright: Option<Vec<f32>>,
+    /// Which model posture the rig's rest pose is matched against.
+    pub reference: Reference,
+}
+
+impl RetargetOptions {
+    /// The defaults, with the bundle's upright pose (if it has one) as `upright`.
+    pub fn for_bundle(bundle: &crate::bundle::Bundle) -> RetargetOptions {
+        RetargetOptions {
+            upright: bundle.upright_pose().map(<[f32]>::to_vec),
+            ..Default::default()
+        }
+    }
+}
+
+/// The model posture that a rig's rest pose is taken to be in (module docs, "rest-pose
+/// compensation"). It fixes each bone's roll about its own axis, which joint positions alone
+/// cannot tell.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Reference {
+    /// Whichever of the two below is nearer the rig's rest pose: the smaller mean angle between
+    /// the model's and the rig's directions of the matched bones.
+    #[default]
+    Auto,
+    /// [`RetargetOptions::upright`]: for rigs that rest standing in a T- or A-pose, as engines
+    /// import humanoids.
+    Upright,
+    /// The model skeleton's rest pose (identity rotations): for rigs built from the model's own
+    /// skeleton, such as its BVH imported into an engine.
+    ModelRest,
 }
 
 /// The humanoid slots the name families know, in this order.
@@ -515,6 +556,8 @@ pub struct RetargetMap {
     rest_gpos: Vec<Vec3>,
     rig_hips: usize,
     scale: f32,
+    /// The reference used (never `Auto`).
+    reference: Reference,
 }
 
 impl RetargetMap {
@@ -668,12 +711,6 @@ impl RetargetMap {
                 h / model_hip_height
             }
         };
-        // Model rest global positions (rest rotations are the identity), metres.
-        let mut mpos = vec![Vec3::ZERO; j_n];
-        mpos[0] = model.offsets[0] / model_per_metre;
-        for j in 1..j_n {
-            mpos[j] = mpos[model.parents[j] as usize] + model.offsets[j] / model_per_metre;
-        }
         // Nearest matched rig descendants of each matched bone (through unmatched bones).
         let mut rig_children = vec![Vec::new(); k_n];
         for b in 0..k_n {
@@ -681,6 +718,106 @@ impl RetargetMap {
                 rig_children[p].push(b);
             }
         }
+        let below: Vec<Vec<(usize, usize)>> = (0..k_n)
+            .map(|b| {
+                let mut found = Vec::new();
+                if source[b].is_some() {
+                    let mut stack = rig_children[b].clone();
+                    while let Some(c) = stack.pop() {
+                        match source[c] {
+                            Some(jc) => found.push((c, jc)),
+                            None => stack.extend_from_slice(&rig_children[c]),
+                        }
+                    }
+                }
+                found
+            })
+            .collect();
+        // Candidate reference postures: global rotations and positions (metres) of the model.
+        let posture = |rot: &dyn Fn(usize) -> Quat| {
+            let mut g = vec![Quat::IDENTITY; j_n];
+            let mut p = vec![Vec3::ZERO; j_n];
+            g[0] = rot(0);
+            p[0] = model.offsets[0] / model_per_metre;
+            for j in 1..j_n {
+                let q = model.parents[j] as usize;
+                g[j] = quat_mul(g[q], rot(j));
+                p[j] = p[q] + quat_apply(g[q], model.offsets[j] / model_per_metre);
+            }
+            (g, p)
+        };
+        // Rest directions to a matched bone's matched children: (model's in `mpos`, rig's).
+        let dirs_of = |b: usize, mpos: &[Vec3]| -> Vec<(Vec3, Vec3)> {
+            let Some(j) = source[b] else {
+                return Vec::new();
+            };
+            below[b]
+                .iter()
+                .map(|&(c, jc)| (mpos[jc] - mpos[j], rest_gpos[c] - rest_gpos[b]))
+                .filter(|(dm, dr)| dm.length() > 1e-6 && dr.length() > 1e-6)
+                .collect()
+        };
+        let mean_angle = |mpos: &[Vec3]| {
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for b in 0..k_n {
+                for (dm, dr) in dirs_of(b, mpos) {
+                    let c = dm.normalize().dot(dr.normalize()).clamp(-1.0, 1.0);
+                    sum += f64::from(c.acos());
+                    n += 1;
+                }
+            }
+            if n == 0 { 0.0 } else { sum / n as f64 }
+        };
+        let rest = posture(&|_| Quat::IDENTITY);
+        let upright = match &opts.upright {
+            None => None,
+            Some(u) => {
+                if u.len() != pose_size(j_n) {
+                    return Err(Error::WrongSize(format!(
+                        "retarget upright pose of {} floats, want {} (10 + 4 × {j_n} joints)",
+                        u.len(),
+                        pose_size(j_n)
+                    )));
+                }
+                if let Some(i) = u.iter().position(|x| !x.is_finite()) {
+                    return Err(Error::NotFinite(format!(
+                        "retarget upright pose float {i} = {}",
+                        u[i]
+                    )));
+                }
+                let raw = |j: usize| Quat::from_slice(&u[10 + 4 * j..14 + 4 * j]);
+                let q = |j: usize| quat_normalize(raw(j));
+                if (0..j_n).any(|j| raw(j).length() < 1e-6) {
+                    return Err(Error::InvalidArgument(
+                        "retarget upright pose has a zero-length rotation".into(),
+                    ));
+                }
+                Some(posture(&q))
+            }
+        };
+        let reference = match (opts.reference, &upright) {
+            (Reference::ModelRest, _) => Reference::ModelRest,
+            (Reference::Upright, Some(_)) => Reference::Upright,
+            (Reference::Upright, None) => {
+                return Err(Error::InvalidArgument(
+                    "retarget reference Upright needs the model's upright pose (its bundle has \
+                     no start clip)"
+                        .into(),
+                ));
+            }
+            (Reference::Auto, None) => Reference::ModelRest,
+            (Reference::Auto, Some((_, up))) => {
+                if mean_angle(up) < mean_angle(&rest.1) {
+                    Reference::Upright
+                } else {
+                    Reference::ModelRest
+                }
+            }
+        };
+        let (pg, mpos) = match reference {
+            Reference::Upright => upright.unwrap(),
+            _ => rest,
+        };
         let mut corr = vec![Quat::IDENTITY; k_n];
         let mut align = vec![Quat::IDENTITY; k_n];
         for &b in &rig.order {
@@ -698,28 +835,22 @@ impl RetargetMap {
                 align[b] = inherited;
                 continue;
             };
-            let mut found = Vec::new();
-            let mut stack = rig_children[b].clone();
-            while let Some(c) = stack.pop() {
-                match source[c] {
-                    Some(jc) => found.push((c, jc)),
-                    None => stack.extend_from_slice(&rig_children[c]),
-                }
-            }
-            // Rest directions to the matched children: (model's, rig's).
-            let dirs: Vec<(Vec3, Vec3)> = found
-                .iter()
-                .map(|&(c, jc)| (mpos[jc] - mpos[j], rest_gpos[c] - rest_gpos[b]))
-                .filter(|(dm, dr)| dm.length() > 1e-6 && dr.length() > 1e-6)
+            // The model's directions carried by the ancestor's swing first, so that a bone
+            // swings only by what differs from its parent (an arm raised to a T-pose takes its
+            // forearm along, which then only straightens).
+            let dirs: Vec<(Vec3, Vec3)> = dirs_of(b, &mpos)
+                .into_iter()
+                .map(|(dm, dr)| (quat_apply(inherited, dm), dr))
                 .collect();
-            let a = match dirs.as_slice() {
-                [] => inherited,
+            let swing = match dirs.as_slice() {
+                [] => Quat::IDENTITY,
                 [(dm, dr)] => quat_between(*dm, *dr),
                 _ if spans_a_plane(&dirs) => best_rotation(&dirs),
                 [(dm, dr), ..] => quat_between(*dm, *dr),
             };
+            let a = quat_normalize(quat_mul(swing, inherited));
             align[b] = a;
-            corr[b] = quat_normalize(quat_mul(quat_inv(a), rest_grot[b]));
+            corr[b] = quat_normalize(quat_mul(quat_inv(quat_mul(a, pg[j])), rest_grot[b]));
         }
         let corr_inv = corr.iter().map(|&c| quat_inv(c)).collect();
         Ok(RetargetMap {
@@ -734,7 +865,14 @@ impl RetargetMap {
             rest_gpos,
             rig_hips,
             scale,
+            reference,
         })
+    }
+
+    /// The model posture the rig's rest pose was matched against ([`Reference::Upright`] or
+    /// [`Reference::ModelRest`]).
+    pub fn reference(&self) -> Reference {
+        self.reference
     }
 
     /// The rig.
@@ -1201,6 +1339,7 @@ mod tests {
                 .map(|(a, b)| (a.into(), b.into()))
                 .collect(),
             scale,
+            ..Default::default()
         };
         for o in [
             bad(vec![("Nope", "root")], None),
@@ -1379,6 +1518,19 @@ mod tests {
     /// A test rig bone: name, parent, where it sits ([`posed_rig`]).
     type Bone = (&'static str, i32, Option<(usize, usize, f32)>);
 
+    /// Rest global frames of a [`posed_rig`]'s bones.
+    #[derive(Clone, Copy, PartialEq)]
+    enum Frames {
+        /// The identity, as Godot's and Unity's imported humanoids.
+        Identity,
+        /// Random.
+        Random,
+        /// A bone on joint j: the joint's frame in the rig's posture turned by a random `Q_k`,
+        /// so the rig's bone frame is known to be the model joint's turned by `Q_k`; others
+        /// random.
+        Posture,
+    }
+
     /// The shipped default model (models/default.rsmt).
     fn default_model() -> Arc<Model> {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt");
@@ -1420,14 +1572,13 @@ mod tests {
     /// stand it upright): `bones` are (name, parent, where) with `where` `Some((a, b, t))` the
     /// point `t` of the way from joint a to joint b (a == b: the bone sits on that joint; else
     /// an unmatched bone: an extra spine bone, a finger) or `None` for the character root's
-    /// origin (a root bone). Rest global frames are the
-    /// identity (`frames` false, as Godot's and Unity's rigs) or random. `scale` rig lengths
-    /// per model metre, axes and units of `conv`.
+    /// origin (a root bone). Rest global frames per `frames`. `scale` rig lengths per model
+    /// metre, axes and units of `conv`.
     fn posed_rig(
         skel: &Skeleton,
         posture: &[Quat],
         bones: &[Bone],
-        frames: bool,
+        frames: Frames,
         scale: f32,
         conv: Convention,
     ) -> Rig {
@@ -1448,12 +1599,10 @@ mod tests {
             .collect();
         let rest_g: Vec<Quat> = bones
             .iter()
-            .map(|_| {
-                if frames {
-                    rng.quat(3.0)
-                } else {
-                    Quat::IDENTITY
-                }
+            .map(|&(_, _, w)| match (frames, w) {
+                (Frames::Identity, _) => Quat::IDENTITY,
+                (Frames::Posture, Some((a, b, _))) if a == b => pg[a] * rng.quat(3.0),
+                _ => rng.quat(3.0),
             })
             .collect();
         let (mut rot, mut off) = (Vec::new(), Vec::new());
@@ -1638,7 +1787,7 @@ mod tests {
             &skel,
             &standing_posture(&model, &skel, 0.6),
             &humanoid_bones(&skel),
-            false,
+            Frames::Identity,
             0.9,
             Convention::Godot,
         );
@@ -1646,7 +1795,7 @@ mod tests {
             &skel,
             &standing_posture(&model, &skel, 0.0),
             &mixamo_bones(&skel),
-            true,
+            Frames::Random,
             1.1,
             Convention::Unreal,
         );
@@ -1658,7 +1807,8 @@ mod tests {
         ] {
             // The automatic scale (rest hip heights) is near the rig's size; the exact one
             // makes the comparison exact.
-            let auto = RetargetMap::new(&skel, rig.clone(), &Default::default()).unwrap();
+            let opts = RetargetOptions::for_bundle(model.bundle());
+            let auto = RetargetMap::new(&skel, rig.clone(), &opts).unwrap();
             assert!(
                 (auto.scale() / scale - 1.0).abs() < 0.1,
                 "{what}: {}",
@@ -1666,10 +1816,11 @@ mod tests {
             );
             let opts = RetargetOptions {
                 scale: Some(scale),
-                ..Default::default()
+                ..opts
             };
             let map = RetargetMap::new(&skel, rig, &opts).unwrap();
             assert_eq!(map.matched_bones(), 21, "{what}");
+            assert_eq!(map.reference(), Reference::Upright, "{what}");
             for b in undriven {
                 assert_eq!(map.source_joint(map.rig().index(b).unwrap()), None, "{b}");
             }
@@ -1701,6 +1852,152 @@ mod tests {
             let (e, up) = world_error_and_hips_up(&skel, &broken, &all, upright);
             assert!(e > 0.1 && up < 0.5, "{what}: {e} m, up {up}");
         }
+    }
+
+    /// Worst angle (degrees) over `poses` and the matched bones between each rig bone's global
+    /// rotation (root frame) and `G_j · P_j⁻¹ · R_k`: the model joint's rotation carrying the
+    /// rig bone's rest frame `R_k` as it sits on the joint in `posture` (`P_j`, the posture's
+    /// global rotations). That is each bone's whole frame, roll about its own axis included.
+    fn worst_frame_angle(
+        skel: &Skeleton,
+        map: &RetargetMap,
+        posture: &[Quat],
+        poses: &[Vec<f32>],
+    ) -> f32 {
+        let n = skel.num_joints();
+        let mut pg = vec![Quat::IDENTITY; n];
+        skel.local_to_global(posture, &mut pg);
+        let (rest_r, _) = map.rig().rest_globals();
+        let rig = map.rig();
+        let mut s = map.scratch();
+        let mut rp = vec![0.0; map.rig_pose_floats()];
+        let (mut mg, mut rg) = (
+            vec![Quat::IDENTITY; n],
+            vec![Quat::IDENTITY; rig.num_bones()],
+        );
+        let mut worst = 0.0f32;
+        for pose in poses {
+            map.to_rig(pose, &mut rp, &mut s).unwrap();
+            let local: Vec<Quat> = (0..n)
+                .map(|j| Quat::from_slice(&pose[10 + 4 * j..]).normalize())
+                .collect();
+            skel.local_to_global(&local, &mut mg);
+            for &b in &rig.order {
+                let l = Quat::from_slice(&rp[10 + 4 * b..]);
+                rg[b] = rig.parent(b).map_or(l, |p| rg[p] * l);
+            }
+            for b in 0..rig.num_bones() {
+                let Some(j) = map.source_joint(b) else {
+                    continue;
+                };
+                let want = mg[j] * pg[j].inverse() * rest_r[b];
+                let a = 2.0 * want.dot(rg[b]).abs().min(1.0).acos();
+                worst = worst.max(a.to_degrees());
+            }
+        }
+        worst
+    }
+
+    /// Bone frames, not only joint positions. A rig resting in the shipped model's upright
+    /// pose, each bone in a random frame on its joint, gets exactly the model's bone frames in
+    /// every pose (roll included). The same rig in an A-pose (upper arms raised 0.6 rad about
+    /// the forward axis) is off by 12° in its arms: the map swings each arm the shortest way,
+    /// which is not quite about the forward axis for an arm that hangs a little forward.
+    /// Matched against the model's rest pose instead (Bandai Namco: every bone along ±X),
+    /// bones roll by up to 180°: the test can fail. The model's own skeleton picks the rest
+    /// pose by itself and stays the identity.
+    #[test]
+    fn rigs_resting_upright_get_the_models_bone_frames() {
+        let model = default_model();
+        let skel = Layout::new(model.manifest()).unwrap().skel;
+        let (mut poses, _) = default_model_poses(&model);
+        let mut rng = Lcg(31);
+        poses.extend((0..10).map(|_| random_pose(&skel, &mut rng, 1.2)));
+        let opts = RetargetOptions::for_bundle(model.bundle());
+        let upright = opts.upright.as_ref().unwrap();
+        let n = skel.num_joints();
+        let stand: Vec<Quat> = (0..n)
+            .map(|j| Quat::from_slice(&upright[10 + 4 * j..]).normalize())
+            .collect();
+        for (a, b) in stand.iter().zip(standing_posture(&model, &skel, 0.0)) {
+            assert!(a.dot(b).abs() > 1.0 - 1e-6, "{a} {b}");
+        }
+        for (what, bones, conv) in [
+            ("humanoid", humanoid_bones(&skel), Convention::Godot),
+            ("mixamo", mixamo_bones(&skel), Convention::Unreal),
+        ] {
+            for (arms, bound) in [(0.0, 0.2), (0.6, 15.0)] {
+                let posture = standing_posture(&model, &skel, arms);
+                let rig = posed_rig(&skel, &posture, &bones, Frames::Posture, 1.2, conv);
+                let map = RetargetMap::new(&skel, rig.clone(), &opts).unwrap();
+                assert_eq!(map.reference(), Reference::Upright, "{what}");
+                let worst = worst_frame_angle(&skel, &map, &posture, &poses);
+                eprintln!("{what}, arms {arms}: worst bone frame {worst}°");
+                assert!(worst < bound, "{what}, arms {arms}: a bone {worst}° off");
+                let (e, _) = world_error_and_hips_up(&skel, &map, &poses, 0);
+                assert!(e < 1e-3, "{what}: {e} m");
+                let rest = RetargetOptions {
+                    reference: Reference::ModelRest,
+                    ..opts.clone()
+                };
+                let rest = RetargetMap::new(&skel, rig, &rest).unwrap();
+                assert_eq!(rest.reference(), Reference::ModelRest);
+                let worst = worst_frame_angle(&skel, &rest, &posture, &poses);
+                eprintln!("{what}, arms {arms}, against the rest pose: {worst}°");
+                assert!(worst > 90.0, "{what}, arms {arms}: {worst}°");
+            }
+        }
+        let own = RetargetMap::new(&skel, Rig::from_skeleton(&skel), &opts).unwrap();
+        assert_eq!(own.reference(), Reference::ModelRest);
+        let ident = vec![Quat::IDENTITY; n];
+        assert!(worst_frame_angle(&skel, &own, &ident, &poses) < 0.2);
+        // Upright asked of a rig made from the model's skeleton twists it (positions still hold).
+        let forced = RetargetOptions {
+            reference: Reference::Upright,
+            ..opts.clone()
+        };
+        let forced = RetargetMap::new(&skel, Rig::from_skeleton(&skel), &forced).unwrap();
+        assert!(worst_frame_angle(&skel, &forced, &ident, &poses) > 30.0);
+        assert!(world_error_and_hips_up(&skel, &forced, &poses, 0).0 < 1e-3);
+    }
+
+    #[test]
+    fn upright_pose_errors() {
+        let skel = Skeleton::xsens23();
+        let rig = Rig::from_skeleton(&skel);
+        let need = RetargetOptions {
+            reference: Reference::Upright,
+            ..Default::default()
+        };
+        let e = RetargetMap::new(&skel, rig.clone(), &need).unwrap_err();
+        assert!(e.to_string().contains("upright"), "{e}");
+        let mut pose = vec![0.0; pose_size(23)];
+        for j in 0..23 {
+            pose[13 + 4 * j] = 1.0;
+        }
+        let with = |p: &[f32]| RetargetOptions {
+            upright: Some(p.to_vec()),
+            ..Default::default()
+        };
+        let m = RetargetMap::new(&skel, rig.clone(), &with(&pose)).unwrap();
+        // The identity upright pose is the rest pose: nothing to choose between.
+        assert_eq!(m.reference(), Reference::ModelRest);
+        assert!(matches!(
+            RetargetMap::new(&skel, rig.clone(), &with(&pose[1..])),
+            Err(Error::WrongSize(_))
+        ));
+        let mut bad = pose.clone();
+        bad[20] = f32::NAN;
+        assert!(matches!(
+            RetargetMap::new(&skel, rig.clone(), &with(&bad)),
+            Err(Error::NotFinite(_))
+        ));
+        let mut zero = pose.clone();
+        zero[10..14].fill(0.0);
+        assert!(matches!(
+            RetargetMap::new(&skel, rig, &with(&zero)),
+            Err(Error::InvalidArgument(_))
+        ));
     }
 
     #[test]

@@ -372,6 +372,10 @@ struct Rig {
     uint32_t convention = RSMT_CONVENTION_NATIVE;
     /// Rig lengths per model length; 0 derives it from the hip heights.
     float scale = 0.0f;
+    /// The model posture the rest pose is matched against (sets each bone's roll about its own
+    /// axis): RSMT_REFERENCE_AUTO, _UPRIGHT (rigs resting in a T- or A-pose) or _MODEL_REST
+    /// (rigs built from the model's own skeleton).
+    uint32_t reference = RSMT_REFERENCE_AUTO;
 };
 
 /// A transition request for Character::set_target.
@@ -442,7 +446,8 @@ class Retarget {
         return detail::ok();
     }
 
-    /// Facts read when the map was made: bone_count, pose_floats, matched_bones, hips_bone, scale.
+    /// Facts read when the map was made: bone_count, pose_floats, matched_bones, hips_bone, scale,
+    /// reference (the one in use).
     const rsmt_retarget_info &info() const noexcept { return info_; }
     uint32_t pose_floats() const noexcept { return id_ == 0 ? 0u : info_.pose_floats; }
 
@@ -878,6 +883,7 @@ class Model {
         d.pair_count = static_cast<uint32_t>(rig.pairs.size());
         d.pairs = pairs.empty() ? nullptr : pairs.data();
         d.scale = rig.scale;
+        d.reference = rig.reference;
         rsmt_retarget h = 0;
         RSMT_HPP_CHECK_(rsmt_create_retarget(id_, &d, &h));
         return Retarget(h);

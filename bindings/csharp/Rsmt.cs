@@ -78,6 +78,20 @@ namespace Rsmt
     }
 
     /// <summary>Coordinate convention of a character's poses (RSMT_CONVENTION_*).</summary>
+    /// <summary>
+    /// The model posture a rig's rest pose is matched against (rsmt_rig_desc.reference): it
+    /// sets each bone's roll about its own axis, which joint positions cannot show.
+    /// </summary>
+    public enum Reference : uint
+    {
+        /// <summary>Whichever of the two is nearer the rig's rest pose.</summary>
+        Auto = 0,
+        /// <summary>The model standing: for rigs resting in a T- or A-pose, as engines import humanoids.</summary>
+        Upright = 1,
+        /// <summary>The model skeleton's rest pose: for rigs built from the model's own skeleton.</summary>
+        ModelRest = 2,
+    }
+
     public enum Convention : uint
     {
         /// <summary>Right-handed, +Y up, +Z the character's front, +X its left, metres.</summary>
@@ -146,6 +160,10 @@ namespace Rsmt
         public byte** Pairs;
         /// <summary>Rig lengths per model length; 0 derives it from the hip heights.</summary>
         public float Scale;
+        /// <summary>Ignored (the ABI 1.1 layout's padding).</summary>
+        public uint Reserved;
+        /// <summary>The model posture the rest pose is matched against (RSMT_REFERENCE_*).</summary>
+        public uint Reference;
     }
 
     /// <summary>rsmt_retarget_info: facts about a retarget map.</summary>
@@ -159,6 +177,8 @@ namespace Rsmt
         public uint MatchedBones;
         public uint HipsBone;
         public float Scale;
+        /// <summary>The reference in use: RSMT_REFERENCE_UPRIGHT or RSMT_REFERENCE_MODEL_REST.</summary>
+        public uint Reference;
     }
 
     /// <summary>rsmt_target_desc. Set StructSize, call rsmt_target_desc_default.</summary>
@@ -213,8 +233,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 1;
-        public const uint RSMT_ABI_VERSION = 65537;
+        public const uint RSMT_ABI_VERSION_MINOR = 2;
+        public const uint RSMT_ABI_VERSION = 65538;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -223,6 +243,9 @@ namespace Rsmt
         public const uint RSMT_CONVENTION_UNITY = 1;
         public const uint RSMT_CONVENTION_UNREAL = 2;
         public const uint RSMT_CONVENTION_GODOT = 3;
+        public const uint RSMT_REFERENCE_AUTO = 0;
+        public const uint RSMT_REFERENCE_UPRIGHT = 1;
+        public const uint RSMT_REFERENCE_MODEL_REST = 2;
         public const uint RSMT_TARGET_USE_ROOT_VELOCITY = 1;
 
         // Library
@@ -993,6 +1016,8 @@ namespace Rsmt
         public Convention Convention = Convention.Native;
         /// <summary>Rig lengths per model length; 0 derives it from the hip heights.</summary>
         public float Scale;
+        /// <summary>The model posture the rest pose is matched against (sets the bones' roll).</summary>
+        public Reference Reference = Reference.Auto;
 
         public int BoneCount { get { return names.Count; } }
 
@@ -1045,6 +1070,7 @@ namespace Rsmt
                 d.BoneCount = (uint)k;
                 d.PairCount = (uint)(np / 2);
                 d.Scale = Scale;
+                d.Reference = (uint)Reference;
                 fixed (int* pp = par)
                 fixed (float* pr = rot)
                 fixed (float* po = off)
@@ -1104,6 +1130,8 @@ namespace Rsmt
         /// <summary>The rig bone the model's hips drive (its local position is pose floats 7..9).</summary>
         public int HipsBone { get { return (int)info.HipsBone; } }
         public float Scale { get { return info.Scale; } }
+        /// <summary>The reference in use (what Reference.Auto chose).</summary>
+        public Reference Reference { get { return (Reference)info.Reference; } }
 
         /// <summary>The model joint driving rig bone `bone`, or -1 when it keeps its rest pose.</summary>
         public int BoneJoint(int bone)

@@ -15,7 +15,7 @@ use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
 use crate::features::Layout;
 use crate::model::Model;
-use crate::retarget::{RetargetMap, RetargetOptions, RetargetScratch, Rig};
+use crate::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
 
 /// A user rig to retarget a model's motion onto (`rsmt_create_retarget`). Set `struct_size`,
 /// call `rsmt_rig_desc_default`, then fill in the bones. Nothing in it is kept after the call.
@@ -60,7 +60,23 @@ pub struct RsmtRigDesc {
     /// positions in divided. 0 (the default): the rig's rest hip height above the root over
     /// the model's. Otherwise finite and > 0.
     pub scale: f32,
+    /// Ignored (keeps the ABI 1.1 layout, whose struct ended with 4 bytes of padding here).
+    pub reserved: u32,
+    /// The model posture the rig's rest pose is matched against, which sets each bone's roll
+    /// about its own axis: one of `RSMT_REFERENCE_*`. Default `RSMT_REFERENCE_AUTO`. (ABI 1.2;
+    /// an ABI 1.1 `struct_size` gets the default.)
+    pub reference: u32,
 }
+
+/// `rsmt_rig_desc.reference`: whichever of the two below is nearer the rig's rest pose (the
+/// smaller mean angle between the model's and the rig's matched bone directions).
+pub const RSMT_REFERENCE_AUTO: u32 = 0;
+/// `rsmt_rig_desc.reference`: the model standing upright (the last frame of its `stand` start
+/// clip, else of its first): for rigs that rest in a T- or A-pose, as engines import humanoids.
+pub const RSMT_REFERENCE_UPRIGHT: u32 = 1;
+/// `rsmt_rig_desc.reference`: the model skeleton's rest pose: for rigs built from the model's
+/// own skeleton (its BVH imported into an engine).
+pub const RSMT_REFERENCE_MODEL_REST: u32 = 2;
 
 impl Default for RsmtRigDesc {
     fn default() -> RsmtRigDesc {
@@ -75,6 +91,8 @@ impl Default for RsmtRigDesc {
             rest_offsets: std::ptr::null(),
             pairs: std::ptr::null(),
             scale: 0.0,
+            reserved: 0,
+            reference: RSMT_REFERENCE_AUTO,
         }
     }
 }
@@ -96,10 +114,15 @@ pub struct RsmtRetargetInfo {
     pub hips_bone: u32,
     /// Rig lengths per model length in use (given or derived).
     pub scale: f32,
+    /// The reference in use: `RSMT_REFERENCE_UPRIGHT` or `RSMT_REFERENCE_MODEL_REST` (what
+    /// `RSMT_REFERENCE_AUTO` chose). ABI 1.2.
+    pub reference: u32,
 }
 
-const RIG_DESC_V1_SIZE: usize = std::mem::size_of::<RsmtRigDesc>();
-const RETARGET_INFO_V1_SIZE: usize = std::mem::size_of::<RsmtRetargetInfo>();
+/// `rsmt_rig_desc` of ABI 1.1 ended before `reserved` (and its padding).
+const RIG_DESC_V1_SIZE: usize = std::mem::offset_of!(RsmtRigDesc, reserved) + 4;
+/// `rsmt_retarget_info` of ABI 1.1 ended before `reference`.
+const RETARGET_INFO_V1_SIZE: usize = std::mem::offset_of!(RsmtRetargetInfo, reference);
 
 /// A retarget map behind a handle, with the model it was made for.
 #[derive(Debug)]
@@ -324,8 +347,25 @@ pub unsafe extern "C" fn rsmt_create_retarget(
             .collect();
         let off: Vec<[f32; 3]> = off.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let rig = Rig::new(&names, parents, &rot, &off, conv)?;
+        let reference = match d.reference {
+            RSMT_REFERENCE_AUTO => Reference::Auto,
+            RSMT_REFERENCE_UPRIGHT => Reference::Upright,
+            RSMT_REFERENCE_MODEL_REST => Reference::ModelRest,
+            r => {
+                return Err(Error::InvalidArgument(format!(
+                    "desc->reference = {r}: not one of RSMT_REFERENCE_AUTO (0), _UPRIGHT (1), \
+                     _MODEL_REST (2)"
+                )));
+            }
+        };
         let skel = Layout::new(m.manifest())?.skel;
-        let map = RetargetMap::new(&skel, rig, &RetargetOptions { scale, pairs })?;
+        let opts = RetargetOptions {
+            scale,
+            pairs,
+            reference,
+            ..RetargetOptions::for_bundle(m.bundle())
+        };
+        let map = RetargetMap::new(&skel, rig, &opts)?;
         let h = RETARGETS.insert(FfiRetarget { map, model: m })?;
         unsafe { out.write(h) };
         Ok(())
@@ -372,6 +412,10 @@ pub unsafe extern "C" fn rsmt_get_retarget_info(
             matched_bones: r.map.matched_bones() as u32,
             hips_bone: r.map.rig_hips() as u32,
             scale: r.map.scale(),
+            reference: match r.map.reference() {
+                Reference::Upright => RSMT_REFERENCE_UPRIGHT,
+                _ => RSMT_REFERENCE_MODEL_REST,
+            },
         };
         let n = size.min(std::mem::size_of::<RsmtRetargetInfo>());
         // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.

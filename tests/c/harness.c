@@ -4,6 +4,7 @@
  * rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
  * C11; includes only rsmt.h (and the C library). */
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -762,6 +763,7 @@ static void test_retarget(void) {
     rd.struct_size = (uint32_t)sizeof rd;
     OK(rsmt_rig_desc_default(&rd));
     CHECK(rd.bone_count == 0 && rd.scale == 0.0f && rd.pairs == NULL && rd.convention == 0);
+    CHECK(rd.reference == RSMT_REFERENCE_AUTO);
     rd.bone_count = K;
     rd.bone_names = name_ptrs;
     rd.parents = parents;
@@ -772,6 +774,35 @@ static void test_retarget(void) {
     ri.struct_size = (uint32_t)sizeof ri;
     OK(rsmt_get_retarget_info(rt, &ri));
     CHECK(ri.bone_count == K && ri.pose_floats == 10 + 4 * K && ri.matched_bones == J && ri.hips_bone == 1);
+    CHECK(ri.reference == RSMT_REFERENCE_UPRIGHT || ri.reference == RSMT_REFERENCE_MODEL_REST);
+    {
+        /* each reference on request; an ABI 1.1 desc (it ended after `scale` and its padding)
+           gets the default, an ABI 1.1 info is not written past its end */
+        rsmt_retarget other = 0;
+        rsmt_retarget_info old_ri;
+        uint32_t want;
+        for (want = RSMT_REFERENCE_UPRIGHT; want <= RSMT_REFERENCE_MODEL_REST; want++) {
+            rd.reference = want;
+            OK(rsmt_create_retarget(model, &rd, &other));
+            OK(rsmt_get_retarget_info(other, &ri));
+            CHECK(ri.reference == want);
+            OK(rsmt_destroy_retarget(other));
+        }
+        rd.reference = 9;
+        other = 0;
+        FAILS(rsmt_create_retarget(model, &rd, &other), RSMT_STATUS_INVALID_ARGUMENT);
+        CHECK(other == 0);
+        rd.struct_size = (uint32_t)offsetof(rsmt_rig_desc, reference);
+        OK(rsmt_create_retarget(model, &rd, &other));
+        memset(&old_ri, 0xEE, sizeof old_ri);
+        old_ri.struct_size = (uint32_t)offsetof(rsmt_retarget_info, reference);
+        OK(rsmt_get_retarget_info(other, &old_ri));
+        CHECK(old_ri.bone_count == K && old_ri.reference == 0xEEEEEEEEu);
+        OK(rsmt_destroy_retarget(other));
+        rd.struct_size = (uint32_t)sizeof rd;
+        rd.reference = RSMT_REFERENCE_AUTO;
+        OK(rsmt_get_retarget_info(rt, &ri));
+    }
     OK(rsmt_retarget_bone_joint(rt, 0, &joint));
     CHECK(joint == -1);
     OK(rsmt_retarget_bone_joint(rt, 1, &joint));

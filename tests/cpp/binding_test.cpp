@@ -724,6 +724,19 @@ void test_retarget(const rsmt::Model &model) {
     CHECK(rt.info().matched_bones == info.joint_count && rt.info().hips_bone == 1);
     CHECK(V(rt.bone_joint(0)) == -1 && V(rt.bone_joint(1)) == 0 && V(rt.bone_joint(k - 1)) == -1);
     EXPECT_ERROR(rt.bone_joint(k), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(rt.info().reference == RSMT_REFERENCE_UPRIGHT ||
+          rt.info().reference == RSMT_REFERENCE_MODEL_REST);
+    for (uint32_t want : {RSMT_REFERENCE_UPRIGHT, RSMT_REFERENCE_MODEL_REST}) {
+        rsmt::Rig chosen = test_rig(model);
+        chosen.reference = want;
+        rsmt::Retarget r2 = V(model.create_retarget(chosen));
+        CHECK(r2.info().reference == want);
+    }
+    {
+        rsmt::Rig bad_reference = test_rig(model);
+        bad_reference.reference = 7;
+        EXPECT_ERROR(model.create_retarget(bad_reference), RSMT_STATUS_INVALID_ARGUMENT);
+    }
 
     rsmt::Character plain = make(model, 5, RSMT_CONVENTION_UNREAL);
     rsmt::Character rigged = V(model.create_character(rt, 5, RSMT_CONVENTION_UNREAL));

@@ -711,6 +711,18 @@ static unsafe class BindingTest
         cyc.AddBone(model.JointName(0), 1, 0, 0, 0, 1, 0, 1, 0);
         cyc.AddBone("b", 0, 0, 0, 0, 1, 0, 1, 0);
         Fails(Status.InvalidArgument, "parent cycle", delegate { model.CreateRetarget(cyc); });
+        Check(rt.Reference == Reference.Upright || rt.Reference == Reference.ModelRest, "auto reference " + rt.Reference);
+        foreach (Reference want in new[] { Reference.Upright, Reference.ModelRest })
+        {
+            var chosen = TestRig(model, Convention.Unity);
+            chosen.Reference = want;
+            Retarget rr = model.CreateRetarget(chosen);
+            Check(rr.Reference == want, "reference " + want);
+            rr.Dispose();
+        }
+        var badRef = TestRig(model, Convention.Unity);
+        badRef.Reference = (Reference)7;
+        Fails(Status.InvalidArgument, "unknown reference", delegate { model.CreateRetarget(badRef); });
         var scaled = TestRig(model, Convention.Unity);
         scaled.Scale = -2;
         Fails(Status.InvalidArgument, "negative scale", delegate { model.CreateRetarget(scaled); });

@@ -17,8 +17,9 @@
 use glam::{Affine3A, Quat, Vec3};
 use rsmt::convention::Convention;
 use rsmt::error::{Error, Result};
-use rsmt::features::{global_to_pose, pose_to_global};
-use rsmt::retarget::{RetargetMap, RetargetOptions, RetargetScratch, Rig};
+use rsmt::features::{Layout, global_to_pose, pose_to_global};
+use rsmt::model::Model;
+use rsmt::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
 use rsmt::skeleton::Skeleton;
 
 /// A `Skeleton3D`'s bones: `get_bone_name`, `get_bone_parent` and `get_bone_rest` per bone.
@@ -41,16 +42,25 @@ impl SkeletonDesc {
         Rig::new(&self.names, &self.parents, &rot, &off, Convention::Godot)
     }
 
-    /// Matches the bones to the model skeleton. `pairs` are explicit `(model joint, bone)`
+    /// Matches the bones to the model's skeleton. `pairs` are explicit `(model joint, bone)`
     /// names, matched before the automatic matching; `scale` is rig lengths per model metre,
-    /// `None` for the rest hip height ratio.
+    /// `None` for the rest hip height ratio; `reference` the model posture the rest pose is
+    /// matched against (by default the nearer of its upright pose and its skeleton's rest).
     pub fn retarget_map(
         &self,
-        model: &Skeleton,
+        model: &Model,
         pairs: Vec<(String, String)>,
         scale: Option<f32>,
+        reference: Reference,
     ) -> Result<RetargetMap> {
-        RetargetMap::new(model, self.rig()?, &RetargetOptions { scale, pairs })
+        let skel = Layout::new(model.manifest())?.skel;
+        let opts = RetargetOptions {
+            scale,
+            pairs,
+            reference,
+            ..RetargetOptions::for_bundle(model.bundle())
+        };
+        RetargetMap::new(&skel, self.rig()?, &opts)
     }
 }
 
@@ -354,7 +364,7 @@ mod tests {
         let scale = 1.7;
         let skel = rotated_rig(&model, scale);
         let map = skel
-            .retarget_map(&model_skeleton(&model), Vec::new(), Some(scale))
+            .retarget_map(&model, Vec::new(), Some(scale), Reference::Auto)
             .unwrap();
         assert_eq!(map.matched_bones(), skel.names.len());
         let hips = map.rig_hips();
@@ -400,7 +410,9 @@ mod tests {
         let model_skel = model_skeleton(&model);
         let demo = crate::sample_files::demo_skeleton();
         for (skel, scale) in [(rotated_rig(&model, 1.7), Some(1.7)), (demo, None)] {
-            let map = skel.retarget_map(&model_skel, Vec::new(), scale).unwrap();
+            let map = skel
+                .retarget_map(&model, Vec::new(), scale, Reference::Auto)
+                .unwrap();
             let mut scratch = map.scratch();
             let mut ch = Character::new(Arc::clone(&model), Start::Builtin("walk"), 5).unwrap();
             let mut target = ch.current_pose().to_vec();

@@ -132,8 +132,9 @@ fn demo_rig_retargets_from(path: &str, level_feet: bool) {
     let bone = |n: &str| skel.names.iter().position(|b| b == n).unwrap();
     {
         let model = Arc::new(Model::from_file(repo(path)).unwrap());
-        let model_skel = rsmt::features::Layout::new(model.manifest()).unwrap().skel;
-        let map = skel.retarget_map(&model_skel, Vec::new(), None).unwrap();
+        let map = skel
+            .retarget_map(&model, Vec::new(), None, rsmt::retarget::Reference::Auto)
+            .unwrap();
         for name in rsmt::retarget::NameFamily::UnityHumanoid.slot_names() {
             assert!(
                 map.source_joint(bone(name)).is_some(),
@@ -185,7 +186,70 @@ fn demo_rig_retargets_from(path: &str, level_feet: bool) {
         // Left is +X on a character facing +Z.
         let (lh, rh) = (g[bone("LeftHand")], g[bone("RightHand")]);
         assert!(lh.x > rh.x, "{path}: left hand {lh}, right hand {rh}");
+        // Standing, every driven bone below the hips has moved from its rest, relative to its
+        // parent, by a pure swing onto its new direction: no bone is rolled about its own axis
+        // (170° in the legs and forearms before the map matched the rig's rest against the
+        // model standing rather than its skeleton's rest). Bones without a driven child (a hand
+        // whose only child is an undriven finger) carry their parent's motion; those with
+        // several (the upper chest) take the best fit of their children's directions.
+        if level_feet {
+            assert_eq!(map.reference(), rsmt::retarget::Reference::Upright);
+        }
+        if map.reference() != rsmt::retarget::Reference::Upright {
+            return;
+        }
+        let globals = |rot: &dyn Fn(usize) -> Quat| {
+            let mut gq: Vec<Quat> = Vec::new();
+            for k in 0..skel.names.len() {
+                let p = skel.parents[k];
+                gq.push(if p < 0 {
+                    rot(k)
+                } else {
+                    gq[p as usize] * rot(k)
+                });
+            }
+            gq
+        };
+        let posed = globals(&|k| poses[k].rotation);
+        let rest = globals(&|k| skel.rest_rotations[k]);
+        let rest_pos = godot_fk(&skel, &rest_poses(&skel));
+        let mut worst = (0.0f32, "");
+        for (b, name) in skel.names.iter().enumerate() {
+            let driven: Vec<usize> = (0..skel.names.len())
+                .filter(|&c| skel.parents[c] == b as i32 && map.source_joint(c).is_some())
+                .collect();
+            let [child] = driven[..] else { continue };
+            let parent = skel.parents[b];
+            if map.source_joint(b).is_none() || b == map.rig_hips() || parent < 0 {
+                continue;
+            }
+            let change = posed[b] * rest[b].inverse();
+            let carried = posed[parent as usize] * rest[parent as usize].inverse();
+            let own = change * carried.inverse();
+            let from = carried * (rest_pos[child] - rest_pos[b]).normalize();
+            let swing = Quat::from_rotation_arc(from, own * from);
+            let roll = 2.0 * swing.dot(own).abs().min(1.0).acos().to_degrees();
+            if roll > worst.0 {
+                worst = (roll, name.as_str());
+            }
+        }
+        eprintln!(
+            "{path}: the most rolled bone standing: {} {}°",
+            worst.1, worst.0
+        );
+        assert!(worst.0 < 1.0, "{path}: {} rolled {}°", worst.1, worst.0);
     }
+}
+
+/// Bone poses that keep every bone at its rest.
+fn rest_poses(skel: &SkeletonDesc) -> Vec<rig::BonePose> {
+    (0..skel.names.len())
+        .map(|k| rig::BonePose {
+            bone: k,
+            position: None,
+            rotation: skel.rest_rotations[k],
+        })
+        .collect()
 }
 
 #[test]

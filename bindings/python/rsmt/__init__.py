@@ -78,6 +78,8 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
+#: The structs below are ABI 1.2's (``rsmt_rig_desc.reference``).
+_ABI_MINOR = 2
 
 
 class RsmtError(Exception):
@@ -121,12 +123,13 @@ class _RigDesc(ctypes.Structure):
     _fields_ = [("struct_size", c_uint32), ("convention", c_uint32), ("bone_count", c_uint32),
                 ("pair_count", c_uint32), ("bone_names", POINTER(c_char_p)), ("parents", POINTER(c_int32)),
                 ("rest_rotations", POINTER(c_float)), ("rest_offsets", POINTER(c_float)),
-                ("pairs", POINTER(c_char_p)), ("scale", c_float)]
+                ("pairs", POINTER(c_char_p)), ("scale", c_float), ("reserved", c_uint32),
+                ("reference", c_uint32)]
 
 
 class _RetargetInfo(ctypes.Structure):
     _fields_ = [(n, c_uint32) for n in ("struct_size", "bone_count", "pose_floats", "matched_bones",
-                                        "hips_bone")] + [("scale", c_float)]
+                                        "hips_bone")] + [("scale", c_float), ("reference", c_uint32)]
 
 
 class _TargetDesc(ctypes.Structure):
@@ -233,15 +236,16 @@ def _declare(lib):
 
 
 def library():
-    """The loaded ``ctypes.CDLL`` (loaded on first use; checks the ABI major version)."""
+    """The loaded ``ctypes.CDLL`` (loaded on first use; checks the ABI version)."""
     global _lib
     if _lib is None:
         path = library_path()
         lib = ctypes.CDLL(str(path))
         _declare(lib)
         abi = lib.rsmt_abi_version()
-        if abi >> 16 != _ABI_MAJOR:
-            raise OSError(f"{path}: ABI version {abi >> 16}.{abi & 0xFFFF}, this binding needs {_ABI_MAJOR}.x")
+        if abi >> 16 != _ABI_MAJOR or abi & 0xFFFF < _ABI_MINOR:
+            raise OSError(f"{path}: ABI version {abi >> 16}.{abi & 0xFFFF}, this binding needs "
+                          f"{_ABI_MAJOR}.{_ABI_MINOR} or a later {_ABI_MAJOR}.x")
         _lib = lib
     return _lib
 
@@ -289,6 +293,9 @@ def _f32(a, what: str, shape_last: Optional[int] = None) -> np.ndarray:
 
 def _ptr(a: np.ndarray):
     return a.ctypes.data_as(POINTER(c_float))
+
+
+_REFERENCES = {"auto": 0, "upright": 1, "model_rest": 2}
 
 
 def _convention(c: Union[str, int]) -> int:
@@ -475,9 +482,10 @@ class Model(_Handle):
 
     def retarget(self, names: Sequence[str], parents, rest_rotations, rest_offsets,
                  convention: Union[str, int] = "native", scale: Optional[float] = None,
-                 pairs: Optional[Sequence[Sequence[str]]] = None) -> "Retarget":
+                 pairs: Optional[Sequence[Sequence[str]]] = None, reference: str = "auto") -> "Retarget":
         """Matches a user rig to this model's joints: :class:`Retarget` (see there)."""
-        return Retarget(self, names, parents, rest_rotations, rest_offsets, convention, scale, pairs)
+        return Retarget(self, names, parents, rest_rotations, rest_offsets, convention, scale, pairs,
+                        reference)
 
     def __repr__(self):
         return f"<rsmt.Model handle={self._h:#x} joints={self.info.joint_count} fps={self.info.fps}>"
@@ -677,6 +685,11 @@ class Retarget(_Handle):
     Namco names; the spine spread between hips and neck; then equal names); ``pairs``
     ``[(model joint, rig bone), ...]`` are matched first. Bones without a joint keep their rest
     pose. ``scale`` is rig lengths per model length (default: the hip heights' ratio).
+    ``reference`` is the model posture the rest pose is matched against, which sets each bone's
+    roll about its own axis: ``"upright"`` (the model standing: rigs resting in a T- or A-pose),
+    ``"model_rest"`` (the model skeleton's rest: rigs built from the model's own skeleton) or
+    ``"auto"`` (the default: whichever is nearer the rig's rest pose); :attr:`reference` says
+    which was used.
 
     A rig pose has ``pose_floats = 10 + 4*K`` floats: root position, root rotation, the rig
     hips bone's local position (``hips_bone``), then one local rotation per rig bone.
@@ -685,8 +698,10 @@ class Retarget(_Handle):
 
     def __init__(self, model: Model, names: Sequence[str], parents, rest_rotations, rest_offsets,
                  convention: Union[str, int] = "native", scale: Optional[float] = None,
-                 pairs: Optional[Sequence[Sequence[str]]] = None):
+                 pairs: Optional[Sequence[Sequence[str]]] = None, reference: str = "auto"):
         lib = library()
+        if reference not in _REFERENCES:
+            raise ValueError(f"unknown reference {reference!r}; one of {list(_REFERENCES)}")
         names = [str(n) for n in names]
         k = len(names)
         par = np.ascontiguousarray(parents, dtype=np.int32).reshape(-1)
@@ -712,6 +727,7 @@ class Retarget(_Handle):
         d.pair_count = len(flat_pairs) // 2
         d.pairs = pair_bytes if flat_pairs else None
         d.scale = 0.0 if scale is None else float(scale)
+        d.reference = _REFERENCES[reference]
         h = c_uint64(0)
         _check(lib.rsmt_create_retarget(model._live(), byref(d), byref(h)), "rsmt_create_retarget")
         super().__init__(h.value)
@@ -726,6 +742,8 @@ class Retarget(_Handle):
         self.matched_bones = raw.matched_bones
         self.hips_bone = raw.hips_bone
         self.scale = raw.scale
+        #: The reference in use, ``"upright"`` or ``"model_rest"``.
+        self.reference = {v: k for k, v in _REFERENCES.items()}[raw.reference]
 
     @property
     def bone_joints(self) -> np.ndarray:

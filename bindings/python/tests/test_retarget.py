@@ -181,6 +181,13 @@ def test_errors_carry_the_library_message(model):
     with pytest.raises(rsmt.RsmtError) as e:
         model.retarget(names[:-1], par, rot, off)
     assert e.value.name == "WRONG_SIZE"
+    with pytest.raises(ValueError):
+        model.retarget(names, par, rot, off, reference="sideways")
+    for reference in ("upright", "model_rest"):
+        with model.retarget(names, par, rot, off, reference=reference) as rt:
+            assert rt.reference == reference
+    with model.retarget(names, par, rot, off) as rt:
+        assert rt.reference in ("upright", "model_rest")
     with model.retarget(names, par, rot, off) as rt:
         with pytest.raises(rsmt.RsmtError) as e:
             rt.to_rig(np.zeros(rt.pose_floats, dtype=np.float32))

@@ -8,7 +8,7 @@ use godot::prelude::*;
 use rsmt::character::{Character, StepFlags};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
-use rsmt::retarget::{RetargetMap, RetargetScratch};
+use rsmt::retarget::{Reference, RetargetMap, RetargetScratch};
 use rsmt::skeleton::Skeleton;
 use rsmt::style::Style;
 
@@ -62,6 +62,12 @@ pub struct RsmtCharacter {
     #[export]
     #[var(set = set_bone_map)]
     bone_map: VarDictionary,
+    /// The model posture the skeleton's rest is matched against, which sets each bone's roll
+    /// about its own axis: Auto (default) the nearer of the two; Upright for a rest in a T- or
+    /// A-pose; Model Rest for a skeleton made from the model's own (its BVH imported).
+    #[export(enum = (Auto = 0, Upright = 1, ModelRest = 2))]
+    #[var(set = set_rest_reference)]
+    rest_reference: i32,
     /// A Node3D moved by the root's motion (the bones then stay relative to it); empty: the
     /// root bones carry the motion.
     #[export]
@@ -223,6 +229,11 @@ impl RsmtCharacter {
     #[func]
     fn set_bone_map(&mut self, map: VarDictionary) {
         self.bone_map = map;
+        self.release();
+    }
+    #[func]
+    fn set_rest_reference(&mut self, reference: i32) {
+        self.rest_reference = reference;
         self.release();
     }
     /// Switches the style (a built-in name); takes effect at the next model frame, also in
@@ -411,7 +422,17 @@ impl RsmtCharacter {
             .collect();
         let scale = (self.rig_scale > 0.0).then_some(self.rig_scale);
         let model_skel = model_skeleton(&model)?;
-        let map = skel.retarget_map(&model_skel, pairs, scale)?;
+        let reference = match self.rest_reference {
+            0 => Reference::Auto,
+            1 => Reference::Upright,
+            2 => Reference::ModelRest,
+            r => {
+                return Err(Error::InvalidArgument(format!(
+                    "rest_reference = {r}: 0 (Auto), 1 (Upright) or 2 (Model Rest)"
+                )));
+            }
+        };
+        let map = skel.retarget_map(&model, pairs, scale, reference)?;
         let history = start_history(&model, &self.start.to_string())?;
         let mut ch = Character::new(
             Arc::clone(&model),

@@ -35,6 +35,8 @@ namespace Rsmt.Unity
         public bool applyRootMotion = true;
         [Tooltip("Pairs that override the automatic bone matching.")]
         public RsmtBonePair[] pairs = new RsmtBonePair[0];
+        [Tooltip("The model posture the rig's rest (bind) pose is matched against, which sets each bone's roll: Auto picks the nearer; Upright for a T- or A-pose; ModelRest for a rig made from the model's own skeleton.")]
+        public Reference restReference = Reference.Auto;
 
         Transform[] bones;
         string[] names;
@@ -115,6 +117,7 @@ namespace Rsmt.Unity
                 rig.AddBone(names[i], parents[i], r.x, r.y, r.z, r.w, o.x, o.y, o.z);
             }
             foreach (RsmtBonePair p in pairs) rig.AddPair(p.modelJoint, p.rigBone);
+            rig.Reference = restReference;
             rootSpace = new Quatf[bones.Length];
         }
 

@@ -47,6 +47,7 @@ bool URsmtCharacterComponent::BuildRig(rsmt::Rig& Rig)
 	{
 		Rig.pairs.emplace_back(TCHAR_TO_UTF8(*P.ModelJoint), TCHAR_TO_UTF8(*P.Bone.ToString()));
 	}
+	Rig.reference = static_cast<uint32_t>(RestReference);
 	return true;
 }
 

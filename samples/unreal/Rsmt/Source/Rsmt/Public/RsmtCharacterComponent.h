@@ -59,6 +59,11 @@ public:
 	/// are matched by themselves).
 	UPROPERTY(EditAnywhere, BlueprintReadOnly, Category = "rsmt")
 	TArray<FRsmtBonePair> Pairs;
+	/// The model posture the mesh's reference pose is matched against, which sets each bone's
+	/// roll: 0 picks the nearer, 1 the model standing (a T- or A-pose), 2 the model skeleton's
+	/// rest (a mesh made from the model's own skeleton). RSMT_REFERENCE_* in rsmt.h.
+	UPROPERTY(EditAnywhere, BlueprintReadOnly, Category = "rsmt", meta = (ClampMin = "0", ClampMax = "2"))
+	int32 RestReference = 0;
 
 	/// Plans a transition to stand at WorldLocation facing WorldYawDegrees in Seconds.
 	UFUNCTION(BlueprintCallable, Category = "rsmt")
