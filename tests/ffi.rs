@@ -6,9 +6,8 @@
 //! The registries are process-wide and `rsmt_destroy_all` clears them, so the tests take one
 //! lock and run one at a time.
 
-use std::ffi::{CString, c_void};
+use std::ffi::c_void;
 use std::ptr::{null, null_mut};
-use std::sync::Mutex;
 
 use rsmt::convention::Convention;
 use rsmt::ffi::RsmtStatus as S;
@@ -23,27 +22,7 @@ use alloc_count::allocs;
 
 #[path = "common/ffi.rs"]
 mod ffi_helpers;
-use ffi_helpers::{fails, last_error, ok};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn fixture_path() -> CString {
-    CString::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/tiny.rsmt"
-    ))
-    .unwrap()
-}
-
-fn load() -> RsmtModel {
-    let mut m = 0;
-    ok(unsafe { rsmt_load_model(fixture_path().as_ptr(), &mut m) });
-    m
-}
+use ffi_helpers::{fails, last_error, load_fixture as load, ok, serial};
 
 fn info(m: RsmtModel) -> RsmtModelInfo {
     let mut i = RsmtModelInfo {

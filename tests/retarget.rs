@@ -9,7 +9,6 @@
 
 use std::ffi::{CString, c_char};
 use std::ptr::null;
-use std::sync::Mutex;
 
 use glam::{Quat, Vec3};
 use rsmt::convention::Convention;
@@ -28,24 +27,7 @@ mod alloc_count;
 #[path = "common/ffi.rs"]
 mod ffi_helpers;
 use alloc_count::allocs;
-use ffi_helpers::{fails, ok};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn load() -> RsmtModel {
-    let p = CString::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/tiny.rsmt"
-    ))
-    .unwrap();
-    let mut m = 0;
-    ok(unsafe { rsmt_load_model(p.as_ptr(), &mut m) });
-    m
-}
+use ffi_helpers::{fails, load_fixture as load, ok, serial};
 
 fn skeleton(m: RsmtModel) -> Skeleton {
     Layout::new(get_model(m).unwrap().manifest()).unwrap().skel

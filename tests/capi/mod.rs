@@ -12,6 +12,7 @@ use rsmt::ffi::style::*;
 
 #[path = "../common/ffi.rs"]
 mod ffi_helpers;
+#[allow(unused_imports)]
 pub use ffi_helpers::{fails, last_error, ok};
 
 pub const TINY: &[u8] = include_bytes!("../fixtures/tiny.rsmt");

@@ -1,11 +1,37 @@
-//! Helpers of the tests that call the C API from Rust: the thread's last error message, and
-//! status assertions that print it.
+//! Helpers of the tests that call the C API from Rust: the thread's last error message,
+//! status assertions that print it, the fixture model loaded by path, and a lock for tests that
+//! must not overlap.
 #![allow(dead_code)]
 
-use std::ffi::c_char;
+use std::ffi::{CString, c_char};
+use std::sync::{Mutex, MutexGuard};
 
 use rsmt::ffi::RsmtStatus as S;
+use rsmt::ffi::model::rsmt_load_model;
 use rsmt::ffi::status::rsmt_last_error;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Held by the tests of one binary that must not overlap (allocation counts, destroy_all).
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The tiny test bundle's path.
+pub fn fixture_path() -> CString {
+    CString::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/tiny.rsmt"
+    ))
+    .unwrap()
+}
+
+/// The tiny test bundle, loaded from its path.
+pub fn load_fixture() -> u64 {
+    let mut m = 0;
+    ok(unsafe { rsmt_load_model(fixture_path().as_ptr(), &mut m) });
+    m
+}
 
 /// This thread's `rsmt_last_error` message.
 pub fn last_error() -> String {
