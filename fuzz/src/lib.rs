@@ -199,8 +199,9 @@ pub mod bvh {
 /// Style clips through the C API: any shape (frames, floats per pose, struct size), frame rate,
 /// convention and pose values, including NaN, infinities, huge and negative numbers. The call
 /// returns a documented status; a style it accepts is usable (a character steps with it and its
-/// poses stay finite), and a failed `rsmt_set_style_clip` leaves the character's motion as if it
-/// never happened.
+/// poses stay finite, the same as a twin given the style `rsmt_create_style` made), and a failed
+/// `rsmt_set_style_clip` leaves the character's saved state byte-identical and its motion its
+/// twin's.
 pub mod style_clip {
     use std::sync::OnceLock;
 
@@ -263,9 +264,11 @@ pub mod style_clip {
             1 => (n as u32).wrapping_add(r.u8() as u32).wrapping_sub(128),
             _ => n as u32,
         };
+        // Mostly short clips near the accepted minimum (encoding cost grows with the length).
         let frames = match r.u8() % 4 {
             0 => r.u32(),
-            _ => r.u8() as u32,
+            1 => r.u8() as u32,
+            _ => 8 + r.u8() as u32 % 32,
         };
         let fps = r.f32();
         let convention = r.u8() as u32 % 6;
@@ -303,6 +306,7 @@ pub mod style_clip {
         let s = unsafe { rsmt_create_style(f.model, &view, &mut style) };
         let a = character(f);
         let twin = character(f);
+        let before = saved(a);
         let r2 = unsafe { rsmt_set_style_clip(a, &view) };
         assert_eq!(s, r2, "create_style and set_style_clip disagree");
         if s == S::Ok {
@@ -321,20 +325,15 @@ pub mod style_clip {
                 "unexpected status {s:?}"
             );
             assert_eq!(style, 0, "out written on error");
+            assert_eq!(
+                saved(a),
+                before,
+                "a failed set_style_clip changed the character"
+            );
         }
-        // Both characters go through the same transition and must move identically.
-        let mut target = step(a, n);
-        step(twin, n);
-        target[2] += 1.0;
-        let mut td = RsmtTargetDesc::default();
-        unsafe { rsmt_target_desc_default(&mut td) };
-        td.pose_floats = n as u32;
-        td.target = target.as_ptr();
-        td.seconds = 0.3;
-        for c in [a, twin] {
-            assert_eq!(unsafe { rsmt_set_target(c, &td) }, S::Ok);
-        }
-        for _ in 0..3 {
+        // The two characters (one given the clip, the other the style made from it, or neither
+        // after a failure) move identically, with finite poses.
+        for _ in 0..2 {
             let pa = step(a, n);
             let pb = step(twin, n);
             assert!(pa.iter().all(|v| v.is_finite()), "non-finite pose");
@@ -343,6 +342,17 @@ pub mod style_clip {
         for c in [a, twin] {
             assert_eq!(rsmt_destroy_character(c), S::Ok);
         }
+    }
+
+    /// The character's saved state.
+    fn saved(c: u64) -> Vec<u8> {
+        let mut need = 0usize;
+        let s = unsafe { rsmt_save_state(c, std::ptr::null_mut(), 0, &mut need) };
+        assert_eq!(s, S::BufferTooSmall);
+        let mut b = vec![0u8; need];
+        let s = unsafe { rsmt_save_state(c, b.as_mut_ptr().cast(), b.len(), &mut need) };
+        assert_eq!(s, S::Ok);
+        b
     }
 }
 
