@@ -27,14 +27,16 @@
 //! posture* P with global rotations `P_j` (root frame), its bones swung onto the rig's
 //! directions. For a matched bone k of joint j, the rig's global rotation (in the root's frame)
 //! is `G_j · C_k`, where `G_j` is the model joint's global rotation and
-//! `C_k = P_j⁻¹ · A_k⁻¹ · R_k`, with `R_k` the bone's rest global rotation and `A_k` the
-//! shortest rotation from the model's bone direction in P (joint j to the next matched joint
-//! down the chain) to the rig's rest one. So when the model is in P, the rig is in its rest
-//! pose but for those swings, roll included; and in any pose every bone points along the
-//! model's. A bone with several matched children (hips, upper chest) has its `A_k` fixed by
-//! all their directions at once: the rotation that best turns the model's directions to them
-//! onto the rig's (least squares, exact when the rig's are the model's turned). Leaves take
-//! the swing of their nearest matched ancestor (none for a hips bone without one).
+//! `C_k = P_j⁻¹ · A_k⁻¹ · R_k`, with `R_k` the bone's rest global rotation and `A_k` the swing
+//! that turns the model's bone direction in P (joint j to the next matched joint down the
+//! chain) onto the rig's rest one: the swing of its nearest matched ancestor, then the shortest
+//! rotation for what remains, so a bone swings only by what differs from its parent (an arm
+//! raised to a T-pose takes its forearm along). So when the model is in P, the rig is in its
+//! rest pose but for those swings, roll included; and in any pose every bone points along the
+//! model's. A bone with several matched children (hips, upper chest) has its remaining swing
+//! fixed by all their directions at once: the rotation that best turns the model's directions
+//! to them onto the rig's (least squares, exact when the rig's are the model's turned). Leaves
+//! take the swing of their nearest matched ancestor (none for a hips bone without one).
 //!
 //! The reference ([`Reference`]) is the model's rest pose (all `P_j` identity: right for a rig
 //! made from the model's own skeleton) or its upright pose ([`RetargetOptions::upright`], the
@@ -814,8 +816,8 @@ impl RetargetMap {
                 }
             }
         };
-        let (pg, mpos) = match reference {
-            Reference::Upright => upright.unwrap(),
+        let (pg, mpos) = match (reference, upright) {
+            (Reference::Upright, Some(up)) => up,
             _ => rest,
         };
         let mut corr = vec![Quat::IDENTITY; k_n];

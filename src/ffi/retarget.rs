@@ -281,8 +281,8 @@ unsafe fn strings<'a>(
 /// `RSMT_STATUS_WRONG_SIZE` (`struct_size`), `RSMT_STATUS_INVALID_ARGUMENT` (no bones, a name
 /// empty, repeated or not UTF-8, a parent out of range or a cycle, a rest rotation not of unit
 /// length, an unknown convention, a pair naming an unknown or already paired joint or bone, the
-/// model's hips unmatched, a matched bone above the rig's hips, a bad scale, or no scale given
-/// for a rig whose hips are not above its root), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite
+/// model's hips unmatched, a matched bone above the rig's hips, a bad scale, no scale given
+/// for a rig whose hips are not above its root, or an unknown `reference`), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite
 /// rest value or scale), the handle statuses for `model`. `rsmt_last_error` names the bone.
 ///
 /// # Safety
