@@ -744,7 +744,9 @@ rsmt_status rsmt_step(rsmt_character character,
  * flags of the steps taken, or the current state when none was due. Mixing `rsmt_advance` and
  * `rsmt_step` on one character is allowed but `rsmt_step` does not update the interpolation.
  * Errors as `rsmt_step`, plus `RSMT_STATUS_NOT_FINITE` / `RSMT_STATUS_INVALID_ARGUMENT` for
- * `dt_seconds`; on error the outputs are unchanged.
+ * `dt_seconds`; on error the outputs are unchanged. An error in the call's first model frame
+ * leaves the character as it was; one in a later frame (when `dt_seconds` spans several)
+ * keeps the frames stepped before it.
  *
  * # Safety
  * As `rsmt_step`.

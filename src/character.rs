@@ -617,7 +617,9 @@ impl Character {
     /// between the last two model frames (positions lerp, rotations slerp). The output shows
     /// the model time one frame back: it lags the newest model frame by up to one frame.
     /// Returns the union of the flags of the steps taken, or the current status when none was
-    /// due. Root motion is reported between consecutive `advance` outputs.
+    /// due. Root motion is reported between consecutive `advance` outputs. An error in the
+    /// first model frame leaves the character as it was; one in a later frame keeps the frames
+    /// stepped before it.
     pub fn advance(&mut self, dt_seconds: f32, out: &mut [f32]) -> Result<StepFlags> {
         let n = self.lay.pose;
         if out.len() != n {
@@ -631,7 +633,8 @@ impl Character {
                 "dt = {dt_seconds} s must be finite and >= 0"
             )));
         }
-        if !self.st.adv.ready {
+        let was_ready = self.st.adv.ready;
+        if !was_ready {
             let s = self.slot(CONTEXT - 1);
             let (hist, adv) = (&self.st.hist, &mut self.st.adv);
             adv.prev.copy_from_slice(&hist[s * n..(s + 1) * n]);
@@ -656,6 +659,10 @@ impl Character {
                 Ok(f) => f,
                 Err(e) => {
                     (self.st.emitted_pos, self.st.emitted_rot) = (emit_pos, emit_rot);
+                    if !stepped {
+                        // Nothing was stepped: undo the set-up too (the state is as before).
+                        adv.ready = was_ready;
+                    }
                     return Err(e);
                 }
             };
@@ -967,10 +974,19 @@ impl Character {
         w.f32s(&st.motion.delta_pos);
         w.f32s(&st.motion.delta_pos_local);
         w.f32(st.motion.delta_yaw);
+        // Before the first advance (and after anything that resets it) the interpolation
+        // frames are unused: zeros, so that the blob depends only on what the character does.
         w.u8(st.adv.ready as u8);
-        w.f64(st.adv.acc);
-        w.f32s(&st.adv.prev);
-        w.f32s(&st.adv.cur);
+        if st.adv.ready {
+            w.f64(st.adv.acc);
+            w.f32s(&st.adv.prev);
+            w.f32s(&st.adv.cur);
+        } else {
+            w.f64(0.0);
+            for _ in 0..2 * st.adv.prev.len() {
+                w.f32(0.0);
+            }
+        }
         let sum = checksum(&w.0);
         w.u64(sum);
         w.0
