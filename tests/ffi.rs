@@ -22,7 +22,7 @@ use alloc_count::allocs;
 
 #[path = "common/ffi.rs"]
 mod ffi_helpers;
-use ffi_helpers::{fails, last_error, load_fixture as load, ok, serial};
+use ffi_helpers::{fails, last_error, load_fixture as load, ok, serial, target_desc as tdesc};
 
 fn info(m: RsmtModel) -> RsmtModelInfo {
     let mut i = RsmtModelInfo {
@@ -61,18 +61,6 @@ fn step(c: RsmtCharacter, n: usize) -> (Vec<f32>, u32) {
     let mut f = 0u32;
     ok(unsafe { rsmt_step(c, out.as_mut_ptr(), n, &mut f) });
     (out, f)
-}
-
-fn tdesc(target: &[f32], seconds: f32) -> RsmtTargetDesc {
-    let mut d = RsmtTargetDesc {
-        struct_size: std::mem::size_of::<RsmtTargetDesc>() as u32,
-        ..Default::default()
-    };
-    ok(unsafe { rsmt_target_desc_default(&mut d) });
-    d.pose_floats = target.len() as u32;
-    d.target = target.as_ptr();
-    d.seconds = seconds;
-    d
 }
 
 /// The current pose (a holding character's step returns it).

@@ -27,7 +27,7 @@ mod alloc_count;
 #[path = "common/ffi.rs"]
 mod ffi_helpers;
 use alloc_count::allocs;
-use ffi_helpers::{fails, load_fixture as load, ok, serial};
+use ffi_helpers::{fails, load_fixture as load, ok, serial, target_desc};
 
 fn skeleton(m: RsmtModel) -> Skeleton {
     Layout::new(get_model(m).unwrap().manifest()).unwrap().skel
@@ -226,15 +226,7 @@ fn info(rt: RsmtRetarget) -> RsmtRetargetInfo {
 }
 
 fn set_target(c: RsmtCharacter, target: &[f32], seconds: f32) {
-    let mut d = RsmtTargetDesc {
-        struct_size: std::mem::size_of::<RsmtTargetDesc>() as u32,
-        ..Default::default()
-    };
-    ok(unsafe { rsmt_target_desc_default(&mut d) });
-    d.pose_floats = target.len() as u32;
-    d.target = target.as_ptr();
-    d.seconds = seconds;
-    ok(unsafe { rsmt_set_target(c, &d) });
+    ok(unsafe { rsmt_set_target(c, &target_desc(target, seconds)) });
 }
 
 #[test]
@@ -626,14 +618,7 @@ fn a_retargeted_step_allocates_no_more_than_a_plain_one() {
     target[2] += 1.0;
     let target_rig = to_rig(rt, &target, nr);
     set_target(plain, &target, 2.0);
-    let mut d = RsmtTargetDesc {
-        struct_size: std::mem::size_of::<RsmtTargetDesc>() as u32,
-        ..Default::default()
-    };
-    ok(unsafe { rsmt_target_desc_default(&mut d) });
-    d.pose_floats = nr as u32;
-    d.target = target_rig.as_ptr();
-    d.seconds = 2.0;
+    let d = target_desc(&target_rig, 2.0);
     let a0 = allocs();
     ok(unsafe { rsmt_set_target(rigged, &d) });
     assert_eq!(allocs() - a0, 0, "a retargeted set_target allocated");

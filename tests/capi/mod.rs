@@ -13,7 +13,7 @@ use rsmt::ffi::style::*;
 #[path = "../common/ffi.rs"]
 mod ffi_helpers;
 #[allow(unused_imports)]
-pub use ffi_helpers::{fails, last_error, ok};
+pub use ffi_helpers::{fails, last_error, ok, target_desc};
 
 pub const TINY: &[u8] = include_bytes!("../fixtures/tiny.rsmt");
 
@@ -61,15 +61,6 @@ pub fn step(c: u64, n: usize) -> (Vec<f32>, u32) {
     let mut flags = 0;
     ok(unsafe { rsmt_step(c, pose.as_mut_ptr(), n, &mut flags) });
     (pose, flags)
-}
-
-pub fn target_desc(target: &[f32], seconds: f32) -> RsmtTargetDesc {
-    let mut d = RsmtTargetDesc::default();
-    ok(unsafe { rsmt_target_desc_default(&mut d) });
-    d.pose_floats = target.len() as u32;
-    d.target = target.as_ptr();
-    d.seconds = seconds;
-    d
 }
 
 /// `pose` moved `dx`, `dz` metres on the ground.

@@ -7,6 +7,7 @@ use std::ffi::{CString, c_char};
 use std::sync::{Mutex, MutexGuard};
 
 use rsmt::ffi::RsmtStatus as S;
+use rsmt::ffi::character::{RsmtTargetDesc, rsmt_target_desc_default};
 use rsmt::ffi::model::rsmt_load_model;
 use rsmt::ffi::status::rsmt_last_error;
 
@@ -31,6 +32,16 @@ pub fn load_fixture() -> u64 {
     let mut m = 0;
     ok(unsafe { rsmt_load_model(fixture_path().as_ptr(), &mut m) });
     m
+}
+
+/// A target description with the defaults: arrive at `target` in `seconds`.
+pub fn target_desc(target: &[f32], seconds: f32) -> RsmtTargetDesc {
+    let mut d = RsmtTargetDesc::default();
+    ok(unsafe { rsmt_target_desc_default(&mut d) });
+    d.pose_floats = target.len() as u32;
+    d.target = target.as_ptr();
+    d.seconds = seconds;
+    d
 }
 
 /// This thread's `rsmt_last_error` message.
