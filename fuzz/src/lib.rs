@@ -196,6 +196,21 @@ pub mod bvh {
     }
 }
 
+/// The saved state of character `c` (`rsmt_save_state`), or `None` when it has none (a
+/// destroyed or foreign handle).
+pub fn saved_state(c: u64) -> Option<Vec<u8>> {
+    use rsmt::ffi::RsmtStatus as S;
+    use rsmt::ffi::character::rsmt_save_state;
+    let mut need = 0usize;
+    let s = unsafe { rsmt_save_state(c, std::ptr::null_mut(), 0, &mut need) };
+    if s != S::BufferTooSmall {
+        return None;
+    }
+    let mut b = vec![0u8; need];
+    let s = unsafe { rsmt_save_state(c, b.as_mut_ptr().cast(), b.len(), &mut need) };
+    (s == S::Ok).then_some(b)
+}
+
 /// Style clips through the C API: any shape (frames, floats per pose, struct size), frame rate,
 /// convention and pose values, including NaN, infinities, huge and negative numbers. The call
 /// returns a documented status; a style it accepts is usable (a character steps with it and its
@@ -344,15 +359,9 @@ pub mod style_clip {
         }
     }
 
-    /// The character's saved state.
+    /// The character's saved state (it must have one).
     fn saved(c: u64) -> Vec<u8> {
-        let mut need = 0usize;
-        let s = unsafe { rsmt_save_state(c, std::ptr::null_mut(), 0, &mut need) };
-        assert_eq!(s, S::BufferTooSmall);
-        let mut b = vec![0u8; need];
-        let s = unsafe { rsmt_save_state(c, b.as_mut_ptr().cast(), b.len(), &mut need) };
-        assert_eq!(s, S::Ok);
-        b
+        super::saved_state(c).expect("a live character saves its state")
     }
 }
 
@@ -467,15 +476,7 @@ pub mod sequence {
         }
 
         fn saved(&self, c: u64) -> Option<Vec<u8>> {
-            let mut need = 0usize;
-            let s = unsafe { rsmt_save_state(c, null_mut(), 0, &mut need) };
-            if s != S::BufferTooSmall {
-                return None;
-            }
-            let mut b = vec![0u8; need];
-            let s =
-                unsafe { rsmt_save_state(c, b.as_mut_ptr() as *mut c_void, b.len(), &mut need) };
-            (s == S::Ok).then_some(b)
+            super::saved_state(c)
         }
     }
 

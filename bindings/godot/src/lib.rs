@@ -46,6 +46,11 @@ mod test_support {
     /// Global bone positions (skeleton space) as Skeleton3D computes them from local poses;
     /// bones without a position keep their rest one.
     pub fn godot_fk(skel: &SkeletonDesc, poses: &[BonePose]) -> Vec<Vec3> {
+        godot_fk_frames(skel, poses).0
+    }
+
+    /// [`godot_fk`]'s global positions and rotations.
+    pub fn godot_fk_frames(skel: &SkeletonDesc, poses: &[BonePose]) -> (Vec<Vec3>, Vec<Quat>) {
         let (mut gp, mut gq): (Vec<Vec3>, Vec<Quat>) = (Vec::new(), Vec::new());
         for (k, bp) in poses.iter().enumerate() {
             let pos = bp.position.unwrap_or(skel.rest_positions[k]);
@@ -58,7 +63,7 @@ mod test_support {
                 gq.push(gq[p] * bp.rotation);
             }
         }
-        gp
+        (gp, gq)
     }
 }
 

@@ -10,7 +10,7 @@ use rsmt::character::{Character, Start};
 use rsmt::model::Model;
 
 use crate::rig::{self, RootMode, SkeletonDesc};
-use crate::test_support::{godot_fk, repo};
+use crate::test_support::{godot_fk, godot_fk_frames, repo};
 
 fn read(path: &str) -> String {
     std::fs::read_to_string(repo(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
@@ -198,21 +198,8 @@ fn demo_rig_retargets_from(path: &str, level_feet: bool) {
         if map.reference() != rsmt::retarget::Reference::Upright {
             return;
         }
-        let globals = |rot: &dyn Fn(usize) -> Quat| {
-            let mut gq: Vec<Quat> = Vec::new();
-            for k in 0..skel.names.len() {
-                let p = skel.parents[k];
-                gq.push(if p < 0 {
-                    rot(k)
-                } else {
-                    gq[p as usize] * rot(k)
-                });
-            }
-            gq
-        };
-        let posed = globals(&|k| poses[k].rotation);
-        let rest = globals(&|k| skel.rest_rotations[k]);
-        let rest_pos = godot_fk(&skel, &rest_poses(&skel));
+        let posed = godot_fk_frames(&skel, &poses).1;
+        let (rest_pos, rest) = godot_fk_frames(&skel, &rest_poses(&skel));
         let mut worst = (0.0f32, "");
         for (b, name) in skel.names.iter().enumerate() {
             let driven: Vec<usize> = (0..skel.names.len())
