@@ -1077,6 +1077,14 @@ mod tests {
 
     /// World positions (metres) of a rig pose, by FK over the rig's rest offsets.
     fn rig_world(rig: &Rig, hips: usize, pose: &[f32]) -> Vec<Vec3> {
+        let (_, p) = rig_frames(rig, hips, pose);
+        let root = Quat::from_slice(&pose[3..7]);
+        let rp = Vec3::from_slice(&pose[0..3]);
+        p.iter().map(|x| rp + root * *x).collect()
+    }
+
+    /// Global rotations and positions of a rig pose's bones in the character root's frame.
+    fn rig_frames(rig: &Rig, hips: usize, pose: &[f32]) -> (Vec<Quat>, Vec<Vec3>) {
         let k = rig.num_bones();
         let (mut g, mut p) = (vec![Quat::IDENTITY; k], vec![Vec3::ZERO; k]);
         for &b in &rig.order {
@@ -1097,9 +1105,7 @@ mod tests {
                 }
             }
         }
-        let root = Quat::from_slice(&pose[3..7]);
-        let rp = Vec3::from_slice(&pose[0..3]);
-        p.iter().map(|x| rp + root * *x).collect()
+        (g, p)
     }
 
     /// The model skeleton as a rig in `conv`, `scale` times its size, each bone in a random
@@ -1873,10 +1879,7 @@ mod tests {
         let rig = map.rig();
         let mut s = map.scratch();
         let mut rp = vec![0.0; map.rig_pose_floats()];
-        let (mut mg, mut rg) = (
-            vec![Quat::IDENTITY; n],
-            vec![Quat::IDENTITY; rig.num_bones()],
-        );
+        let mut mg = vec![Quat::IDENTITY; n];
         let mut worst = 0.0f32;
         for pose in poses {
             map.to_rig(pose, &mut rp, &mut s).unwrap();
@@ -1884,10 +1887,7 @@ mod tests {
                 .map(|j| Quat::from_slice(&pose[10 + 4 * j..]).normalize())
                 .collect();
             skel.local_to_global(&local, &mut mg);
-            for &b in &rig.order {
-                let l = Quat::from_slice(&rp[10 + 4 * b..]);
-                rg[b] = rig.parent(b).map_or(l, |p| rg[p] * l);
-            }
+            let (rg, _) = rig_frames(rig, map.rig_hips(), &rp);
             for b in 0..rig.num_bones() {
                 let Some(j) = map.source_joint(b) else {
                     continue;
