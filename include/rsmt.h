@@ -40,6 +40,10 @@
  *   one local rotation quaternion (x, y, z, w) per joint in model joint order (joint 0, the
  *   hips, relative to the root). The root is the hips projected to the ground, with the
  *   facing yaw only. Arrays of poses are frame-major: pose f starts at f * pose_floats.
+ *   Every value of a pose passed in (targets, pushed frames, histories, style clips, retarget
+ *   conversions) must be finite (else RSMT_STATUS_NOT_FINITE) and within +-1e5, that is 100 km
+ *   for positions in native metres (else RSMT_STATUS_INVALID_ARGUMENT); so must a root velocity
+ *   in m/s.
  *
  * VERSIONING
  *   RSMT_ABI_VERSION is the header's (major << 16) | minor; rsmt_abi_version() the library's.

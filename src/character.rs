@@ -22,8 +22,8 @@ use rand_core::{RngCore, SeedableRng};
 use crate::batch::Engine;
 use crate::error::{Error, Result, check_finite};
 use crate::features::{
-    CONTEXT, Layout, canonical_frame, pae_features, pos_rot_features, pose_to_global,
-    state_features,
+    CONTEXT, Layout, POSE_LIMIT, canonical_frame, check_pose_values, pae_features,
+    pos_rot_features, pose_to_global, state_features,
 };
 use crate::geometry::{CanonicalFrame, quat_apply, quat_inv, quat_mul, quat_normalize};
 use crate::model::Model;
@@ -228,7 +228,7 @@ fn check_pose(lay: &Layout, what: &str, pose: &[f32]) -> Result<()> {
             lay.pose
         )));
     }
-    check_finite(what, pose)
+    check_pose_values(what, pose)
 }
 
 /// Normal deviates by Box–Muller from the seeded stream, times `scale`.
@@ -281,7 +281,7 @@ impl Character {
                 history.len()
             )));
         }
-        check_finite("start history", history)?;
+        check_pose_values("start history", history)?;
         let hist = history[history.len() - CONTEXT * n..].to_vec();
         let style = match model.manifest().styles.first() {
             Some(name) => Some(Style::builtin(&model, name)?),
@@ -447,7 +447,7 @@ impl Character {
                 poses.len()
             )));
         }
-        check_finite("pushed pose", poses)?;
+        check_pose_values("pushed pose", poses)?;
         for p in poses.chunks_exact(n) {
             self.append(p, false);
         }
@@ -539,6 +539,12 @@ impl Character {
         }
         if let Some(v) = root_velocity {
             check_finite("root_velocity", &v)?;
+            if let Some(i) = v.iter().position(|x| x.abs() > POSE_LIMIT) {
+                return Err(Error::InvalidArgument(format!(
+                    "root_velocity[{i}] = {} m/s is beyond ±{POSE_LIMIT:e}",
+                    v[i]
+                )));
+            }
         }
         self.lay.duration_frames(seconds)
     }

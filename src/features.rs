@@ -7,7 +7,7 @@
 use glam::{Quat, Vec3};
 
 use crate::bundle::Manifest;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, check_finite};
 use crate::geometry::{
     CanonicalFrame, canonical_yaw, facing_yaw, quat_apply, quat_inv, quat_mul, quat_normalize,
     quat_to_6d,
@@ -18,6 +18,24 @@ use crate::skeleton::Skeleton;
 pub const CONTEXT: usize = 10;
 /// Warm-up steps over the context (frames 1..=8, reference §6.3 step 5).
 pub const WARMUP: usize = CONTEXT - 2;
+
+/// Largest magnitude of any value of an incoming pose: positions in metres (100 km from the
+/// origin), quaternion components (normalised on use). Past it, velocities and root integration
+/// overflow f32 while every input is still finite.
+pub const POSE_LIMIT: f32 = 1.0e5;
+
+/// Checks poses coming in from a caller (native convention): every value finite
+/// ([`Error::NotFinite`]) and within ±[`POSE_LIMIT`] ([`Error::InvalidArgument`]).
+pub fn check_pose_values(what: &str, poses: &[f32]) -> Result<()> {
+    check_finite(what, poses)?;
+    match poses.iter().position(|v| v.abs() > POSE_LIMIT) {
+        None => Ok(()),
+        Some(i) => Err(Error::InvalidArgument(format!(
+            "{what}[{i}] = {} is beyond ±{POSE_LIMIT:e} (metres for positions)",
+            poses[i]
+        ))),
+    }
+}
 
 /// Every size and constant the runtime derives from a manifest, plus its skeleton.
 #[derive(Debug, Clone)]

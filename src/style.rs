@@ -7,7 +7,7 @@ use glam::{Quat, Vec3};
 
 use crate::bundle::STYLE_OUTPUTS;
 use crate::error::{Error, Result, check_finite};
-use crate::features::{Layout, pose_to_global, style_features};
+use crate::features::{Layout, check_pose_values, pose_to_global, style_features};
 use crate::geometry::{quat_normalize, quat_slerp};
 use crate::model::Model;
 use crate::nets::Sizes;
@@ -75,7 +75,7 @@ impl Style {
                 clip.len()
             )));
         }
-        check_finite("style clip", clip)?;
+        check_pose_values("style clip", clip)?;
         if !(fps.is_finite() && fps > 0.0) {
             return Err(Error::InvalidArgument(format!(
                 "style clip fps = {fps} must be finite and positive"

@@ -1,7 +1,8 @@
-//! Hostile input through the C API, during a transition: NaN and infinities in poses, targets,
-//! velocities, phases, clips and time steps; zero, negative, tiny and over-long durations; poses
-//! of another skeleton; NULL and misaligned buffers; destroyed, foreign and wrong-kind handles;
-//! a batch with bad entries; damaged bundles and state blobs. Each call must return its
+//! Hostile input through the C API, during a transition: NaN, infinities and finite values past
+//! the pose limit in poses, targets, velocities, phases, clips and time steps; zero, negative,
+//! tiny and over-long durations; poses of another skeleton; NULL and misaligned buffers;
+//! destroyed, foreign and wrong-kind handles; a batch with bad entries; damaged bundles and state
+//! blobs. Each call must return its
 //! documented status with a message, and the character must go on exactly as its twin (same
 //! model, seed and calls, minus the bad ones) does: the same state blob, then the same poses.
 //!
@@ -94,6 +95,20 @@ fn with(p: &[f32], i: usize, v: f32) -> Vec<f32> {
     q
 }
 
+/// `rsmt_create_character` from history `hist` (whole `n`-float poses) returns `want` and
+/// writes no handle.
+#[track_caller]
+fn refuse_history(m: u64, hist: &[f32], n: usize, want: S) {
+    let mut d = RsmtCharacterDesc::default();
+    ok(unsafe { rsmt_character_desc_default(&mut d) });
+    d.history = hist.as_ptr();
+    d.history_frames = (hist.len() / n) as u32;
+    d.pose_floats = n as u32;
+    let mut c = 0;
+    status(unsafe { rsmt_create_character(m, &d, &mut c) }, want);
+    assert_eq!(c, 0, "out written on error");
+}
+
 const BAD_FLOATS: [f32; 3] = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
 
 #[test]
@@ -168,25 +183,74 @@ fn non_finite_values_anywhere_are_refused_and_change_nothing() {
     }
     // A character cannot be made from a bad history or noise scale.
     let clip = walk_clip(m);
+    refuse_history(m, &with(&clip, 3, f32::NAN), n, S::NotFinite);
     let mut d = RsmtCharacterDesc::default();
     ok(unsafe { rsmt_character_desc_default(&mut d) });
-    let hist = with(&clip, 3, f32::NAN);
-    d.history = hist.as_ptr();
-    d.history_frames = (clip.len() / n) as u32;
-    d.pose_floats = n as u32;
     let mut c = 0;
-    status(
-        unsafe { rsmt_create_character(m, &d, &mut c) },
-        S::NotFinite,
-    );
-    d.history = null();
-    d.history_frames = 0;
     d.noise_scale = f32::NAN;
     status(
         unsafe { rsmt_create_character(m, &d, &mut c) },
         S::NotFinite,
     );
     assert_eq!(c, 0, "out written on error");
+    t.destroy();
+}
+
+/// Finite but absurd: past `rsmt::features::POSE_LIMIT` (1e5; metres for positions).
+const HUGE_FLOATS: [f32; 3] = [f32::MAX, -f32::MAX, 2.0e5];
+
+#[test]
+fn values_beyond_the_pose_limit_are_refused_and_change_nothing() {
+    let m = load();
+    let t = Twins::new(m, 12);
+    let n = t.n;
+    let base = moved(&t.pose(), 0.0, 1.0);
+    let slots = [0, 1, 2, 3, 6, 7, 9, 10, n - 1];
+    for huge in HUGE_FLOATS {
+        for &i in &slots {
+            let tgt = with(&base, i, huge);
+            let msg = status(
+                unsafe { rsmt_set_target(t.a, &target_desc(&tgt, 1.0)) },
+                S::InvalidArgument,
+            );
+            assert!(msg.contains("beyond"), "{msg}");
+            let mut d = target_desc(&base, 1.0);
+            d.target_prev = tgt.as_ptr();
+            status(unsafe { rsmt_set_target(t.a, &d) }, S::InvalidArgument);
+            status(
+                unsafe { rsmt_push_frame(t.a, tgt.as_ptr(), n) },
+                S::InvalidArgument,
+            );
+        }
+        let mut d = target_desc(&base, 1.0);
+        d.flags = RSMT_TARGET_USE_ROOT_VELOCITY;
+        d.root_velocity = [huge, 0.0, 0.0];
+        status(unsafe { rsmt_set_target(t.a, &d) }, S::InvalidArgument);
+        let clip = walk_clip(m);
+        let bad_clip = with(&clip, n * 3, huge);
+        let view = clip_view(&bad_clip, n);
+        status(
+            unsafe { rsmt_set_style_clip(t.a, &view) },
+            S::InvalidArgument,
+        );
+        let mut st = 0;
+        status(
+            unsafe { rsmt_create_style(m, &view, &mut st) },
+            S::InvalidArgument,
+        );
+        assert_eq!(st, 0);
+        t.unchanged(&format!("beyond the limit: {huge}"));
+    }
+    // A history that far out makes no character.
+    refuse_history(m, &with(&walk_clip(m), 0, f32::MAX), n, S::InvalidArgument);
+    // Just inside the limit is accepted, and holding it steps to finite poses (the fuzz finding
+    // was a root at FLT_MAX held into an infinite one).
+    let far = with(&with(&base, 0, 0.99e5), 2, -0.99e5);
+    ok(unsafe { rsmt_push_frame(t.b, far.as_ptr(), n) });
+    for _ in 0..3 {
+        let (p, _) = step(t.b, n);
+        assert!(p.iter().all(|v| v.is_finite()), "holding a far pose: {p:?}");
+    }
     t.destroy();
 }
 

@@ -13,7 +13,7 @@ use super::style::{convention, read_struct, write_default};
 use super::{RsmtModel, RsmtRetarget};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
-use crate::features::Layout;
+use crate::features::{Layout, check_pose_values};
 use crate::model::Model;
 use crate::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
 
@@ -504,9 +504,11 @@ unsafe fn convert(
             conv.pose_from_engine(&mut native)
                 .expect("sizes are checked");
         }
+        check_pose_values("pose", &native)?;
         io.from_model(&native, d);
     } else {
         io.to_model(s, &mut native);
+        check_pose_values("pose", &native)?;
         if conv != Convention::Native {
             conv.pose_to_engine(&mut native).expect("sizes are checked");
         }
