@@ -5,8 +5,10 @@
     python benches/onnxruntime_peer.py --bundle X.rsmt --merge OUT.json
 
 Runs the bundle's `step` graph at the batches of OUT.json's `step` table on one intra-op thread
-(the first built-in style's caches, tiled over the batch; state inputs small random numbers)
-and fills `ort_us_per_char`. Measures the machine's practical GEMM peak, numpy/OpenBLAS 1024³
+(the first built-in style's caches; state inputs small random numbers) in two forms, and fills
+`ort_us_per_char` with the faster: the caches tiled over the batch, and the caches once at
+batch 1, broadcast by the graph (how rsmt feeds rows that share a style; the graph's
+value-info is dropped for it, as rsmt does, when the `onnx` package is present). Measures the machine's practical GEMM peak, numpy/OpenBLAS 1024³
 sgemm on one thread, in a subprocess whose environment has OPENBLAS_CORETYPE and
 OPENBLAS_L2_SIZE removed (so OpenBLAS picks its kernel for this CPU; the kernel is checked with
 threadpoolctl and printed), and fills `peak.openblas_sgemm_gflops`. Then computes, per batch,
@@ -77,14 +79,16 @@ def read_bundle(path: str):
     return man, step, caches
 
 
-def step_inputs(man: dict, caches: dict, batch: int, rng) -> dict:
+def step_inputs(man: dict, caches: dict, batch: int, rng, shared: bool = False) -> dict:
+    """The step graph's inputs at `batch`: the style caches tiled over the batch, or with
+    `shared` once at batch 1 (broadcast by the graph, as rsmt feeds rows that share a style)."""
     feeds = {}
     tp = next(iter(v.shape[1] for k, v in caches.items() if v.ndim == 3))
     for t in man["graphs"]["step"]["inputs"]:
         name = t["name"]
         if name in caches:
             c = caches[name].astype(np.float32)
-            feeds[name] = np.ascontiguousarray(np.repeat(c, batch, axis=0))
+            feeds[name] = c if shared else np.ascontiguousarray(np.repeat(c, batch, axis=0))
             continue
         shape = [batch if d == "batch" else (tp if d == "style_frames" else int(d)) for d in t["shape"]]
         if name in ("h", "c"):
@@ -94,7 +98,8 @@ def step_inputs(man: dict, caches: dict, batch: int, rng) -> dict:
     return feeds
 
 
-def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int, clock) -> float:
+def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int, clock,
+             shared: bool = False) -> float:
     """Median µs per character of one step run at `batch` on one intra-op thread."""
     import onnxruntime as ort
 
@@ -103,8 +108,9 @@ def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.log_severity_level = 3  # the shared form's caches differ from the value-info's batch
     sess = ort.InferenceSession(step_bytes, so, providers=["CPUExecutionProvider"])
-    feeds = step_inputs(man, caches, batch, np.random.default_rng(batch))
+    feeds = step_inputs(man, caches, batch, np.random.default_rng(batch), shared)
     for _ in range(2):
         sess.run(None, feeds)
     times = []
@@ -113,6 +119,19 @@ def time_ort(step_bytes: bytes, man: dict, caches: dict, batch: int, frames: int
         sess.run(None, feeds)
         times.append((clock() - t) * 1e6 / batch)
     return float(np.median(times))
+
+
+def without_value_info(model: bytes) -> bytes:
+    """The ONNX model without its intermediate value-info (which fixes every tensor's batch to
+    the symbol `batch`), so that onnxruntime plans its buffers for the shared caches' batch 1;
+    as is if the `onnx` package is absent."""
+    try:
+        import onnx
+    except ImportError:
+        return model
+    m = onnx.load_from_string(model)
+    del m.graph.value_info[:]
+    return m.SerializeToString()
 
 
 def merge(out: dict, ort_us: dict, peak: float) -> dict:
@@ -142,10 +161,14 @@ def main(argv=None) -> int:
                          f"{a.bundle} is {man['name']!r}")
     frames = 3 if a.quick else a.frames
     ort_us = {}
+    shared_step = without_value_info(step)
     for b in out["step"]:
         clock = time.perf_counter if a.clock == "wall" else time.thread_time
-        ort_us[b] = time_ort(step, man, caches, int(b), frames, clock)
-        print(f"onnxruntime batch {int(b):>3}: {ort_us[b]:9.1f} us per character-step (median)", file=sys.stderr)
+        tiled = time_ort(step, man, caches, int(b), frames, clock)
+        shared = time_ort(shared_step, man, caches, int(b), frames, clock, shared=True)
+        ort_us[b] = min(tiled, shared)
+        print(f"onnxruntime batch {int(b):>3}: {ort_us[b]:9.1f} us per character-step (median; caches "
+              f"tiled {tiled:.1f}, shared {shared:.1f})", file=sys.stderr)
     peak = sgemm_peak(256 if a.quick else 1024, 3 if a.quick else 10, a.clock)
     print(f"numpy/OpenBLAS sgemm: {peak:.1f} GFLOP/s on one thread", file=sys.stderr)
     merge(out, ort_us, peak)

@@ -18,7 +18,7 @@ use crate::character::{Character, StepFlags, Transition};
 use crate::error::{Error, Result};
 use crate::features::{CONTEXT, Layout, TtaTable, WARMUP, noise_lambda, scaled_noise};
 use crate::model::Model;
-use crate::nets::{GraphState, Sizes, io};
+use crate::nets::{Graph, GraphState, Sizes, io};
 use crate::style::Style;
 
 const STEP_INPUTS: usize = io::step::INPUTS;
@@ -34,10 +34,12 @@ struct StepInputs {
     tp: usize,
     film_rows: Vec<Option<Arc<Style>>>,
     style_width: usize,
+    /// For [`crate::nets::Nets::step_shared`]: the film inputs hold one row, every row's style.
+    shared: bool,
 }
 
 impl StepInputs {
-    fn new(l: &Layout) -> StepInputs {
+    fn new(l: &Layout, shared: bool) -> StepInputs {
         let mut lens = [0usize; STEP_INPUTS];
         let fixed = [
             l.pos, l.pos, l.rot, l.phase, l.hidden, l.hidden, l.pos, l.rot, l.enc, l.enc, l.style,
@@ -49,6 +51,7 @@ impl StepInputs {
             tp: 0,
             film_rows: Vec::new(),
             style_width: l.style,
+            shared,
         }
     }
 
@@ -74,8 +77,9 @@ impl StepInputs {
         if st.prepare(&sizes)? {
             self.film_rows.iter_mut().for_each(|r| *r = None);
         }
-        if self.film_rows.len() < rows {
-            self.film_rows.resize(rows, None);
+        let film_rows = if self.shared { 1 } else { rows };
+        if self.film_rows.len() < film_rows {
+            self.film_rows.resize(film_rows, None);
         }
         Ok(())
     }
@@ -128,14 +132,15 @@ impl StepInputs {
         self.row(st, TTA_STYLE, r, |o| o.copy_from_slice(tta[1].row(tau)))?;
         let lam = noise_lambda(tau, l.t_zero, l.t_period);
         self.row(st, NOISE, r, |o| scaled_noise(lam, &tr.eps, o))?;
-        let same = matches!(&self.film_rows[r], Some(s) if Arc::ptr_eq(s, style));
+        let fr = if self.shared { 0 } else { r };
+        let same = matches!(&self.film_rows[fr], Some(s) if Arc::ptr_eq(s, style));
         if !same {
             // Forget the row first: a failure half-way leaves it unknown, not stale.
-            self.film_rows[r] = None;
+            self.film_rows[fr] = None;
             for (k, c) in style.caches().iter().enumerate() {
-                self.row(st, FILM_FIRST + k, r, |o| o.copy_from_slice(c))?;
+                self.row(st, FILM_FIRST + k, fr, |o| o.copy_from_slice(c))?;
             }
-            self.film_rows[r] = Some(style.clone());
+            self.film_rows[fr] = Some(style.clone());
         }
         Ok(())
     }
@@ -157,22 +162,99 @@ fn check_out(what: &str, v: &[f32]) -> Result<()> {
     }
 }
 
+/// A `step` plan's run state and its row layout.
+#[derive(Debug)]
+struct Runner {
+    st: GraphState,
+    bufs: StepInputs,
+}
+
+impl Runner {
+    fn new(graph: &Graph, l: &Layout, shared: bool) -> Result<Runner> {
+        Ok(Runner {
+            st: graph.spawn()?,
+            bufs: StepInputs::new(l, shared),
+        })
+    }
+}
+
+/// A style shared by at least this many of a run's rows gets the shared-style plan for them,
+/// in a run of its own beside the per-row run of the others (when every row shares it, there
+/// is no other run). Measured (benches/RESULTS.md): a second run re-reads every weight, about
+/// as much as the per-row plan's extra attention cost of 8 rows.
+const SHARED_MIN_ROWS: usize = 8;
+
+/// Splits `from` (character indices, in order) into the rows of the shared-style run (the
+/// most common style's, when `have_shared` and it qualifies, see [`SHARED_MIN_ROWS`]) and the
+/// per-row run (the rest), both keeping `from`'s order. `styles` is scratch.
+fn split_rows(
+    chars: &[&mut Character],
+    from: &[usize],
+    have_shared: bool,
+    styles: &mut Vec<(usize, usize)>,
+    per_row: &mut Vec<usize>,
+    shared: &mut Vec<usize>,
+) {
+    per_row.clear();
+    shared.clear();
+    let key = |i: usize| {
+        chars[i]
+            .st
+            .style
+            .as_ref()
+            .map_or(0, |s| Arc::as_ptr(s) as usize)
+    };
+    let mut best = (0usize, 0usize);
+    if have_shared {
+        styles.clear();
+        for &i in from {
+            let k = key(i);
+            let n = match styles.iter_mut().find(|(s, _)| *s == k) {
+                Some(e) => {
+                    e.1 += 1;
+                    e.1
+                }
+                None => {
+                    styles.push((k, 1));
+                    1
+                }
+            };
+            if n > best.1 {
+                best = (k, n);
+            }
+        }
+    }
+    let use_shared = best.1 > 0 && (best.1 == from.len() || best.1 >= SHARED_MIN_ROWS);
+    for &i in from {
+        if use_shared && key(i) == best.0 {
+            shared.push(i);
+        } else {
+            per_row.push(i);
+        }
+    }
+}
+
 /// Tract states and buffers for stepping characters of one model.
 #[derive(Debug)]
 pub(crate) struct Engine {
     model: Weak<Model>,
-    step: GraphState,
-    bufs: StepInputs,
-    /// A separate state for warm-up runs (batches of another size) and its row layout, or
-    /// `None` to share `step`.
-    warm: Option<(GraphState, StepInputs)>,
+    /// The per-row `step` plan, and the shared-style one where the model has it.
+    step: Runner,
+    shared: Option<Runner>,
+    /// Separate states for warm-up runs (batches of another size), or `None` to share the
+    /// stepping ones.
+    warm: Option<(Runner, Option<Runner>)>,
     target: GraphState,
     phase: GraphState,
     target_in: Vec<f32>,
     phase_in: Vec<f32>,
     pend: Vec<usize>,
     need_phase: Vec<usize>,
+    /// Characters in a transition this call, and their split into the two runs.
+    active: Vec<usize>,
     rows: Vec<usize>,
+    shared_rows: Vec<usize>,
+    styles: Vec<(usize, usize)>,
     state_len: usize,
     phase_len: usize,
 }
@@ -186,12 +268,22 @@ impl Engine {
     ) -> Result<Engine> {
         let nets = model.nets();
         let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * l.pae;
+        let runners = || -> Result<(Runner, Option<Runner>)> {
+            Ok((
+                Runner::new(&nets.step, l, false)?,
+                match &nets.step_shared {
+                    Some(g) => Some(Runner::new(g, l, true)?),
+                    None => None,
+                },
+            ))
+        };
+        let (step, shared) = runners()?;
         Ok(Engine {
             model: Arc::downgrade(model),
-            step: nets.step.spawn()?,
-            bufs: StepInputs::new(l),
+            step,
+            shared,
             warm: if separate_warmup {
-                Some((nets.step.spawn()?, StepInputs::new(l)))
+                Some(runners()?)
             } else {
                 None
             },
@@ -201,7 +293,10 @@ impl Engine {
             phase_in: vec![0.0; rows * phase_len],
             pend: Vec::with_capacity(rows),
             need_phase: Vec::with_capacity(rows),
+            active: Vec::with_capacity(rows),
             rows: Vec::with_capacity(rows),
+            shared_rows: Vec::with_capacity(rows),
+            styles: Vec::new(),
             state_len: l.state,
             phase_len,
         })
@@ -223,18 +318,35 @@ impl Engine {
             return Ok(());
         };
 
-        self.rows.clear();
-        self.rows
+        self.active.clear();
+        self.active
             .extend(idx.iter().copied().filter(|&i| chars[i].st.tr.active));
-        let n = self.rows.len();
-        if n > 0 {
-            self.bufs.prepare(&mut self.step, n, tp)?;
-            for r in 0..n {
-                let ch = &*chars[self.rows[r]];
+        split_rows(
+            chars,
+            &self.active,
+            self.shared.is_some(),
+            &mut self.styles,
+            &mut self.rows,
+            &mut self.shared_rows,
+        );
+        // Both runs first, then the commits: a failed run leaves every character as it was.
+        for (runner, rows) in [
+            (Some(&mut self.step), &self.rows),
+            (self.shared.as_mut(), &self.shared_rows),
+        ] {
+            let Some(Runner { st, bufs }) = runner else {
+                continue;
+            };
+            if rows.is_empty() {
+                continue;
+            }
+            bufs.prepare(st, rows.len(), tp)?;
+            for (r, &i) in rows.iter().enumerate() {
+                let ch = &*chars[i];
                 let (tr, l) = (&ch.st.tr, &ch.lay);
                 let style = ch.st.style.as_ref().expect("checked");
-                self.bufs.fill(
-                    &mut self.step,
+                bufs.fill(
+                    st,
                     r,
                     l,
                     tr,
@@ -246,36 +358,44 @@ impl Engine {
                     ch.model.tta_tables(),
                 )?;
             }
-            self.step.run_prepared()?;
+            st.run_prepared()?;
             use io::step::*;
             for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
-                check_out("step graph output", self.step.output(o)?)?;
+                check_out("step graph output", st.output(o)?)?;
             }
-            for r in 0..n {
-                let i = self.rows[r];
-                let lens = [
-                    self.bufs.lens[POS],
-                    self.bufs.lens[VEL],
-                    self.bufs.lens[ROT],
-                    self.bufs.lens[PHASE],
-                    self.bufs.lens[H],
-                    self.bufs.lens[C],
-                ];
-                let mut rows: [&[f32]; 6] = [&[]; 6];
+        }
+        for (runner, rows) in [
+            (Some(&self.step), &self.rows),
+            (self.shared.as_ref(), &self.shared_rows),
+        ] {
+            let Some(Runner { st, bufs }) = runner else {
+                continue;
+            };
+            use io::step::*;
+            let lens = [
+                bufs.lens[POS],
+                bufs.lens[VEL],
+                bufs.lens[ROT],
+                bufs.lens[PHASE],
+                bufs.lens[H],
+                bufs.lens[C],
+            ];
+            for (r, &i) in rows.iter().enumerate() {
+                let mut out: [&[f32]; 6] = [&[]; 6];
                 for (k, o) in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT]
                     .into_iter()
                     .enumerate()
                 {
-                    rows[k] = &self.step.output(o)?[r * lens[k]..(r + 1) * lens[k]];
+                    out[k] = &st.output(o)?[r * lens[k]..(r + 1) * lens[k]];
                 }
-                flags[i] = chars[i].commit_step(rows, &mut outs[i * stride..i * stride + stride]);
+                flags[i] = chars[i].commit_step(out, &mut outs[i * stride..i * stride + stride]);
             }
         }
-        // `rows` is the in-order subsequence of `idx` that stepped; the rest hold.
-        let mut ri = 0;
+        // `active` is the in-order subsequence of `idx` that stepped; the rest hold.
+        let mut ai = 0;
         for &i in idx {
-            if ri < n && self.rows[ri] == i {
-                ri += 1;
+            if ai < self.active.len() && self.active[ai] == i {
+                ai += 1;
             } else {
                 flags[i] = chars[i].hold(&mut outs[i * stride..i * stride + stride]);
             }
@@ -350,44 +470,62 @@ impl Engine {
                 next.phase.copy_from_slice(&ph[q * e..(q + 1) * e]);
             }
         }
-        // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c.
-        let (st, bufs) = match self.warm.as_mut() {
-            Some((st, bufs)) => (st, bufs),
-            None => (&mut self.step, &mut self.bufs),
+        // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c; split
+        // between the two plans as the steps are.
+        let (step, shared) = match self.warm.as_mut() {
+            Some((a, b)) => (a, b.as_mut()),
+            None => (&mut self.step, self.shared.as_mut()),
         };
+        split_rows(
+            chars,
+            &self.pend,
+            shared.is_some(),
+            &mut self.styles,
+            &mut self.rows,
+            &mut self.shared_rows,
+        );
+        let mut runs = [(Some(step), &self.rows), (shared, &self.shared_rows)];
         for t in 1..=WARMUP {
-            bufs.prepare(st, np, tp)?;
-            for r in 0..np {
-                let ch = &*chars[self.pend[r]];
-                let (l, sc) = (&ch.lay, &ch.sc);
-                let style = ch.st.style.as_ref().expect("checked");
-                let tau = sc.next.len + (CONTEXT as u32 - 1) - t as u32;
-                let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
-                let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
-                let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
-                let tta = ch.model.tta_tables();
-                bufs.fill(
-                    st,
-                    r,
-                    l,
-                    &sc.next,
-                    pos,
-                    Vel::Diff(prev),
-                    rot,
-                    tau,
-                    style,
-                    tta,
-                )?;
-            }
-            st.run_prepared()?;
-            let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);
-            check_out("step graph output (warm-up)", h)?;
-            check_out("step graph output (warm-up)", c)?;
-            for r in 0..np {
-                let next = &mut chars[self.pend[r]].sc.next;
-                let e = next.h.len();
-                next.h.copy_from_slice(&h[r * e..(r + 1) * e]);
-                next.c.copy_from_slice(&c[r * e..(r + 1) * e]);
+            for (runner, rows) in runs.iter_mut() {
+                let Some(Runner { st, bufs }) = runner.as_deref_mut() else {
+                    continue;
+                };
+                if rows.is_empty() {
+                    continue;
+                }
+                bufs.prepare(st, rows.len(), tp)?;
+                for (q, &i) in rows.iter().enumerate() {
+                    let ch = &*chars[i];
+                    let (l, sc) = (&ch.lay, &ch.sc);
+                    let style = ch.st.style.as_ref().expect("checked");
+                    let tau = sc.next.len + (CONTEXT as u32 - 1) - t as u32;
+                    let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
+                    let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
+                    let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
+                    let tta = ch.model.tta_tables();
+                    bufs.fill(
+                        st,
+                        q,
+                        l,
+                        &sc.next,
+                        pos,
+                        Vel::Diff(prev),
+                        rot,
+                        tau,
+                        style,
+                        tta,
+                    )?;
+                }
+                st.run_prepared()?;
+                let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);
+                check_out("step graph output (warm-up)", h)?;
+                check_out("step graph output (warm-up)", c)?;
+                for (q, &i) in rows.iter().enumerate() {
+                    let next = &mut chars[i].sc.next;
+                    let e = next.h.len();
+                    next.h.copy_from_slice(&h[q * e..(q + 1) * e]);
+                    next.c.copy_from_slice(&c[q * e..(q + 1) * e]);
+                }
             }
         }
         for r in 0..np {
@@ -525,6 +663,118 @@ mod tests {
     use crate::character::Start;
 
     use crate::model::test_fixture as model;
+
+    #[test]
+    fn the_model_has_a_shared_style_step_plan() {
+        assert!(model().nets().step_shared.is_some());
+    }
+
+    /// Three styles of one T' (windows of the start clip): 10, 3 and 2 characters. The first
+    /// gets the shared-style run, the others the per-row run, and warm-ups split the same way;
+    /// one by one, every character runs the shared plan at batch 1.
+    #[test]
+    fn a_batch_of_mixed_styles_splits_between_the_plans_and_equals_one_by_one() {
+        let m = model();
+        let (_, walk) = m.bundle().start_clip("walk").unwrap();
+        let n = m.manifest().skeleton.joints.len() * 4 + 10;
+        let frames = walk.len() / n;
+        let len = frames.min(40);
+        let styles: Vec<Arc<Style>> = (0..3)
+            .map(|k| {
+                let at = (k * (frames - len)) / 2;
+                Style::encode(&m, &walk[at * n..(at + len) * n], m.manifest().fps).unwrap()
+            })
+            .collect();
+        assert_eq!(styles[0].style_frames(), styles[2].style_frames());
+        let which = |c: usize| match c {
+            0..10 => 0,
+            10..13 => 1,
+            _ => 2,
+        };
+        let make = |c: usize| {
+            let mut ch = Character::new(m.clone(), Start::Builtin("walk"), c as u64).unwrap();
+            ch.set_style(styles[which(c)].clone()).unwrap();
+            ch
+        };
+        let count = 15;
+        let mut single: Vec<Character> = (0..count).map(make).collect();
+        let mut batch: Vec<Character> = (0..count).map(make).collect();
+
+        let refs: Vec<&mut Character> = batch.iter_mut().collect();
+        let all: Vec<usize> = (0..count).collect();
+        let (mut styles_seen, mut per_row, mut shared) = (Vec::new(), Vec::new(), Vec::new());
+        split_rows(
+            &refs,
+            &all,
+            true,
+            &mut styles_seen,
+            &mut per_row,
+            &mut shared,
+        );
+        assert_eq!(shared, (0..10).collect::<Vec<_>>());
+        assert_eq!(per_row, (10..15).collect::<Vec<_>>());
+        split_rows(
+            &refs,
+            &all[8..],
+            true,
+            &mut styles_seen,
+            &mut per_row,
+            &mut shared,
+        );
+        assert!(
+            shared.is_empty(),
+            "2 rows of a style are too few for a run of their own"
+        );
+        split_rows(
+            &refs,
+            &all[10..13],
+            true,
+            &mut styles_seen,
+            &mut per_row,
+            &mut shared,
+        );
+        assert_eq!(
+            (shared.len(), per_row.len()),
+            (3, 0),
+            "one style: all shared"
+        );
+        drop(refs);
+
+        let mut scratch = BatchScratch::new();
+        let mut outs = vec![0.0; count * n];
+        let mut flags = vec![StepFlags::NONE; count];
+        let mut one = vec![0.0; n];
+        let mut worst = 0.0f32;
+        for frame in 0..36 {
+            if frame % 12 == 0 {
+                // Re-targets mid-way, so warm-ups of both kinds run again.
+                for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
+                    let mut t = a.current_pose().to_vec();
+                    t[0] += 0.3 * (k % 4) as f32;
+                    t[2] += 1.0 + 0.1 * frame as f32;
+                    let secs = 0.5 + 0.05 * k as f32;
+                    a.set_target(&t, None, Some([0.0, 0.0, 1.0]), secs).unwrap();
+                    b.set_target(&t, None, Some([0.0, 0.0, 1.0]), secs).unwrap();
+                }
+            }
+            let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
+            step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
+            for (k, a) in single.iter_mut().enumerate() {
+                let f = a.step(&mut one).unwrap();
+                assert_eq!(f, flags[k], "frame {frame} character {k}");
+                let err = one
+                    .iter()
+                    .zip(&outs[k * n..(k + 1) * n])
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f32::max);
+                worst = worst.max(err);
+            }
+        }
+        assert!(
+            worst <= 1e-5,
+            "batch vs one-by-one: max abs difference {worst:e}"
+        );
+    }
 
     #[test]
     fn a_batch_with_holding_and_planning_characters_equals_one_by_one() {

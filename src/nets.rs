@@ -161,8 +161,31 @@ impl Graph {
         canonical: &GraphDesc,
     ) -> Result<Graph> {
         // tract may panic on malformed protobufs (it indexes by name); keep that inside.
+        Self::guarded_load(name, bytes, declared, canonical, &[])
+    }
+
+    /// [`Graph::from_onnx`] with the inputs named in `broadcast` taken at batch 1 (their leading
+    /// `batch` axis fixed to 1), broadcast over the other inputs' batch by the graph's own ops.
+    /// Fails where the graph cannot broadcast them (a reshape that names the batch, say).
+    pub fn from_onnx_broadcast(
+        name: &str,
+        bytes: &[u8],
+        declared: &GraphDesc,
+        canonical: &GraphDesc,
+        broadcast: &[&str],
+    ) -> Result<Graph> {
+        Self::guarded_load(name, bytes, declared, canonical, broadcast)
+    }
+
+    fn guarded_load(
+        name: &str,
+        bytes: &[u8],
+        declared: &GraphDesc,
+        canonical: &GraphDesc,
+        broadcast: &[&str],
+    ) -> Result<Graph> {
         let r = catch_unwind(AssertUnwindSafe(|| {
-            Self::load(name, bytes, declared, canonical)
+            Self::load(name, bytes, declared, canonical, broadcast)
         }));
         match r {
             Ok(r) => r,
@@ -178,17 +201,62 @@ impl Graph {
         bytes: &[u8],
         declared: &GraphDesc,
         canonical: &GraphDesc,
+        broadcast: &[&str],
     ) -> Result<Graph> {
-        // Output shapes are inferred by tract rather than read from value-info: dynamo exports
-        // name derived dims (`frames - 8`) in ways tract cannot always unify (stack-check §6b).
-        let model = tract_onnx::onnx()
+        // Output and intermediate shapes are inferred by tract rather than read from
+        // value-info: dynamo exports name derived dims (`frames - 8`) in ways tract cannot
+        // always unify (stack-check §6b), the value-info names the batch of every tensor (which
+        // broadcast inputs break), and the analysis is faster without it.
+        let mut model = tract_onnx::onnx()
             .with_ignore_output_shapes(true)
+            .with_ignore_value_info(true)
             .model_for_read(&mut &bytes[..])
             .map_err(|e| tract_err(name, "not a loadable ONNX model", e))?;
+        let one_row = |list: &[crate::bundle::TensorDesc]| -> Vec<crate::bundle::TensorDesc> {
+            list.iter()
+                .map(|t| {
+                    let mut t = t.clone();
+                    if broadcast.contains(&t.name.as_str()) && !t.shape.is_empty() {
+                        t.shape[0] = Dim::Fixed(1);
+                    }
+                    t
+                })
+                .collect()
+        };
+        let declared = GraphDesc {
+            inputs: one_row(&declared.inputs),
+            ..declared.clone()
+        };
+        let canonical = GraphDesc {
+            inputs: one_row(&canonical.inputs),
+            ..canonical.clone()
+        };
+        if !broadcast.is_empty() {
+            if model.inputs.len() != declared.inputs.len() {
+                return Err(Error::BundleContract(format!(
+                    "graph `{name}`: the ONNX model has {} inputs, the manifest lists {}",
+                    model.inputs.len(),
+                    declared.inputs.len()
+                )));
+            }
+            for (i, d) in declared.inputs.iter().enumerate() {
+                let dims: TVec<TDim> = d
+                    .shape
+                    .iter()
+                    .map(|x| match x {
+                        Dim::Fixed(n) => TDim::Val(*n as i64),
+                        Dim::Symbol(s) => TDim::Sym(model.symbols.sym(s)),
+                    })
+                    .collect();
+                model
+                    .set_input_fact(i, InferenceFact::dt_shape(f32::datum_type(), dims))
+                    .map_err(|e| tract_err(name, "setting input facts", e))?;
+            }
+        }
         let typed = model
             .into_typed()
             .map_err(|e| tract_err(name, "type and shape analysis", e))?;
-        check_onnx_io(name, &typed, declared)?;
+        check_onnx_io(name, &typed, &declared)?;
         let optimized = typed
             .into_optimized()
             .map_err(|e| tract_err(name, "optimisation", e))?;
@@ -621,6 +689,10 @@ pub struct Nets {
     pub style: Graph,
     pub target: Graph,
     pub step: Graph,
+    /// `step` with the eight style caches at batch 1, broadcast over the batch: for rows that
+    /// share one style, whose keys and values tract then packs once per run instead of once
+    /// per row. `None` where the graph cannot broadcast them.
+    pub step_shared: Option<Graph>,
     pub phase: Graph,
     pub pae: Option<Graph>,
 }
@@ -629,7 +701,7 @@ impl Nets {
     /// Loads every graph of `bundle` and checks its I/O against the manifest. Does not dry-run.
     pub fn from_bundle(bundle: &Bundle) -> Result<Nets> {
         let m = bundle.manifest();
-        let load = |name: &str| -> Result<Graph> {
+        let load = |name: &str, broadcast: &[&str]| -> Result<Graph> {
             let bytes = bundle.graph_bytes(name).ok_or_else(|| {
                 Error::BundleContract(format!("the bundle has no graph `{name}`"))
             })?;
@@ -639,15 +711,17 @@ impl Nets {
             let canonical = m
                 .expected_graph(name)
                 .ok_or_else(|| Error::BundleContract(format!("unknown graph `{name}`")))?;
-            Graph::from_onnx(name, bytes, declared, &canonical)
+            Graph::from_onnx_broadcast(name, bytes, declared, &canonical, broadcast)
         };
+        let step = load("step", &[])?;
         Ok(Nets {
-            style: load("style")?,
-            target: load("target")?,
-            step: load("step")?,
-            phase: load("phase")?,
+            style: load("style", &[])?,
+            target: load("target", &[])?,
+            step_shared: load("step", &STYLE_OUTPUTS).ok(),
+            step,
+            phase: load("phase", &[])?,
             pae: if m.graphs.contains_key("pae") {
-                Some(load("pae")?)
+                Some(load("pae", &[])?)
             } else {
                 None
             },
@@ -749,7 +823,30 @@ impl Nets {
         let mut st = self.step.spawn()?;
         let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
         st.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
-        check(&st, &sizes)
+        check(&st, &sizes)?;
+        // The shared-style plan must give what the per-row one does (at batch 1 the inputs
+        // are the same tensors).
+        if let Some(g) = &self.step_shared {
+            let mut sh = g.spawn()?;
+            sh.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
+            check(&sh, &sizes)?;
+            for (i, d) in g.outputs().iter().enumerate() {
+                let (a, b) = (st.output(i)?, sh.output(i)?);
+                let worst = a
+                    .iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs() / x.abs().max(1.0))
+                    .fold(0.0f32, f32::max);
+                if worst > 1e-5 {
+                    return Err(Error::BundleContract(format!(
+                        "dry run: the shared-style step plan's `{}` differs from the per-row \
+                         plan's by {worst:e} (relative)",
+                        d.name
+                    )));
+                }
+            }
+        }
+        Ok(())
     }
 }
 
