@@ -5,6 +5,12 @@
 //! usually share it). Per group and call: one `target` run and one `phase` run for the
 //! characters with a new plan (when any need them), 8 warm-up `step` runs for those, and one
 //! `step` run for every character in a transition. Holding characters skip the networks.
+//!
+//! The `step` runs use two plans of the same graph. The group's most common style, when it is
+//! the only one or has `SHARED_MIN_ROWS` (8) rows, runs its rows through
+//! [`crate::nets::Nets::step_shared`], whose style caches are one row broadcast over the batch
+//! (tract packs its keys and values once per run); the other rows run through the per-row plan,
+//! one cache row each. Both runs finish before any character is committed.
 //! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
 //! arithmetic (within 1e-5).
 //!
@@ -180,8 +186,10 @@ impl Runner {
 
 /// A style shared by at least this many of a run's rows gets the shared-style plan for them,
 /// in a run of its own beside the per-row run of the others (when every row shares it, there
-/// is no other run). Measured (benches/RESULTS.md): a second run re-reads every weight, about
-/// as much as the per-row plan's extra attention cost of 8 rows.
+/// is no other run). Measured (benches/RESULTS.md, shipped model): a second run costs about
+/// 0.9 ms (a batch-1 run: every weight read once more); the per-row plan costs 130-200 µs more
+/// per row than the shared one at batch 16-64. So a run of its own pays from 5-7 rows; 8
+/// leaves a margin.
 const SHARED_MIN_ROWS: usize = 8;
 
 /// Splits `from` (character indices, in order) into the rows of the shared-style run (the

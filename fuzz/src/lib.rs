@@ -517,7 +517,8 @@ pub mod sequence {
         while !r.is_empty() && ops < 64 {
             ops += 1;
             let op = r.u8() % 18;
-            let op = if op == 15 && r.u8() % 16 != 0 { 16 } else { op };
+            // destroy_all reloads the model, the costliest call by far: one pick in 64.
+            let op = if op == 15 && r.u8() % 64 != 0 { 16 } else { op };
             // A live character's state before a call that may fail: a failure must not change it.
             let c = w.handle(r);
             let before = if op != 0 && op != 15 {

@@ -347,8 +347,11 @@ fn time_steps(
 /// Allocations inside one steady-state run of the `step` graph at `batch` as the runtime runs
 /// it ([`rsmt::nets::GraphState::run`] on zeros, which writes the inputs into its own tensors
 /// and allocates nothing itself; allocation depends on shapes only): tract's.
+/// Allocations of one run of the step plan a steady batch of one style runs (the shared-style
+/// one where the model has it).
 fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> rsmt::error::Result<u64> {
-    let step = &model.nets().step;
+    let nets = model.nets();
+    let step = nets.step_shared.as_ref().unwrap_or(&nets.step);
     let mut st = step.spawn()?;
     let sizes = Sizes {
         batch,
