@@ -160,7 +160,6 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
     ) -> Result<Graph> {
-        // tract may panic on malformed protobufs (it indexes by name); keep that inside.
         Self::guarded_load(name, bytes, declared, canonical, &[])
     }
 
@@ -184,6 +183,7 @@ impl Graph {
         canonical: &GraphDesc,
         broadcast: &[&str],
     ) -> Result<Graph> {
+        // tract may panic on malformed protobufs (it indexes by name); keep that inside.
         let r = catch_unwind(AssertUnwindSafe(|| {
             Self::load(name, bytes, declared, canonical, broadcast)
         }));

@@ -242,6 +242,7 @@ fn info_describes_the_bundle() {
         "licence:",
         "loaded in:",
         "random",
+        "step plans: per-row, and shared-style",
     ] {
         assert!(out.contains(want), "`{want}` missing from:\n{out}");
     }

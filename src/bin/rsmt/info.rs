@@ -222,6 +222,15 @@ pub fn describe(l: &Loaded) -> String {
         graphs.join(", "),
         kb(total)
     );
+    let _ = writeln!(
+        s,
+        "step plans: {}",
+        if l.model.nets().step_shared.is_some() {
+            "per-row, and shared-style (the style caches broadcast over characters of one style)"
+        } else {
+            "per-row only (this step graph cannot broadcast its style caches)"
+        }
+    );
     let _ = writeln!(s, "provenance: {}", provenance_line(&m.provenance));
     let _ = write!(s, "licence:    {}", m.licence);
     s
