@@ -311,9 +311,8 @@ impl Engine {
     }
 
     /// Steps `chars[idx]` (all of this engine's model, all with a style of one T'), writing
-    /// pose `i` at `outs[i·stride..]` and its flags at `flags[i]`. On error, the characters of
-    /// this call keep their state from before the failing stage (a resolved plan stays resolved,
-    /// which is the same as having run it at `set_target`).
+    /// pose `i` at `outs[i·stride..]` and its flags at `flags[i]`. On error every character of
+    /// this call is as it was before it: plans this call resolved go back to pending.
     pub(crate) fn step_group(
         &mut self,
         chars: &mut [&mut Character],
@@ -329,48 +328,12 @@ impl Engine {
         self.active.clear();
         self.active
             .extend(idx.iter().copied().filter(|&i| chars[i].st.tr.active));
-        split_rows(
-            chars,
-            &self.active,
-            self.shared.is_some(),
-            &mut self.styles,
-            &mut self.rows,
-            &mut self.shared_rows,
-        );
         // Both runs first, then the commits: a failed run leaves every character as it was.
-        for (runner, rows) in [
-            (Some(&mut self.step), &self.rows),
-            (self.shared.as_mut(), &self.shared_rows),
-        ] {
-            let Some(Runner { st, bufs }) = runner else {
-                continue;
-            };
-            if rows.is_empty() {
-                continue;
+        if let Err(e) = self.run_steps(chars, tp) {
+            for &i in &self.pend {
+                chars[i].uncommit_plan();
             }
-            bufs.prepare(st, rows.len(), tp)?;
-            for (r, &i) in rows.iter().enumerate() {
-                let ch = &*chars[i];
-                let (tr, l) = (&ch.st.tr, &ch.lay);
-                let style = ch.st.style.as_ref().expect("checked");
-                bufs.fill(
-                    st,
-                    r,
-                    l,
-                    tr,
-                    &tr.pos,
-                    Vel::Given(&tr.vel),
-                    &tr.rot,
-                    tr.len - tr.k,
-                    style,
-                    ch.model.tta_tables(),
-                )?;
-            }
-            st.run_prepared()?;
-            use io::step::*;
-            for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
-                check_out("step graph output", st.output(o)?)?;
-            }
+            return Err(e);
         }
         for (runner, rows) in [
             (Some(&self.step), &self.rows),
@@ -409,6 +372,54 @@ impl Engine {
             }
             let f = flags[i];
             chars[i].finish_step(f, &outs[i * stride..i * stride + stride]);
+        }
+        Ok(())
+    }
+
+    /// The step runs of `self.active`, split between the two plans; their outputs stay in the
+    /// runners' states.
+    fn run_steps(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
+        split_rows(
+            chars,
+            &self.active,
+            self.shared.is_some(),
+            &mut self.styles,
+            &mut self.rows,
+            &mut self.shared_rows,
+        );
+        for (runner, rows) in [
+            (Some(&mut self.step), &self.rows),
+            (self.shared.as_mut(), &self.shared_rows),
+        ] {
+            let Some(Runner { st, bufs }) = runner else {
+                continue;
+            };
+            if rows.is_empty() {
+                continue;
+            }
+            bufs.prepare(st, rows.len(), tp)?;
+            for (r, &i) in rows.iter().enumerate() {
+                let ch = &*chars[i];
+                let (tr, l) = (&ch.st.tr, &ch.lay);
+                let style = ch.st.style.as_ref().expect("checked");
+                bufs.fill(
+                    st,
+                    r,
+                    l,
+                    tr,
+                    &tr.pos,
+                    Vel::Given(&tr.vel),
+                    &tr.rot,
+                    tr.len - tr.k,
+                    style,
+                    ch.model.tta_tables(),
+                )?;
+            }
+            st.run_prepared()?;
+            use io::step::*;
+            for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
+                check_out("step graph output", st.output(o)?)?;
+            }
         }
         Ok(())
     }

@@ -830,6 +830,14 @@ impl Character {
         self.st.plan.active = false;
     }
 
+    /// Undoes [`Character::commit_plan`] when the step it was resolved for fails: the
+    /// transition before it comes back (the swap left it in the scratch) and the plan is pending
+    /// again, so the character is as it was before the call.
+    pub(crate) fn uncommit_plan(&mut self) {
+        std::mem::swap(&mut self.st.tr, &mut self.sc.next);
+        self.st.plan.active = true;
+    }
+
     /// Takes one step's network outputs (this character's rows), post-processes, appends the
     /// pose to the history and writes it to `out`.
     pub(crate) fn commit_step(&mut self, outs: [&[f32]; 6], out: &mut [f32]) -> StepFlags {

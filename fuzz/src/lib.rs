@@ -385,6 +385,10 @@ pub mod sequence {
 
     struct World {
         model: RsmtModel,
+        /// The loaded model itself: `destroy_all` re-registers it under a new handle, as a
+        /// fresh load of the same bytes would give (loading is the `bundle` and `manifest`
+        /// targets' work, and at tens of milliseconds it would be most of this one's time).
+        loaded: std::sync::Arc<rsmt::model::Model>,
         n: usize,
         np: usize,
         /// Every handle seen (live or not), and a few that never were.
@@ -416,6 +420,7 @@ pub mod sequence {
             let (_, walk) = m.bundle().start_clip("walk").unwrap();
             World {
                 model,
+                loaded: m.clone(),
                 n: info.pose_floats as usize,
                 np: 2 * info.phase_channels as usize,
                 handles: vec![0, u64::MAX, model],
@@ -517,8 +522,7 @@ pub mod sequence {
         while !r.is_empty() && ops < 64 {
             ops += 1;
             let op = r.u8() % 18;
-            // destroy_all reloads the model, the costliest call by far: one pick in 64.
-            let op = if op == 15 && r.u8() % 64 != 0 { 16 } else { op };
+            let op = if op == 15 && r.u8() % 16 != 0 { 16 } else { op };
             // A live character's state before a call that may fail: a failure must not change it.
             let c = w.handle(r);
             let before = if op != 0 && op != 15 {
@@ -694,10 +698,12 @@ pub mod sequence {
                     unsafe { rsmt_set_phase(c, ph.as_ptr(), len) }
                 }
                 15 => {
-                    // destroy_all (rarely: a fresh model costs a load): every handle goes stale.
+                    // destroy_all (rarely): every handle goes stale.
                     let s = rsmt_destroy_all();
                     w.chars.clear();
-                    w.model = load();
+                    w.model = rsmt::ffi::model::MODELS
+                        .insert_arc(w.loaded.clone())
+                        .expect("registers");
                     w.handles.push(w.model);
                     s
                 }
@@ -725,6 +731,14 @@ pub mod sequence {
                 }
             };
             documented(s);
+            if std::env::var_os("RSMT_FUZZ_TRACE").is_some() {
+                let why = if s == S::Ok {
+                    String::new()
+                } else {
+                    rsmt::ffi::status::last_error()
+                };
+                eprintln!("op {op:2} on {c:#018x}: {s:?} {why}");
+            }
             if s != S::Ok
                 && s != S::Partial
                 && let Some(b) = before
