@@ -5,14 +5,14 @@
 //! usually share it). Per group and call: one `target` run and one `phase` run for the
 //! characters with a new plan (when any need them), 8 warm-up `step` runs for those, and one
 //! `step` run for every character in a transition. Holding characters skip the networks.
+//! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
+//! arithmetic (within 1e-5).
 //!
 //! The `step` runs use two plans of the same graph. The group's most common style, when it is
 //! the only one or has `SHARED_MIN_ROWS` (8) rows, runs its rows through
 //! [`crate::nets::Nets::step_shared`], whose style caches are one row broadcast over the batch
 //! (tract packs its keys and values once per run); the other rows run through the per-row plan,
 //! one cache row each. Both runs finish before any character is committed.
-//! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
-//! arithmetic (within 1e-5).
 //!
 //! The caller keeps a [`BatchScratch`] and passes it to every call: it holds the tract states
 //! and input buffers per group, grown on demand and reused, so steady-state calls allocate
