@@ -8,10 +8,11 @@ Runs the bundle's `step` graph at the batches of OUT.json's `step` table on one 
 (the first built-in style's caches; state inputs small random numbers) in two forms, and fills
 `ort_us_per_char` with the faster: the caches tiled over the batch, and the caches once at
 batch 1, broadcast by the graph (how rsmt feeds rows that share a style; the graph's
-value-info is dropped for it, as rsmt does, when the `onnx` package is present). Measures the machine's practical GEMM peak, numpy/OpenBLAS 1024³
-sgemm on one thread, in a subprocess whose environment has OPENBLAS_CORETYPE and
-OPENBLAS_L2_SIZE removed (so OpenBLAS picks its kernel for this CPU; the kernel is checked with
-threadpoolctl and printed), and fills `peak.openblas_sgemm_gflops`. Then computes, per batch,
+value-info is dropped for it, as rsmt does, when the `onnx` package is present). Measures the
+machine's practical GEMM peak, numpy/OpenBLAS 1024³ sgemm on one thread, in a subprocess whose
+environment has OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE removed (so OpenBLAS picks its kernel for
+this CPU; the kernel is checked with threadpoolctl and printed), and fills
+`peak.openblas_sgemm_gflops`. Then computes, per batch,
 `ratio_vs_ort` = rsmt_us_per_char / ort_us_per_char and `fraction_of_peak` = gflops /
 openblas_sgemm_gflops, and writes OUT.json back. Needs numpy, onnxruntime, safetensors and
 threadpoolctl.
