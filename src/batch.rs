@@ -683,6 +683,34 @@ mod tests {
 
     use crate::model::test_fixture as model;
 
+    /// One frame: `batch` through [`step_batch`], `single` one by one (same flags asserted);
+    /// returns the largest pose difference between the two.
+    fn step_both(
+        scratch: &mut BatchScratch,
+        single: &mut [Character],
+        batch: &mut [Character],
+        frame: usize,
+    ) -> f32 {
+        let (count, n) = (batch.len(), batch[0].pose_floats());
+        let mut outs = vec![0.0; count * n];
+        let mut flags = vec![StepFlags::NONE; count];
+        let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
+        step_batch(scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
+        let mut one = vec![0.0; n];
+        let mut worst = 0.0f32;
+        for (k, a) in single.iter_mut().enumerate() {
+            let f = a.step(&mut one).unwrap();
+            assert_eq!(f, flags[k], "frame {frame} character {k}");
+            let err = one
+                .iter()
+                .zip(&outs[k * n..(k + 1) * n])
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            worst = worst.max(err);
+        }
+        worst
+    }
+
     #[test]
     fn the_model_has_a_shared_style_step_plan() {
         assert!(model().nets().step_shared.is_some());
@@ -760,9 +788,6 @@ mod tests {
         drop(refs);
 
         let mut scratch = BatchScratch::new();
-        let mut outs = vec![0.0; count * n];
-        let mut flags = vec![StepFlags::NONE; count];
-        let mut one = vec![0.0; n];
         let mut worst = 0.0f32;
         for frame in 0..36 {
             if frame % 12 == 0 {
@@ -776,18 +801,7 @@ mod tests {
                     b.set_target(&t, None, Some([0.0, 0.0, 1.0]), secs).unwrap();
                 }
             }
-            let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
-            step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
-            for (k, a) in single.iter_mut().enumerate() {
-                let f = a.step(&mut one).unwrap();
-                assert_eq!(f, flags[k], "frame {frame} character {k}");
-                let err = one
-                    .iter()
-                    .zip(&outs[k * n..(k + 1) * n])
-                    .map(|(x, y)| (x - y).abs())
-                    .fold(0.0, f32::max);
-                worst = worst.max(err);
-            }
+            worst = worst.max(step_both(&mut scratch, &mut single, &mut batch, frame));
         }
         assert!(
             worst <= 1e-5,
@@ -801,7 +815,6 @@ mod tests {
         let make = |seed: u64| Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap();
         let mut single: Vec<Character> = (0..4).map(make).collect();
         let mut batch: Vec<Character> = (0..4).map(make).collect();
-        let n = single[0].pose_floats();
         for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
             if k == 3 {
                 continue; // holds
@@ -815,23 +828,9 @@ mod tests {
                 .unwrap();
         }
         let mut scratch = BatchScratch::new();
-        let mut outs = vec![0.0; 4 * n];
-        let mut flags = vec![StepFlags::NONE; 4];
-        let mut one = vec![0.0; n];
         let mut worst = 0.0f32;
         for frame in 0..30 {
-            let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
-            step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
-            for (k, a) in single.iter_mut().enumerate() {
-                let f = a.step(&mut one).unwrap();
-                assert_eq!(f, flags[k], "frame {frame} character {k}");
-                let err = one
-                    .iter()
-                    .zip(&outs[k * n..(k + 1) * n])
-                    .map(|(x, y)| (x - y).abs())
-                    .fold(0.0, f32::max);
-                worst = worst.max(err);
-            }
+            worst = worst.max(step_both(&mut scratch, &mut single, &mut batch, frame));
         }
         assert!(
             worst <= 1e-5,

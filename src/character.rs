@@ -22,7 +22,7 @@ use rand_core::{RngCore, SeedableRng};
 use crate::batch::Engine;
 use crate::error::{Error, Result, check_finite};
 use crate::features::{
-    CONTEXT, Layout, POSE_LIMIT, canonical_frame, check_pose_values, pae_features,
+    CONTEXT, Layout, canonical_frame, check_pose_values, check_within_limit, pae_features,
     pos_rot_features, pose_to_global, state_features,
 };
 use crate::geometry::{CanonicalFrame, quat_apply, quat_inv, quat_mul, quat_normalize};
@@ -538,13 +538,7 @@ impl Character {
             }
         }
         if let Some(v) = root_velocity {
-            check_finite("root_velocity", &v)?;
-            if let Some(i) = v.iter().position(|x| x.abs() > POSE_LIMIT) {
-                return Err(Error::InvalidArgument(format!(
-                    "root_velocity[{i}] = {} m/s is beyond ±{POSE_LIMIT:e}",
-                    v[i]
-                )));
-            }
+            check_within_limit("root_velocity", &v, "m/s")?;
         }
         self.lay.duration_frames(seconds)
     }

@@ -27,12 +27,17 @@ pub const POSE_LIMIT: f32 = 1.0e5;
 /// Checks poses coming in from a caller (native convention): every value finite
 /// ([`Error::NotFinite`]) and within ±[`POSE_LIMIT`] ([`Error::InvalidArgument`]).
 pub fn check_pose_values(what: &str, poses: &[f32]) -> Result<()> {
-    check_finite(what, poses)?;
-    match poses.iter().position(|v| v.abs() > POSE_LIMIT) {
+    check_within_limit(what, poses, "(metres for positions)")
+}
+
+/// Every value finite and within ±[`POSE_LIMIT`], `units` naming them in the message.
+pub fn check_within_limit(what: &str, values: &[f32], units: &str) -> Result<()> {
+    check_finite(what, values)?;
+    match values.iter().position(|v| v.abs() > POSE_LIMIT) {
         None => Ok(()),
         Some(i) => Err(Error::InvalidArgument(format!(
-            "{what}[{i}] = {} is beyond ±{POSE_LIMIT:e} (metres for positions)",
-            poses[i]
+            "{what}[{i}] = {} is beyond ±{POSE_LIMIT:e} {units}",
+            values[i]
         ))),
     }
 }

@@ -160,23 +160,13 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
     ) -> Result<Graph> {
-        Self::guarded_load(name, bytes, declared, canonical, &[])
+        Self::from_onnx_broadcast(name, bytes, declared, canonical, &[])
     }
 
     /// [`Graph::from_onnx`] with the inputs named in `broadcast` taken at batch 1 (their leading
     /// `batch` axis fixed to 1), broadcast over the other inputs' batch by the graph's own ops.
     /// Fails where the graph cannot broadcast them (a reshape that names the batch, say).
     pub fn from_onnx_broadcast(
-        name: &str,
-        bytes: &[u8],
-        declared: &GraphDesc,
-        canonical: &GraphDesc,
-        broadcast: &[&str],
-    ) -> Result<Graph> {
-        Self::guarded_load(name, bytes, declared, canonical, broadcast)
-    }
-
-    fn guarded_load(
         name: &str,
         bytes: &[u8],
         declared: &GraphDesc,
