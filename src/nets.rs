@@ -247,8 +247,10 @@ impl Graph {
             .into_typed()
             .map_err(|e| tract_err(name, "type and shape analysis", e))?;
         check_onnx_io(name, &typed, &declared)?;
-        let optimized = typed
-            .into_optimized()
+        let mut optimized = typed;
+        declutter(&mut optimized).map_err(|e| tract_err(name, "decluttering", e))?;
+        optimized
+            .optimize()
             .map_err(|e| tract_err(name, "optimisation", e))?;
         let plan = optimized
             .into_runnable()
@@ -321,6 +323,26 @@ impl Graph {
             has_outputs: false,
         })
     }
+}
+
+/// tract's declutter passes that split one matrix product into several: `ConcatThenEinsum`
+/// turns a product of a concatenation into one product per part plus adds, `PushSliceUp` a
+/// product whose output is sliced (the LSTM's four gates) into one product per slice. Our
+/// graphs concatenate their inputs before dense layers, so both made many small products and
+/// full-width adds: without them the step is 25-30% faster at batch 64 and 10-20% at batch 1
+/// (benches/RESULTS.md).
+const SKIPPED_DECLUTTER_PASSES: [&str; 2] = ["ConcatThenEinsum", "PushSliceUp"];
+
+fn is_skipped_pass(pass: &dyn tract_onnx::tract_core::optim::TypedPass) -> bool {
+    let name = format!("{pass:?}");
+    SKIPPED_DECLUTTER_PASSES.iter().any(|s| name.starts_with(s))
+}
+
+/// `TypedModel::declutter` less [`SKIPPED_DECLUTTER_PASSES`].
+fn declutter(model: &mut TypedModel) -> TractResult<()> {
+    let mut optimizer = tract_onnx::tract_core::optim::Optimizer::declutter();
+    optimizer.passes.retain(|p| !is_skipped_pass(p.as_ref()));
+    optimizer.optimize(model)
 }
 
 fn desc_len(d: Option<&crate::bundle::TensorDesc>, sizes: &Sizes, side: &str) -> Result<usize> {
@@ -525,6 +547,39 @@ impl GraphState {
     /// Runs the graph on the input tensors as they are. The outputs stay readable through
     /// [`GraphState::output`] until the next [`GraphState::prepare`] or run.
     pub fn run_prepared(&mut self) -> Result<()> {
+        self.run_prepared_with(tract_onnx::tract_core::plan::eval)
+    }
+
+    /// [`GraphState::run_prepared`] with each node timed: `record(op, node, output_shape,
+    /// seconds)` per node, `clock` in seconds. For profiling (`examples/step_op_profile.rs`);
+    /// the timing closure around every node costs a little.
+    pub fn run_prepared_profiled(
+        &mut self,
+        clock: impl Fn() -> f64,
+        mut record: impl FnMut(&str, &str, &[usize], f64),
+    ) -> Result<()> {
+        self.run_prepared_with(|ctx, state, node, inputs| {
+            let t0 = clock();
+            let r = tract_onnx::tract_core::plan::eval(ctx, state, node, inputs);
+            let dt = clock() - t0;
+            let shape = match &r {
+                Ok(out) => out.first().map_or(&[][..], |t| t.shape()),
+                Err(_) => &[],
+            };
+            record(node.op().name().as_ref(), &node.name, shape, dt);
+            r
+        })
+    }
+
+    fn run_prepared_with<E>(&mut self, eval: E) -> Result<()>
+    where
+        E: for<'a, 'b, 'c> FnMut(
+            &'a tract_onnx::tract_core::plan::EvalContext<'a>,
+            Option<&'b mut (dyn tract_onnx::tract_core::ops::OpState + 'static)>,
+            &'c TypedNode,
+            TVec<TValue>,
+        ) -> TractResult<TVec<TValue>>,
+    {
         let g = &self.graph.inner;
         if self.prepared.is_none() || self.has_outputs {
             return Err(Error::InvalidArgument(format!(
@@ -543,7 +598,7 @@ impl GraphState {
                     .ok_or_else(|| TractError::msg("input not prepared"))?;
                 state.set_input(g.input_to_onnx[i], TValue::from_const(t.clone()))?;
             }
-            state.exec()
+            state.exec_plan_with_eval(eval)
         }));
         match r {
             Ok(Ok(())) => {}
@@ -849,3 +904,30 @@ const _: () = {
     send_sync::<Graph>();
     send_sync::<Nets>();
 };
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The passes are matched by name: a tract that renames them must fail here rather than
+    /// silently split the products again.
+    #[test]
+    fn the_skipped_declutter_passes_exist_in_tract() {
+        let passes = tract_onnx::tract_core::optim::Optimizer::declutter().passes;
+        for want in SKIPPED_DECLUTTER_PASSES {
+            assert_eq!(
+                passes
+                    .iter()
+                    .filter(|p| format!("{p:?}").starts_with(want))
+                    .count(),
+                1,
+                "tract's declutter has no pass `{want}`: {passes:?}"
+            );
+        }
+        let kept = passes
+            .iter()
+            .filter(|p| !is_skipped_pass(p.as_ref()))
+            .count();
+        assert_eq!(kept, passes.len() - SKIPPED_DECLUTTER_PASSES.len());
+    }
+}

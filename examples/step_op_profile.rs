@@ -1,0 +1,99 @@
+//! Where the `step` graph's time goes in tract, by op kind and by node: the graph alone (no
+//! rsmt code around it), the built-in style's caches at batch 1 as the shared-style plan takes
+//! them, this thread's CPU time summed over 20 runs after a warm-up.
+//!
+//!     cargo run --profile bench --example step_op_profile -- BUNDLE.rsmt [BATCH] [--per-row]
+use rsmt::model::Model;
+use rsmt::nets::Sizes;
+use rsmt::style::Style;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+fn thread_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let path = args
+        .first()
+        .ok_or("usage: step_op_profile BUNDLE.rsmt [BATCH] [--per-row]")?;
+    let batch: usize = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(64);
+    let per_row = args.iter().any(|a| a == "--per-row");
+    let model = Arc::new(Model::from_file(path)?);
+    let name = model.manifest().styles.first().ok_or("no built-in style")?;
+    let tp = Style::builtin(&model, name)?.style_frames();
+    let nets = model.nets();
+    let step = match (&nets.step_shared, per_row) {
+        (Some(g), false) => g,
+        _ => &nets.step,
+    };
+    let sizes = Sizes {
+        batch,
+        frames: 0,
+        style_frames: tp,
+    };
+    let mut st = step.spawn()?;
+    st.prepare(&sizes)?;
+    for i in 0..step.inputs().len() {
+        st.with_input_mut(i, |x| x.fill(0.01))?;
+    }
+    st.run_prepared()?;
+    let runs = 20;
+    let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
+    let mut by_node: HashMap<String, (String, f64)> = HashMap::new();
+    let mut total = 0.0;
+    for _ in 0..runs {
+        st.prepare(&sizes)?;
+        let t0 = thread_seconds();
+        st.run_prepared_profiled(thread_seconds, |op, node, shape, s| {
+            let e = by_op.entry(op.to_string()).or_default();
+            e.0 += s;
+            e.1 += 1;
+            by_node
+                .entry(node.to_string())
+                .or_insert_with(|| (format!("{op} {shape:?}"), 0.0))
+                .1 += s;
+        })?;
+        total += thread_seconds() - t0;
+    }
+    let us = |s: f64| s * 1e6 / runs as f64;
+    println!(
+        "{} plan, batch {batch}, T' {tp}: {:.0} us per run, {:.1} us per character",
+        if std::ptr::eq(step, &nets.step) {
+            "per-row"
+        } else {
+            "shared-style"
+        },
+        us(total),
+        us(total) / batch as f64
+    );
+    let mut ops: Vec<_> = by_op.into_iter().collect();
+    ops.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
+    println!("{:>10} {:>6} {:>6}  op", "us/run", "share", "nodes");
+    for (op, (s, n)) in &ops {
+        println!(
+            "{:10.1} {:5.1}% {:6}  {op}",
+            us(*s),
+            100.0 * s / total,
+            n / runs
+        );
+    }
+    let mut nodes: Vec<_> = by_node.into_iter().collect();
+    nodes.sort_by(|a, b| b.1.1.total_cmp(&a.1.1));
+    println!("\nslowest nodes:");
+    for (node, (op, s)) in nodes.iter().take(40) {
+        println!(
+            "{:10.1} {:5.1}%  {op:<28} {node}",
+            us(*s),
+            100.0 * s / total
+        );
+    }
+    Ok(())
+}
