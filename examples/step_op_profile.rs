@@ -19,6 +19,13 @@ fn thread_seconds() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
+fn minor_faults() -> i64 {
+    // SAFETY: `ru` is a valid, writable rusage.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    ru.ru_minflt
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let path = args
@@ -49,6 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
     let mut by_node: HashMap<String, (String, f64)> = HashMap::new();
     let mut total = 0.0;
+    let faults0 = minor_faults();
     for _ in 0..runs {
         st.prepare(&sizes)?;
         let t0 = thread_seconds();
@@ -63,6 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })?;
         total += thread_seconds() - t0;
     }
+    let faults = (minor_faults() - faults0) / runs as i64;
     let us = |s: f64| s * 1e6 / runs as f64;
     println!(
         "{} plan, batch {batch}, T' {tp}: {:.0} us per run, {:.1} us per character",
@@ -74,6 +83,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         us(total),
         us(total) / batch as f64
     );
+    println!("{faults} minor page faults per run");
     let mut ops: Vec<_> = by_op.into_iter().collect();
     ops.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
     println!("{:>10} {:>6} {:>6}  op", "us/run", "share", "nodes");
@@ -88,7 +98,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut nodes: Vec<_> = by_node.into_iter().collect();
     nodes.sort_by(|a, b| b.1.1.total_cmp(&a.1.1));
     println!("\nslowest nodes:");
-    for (node, (op, s)) in nodes.iter().take(40) {
+    for (node, (op, s)) in nodes.iter().take(
+        std::env::var("RSMT_PROFILE_NODES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(40),
+    ) {
         println!(
             "{:10.1} {:5.1}%  {op:<28} {node}",
             us(*s),

@@ -17,6 +17,9 @@ use tract_onnx::prelude::*;
 use crate::bundle::{Bundle, Dim, GraphDesc, Manifest, STYLE_OUTPUTS, shape_string};
 use crate::error::{Error, Result};
 
+mod ops;
+pub use ops::onnx;
+
 /// Canonical input/output indices of each graph (docs/bundle.md §4 table order).
 pub mod io {
     /// `style`: clip → style caches.
@@ -197,11 +200,19 @@ impl Graph {
         // value-info: dynamo exports name derived dims (`frames - 8`) in ways tract cannot
         // always unify (stack-check §6b), the value-info names the batch of every tensor (which
         // broadcast inputs break), and the analysis is faster without it.
-        let mut model = tract_onnx::onnx()
+        let mut model = onnx()
             .with_ignore_output_shapes(true)
             .with_ignore_value_info(true)
             .model_for_read(&mut &bytes[..])
             .map_err(|e| tract_err(name, "not a loadable ONNX model", e))?;
+        // Without these bounds tract cannot prove `batch · 256 > 32`, and keeps element-wise
+        // ops on `batch`-sized tensors in their generic, allocating form.
+        for a in ["batch >= 1", "frames >= 1", "style_frames >= 1"] {
+            model
+                .symbols
+                .add_assertion(a)
+                .map_err(|e| tract_err(name, "symbols", e))?;
+        }
         let one_row = |list: &[crate::bundle::TensorDesc]| -> Vec<crate::bundle::TensorDesc> {
             list.iter()
                 .map(|t| {
@@ -929,5 +940,40 @@ mod tests {
             .filter(|p| !is_skipped_pass(p.as_ref()))
             .count();
         assert_eq!(kept, passes.len() - SKIPPED_DECLUTTER_PASSES.len());
+    }
+
+    /// What loading does to the shipped step graph: ELU is one op, and element-wise binary ops
+    /// on equal shapes are specialised (tract leaves them generic unless it can prove the
+    /// symbolic batch is at least 1). The generic form made the step 10% slower at batch 64.
+    #[test]
+    fn the_step_plan_has_fused_elus_and_specialised_binary_ops() {
+        let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt"))
+            .expect("models/default.rsmt");
+        let model = crate::model::Model::from_bytes(&bytes).unwrap();
+        for graph in [Some(&model.nets().step), model.nets().step_shared.as_ref()] {
+            let m = graph.unwrap().inner.plan.model();
+            let ops: Vec<String> = m
+                .nodes()
+                .iter()
+                .map(|n| n.op().name().to_string())
+                .collect();
+            assert!(ops.iter().any(|o| o == "Elu"), "{ops:?}");
+            assert!(
+                !ops.iter().any(|o| o == "Iff"),
+                "ELU left expanded: {ops:?}"
+            );
+            for node in m.nodes() {
+                if matches!(node.op().name().as_ref(), "Add" | "Sub" | "Mul") {
+                    let facts = m.node_input_facts(node.id).unwrap();
+                    // tract keeps the generic form for fewer than 32 elements.
+                    let wide = facts[0].shape.last().and_then(|d| d.to_i64().ok()) >= Some(32);
+                    assert!(
+                        !wide || facts[0].shape != facts[1].shape,
+                        "generic binary op on equal shapes {:?}: {node}",
+                        facts[0].shape
+                    );
+                }
+            }
+        }
     }
 }

@@ -220,7 +220,7 @@ fn step_cost(model: &Model, style_frames: usize) -> TractResult<(f64, f64)> {
         .bundle()
         .graph_bytes("step")
         .ok_or_else(|| TractError::msg("the bundle has no step graph"))?;
-    let typed = tract_onnx::onnx()
+    let typed = rsmt::nets::onnx()
         .with_ignore_output_shapes(true)
         .model_for_read(&mut &bytes[..])?
         .into_typed()?
