@@ -8,11 +8,12 @@
 //! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
 //! arithmetic (within 1e-5).
 //!
-//! The `step` runs use two plans of the same graph. The group's most common style, when it is
-//! the only one or has `SHARED_MIN_ROWS` (8) rows, runs its rows through
-//! [`crate::nets::Nets::step_shared`], whose style caches are one row broadcast over the batch
-//! (tract packs its keys and values once per run); the other rows run through the per-row plan,
-//! one cache row each. Both runs finish before any character is committed.
+//! The `step` runs use two plans of the same graph. Each style with `SHARED_MIN_ROWS` (5) or
+//! more rows in the group (or the group's only style) runs its rows through
+//! [`crate::nets::Nets::step_shared`], in a run of its own whose style caches are one row
+//! broadcast over the batch (tract packs its keys and values once per run); the other rows run
+//! together through the per-row plan, one cache row each. Every run finishes before any
+//! character is committed.
 //!
 //! The caller keeps a [`BatchScratch`] and passes it to every call: it holds the tract states
 //! and input buffers per group, grown on demand and reused, so steady-state calls allocate
@@ -186,25 +187,26 @@ impl Runner {
 
 /// A style shared by at least this many of a run's rows gets the shared-style plan for them,
 /// in a run of its own beside the per-row run of the others (when every row shares it, there
-/// is no other run). Measured (benches/RESULTS.md, shipped model): a second run costs about
-/// 0.9 ms (a batch-1 run: every weight read once more); the per-row plan costs 130-200 µs more
-/// per row than the shared one at batch 16-64. So a run of its own pays from 5-7 rows; 8
-/// leaves a margin.
-const SHARED_MIN_ROWS: usize = 8;
+/// is no other run). Measured (benches/RESULTS.md, shipped model, step graph alone): a
+/// shared run of k rows costs about 1.0 ms at k = 1-4 and 1.6 ms at k = 8 (every weight read
+/// once more per run), the per-row plan about 340 µs per row at batch 16-64. So a run of its
+/// own breaks even near 4 rows and pays from 5.
+const SHARED_MIN_ROWS: usize = 5;
 
-/// Splits `from` (character indices, in order) into the rows of the shared-style run (the
-/// most common style's, when `have_shared` and it qualifies, see [`SHARED_MIN_ROWS`]) and the
-/// per-row run (the rest), both keeping `from`'s order. `styles` is scratch.
+/// Splits `from` (character indices, in order) into shared-style groups, one per style with at
+/// least [`SHARED_MIN_ROWS`] rows (or for the only style), written to `shared[..g]`, and the
+/// per-row rest; returns `g`. Groups come in the order of their styles' first rows, and every
+/// list keeps `from`'s order. No groups unless `have_shared`. `styles` is scratch.
 fn split_rows(
     chars: &[&mut Character],
     from: &[usize],
     have_shared: bool,
     styles: &mut Vec<(usize, usize)>,
     per_row: &mut Vec<usize>,
-    shared: &mut Vec<usize>,
-) {
+    shared: &mut Vec<Vec<usize>>,
+) -> usize {
     per_row.clear();
-    shared.clear();
+    styles.clear();
     let key = |i: usize| {
         chars[i]
             .st
@@ -212,56 +214,80 @@ fn split_rows(
             .as_ref()
             .map_or(0, |s| Arc::as_ptr(s) as usize)
     };
-    let mut best = (0usize, 0usize);
     if have_shared {
-        styles.clear();
         for &i in from {
             let k = key(i);
-            let n = match styles.iter_mut().find(|(s, _)| *s == k) {
-                Some(e) => {
-                    e.1 += 1;
-                    e.1
-                }
-                None => {
-                    styles.push((k, 1));
-                    1
-                }
-            };
-            if n > best.1 {
-                best = (k, n);
+            match styles.iter_mut().find(|(s, _)| *s == k) {
+                Some(e) => e.1 += 1,
+                None => styles.push((k, 1)),
             }
         }
     }
-    let use_shared = best.1 > 0 && (best.1 == from.len() || best.1 >= SHARED_MIN_ROWS);
-    for &i in from {
-        if use_shared && key(i) == best.0 {
-            shared.push(i);
+    // Each style's count becomes its group number (from 1), or 0 for the per-row run.
+    let only_one = styles.len() == 1;
+    let mut groups = 0;
+    for e in styles.iter_mut() {
+        e.1 = if only_one || e.1 >= SHARED_MIN_ROWS {
+            groups += 1;
+            groups
         } else {
-            per_row.push(i);
+            0
+        };
+    }
+    if shared.len() < groups {
+        shared.resize_with(groups, Vec::new);
+    }
+    shared[..groups].iter_mut().for_each(Vec::clear);
+    for &i in from {
+        let k = key(i);
+        match styles.iter().find(|(s, _)| *s == k) {
+            Some(&(_, g)) if g > 0 => shared[g - 1].push(i),
+            _ => per_row.push(i),
         }
     }
+    groups
+}
+
+/// Grows `runners` to `n` states of the shared-style plan.
+fn ensure_shared_runners(
+    runners: &mut Vec<Runner>,
+    n: usize,
+    graph: Option<&Graph>,
+    l: &Layout,
+) -> Result<()> {
+    while runners.len() < n {
+        let g = graph.ok_or_else(|| {
+            Error::Inference("the model has no shared-style step plan".to_string())
+        })?;
+        runners.push(Runner::new(g, l, true)?);
+    }
+    Ok(())
 }
 
 /// Tract states and buffers for stepping characters of one model.
 #[derive(Debug)]
 pub(crate) struct Engine {
     model: Weak<Model>,
-    /// The per-row `step` plan, and the shared-style one where the model has it.
+    /// The per-row `step` plan's state, and states of the shared-style plan where the model
+    /// has it (one per style group, grown on demand).
     step: Runner,
-    shared: Option<Runner>,
+    shared_plan: Option<Graph>,
+    shared: Vec<Runner>,
     /// Separate states for warm-up runs (batches of another size), or `None` to share the
     /// stepping ones.
-    warm: Option<(Runner, Option<Runner>)>,
+    warm: Option<(Runner, Vec<Runner>)>,
     target: GraphState,
     phase: GraphState,
     target_in: Vec<f32>,
     phase_in: Vec<f32>,
     pend: Vec<usize>,
     need_phase: Vec<usize>,
-    /// Characters in a transition this call, and their split into the two runs.
+    /// Characters in a transition this call, and their split into runs: the per-row run's
+    /// rows, and `groups` shared-style runs' (see [`split_rows`]).
     active: Vec<usize>,
     rows: Vec<usize>,
-    shared_rows: Vec<usize>,
+    shared_rows: Vec<Vec<usize>>,
+    groups: usize,
     styles: Vec<(usize, usize)>,
     state_len: usize,
     phase_len: usize,
@@ -276,19 +302,17 @@ impl Engine {
     ) -> Result<Engine> {
         let nets = model.nets();
         let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * l.pae;
-        let runners = || -> Result<(Runner, Option<Runner>)> {
-            Ok((
-                Runner::new(&nets.step, l, false)?,
-                match &nets.step_shared {
-                    Some(g) => Some(Runner::new(g, l, true)?),
-                    None => None,
-                },
-            ))
+        let runners = || -> Result<(Runner, Vec<Runner>)> {
+            let mut shared = Vec::new();
+            let n = usize::from(nets.step_shared.is_some());
+            ensure_shared_runners(&mut shared, n, nets.step_shared.as_ref(), l)?;
+            Ok((Runner::new(&nets.step, l, false)?, shared))
         };
         let (step, shared) = runners()?;
         Ok(Engine {
             model: Arc::downgrade(model),
             step,
+            shared_plan: nets.step_shared.clone(),
             shared,
             warm: if separate_warmup {
                 Some(runners()?)
@@ -303,7 +327,8 @@ impl Engine {
             need_phase: Vec::with_capacity(rows),
             active: Vec::with_capacity(rows),
             rows: Vec::with_capacity(rows),
-            shared_rows: Vec::with_capacity(rows),
+            shared_rows: vec![Vec::with_capacity(rows)],
+            groups: 0,
             styles: Vec::new(),
             state_len: l.state,
             phase_len,
@@ -335,13 +360,8 @@ impl Engine {
             }
             return Err(e);
         }
-        for (runner, rows) in [
-            (Some(&self.step), &self.rows),
-            (self.shared.as_ref(), &self.shared_rows),
-        ] {
-            let Some(Runner { st, bufs }) = runner else {
-                continue;
-            };
+        let shared = self.shared.iter().zip(&self.shared_rows).take(self.groups);
+        for (Runner { st, bufs }, rows) in std::iter::once((&self.step, &self.rows)).chain(shared) {
             use io::step::*;
             let lens = [
                 bufs.lens[POS],
@@ -376,24 +396,27 @@ impl Engine {
         Ok(())
     }
 
-    /// The step runs of `self.active`, split between the two plans; their outputs stay in the
+    /// The step runs of `self.active`, split between the plans; their outputs stay in the
     /// runners' states.
     fn run_steps(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
-        split_rows(
+        self.groups = 0;
+        let groups = split_rows(
             chars,
             &self.active,
-            self.shared.is_some(),
+            self.shared_plan.is_some(),
             &mut self.styles,
             &mut self.rows,
             &mut self.shared_rows,
         );
-        for (runner, rows) in [
-            (Some(&mut self.step), &self.rows),
-            (self.shared.as_mut(), &self.shared_rows),
-        ] {
-            let Some(Runner { st, bufs }) = runner else {
-                continue;
-            };
+        if groups > 0 {
+            let l = &chars[self.shared_rows[0][0]].lay;
+            ensure_shared_runners(&mut self.shared, groups, self.shared_plan.as_ref(), l)?;
+        }
+        self.groups = groups;
+        let shared = self.shared.iter_mut().zip(&self.shared_rows).take(groups);
+        for (Runner { st, bufs }, rows) in
+            std::iter::once((&mut self.step, &self.rows)).chain(shared)
+        {
             if rows.is_empty() {
                 continue;
             }
@@ -490,25 +513,28 @@ impl Engine {
             }
         }
         // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c; split
-        // between the two plans as the steps are.
+        // between the plans as the steps are.
         let (step, shared) = match self.warm.as_mut() {
-            Some((a, b)) => (a, b.as_mut()),
-            None => (&mut self.step, self.shared.as_mut()),
+            Some((a, b)) => (a, b),
+            None => (&mut self.step, &mut self.shared),
         };
-        split_rows(
+        let groups = split_rows(
             chars,
             &self.pend,
-            shared.is_some(),
+            self.shared_plan.is_some(),
             &mut self.styles,
             &mut self.rows,
             &mut self.shared_rows,
         );
-        let mut runs = [(Some(step), &self.rows), (shared, &self.shared_rows)];
+        if groups > 0 {
+            let l = &chars[self.shared_rows[0][0]].lay;
+            ensure_shared_runners(shared, groups, self.shared_plan.as_ref(), l)?;
+        }
         for t in 1..=WARMUP {
-            for (runner, rows) in runs.iter_mut() {
-                let Some(Runner { st, bufs }) = runner.as_deref_mut() else {
-                    continue;
-                };
+            let shared_runs = shared.iter_mut().zip(&self.shared_rows).take(groups);
+            for (Runner { st, bufs }, rows) in
+                std::iter::once((&mut *step, &self.rows)).chain(shared_runs)
+            {
                 if rows.is_empty() {
                     continue;
                 }
@@ -716,9 +742,10 @@ mod tests {
         assert!(model().nets().step_shared.is_some());
     }
 
-    /// Three styles of one T' (windows of the start clip): 10, 3 and 2 characters. The first
-    /// gets the shared-style run, the others the per-row run, and warm-ups split the same way;
-    /// one by one, every character runs the shared plan at batch 1.
+    /// Four styles of one T' (windows of the start clip): 10, 6, 3 and 2 characters. The first
+    /// two get a shared-style run each, the others the per-row run, and warm-ups split the same
+    /// way; mid-way the first ten change style. One by one, every character runs the shared
+    /// plan at batch 1.
     #[test]
     fn a_batch_of_mixed_styles_splits_between_the_plans_and_equals_one_by_one() {
         let m = model();
@@ -726,63 +753,74 @@ mod tests {
         let n = m.manifest().skeleton.joints.len() * 4 + 10;
         let frames = walk.len() / n;
         let len = frames.min(40);
-        let styles: Vec<Arc<Style>> = (0..3)
+        // Four distinct styles of one T': the start clip with its root travel scaled.
+        let styles: Vec<Arc<Style>> = (0..4)
             .map(|k| {
-                let at = (k * (frames - len)) / 2;
-                Style::encode(&m, &walk[at * n..(at + len) * n], m.manifest().fps).unwrap()
+                let mut clip = walk[..len * n].to_vec();
+                for f in clip.chunks_mut(n) {
+                    for x in &mut f[..3] {
+                        *x *= 1.0 + 0.5 * k as f32;
+                    }
+                }
+                Style::encode(&m, &clip, m.manifest().fps).unwrap()
             })
             .collect();
-        assert_eq!(styles[0].style_frames(), styles[2].style_frames());
+        assert_eq!(styles[0].style_frames(), styles[3].style_frames());
+        let apart = |a: &Style, b: &Style| {
+            a.caches()
+                .iter()
+                .zip(b.caches())
+                .flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs()))
+                .fold(0.0f32, f32::max)
+        };
+        assert!(
+            apart(&styles[0], &styles[3]) > 1e-2,
+            "the styles must differ"
+        );
         let which = |c: usize| match c {
             0..10 => 0,
-            10..13 => 1,
-            _ => 2,
+            10..16 => 1,
+            16..19 => 2,
+            _ => 3,
         };
         let make = |c: usize| {
             let mut ch = Character::new(m.clone(), Start::Builtin("walk"), c as u64).unwrap();
             ch.set_style(styles[which(c)].clone()).unwrap();
             ch
         };
-        let count = 15;
+        let count = 21;
         let mut single: Vec<Character> = (0..count).map(make).collect();
         let mut batch: Vec<Character> = (0..count).map(make).collect();
 
         let refs: Vec<&mut Character> = batch.iter_mut().collect();
         let all: Vec<usize> = (0..count).collect();
         let (mut styles_seen, mut per_row, mut shared) = (Vec::new(), Vec::new(), Vec::new());
-        split_rows(
-            &refs,
-            &all,
-            true,
-            &mut styles_seen,
-            &mut per_row,
-            &mut shared,
+        let mut split = |from: &[usize]| {
+            let g = split_rows(
+                &refs,
+                from,
+                true,
+                &mut styles_seen,
+                &mut per_row,
+                &mut shared,
+            );
+            (shared[..g].to_vec(), per_row.clone())
+        };
+        let range = |a: usize, b: usize| (a..b).collect::<Vec<_>>();
+        assert_eq!(
+            split(&all),
+            (vec![range(0, 10), range(10, 16)], range(16, 21))
         );
-        assert_eq!(shared, (0..10).collect::<Vec<_>>());
-        assert_eq!(per_row, (10..15).collect::<Vec<_>>());
-        split_rows(
-            &refs,
-            &all[8..],
-            true,
-            &mut styles_seen,
-            &mut per_row,
-            &mut shared,
-        );
-        assert!(
-            shared.is_empty(),
+        let (groups, rest) = split(&all[8..]);
+        assert_eq!(groups, vec![range(10, 16)]);
+        assert_eq!(
+            rest,
+            [8, 9].into_iter().chain(16..21).collect::<Vec<_>>(),
             "2 rows of a style are too few for a run of their own"
         );
-        split_rows(
-            &refs,
-            &all[10..13],
-            true,
-            &mut styles_seen,
-            &mut per_row,
-            &mut shared,
-        );
         assert_eq!(
-            (shared.len(), per_row.len()),
-            (3, 0),
+            split(&all[16..19]),
+            (vec![range(16, 19)], vec![]),
             "one style: all shared"
         );
         drop(refs);
@@ -790,6 +828,14 @@ mod tests {
         let mut scratch = BatchScratch::new();
         let mut worst = 0.0f32;
         for frame in 0..36 {
+            if frame == 18 {
+                // The first ten change style: the first group's run now holds style 3 (12
+                // rows), so its caches must be rewritten; style 0 is gone.
+                for c in 0..10 {
+                    single[c].set_style(styles[3].clone()).unwrap();
+                    batch[c].set_style(styles[3].clone()).unwrap();
+                }
+            }
             if frame % 12 == 0 {
                 // Re-targets mid-way, so warm-ups of both kinds run again.
                 for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
