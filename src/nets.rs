@@ -260,6 +260,7 @@ impl Graph {
         check_onnx_io(name, &typed, &declared)?;
         let mut optimized = typed;
         declutter(&mut optimized).map_err(|e| tract_err(name, "decluttering", e))?;
+        ops::use_row_products(&mut optimized).map_err(|e| tract_err(name, "row products", e))?;
         optimized
             .optimize()
             .map_err(|e| tract_err(name, "optimisation", e))?;
@@ -942,11 +943,11 @@ mod tests {
         assert_eq!(kept, passes.len() - SKIPPED_DECLUTTER_PASSES.len());
     }
 
-    /// What loading does to the shipped step graph: ELU is one op, and element-wise binary ops
-    /// on equal shapes are specialised (tract leaves them generic unless it can prove the
+    /// What loading does to the shipped step graph: ELU is one op, per-row attention products
+    /// are [`ops::RowProduct`]s, and element-wise binary ops on equal shapes are specialised (tract leaves them generic unless it can prove the
     /// symbolic batch is at least 1). The generic form made the step 10% slower at batch 64.
     #[test]
-    fn the_step_plan_has_fused_elus_and_specialised_binary_ops() {
+    fn the_step_plans_have_rsmt_ops_and_specialised_binary_ops() {
         let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt"))
             .expect("models/default.rsmt");
         let model = crate::model::Model::from_bytes(&bytes).unwrap();
@@ -962,6 +963,11 @@ mod tests {
                 !ops.iter().any(|o| o == "Iff"),
                 "ELU left expanded: {ops:?}"
             );
+            // The per-row plan's style attention reads its caches in place; the shared plan's
+            // broadcast caches stay with tract's products.
+            let row_products = ops.iter().filter(|o| *o == "RowProduct").count();
+            let per_row = std::ptr::eq(graph.unwrap(), &model.nets().step);
+            assert_eq!(row_products, if per_row { 4 } else { 0 }, "{ops:?}");
             for node in m.nodes() {
                 if matches!(node.op().name().as_ref(), "Add" | "Sub" | "Mul") {
                     let facts = m.node_input_facts(node.id).unwrap();

@@ -568,12 +568,15 @@ fn a_steady_state_step_allocates_no_more_than_the_bare_tract_run() {
             frames: 0,
             style_frames: style.style_frames(),
         };
-        let step = &m.nets().step;
+        // The plan one style's characters run: the shared-style one, caches at batch 1.
+        let nets = m.nets();
+        let step = nets.step_shared.as_ref().unwrap_or(&nets.step);
         let mut data: Vec<Vec<f32>> = (0..io::step::INPUTS)
             .map(|i| vec![0.0; step.input_len(i, &sizes).unwrap()])
             .collect();
         for (k, c) in style.caches().iter().enumerate() {
-            data[io::step::FILM_FIRST + k] = c.repeat(batch);
+            let rows = data[io::step::FILM_FIRST + k].len() / c.len();
+            data[io::step::FILM_FIRST + k] = c.repeat(rows);
         }
         let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
         let mut st = step.spawn().unwrap();

@@ -3,6 +3,10 @@
 //!
 //! - `Elu`: tract-onnx expands ONNX `Elu` into four nodes (`Exp`, `Sub`, `LT`, `Iff`), four
 //!   passes over the tensor and three temporaries. This is one in-place element-wise op.
+//! - `RowProduct`: a per-row matrix-vector product, for the per-row step plan's style
+//!   attention, where every row has its own keys and values (`batch × T' × style` each).
+//!   tract's matrix product packs those operands on every run (30 MB a run at batch 64, most
+//!   of that plan's cost); this reads them in place, once.
 use tract_onnx::model::ParsingContext;
 use tract_onnx::pb::NodeProto;
 use tract_onnx::tract_core::ops::element_wise::{ElementWiseMiniOp, ElementWiseOp};
@@ -40,8 +44,8 @@ impl Eq for Elu {}
 impl Elu {
     #[inline(always)]
     fn apply(&self, x: f32) -> f32 {
-        // `!(x <= 0)` rather than `x > 0`: NaN takes this side and is returned as it is.
-        if !(x <= 0.0) {
+        // NaN is returned as it is.
+        if x > 0.0 || x.is_nan() {
             x
         } else {
             self.alpha * expm1_nonpositive(x)
@@ -92,7 +96,7 @@ impl ElementWiseMiniOp for Elu {
         } else if dt == f64::datum_type() {
             let alpha = f64::from(self.alpha);
             for x in plain.as_slice_mut::<f64>()? {
-                if !(*x > 0.0) {
+                if *x <= 0.0 {
                     *x = alpha * x.exp_m1();
                 }
             }
@@ -109,6 +113,194 @@ impl ElementWiseMiniOp for Elu {
     fn cost_per_element(&self, dt: DatumType) -> TVec<(Cost, usize)> {
         tvec!((Cost::FMA(dt), 2))
     }
+}
+
+/// Replaces the decluttered model's per-row matrix-vector products (`EinSum` `amk,ak->am` and
+/// `ak,akn->an`, both operands computed, both with the same `a` axis) by [`RowProduct`].
+/// Products whose operands broadcast over `a` (the shared-style plan's caches) are left to
+/// tract, which packs the shared operand once. Returns how many were replaced.
+pub fn use_row_products(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::tract_core::ops::einsum::EinSum;
+    let mut replaced = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(einsum) = node.op_as::<EinSum>() else {
+            continue;
+        };
+        if einsum.q_params.is_some() || einsum.operating_dt != f32::datum_type() {
+            continue;
+        }
+        let (ins, outs) = einsum.axes.to_strs();
+        let (ins, outs): (Vec<Vec<char>>, Vec<Vec<char>>) = (
+            ins.iter().map(|s| s.chars().collect()).collect(),
+            outs.iter().map(|s| s.chars().collect()).collect(),
+        );
+        let kind = match (&ins[..], &outs[..]) {
+            ([x, y], [z])
+                if x.len() == 3
+                    && y.len() == 2
+                    && z.len() == 2
+                    && x[0] == y[0]
+                    && x[0] == z[0]
+                    && x[2] == y[1]
+                    && x[1] == z[1]
+                    && x[1] != x[2] =>
+            {
+                RowKind::MatVec
+            }
+            ([x, y], [z])
+                if x.len() == 2
+                    && y.len() == 3
+                    && z.len() == 2
+                    && x[0] == y[0]
+                    && x[0] == z[0]
+                    && x[1] == y[1]
+                    && y[2] == z[1]
+                    && y[1] != y[2] =>
+            {
+                RowKind::VecMat
+            }
+            _ => continue,
+        };
+        let fits = model
+            .node_input_facts(id)?
+            .iter()
+            .all(|f| f.datum_type == f32::datum_type() && f.konst.is_none())
+            && {
+                let f = model.node_input_facts(id)?;
+                f[0].shape[0] == f[1].shape[0]
+            };
+        if !fits {
+            continue;
+        }
+        let inputs = node.inputs.clone();
+        let patch = TypedModelPatch::replace_single_op(
+            model,
+            model.node(id),
+            &inputs,
+            RowProduct { kind },
+        )?;
+        patch.apply(model)?;
+        replaced += 1;
+    }
+    Ok(replaced)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum RowKind {
+    /// `y[a, m] = Σₖ x[a, m, k] · v[a, k]` (attention logits: keys × query).
+    MatVec,
+    /// `y[a, n] = Σₖ v[a, k] · x[a, k, n]` (attention output: weights × values).
+    VecMat,
+}
+
+/// A matrix-vector product per row of the leading axis, on f32 operands read in place.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RowProduct {
+    kind: RowKind,
+}
+
+impl Op for RowProduct {
+    fn name(&self) -> StaticName {
+        "RowProduct".into()
+    }
+    op_as_typed_op!();
+}
+
+impl EvalOp for RowProduct {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let (a, b) = (&inputs[0], &inputs[1]);
+        let (sa, sb) = (a.shape(), b.shape());
+        let rows = sa[0];
+        ensure!(
+            sb[0] == rows,
+            "RowProduct: {sa:?} and {sb:?} differ in rows"
+        );
+        let (av, bv) = (a.try_as_plain_ram()?, b.try_as_plain_ram()?);
+        let (x, y) = (av.as_slice::<f32>()?, bv.as_slice::<f32>()?);
+        let out = match self.kind {
+            RowKind::MatVec => {
+                // a: [rows, m, k], b: [rows, k]
+                let (m, k) = (sa[1], sa[2]);
+                ensure!(sb[1] == k, "RowProduct: {sa:?} · {sb:?}");
+                let mut out = Tensor::zero::<f32>(&[rows, m])?;
+                let mut ov = out.try_as_plain_ram_mut()?;
+                let o = ov.as_slice_mut::<f32>()?;
+                for r in 0..rows {
+                    let v = &y[r * k..(r + 1) * k];
+                    for (i, o) in o[r * m..(r + 1) * m].iter_mut().enumerate() {
+                        let base = (r * m + i) * k;
+                        *o = dot(&x[base..base + k], v);
+                    }
+                }
+                drop(ov);
+                out
+            }
+            RowKind::VecMat => {
+                // a: [rows, k], b: [rows, k, n]
+                let (k, n) = (sa[1], sb[2]);
+                ensure!(sb[1] == k, "RowProduct: {sa:?} · {sb:?}");
+                let mut out = Tensor::zero::<f32>(&[rows, n])?;
+                let mut ov = out.try_as_plain_ram_mut()?;
+                let o = ov.as_slice_mut::<f32>()?;
+                for r in 0..rows {
+                    let o = &mut o[r * n..(r + 1) * n];
+                    for p in 0..k {
+                        let w = x[r * k + p];
+                        let base = (r * k + p) * n;
+                        for (o, v) in o.iter_mut().zip(&y[base..base + n]) {
+                            *o += w * v;
+                        }
+                    }
+                }
+                drop(ov);
+                out
+            }
+        };
+        Ok(tvec!(out.into_tvalue()))
+    }
+}
+
+/// Dot product in 16 independent lanes (vectorised; the order of sums is fixed).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+impl TypedOp for RowProduct {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let (a, b) = (&inputs[0].shape, &inputs[1].shape);
+        let dims = match self.kind {
+            RowKind::MatVec => tvec![a[0].clone(), a[1].clone()],
+            RowKind::VecMat => tvec![a[0].clone(), b[2].clone()],
+        };
+        Ok(tvec!(f32::fact(dims)))
+    }
+
+    fn cost(&self, inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
+        let big = if self.kind == RowKind::MatVec {
+            inputs[0]
+        } else {
+            inputs[1]
+        };
+        Ok(tvec!((Cost::FMA(f32::datum_type()), big.shape.volume())))
+    }
+
+    as_op!();
 }
 
 #[cfg(test)]
@@ -148,6 +340,56 @@ mod tests {
         );
         assert!(odd[0].is_nan());
         assert_eq!(&odd[1..], &[-1.0, -1.0, -1.0]);
+    }
+
+    /// Both kinds against the plain sums, with lengths that are not multiples of the 16 lanes.
+    #[test]
+    fn row_products_match_their_sums() {
+        let (rows, m, k, n) = (3usize, 5usize, 37usize, 19usize);
+        let val = |i: usize| ((i * 7919) % 23) as f32 * 0.1 - 1.1;
+        let t = |shape: &[usize], off: usize| {
+            let len: usize = shape.iter().product();
+            let data: Vec<f32> = (0..len).map(|i| val(i + off)).collect();
+            Tensor::from_shape(shape, &data).unwrap().into_tvalue()
+        };
+        let ctx = EvalContext::out_of_plan();
+        let get = |op: RowKind, a: TValue, b: TValue| -> Vec<f32> {
+            let out = RowProduct { kind: op }.eval(&ctx, tvec!(a, b)).unwrap();
+            let v = out[0].try_as_plain_ram().unwrap();
+            v.as_slice::<f32>().unwrap().to_vec()
+        };
+        let (x, v) = (t(&[rows, m, k], 0), t(&[rows, k], 1000));
+        let got = get(RowKind::MatVec, x.clone(), v.clone());
+        let plain = |t: &TValue| -> Vec<f32> {
+            let v = t.try_as_plain_ram().unwrap();
+            v.as_slice::<f32>().unwrap().to_vec()
+        };
+        let (xs, vs) = (plain(&x), plain(&v));
+        for r in 0..rows {
+            for i in 0..m {
+                let want: f64 = (0..k)
+                    .map(|p| xs[(r * m + i) * k + p] as f64 * vs[r * k + p] as f64)
+                    .sum();
+                assert!(
+                    (got[r * m + i] as f64 - want).abs() < 1e-4,
+                    "matvec {r} {i}"
+                );
+            }
+        }
+        let (w, y) = (t(&[rows, k], 2000), t(&[rows, k, n], 3000));
+        let got = get(RowKind::VecMat, w.clone(), y.clone());
+        let (ws, ys) = (plain(&w), plain(&y));
+        for r in 0..rows {
+            for j in 0..n {
+                let want: f64 = (0..k)
+                    .map(|p| ws[r * k + p] as f64 * ys[(r * k + p) * n + j] as f64)
+                    .sum();
+                assert!(
+                    (got[r * n + j] as f64 - want).abs() < 1e-4,
+                    "vecmat {r} {j}"
+                );
+            }
+        }
     }
 
     /// Every 97th f32 from −100 to the smallest negative subnormal, against f64.
