@@ -8,7 +8,7 @@
 //! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
 //! arithmetic (within 1e-5).
 //!
-//! The `step` runs use two plans of the same graph. Each style with `SHARED_MIN_ROWS` (5) or
+//! The `step` runs use two plans of the same graph. Each style with `SHARED_MIN_ROWS` (12) or
 //! more rows in the group (or the group's only style) runs its rows through
 //! [`crate::nets::Nets::step_shared`], in a run of its own whose style caches are one row
 //! broadcast over the batch (tract packs its keys and values once per run); the other rows run
@@ -187,11 +187,10 @@ impl Runner {
 
 /// A style shared by at least this many of a run's rows gets the shared-style plan for them,
 /// in a run of its own beside the per-row run of the others (when every row shares it, there
-/// is no other run). Measured (benches/RESULTS.md, shipped model, step graph alone): a
-/// shared run of k rows costs about 1.0 ms at k = 1-4 and 1.6 ms at k = 8 (every weight read
-/// once more per run), the per-row plan about 340 µs per row at batch 16-64. So a run of its
-/// own breaks even near 4 rows and pays from 5.
-const SHARED_MIN_ROWS: usize = 5;
+/// is no other run). Measured (benches/RESULTS.md, shipped model, T' = 111, batch 64): a
+/// shared run of k rows costs about 1.0 ms + 95 µs·k (every weight read once more per run);
+/// in the per-row run a row costs about 175 µs. So a run of its own breaks even near 12 rows.
+const SHARED_MIN_ROWS: usize = 12;
 
 /// Splits `from` (character indices, in order) into shared-style groups, one per style with at
 /// least [`SHARED_MIN_ROWS`] rows (or for the only style), written to `shared[..g]`, and the
@@ -742,9 +741,9 @@ mod tests {
         assert!(model().nets().step_shared.is_some());
     }
 
-    /// Four styles of one T' (windows of the start clip): 10, 6, 3 and 2 characters. The first
-    /// two get a shared-style run each, the others the per-row run, and warm-ups split the same
-    /// way; mid-way the first ten change style. One by one, every character runs the shared
+    /// Four styles of one T': 14, 12, 3 and 2 characters. The first two get a shared-style run
+    /// each, the others the per-row run, and warm-ups split the same way; mid-way the first 14
+    /// change style. One by one, every character runs the shared
     /// plan at batch 1.
     #[test]
     fn a_batch_of_mixed_styles_splits_between_the_plans_and_equals_one_by_one() {
@@ -778,9 +777,9 @@ mod tests {
             "the styles must differ"
         );
         let which = |c: usize| match c {
-            0..10 => 0,
-            10..16 => 1,
-            16..19 => 2,
+            0..14 => 0,
+            14..26 => 1,
+            26..29 => 2,
             _ => 3,
         };
         let make = |c: usize| {
@@ -788,7 +787,7 @@ mod tests {
             ch.set_style(styles[which(c)].clone()).unwrap();
             ch
         };
-        let count = 21;
+        let count = 31;
         let mut single: Vec<Character> = (0..count).map(make).collect();
         let mut batch: Vec<Character> = (0..count).map(make).collect();
 
@@ -809,18 +808,18 @@ mod tests {
         let range = |a: usize, b: usize| (a..b).collect::<Vec<_>>();
         assert_eq!(
             split(&all),
-            (vec![range(0, 10), range(10, 16)], range(16, 21))
+            (vec![range(0, 14), range(14, 26)], range(26, 31))
         );
-        let (groups, rest) = split(&all[8..]);
-        assert_eq!(groups, vec![range(10, 16)]);
+        let (groups, rest) = split(&all[4..]);
+        assert_eq!(groups, vec![range(14, 26)]);
         assert_eq!(
             rest,
-            [8, 9].into_iter().chain(16..21).collect::<Vec<_>>(),
-            "2 rows of a style are too few for a run of their own"
+            (4..14).chain(26..31).collect::<Vec<_>>(),
+            "10 rows of a style are too few for a run of their own"
         );
         assert_eq!(
-            split(&all[16..19]),
-            (vec![range(16, 19)], vec![]),
+            split(&all[26..29]),
+            (vec![range(26, 29)], vec![]),
             "one style: all shared"
         );
         drop(refs);
@@ -829,9 +828,9 @@ mod tests {
         let mut worst = 0.0f32;
         for frame in 0..36 {
             if frame == 18 {
-                // The first ten change style: the first group's run now holds style 3 (12
+                // The first 14 change style: the first group's run now holds style 3 (16
                 // rows), so its caches must be rewritten; style 0 is gone.
-                for c in 0..10 {
+                for c in 0..14 {
                     single[c].set_style(styles[3].clone()).unwrap();
                     batch[c].set_style(styles[3].clone()).unwrap();
                 }

@@ -235,7 +235,6 @@ impl EvalOp for RowProduct {
                         *o = dot(&x[base..base + k], v);
                     }
                 }
-                drop(ov);
                 out
             }
             RowKind::VecMat => {
@@ -255,7 +254,6 @@ impl EvalOp for RowProduct {
                         }
                     }
                 }
-                drop(ov);
                 out
             }
         };
