@@ -743,8 +743,7 @@ mod tests {
 
     /// Four styles of one T': 14, 12, 3 and 2 characters. The first two get a shared-style run
     /// each, the others the per-row run, and warm-ups split the same way; mid-way the first 14
-    /// change style. One by one, every character runs the shared
-    /// plan at batch 1.
+    /// change style. One by one, every character runs the shared plan at batch 1.
     #[test]
     fn a_batch_of_mixed_styles_splits_between_the_plans_and_equals_one_by_one() {
         let m = model();

@@ -341,7 +341,7 @@ impl Graph {
 /// turns a product of a concatenation into one product per part plus adds, `PushSliceUp` a
 /// product whose output is sliced (the LSTM's four gates) into one product per slice. Our
 /// graphs concatenate their inputs before dense layers, so both made many small products and
-/// full-width adds: without them the step is 25-30% faster at batch 64 and 10-20% at batch 1
+/// full-width adds: without them the step is 24% faster at batch 64 and 7% at batch 1
 /// (benches/RESULTS.md).
 const SKIPPED_DECLUTTER_PASSES: [&str; 2] = ["ConcatThenEinsum", "PushSliceUp"];
 
@@ -944,8 +944,9 @@ mod tests {
     }
 
     /// What loading does to the shipped step graph: ELU is one op, per-row attention products
-    /// are [`ops::RowProduct`]s, and element-wise binary ops on equal shapes are specialised (tract leaves them generic unless it can prove the
-    /// symbolic batch is at least 1). The generic form made the step 10% slower at batch 64.
+    /// are [`ops::RowProduct`]s, and element-wise binary ops on equal shapes are specialised
+    /// (tract leaves them generic unless it can prove the symbolic batch is at least 1). The
+    /// generic form made the step 12% slower at batch 64.
     #[test]
     fn the_step_plans_have_rsmt_ops_and_specialised_binary_ops() {
         let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt"))

@@ -213,11 +213,16 @@ impl EvalOp for RowProduct {
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let (a, b) = (&inputs[0], &inputs[1]);
         let (sa, sb) = (a.shape(), b.shape());
-        let rows = sa[0];
+        let ranks = match self.kind {
+            RowKind::MatVec => (3, 2),
+            RowKind::VecMat => (2, 3),
+        };
         ensure!(
-            sb[0] == rows,
-            "RowProduct: {sa:?} and {sb:?} differ in rows"
+            (sa.len(), sb.len()) == ranks && sa[0] == sb[0],
+            "RowProduct {:?}: operands of shapes {sa:?} and {sb:?}",
+            self.kind
         );
+        let rows = sa[0];
         let (av, bv) = (a.try_as_plain_ram()?, b.try_as_plain_ram()?);
         let (x, y) = (av.as_slice::<f32>()?, bv.as_slice::<f32>()?);
         let out = match self.kind {
