@@ -1,6 +1,7 @@
 //! Where the `step` graph's time goes in tract, by op kind and by node: the graph alone (no
-//! rsmt code around it), the built-in style's caches at batch 1 as the shared-style plan takes
-//! them, this thread's CPU time summed over 20 runs after a warm-up.
+//! rsmt code around it) with the first built-in style's caches (at batch 1 for the shared-style
+//! plan, on every row for `--per-row`) and the other inputs at 0.01; this thread's CPU time
+//! summed over 20 runs after a warm-up.
 //!
 //!     cargo run --profile bench --example step_op_profile -- BUNDLE.rsmt [BATCH] [--per-row]
 use rsmt::model::Model;
@@ -35,7 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let per_row = args.iter().any(|a| a == "--per-row");
     let model = Arc::new(Model::from_file(path)?);
     let name = model.manifest().styles.first().ok_or("no built-in style")?;
-    let tp = Style::builtin(&model, name)?.style_frames();
+    let style = Style::builtin(&model, name)?;
+    let tp = style.style_frames();
     let nets = model.nets();
     let step = match (&nets.step_shared, per_row) {
         (Some(g), false) => g,
@@ -50,6 +52,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     st.prepare(&sizes)?;
     for i in 0..step.inputs().len() {
         st.with_input_mut(i, |x| x.fill(0.01))?;
+    }
+    // The style caches are the built-in style's, once per row of the input.
+    for (k, c) in style.caches().iter().enumerate() {
+        st.with_input_mut(rsmt::nets::io::step::FILM_FIRST + k, |x| {
+            for row in x.chunks_mut(c.len()) {
+                row.copy_from_slice(c);
+            }
+        })?;
     }
     st.run_prepared()?;
     let runs = 20;
