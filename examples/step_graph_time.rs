@@ -3,20 +3,12 @@
 //! per-character style attention costs. Times are this thread's CPU time (median of 15 runs).
 //!
 //!     cargo run --profile bench --example step_graph_time -- BUNDLE.rsmt
+mod common;
+
 use rsmt::model::Model;
 use rsmt::nets::Sizes;
 use rsmt::style::Style;
 use std::sync::Arc;
-
-fn thread_seconds() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
@@ -43,9 +35,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for _ in 0..15 {
                 // Inputs are written beforehand, as the batch does in steady state.
                 st.prepare(&sizes)?;
-                let t0 = thread_seconds();
+                let t0 = common::thread_seconds();
                 st.run_prepared()?;
-                t.push((thread_seconds() - t0) * 1e6 / batch as f64);
+                t.push((common::thread_seconds() - t0) * 1e6 / batch as f64);
             }
             t.sort_by(f64::total_cmp);
             println!(

@@ -4,21 +4,13 @@
 //! summed over 20 runs after a warm-up.
 //!
 //!     cargo run --profile bench --example step_op_profile -- BUNDLE.rsmt [BATCH] [--per-row]
+mod common;
+
 use rsmt::model::Model;
 use rsmt::nets::Sizes;
 use rsmt::style::Style;
 use std::collections::HashMap;
 use std::sync::Arc;
-
-fn thread_seconds() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
 
 fn minor_faults() -> i64 {
     // SAFETY: `ru` is a valid, writable rusage.
@@ -69,8 +61,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let faults0 = minor_faults();
     for _ in 0..runs {
         st.prepare(&sizes)?;
-        let t0 = thread_seconds();
-        st.run_prepared_profiled(thread_seconds, |op, node, shape, s| {
+        let t0 = common::thread_seconds();
+        st.run_prepared_profiled(common::thread_seconds, |op, node, shape, s| {
             let e = by_op.entry(op.to_string()).or_default();
             e.0 += s;
             e.1 += 1;
@@ -79,7 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .or_insert_with(|| (format!("{op} {shape:?}"), 0.0))
                 .1 += s;
         })?;
-        total += thread_seconds() - t0;
+        total += common::thread_seconds() - t0;
     }
     let faults = (minor_faults() - faults0) / runs as i64;
     let us = |s: f64| s * 1e6 / runs as f64;
