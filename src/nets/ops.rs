@@ -130,46 +130,17 @@ pub fn use_row_products(model: &mut TypedModel) -> TractResult<usize> {
         if einsum.q_params.is_some() || einsum.operating_dt != f32::datum_type() {
             continue;
         }
-        let (ins, outs) = einsum.axes.to_strs();
-        let (ins, outs): (Vec<Vec<char>>, Vec<Vec<char>>) = (
-            ins.iter().map(|s| s.chars().collect()).collect(),
-            outs.iter().map(|s| s.chars().collect()).collect(),
-        );
-        let kind = match (&ins[..], &outs[..]) {
-            ([x, y], [z])
-                if x.len() == 3
-                    && y.len() == 2
-                    && z.len() == 2
-                    && x[0] == y[0]
-                    && x[0] == z[0]
-                    && x[2] == y[1]
-                    && x[1] == z[1]
-                    && x[1] != x[2] =>
-            {
-                RowKind::MatVec
-            }
-            ([x, y], [z])
-                if x.len() == 2
-                    && y.len() == 3
-                    && z.len() == 2
-                    && x[0] == y[0]
-                    && x[0] == z[0]
-                    && x[1] == y[1]
-                    && y[2] == z[1]
-                    && y[1] != y[2] =>
-            {
-                RowKind::VecMat
-            }
+        let kind = match canonical_axes(&einsum.axes).as_str() {
+            "abc,ac->ab" => RowKind::MatVec,
+            "ab,abc->ac" => RowKind::VecMat,
             _ => continue,
         };
-        let fits = model
-            .node_input_facts(id)?
-            .iter()
-            .all(|f| f.datum_type == f32::datum_type() && f.konst.is_none())
-            && {
-                let f = model.node_input_facts(id)?;
-                f[0].shape[0] == f[1].shape[0]
-            };
+        let fits = {
+            let f = model.node_input_facts(id)?;
+            f.iter()
+                .all(|f| f.datum_type == f32::datum_type() && f.konst.is_none())
+                && f[0].shape[0] == f[1].shape[0]
+        };
         if !fits {
             continue;
         }
@@ -184,6 +155,25 @@ pub fn use_row_products(model: &mut TypedModel) -> TractResult<usize> {
         replaced += 1;
     }
     Ok(replaced)
+}
+
+/// `axes` written with its letters renamed `a`, `b`, ... in order of first use, so a pattern is
+/// matched whatever letters tract picked: `amk,ak->am` becomes `abc,ac->ab`.
+fn canonical_axes(axes: &tract_onnx::tract_core::axes::AxesMapping) -> String {
+    let mut seen: Vec<char> = Vec::new();
+    axes.to_string()
+        .chars()
+        .map(|c| {
+            if !c.is_alphanumeric() {
+                return c;
+            }
+            let k = seen.iter().position(|&s| s == c).unwrap_or_else(|| {
+                seen.push(c);
+                seen.len() - 1
+            });
+            char::from_u32('a' as u32 + k as u32).unwrap_or('?')
+        })
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
