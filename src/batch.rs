@@ -247,6 +247,32 @@ fn split_rows(
     groups
 }
 
+/// [`split_rows`], then grows `runners` to one shared-plan state per group; returns the
+/// number of groups.
+fn split_runs(
+    chars: &[&mut Character],
+    from: &[usize],
+    shared_plan: Option<&Graph>,
+    styles: &mut Vec<(usize, usize)>,
+    per_row: &mut Vec<usize>,
+    shared_rows: &mut Vec<Vec<usize>>,
+    runners: &mut Vec<Runner>,
+) -> Result<usize> {
+    let groups = split_rows(
+        chars,
+        from,
+        shared_plan.is_some(),
+        styles,
+        per_row,
+        shared_rows,
+    );
+    if groups > 0 {
+        let l = &chars[shared_rows[0][0]].lay;
+        ensure_shared_runners(runners, groups, shared_plan, l)?;
+    }
+    Ok(groups)
+}
+
 /// Grows `runners` to `n` states of the shared-style plan.
 fn ensure_shared_runners(
     runners: &mut Vec<Runner>,
@@ -399,18 +425,15 @@ impl Engine {
     /// runners' states.
     fn run_steps(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
         self.groups = 0;
-        let groups = split_rows(
+        let groups = split_runs(
             chars,
             &self.active,
-            self.shared_plan.is_some(),
+            self.shared_plan.as_ref(),
             &mut self.styles,
             &mut self.rows,
             &mut self.shared_rows,
-        );
-        if groups > 0 {
-            let l = &chars[self.shared_rows[0][0]].lay;
-            ensure_shared_runners(&mut self.shared, groups, self.shared_plan.as_ref(), l)?;
-        }
+            &mut self.shared,
+        )?;
         self.groups = groups;
         let shared = self.shared.iter_mut().zip(&self.shared_rows).take(groups);
         for (Runner { st, bufs }, rows) in
@@ -517,18 +540,15 @@ impl Engine {
             Some((a, b)) => (a, b),
             None => (&mut self.step, &mut self.shared),
         };
-        let groups = split_rows(
+        let groups = split_runs(
             chars,
             &self.pend,
-            self.shared_plan.is_some(),
+            self.shared_plan.as_ref(),
             &mut self.styles,
             &mut self.rows,
             &mut self.shared_rows,
-        );
-        if groups > 0 {
-            let l = &chars[self.shared_rows[0][0]].lay;
-            ensure_shared_runners(shared, groups, self.shared_plan.as_ref(), l)?;
-        }
+            shared,
+        )?;
         for t in 1..=WARMUP {
             let shared_runs = shared.iter_mut().zip(&self.shared_rows).take(groups);
             for (Runner { st, bufs }, rows) in
