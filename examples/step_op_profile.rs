@@ -4,10 +4,11 @@
 //! summed over 20 runs after a warm-up.
 //!
 //!     cargo run --profile bench --example step_op_profile -- BUNDLE.rsmt [BATCH] [--per-row]
+//!         [--weights f32|f16|bf16]
 mod common;
 
-use rsmt::model::Model;
-use rsmt::nets::Sizes;
+use rsmt::model::{Model, ModelOptions};
+use rsmt::nets::WeightFormat;
 use rsmt::style::Style;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -26,7 +27,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .ok_or("usage: step_op_profile BUNDLE.rsmt [BATCH] [--per-row]")?;
     let batch: usize = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(64);
     let per_row = args.iter().any(|a| a == "--per-row");
-    let model = Arc::new(Model::from_file(path)?);
+    let weights = match args.iter().position(|a| a == "--weights") {
+        Some(i) => args
+            .get(i + 1)
+            .and_then(|s| WeightFormat::from_name(s))
+            .ok_or("--weights takes f32, f16 or bf16")?,
+        None => WeightFormat::F32,
+    };
+    let model = Arc::new(Model::from_file_with(path, ModelOptions { weights })?);
     let name = model.manifest().styles.first().ok_or("no built-in style")?;
     let style = Style::builtin(&model, name)?;
     let tp = style.style_frames();
@@ -35,25 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (Some(g), false) => g,
         _ => &nets.step,
     };
-    let sizes = Sizes {
-        batch,
-        frames: 0,
-        style_frames: tp,
-    };
-    let mut st = step.spawn()?;
-    st.prepare(&sizes)?;
-    for i in 0..step.inputs().len() {
-        st.with_input_mut(i, |x| x.fill(0.01))?;
-    }
-    // The style caches are the built-in style's, once per row of the input.
-    for (k, c) in style.caches().iter().enumerate() {
-        st.with_input_mut(rsmt::nets::io::step::FILM_FIRST + k, |x| {
-            for row in x.chunks_mut(c.len()) {
-                row.copy_from_slice(c);
-            }
-        })?;
-    }
-    st.run_prepared()?;
+    let (mut st, sizes) = common::step_state(step, &style, batch)?;
     let runs = 20;
     let mut by_op: HashMap<String, (f64, usize)> = HashMap::new();
     let mut by_node: HashMap<String, (String, f64)> = HashMap::new();

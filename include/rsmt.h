@@ -66,13 +66,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 2
+#define RSMT_ABI_VERSION_MINOR 3
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65538
+#define RSMT_ABI_VERSION 65539
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -120,6 +120,22 @@
  * the target is the target moved back by `root_velocity / fps`). `target_prev` must be NULL.
  */
 #define RSMT_TARGET_USE_ROOT_VELOCITY 1
+
+/**
+ * Weight matrices as f32: the default, and the path the golden tests hold to the reference.
+ */
+#define RSMT_WEIGHTS_F32 0
+
+/**
+ * Weight matrices as IEEE f16, widened to f32 in the product: half the weight memory and the
+ * bytes a step reads; joints drift from f32's by under 1 cm over 40 frames.
+ */
+#define RSMT_WEIGHTS_F16 1
+
+/**
+ * Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision.
+ */
+#define RSMT_WEIGHTS_BF16 2
 
 /**
  * `rsmt_rig_desc.reference`: whichever of the two below is nearer the rig's rest pose (the
@@ -408,6 +424,22 @@ typedef struct rsmt_target_desc {
 } rsmt_target_desc;
 
 /**
+ * How a model is loaded (ABI 1.3). Fill it with `rsmt_model_options_default` (after setting
+ * `struct_size = sizeof(rsmt_model_options)`), then change what you need.
+ */
+typedef struct rsmt_model_options {
+    /**
+     * In: `sizeof(rsmt_model_options)`.
+     */
+    uint32_t struct_size;
+    /**
+     * How the networks hold their weight matrices: `RSMT_WEIGHTS_*`. Default
+     * `RSMT_WEIGHTS_F32`.
+     */
+    uint32_t weights;
+} rsmt_model_options;
+
+/**
  * Facts about a model. Fill `struct_size` with `sizeof(rsmt_model_info)` before calling
  * `rsmt_get_model_info`; the library writes at most `struct_size` bytes, so a caller built against
  * an older, shorter version of this struct stays compatible.
@@ -465,6 +497,10 @@ typedef struct rsmt_model_info {
      * 1 if the bundle carries the phase autoencoder (`graph.pae`), else 0.
      */
     uint32_t has_pae;
+    /**
+     * ABI 1.3: how the model holds its weight matrices, an `RSMT_WEIGHTS_*` value.
+     */
+    uint32_t weights;
 } rsmt_model_info;
 
 /**
@@ -848,6 +884,17 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
                             rsmt_status *status_out);
 
 /**
+ * Fills `*options` with the defaults listed at each field of `rsmt_model_options`. Set
+ * `options->struct_size = sizeof(rsmt_model_options)` first (it is kept).
+ * `RSMT_STATUS_NULL_ARGUMENT` if `options` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written)
+ * for a bad `struct_size`.
+ *
+ * # Safety
+ * `options` must point to a writable `rsmt_model_options` of `options->struct_size` bytes.
+ */
+rsmt_status rsmt_model_options_default(struct rsmt_model_options *options);
+
+/**
  * Loads a `.rsmt` bundle file, validates it, builds and dry-runs its networks, and returns a
  * new model handle in `*out`. Takes tens to hundreds of milliseconds: call it off the game
  * thread. Destroy the model with `rsmt_destroy_model` (or `rsmt_destroy_all`).
@@ -861,6 +908,19 @@ rsmt_status rsmt_load_model(const char *path,
                             rsmt_model *out);
 
 /**
+ * As `rsmt_load_model`, with `options` (ABI 1.3). `RSMT_STATUS_NULL_ARGUMENT` if `options`
+ * is NULL, `RSMT_STATUS_WRONG_SIZE` for a bad `options->struct_size`,
+ * `RSMT_STATUS_INVALID_ARGUMENT` for an unknown `options->weights`. `*out` is unchanged on
+ * error.
+ *
+ * # Safety
+ * As `rsmt_load_model`; `options` must point to a readable `rsmt_model_options`.
+ */
+rsmt_status rsmt_load_model_with_options(const char *path,
+                                         const struct rsmt_model_options *options,
+                                         rsmt_model *out);
+
+/**
  * As `rsmt_load_model`, from `len` bytes in memory (copied; the buffer may be freed after the
  * call). `*out` is unchanged on error.
  *
@@ -872,6 +932,18 @@ rsmt_status rsmt_load_model_from_memory(const uint8_t *bytes,
                                         rsmt_model *out);
 
 /**
+ * As `rsmt_load_model_from_memory`, with `options` (ABI 1.3; errors as
+ * `rsmt_load_model_with_options`). `*out` is unchanged on error.
+ *
+ * # Safety
+ * As `rsmt_load_model_from_memory`; `options` must point to a readable `rsmt_model_options`.
+ */
+rsmt_status rsmt_load_model_from_memory_with_options(const uint8_t *bytes,
+                                                     size_t len,
+                                                     const struct rsmt_model_options *options,
+                                                     rsmt_model *out);
+
+/**
  * Loads the model embedded in the library at build time (cargo feature `embed-default-model`,
  * on by default). Returns `RSMT_STATUS_UNSUPPORTED` when this build embeds none. `*out` is
  * unchanged on error.
@@ -880,6 +952,16 @@ rsmt_status rsmt_load_model_from_memory(const uint8_t *bytes,
  * `out` must point to a writable `rsmt_model`.
  */
 rsmt_status rsmt_load_default_model(rsmt_model *out);
+
+/**
+ * As `rsmt_load_default_model`, with `options` (ABI 1.3; errors as
+ * `rsmt_load_model_with_options`). `*out` is unchanged on error.
+ *
+ * # Safety
+ * `options` must point to a readable `rsmt_model_options`; `out` to a writable `rsmt_model`.
+ */
+rsmt_status rsmt_load_default_model_with_options(const struct rsmt_model_options *options,
+                                                 rsmt_model *out);
 
 /**
  * Destroys a model handle. The handle is invalid at once; the model's memory is freed when

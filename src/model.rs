@@ -7,11 +7,22 @@ use std::sync::Arc;
 use crate::bundle::{Bundle, Manifest};
 use crate::error::{Error, Result};
 use crate::features::{Layout, TtaTable};
-use crate::nets::Nets;
+use crate::nets::{Nets, WeightFormat};
+
+/// How a model is loaded. `Default` is the golden path: f32 weights.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ModelOptions {
+    /// How the networks hold their weight matrices. [`WeightFormat::F16`] and
+    /// [`WeightFormat::Bf16`] halve the weight memory and the bytes a step reads (batch-1 steps
+    /// are bound by them); poses then drift from f32's by under 1 cm over 40 frames
+    /// (`tests/golden.rs`).
+    pub weights: WeightFormat,
+}
 
 #[derive(Debug)]
 pub struct Model {
     bundle: Bundle,
+    options: ModelOptions,
     nets: Arc<Nets>,
     /// Time-to-arrival embeddings of the step's `tta_enc` and `tta_style` inputs, per τ.
     tta: [TtaTable; 2],
@@ -21,11 +32,17 @@ impl Model {
     /// Loads the graphs of a validated bundle, checks them against the manifest, and dry-runs
     /// each once. Takes tens to hundreds of milliseconds: load off the game thread.
     pub fn from_bundle(bundle: Bundle) -> Result<Model> {
-        let nets = Nets::from_bundle(&bundle)?;
+        Model::from_bundle_with(bundle, ModelOptions::default())
+    }
+
+    /// [`Model::from_bundle`] with `options`.
+    pub fn from_bundle_with(bundle: Bundle, options: ModelOptions) -> Result<Model> {
+        let nets = Nets::from_bundle(&bundle, options.weights)?;
         nets.dry_run(bundle.manifest())?;
         let l = Layout::new(bundle.manifest())?;
         Ok(Model {
             bundle,
+            options,
             nets: Arc::new(nets),
             tta: [
                 TtaTable::new(l.enc, l.tta_max),
@@ -36,17 +53,33 @@ impl Model {
 
     /// [`Bundle::from_bytes`] then [`Model::from_bundle`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Model> {
-        Model::from_bundle(Bundle::from_bytes(bytes)?)
+        Model::from_bytes_with(bytes, ModelOptions::default())
+    }
+
+    /// [`Model::from_bytes`] with `options`.
+    pub fn from_bytes_with(bytes: &[u8], options: ModelOptions) -> Result<Model> {
+        Model::from_bundle_with(Bundle::from_bytes(bytes)?, options)
     }
 
     /// [`Bundle::from_file`] then [`Model::from_bundle`].
     pub fn from_file(path: impl AsRef<Path>) -> Result<Model> {
+        Model::from_file_with(path, ModelOptions::default())
+    }
+
+    /// [`Model::from_file`] with `options`.
+    pub fn from_file_with(path: impl AsRef<Path>, options: ModelOptions) -> Result<Model> {
         let path = path.as_ref();
-        Model::from_bundle(Bundle::from_file(path)?).map_err(|e| e.context(path.display()))
+        Model::from_bundle_with(Bundle::from_file(path)?, options)
+            .map_err(|e| e.context(path.display()))
     }
 
     /// The model embedded at build time (see [`default_bundle_source`]).
     pub fn load_default() -> Result<Model> {
+        Model::load_default_with(ModelOptions::default())
+    }
+
+    /// [`Model::load_default`] with `options`.
+    pub fn load_default_with(options: ModelOptions) -> Result<Model> {
         let bytes = default_bundle_bytes().ok_or_else(|| {
             Error::Unsupported(
                 if cfg!(feature = "embed-default-model") {
@@ -58,11 +91,15 @@ impl Model {
                 .to_string(),
             )
         })?;
-        Model::from_bytes(bytes).map_err(|e| e.context("embedded default model"))
+        Model::from_bytes_with(bytes, options).map_err(|e| e.context("embedded default model"))
     }
 
     pub fn bundle(&self) -> &Bundle {
         &self.bundle
+    }
+
+    pub fn options(&self) -> ModelOptions {
+        self.options
     }
 
     pub fn manifest(&self) -> &Manifest {

@@ -17,7 +17,9 @@ use tract_onnx::prelude::*;
 use crate::bundle::{Bundle, Dim, GraphDesc, Manifest, STYLE_OUTPUTS, shape_string};
 use crate::error::{Error, Result};
 
+mod compact;
 mod ops;
+pub use compact::{CompactReport, WeightFormat};
 pub use ops::onnx;
 
 /// Canonical input/output indices of each graph (docs/bundle.md §4 table order).
@@ -132,6 +134,8 @@ struct GraphInner {
     /// canonical index → ONNX index
     input_to_onnx: Vec<usize>,
     output_to_onnx: Vec<usize>,
+    /// The products [`compact::use_compact_weights`] replaced.
+    compact: CompactReport,
 }
 
 /// One optimised graph, shared and immutable. `Clone` is an `Arc` clone.
@@ -163,22 +167,24 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
     ) -> Result<Graph> {
-        Self::from_onnx_broadcast(name, bytes, declared, canonical, &[])
+        Self::from_onnx_broadcast(name, bytes, declared, canonical, &[], WeightFormat::F32)
     }
 
     /// [`Graph::from_onnx`] with the inputs named in `broadcast` taken at batch 1 (their leading
     /// `batch` axis fixed to 1), broadcast over the other inputs' batch by the graph's own ops.
     /// Fails where the graph cannot broadcast them (a reshape that names the batch, say).
+    /// `weights`: how its weight matrices are held ([`WeightFormat`]).
     pub fn from_onnx_broadcast(
         name: &str,
         bytes: &[u8],
         declared: &GraphDesc,
         canonical: &GraphDesc,
         broadcast: &[&str],
+        weights: WeightFormat,
     ) -> Result<Graph> {
         // tract may panic on malformed protobufs (it indexes by name); keep that inside.
         let r = catch_unwind(AssertUnwindSafe(|| {
-            Self::load(name, bytes, declared, canonical, broadcast)
+            Self::load(name, bytes, declared, canonical, broadcast, weights)
         }));
         match r {
             Ok(r) => r,
@@ -195,6 +201,7 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
         broadcast: &[&str],
+        weights: WeightFormat,
     ) -> Result<Graph> {
         // Output and intermediate shapes are inferred by tract rather than read from
         // value-info: dynamo exports name derived dims (`frames - 8`) in ways tract cannot
@@ -261,6 +268,8 @@ impl Graph {
         let mut optimized = typed;
         declutter(&mut optimized).map_err(|e| tract_err(name, "decluttering", e))?;
         ops::use_row_products(&mut optimized).map_err(|e| tract_err(name, "row products", e))?;
+        let compact = compact::use_compact_weights(&mut optimized, weights)
+            .map_err(|e| tract_err(name, "compact weights", e))?;
         optimized
             .optimize()
             .map_err(|e| tract_err(name, "optimisation", e))?;
@@ -291,12 +300,18 @@ impl Graph {
                 outputs: canonical.outputs.clone(),
                 input_to_onnx,
                 output_to_onnx,
+                compact,
             }),
         })
     }
 
     pub fn name(&self) -> &str {
         &self.inner.name
+    }
+
+    /// The weight matrices this graph holds in a compact format (none for f32).
+    pub fn compact(&self) -> CompactReport {
+        self.inner.compact
     }
     /// Inputs in canonical order (names and manifest shapes).
     pub fn inputs(&self) -> &[crate::bundle::TensorDesc] {
@@ -756,7 +771,8 @@ pub struct Nets {
 
 impl Nets {
     /// Loads every graph of `bundle` and checks its I/O against the manifest. Does not dry-run.
-    pub fn from_bundle(bundle: &Bundle) -> Result<Nets> {
+    /// `weights`: how the graphs hold their weight matrices.
+    pub fn from_bundle(bundle: &Bundle, weights: WeightFormat) -> Result<Nets> {
         let m = bundle.manifest();
         let load = |name: &str, broadcast: &[&str]| -> Result<Graph> {
             let bytes = bundle.graph_bytes(name).ok_or_else(|| {
@@ -768,7 +784,7 @@ impl Nets {
             let canonical = m
                 .expected_graph(name)
                 .ok_or_else(|| Error::BundleContract(format!("unknown graph `{name}`")))?;
-            Graph::from_onnx_broadcast(name, bytes, declared, &canonical, broadcast)
+            Graph::from_onnx_broadcast(name, bytes, declared, &canonical, broadcast, weights)
         };
         let step = load("step", &[])?;
         Ok(Nets {
@@ -782,6 +798,26 @@ impl Nets {
             } else {
                 None
             },
+        })
+    }
+
+    /// Every graph's [`Graph::compact`] report, summed.
+    pub fn compact(&self) -> CompactReport {
+        let graphs = [Some(&self.style), Some(&self.target), Some(&self.step)]
+            .into_iter()
+            .chain([
+                self.step_shared.as_ref(),
+                Some(&self.phase),
+                self.pae.as_ref(),
+            ]);
+        graphs.flatten().fold(CompactReport::default(), |a, g| {
+            let c = g.compact();
+            CompactReport {
+                products: a.products + c.products,
+                f32_bytes: a.f32_bytes + c.f32_bytes,
+                packed_bytes: a.packed_bytes + c.packed_bytes,
+                kept_f32: a.kept_f32 + c.kept_f32,
+            }
         })
     }
 
@@ -947,6 +983,49 @@ mod tests {
     /// are [`ops::RowProduct`]s, and element-wise binary ops on equal shapes are specialised
     /// (tract leaves them generic unless it can prove the symbolic batch is at least 1). The
     /// generic form made the step 12% slower at batch 64.
+    /// With compact weights every weight product of the step plans is a `CompactProduct`
+    /// with its bias folded in: no tract product is left with a constant operand, and no
+    /// constant `Add` of a product's width follows one.
+    #[test]
+    fn compact_weights_take_every_step_product_and_its_bias() {
+        let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt"))
+            .expect("models/default.rsmt");
+        for weights in [WeightFormat::F16, WeightFormat::Bf16] {
+            let options = crate::model::ModelOptions { weights };
+            let model = crate::model::Model::from_bytes_with(&bytes, options).unwrap();
+            for graph in [Some(&model.nets().step), model.nets().step_shared.as_ref()] {
+                let graph = graph.unwrap();
+                let m = graph.inner.plan.model();
+                let products: Vec<_> = m
+                    .nodes()
+                    .iter()
+                    .filter_map(|n| n.op_as::<compact::CompactProduct>())
+                    .collect();
+                assert_eq!(products.len(), 19, "{weights}");
+                assert_eq!(graph.compact().products, 19);
+                assert!(
+                    products.iter().all(|p| p.has_bias()),
+                    "{weights}: a bias left out"
+                );
+                for node in m.nodes() {
+                    let name = node.op().name();
+                    if name.contains("MatMul") {
+                        let facts = m.node_input_facts(node.id).unwrap();
+                        // (A scale or a bias, fused by tract into the attention's products, is
+                        // fine: a matrix is not.)
+                        let matrix = |k: &Tensor| k.shape().iter().filter(|&&d| d > 1).count() > 1;
+                        assert!(
+                            facts
+                                .iter()
+                                .all(|f| f.konst.as_deref().is_none_or(|k| !matrix(k))),
+                            "{weights}: {node} still has a constant operand: {facts:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_step_plans_have_rsmt_ops_and_specialised_binary_ops() {
         let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.rsmt"))

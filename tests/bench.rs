@@ -90,6 +90,36 @@ fn bench(out: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(out).unwrap()).expect("the bench writes JSON")
 }
 
+/// With compact weights the `bundle` entry names them and the drift from f32, and the step
+/// reads about half the weight bytes.
+#[test]
+fn bench_with_compact_weights_reports_their_drift() {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-f16");
+    std::fs::create_dir_all(&d).unwrap();
+    let json = |extra: &[&str], name: &str| -> Value {
+        let out = d.join(name);
+        let o = Command::new(BIN)
+            .args(["bench", "--bundle", FIXTURE, "--quick", "--quiet", "--json"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .expect("runs the rsmt binary");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap()
+    };
+    let f32_run = json(&[], "f32.json");
+    let f16_run = json(&["--weights", "f16"], "f16.json");
+    assert_eq!(f16_run["bundle"]["weights"], "f16");
+    let drift = f16_run["bundle"]["drift_cm"].as_f64().unwrap();
+    assert!(drift > 0.0 && drift.is_finite(), "{drift}");
+    let bytes = |j: &Value| j["bundle"]["weight_bytes_per_step"].as_f64().unwrap();
+    let ratio = bytes(&f16_run) / bytes(&f32_run);
+    assert!(
+        (0.45..0.65).contains(&ratio),
+        "f16 / f32 weight bytes {ratio}"
+    );
+}
+
 /// A Python with the peer script's packages, if there is one.
 fn peer_python() -> Option<PathBuf> {
     let p = std::env::var_os("RSMT_PYTHON")

@@ -246,6 +246,16 @@ fn info_describes_the_bundle() {
     ] {
         assert!(out.contains(want), "`{want}` missing from:\n{out}");
     }
+    assert!(out.contains("weights in memory f32\n"), "{out}");
+    let o = run(&["info", "--weights", "bf16", FIXTURE], &d);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = text(&o.stdout);
+    assert!(out.contains("weights in memory bf16 ("), "{out}");
+    bad(
+        &d,
+        &["info", "--weights", "f8", FIXTURE],
+        &["f8", "f32, f16 or bf16"],
+    );
     // the embedded model (the fixture, or a trained default when one was built in)
     let o = run(&["info"], &d);
     assert!(o.status.success(), "{}", text(&o.stderr));

@@ -738,22 +738,31 @@ class Model {
     ~Model() { reset(); }
 
     /// Loads a .rsmt file (tens to hundreds of milliseconds: call it off the game thread).
-    static Ret<Model> load(const char *path) {
+    /// `weights` (RSMT_WEIGHTS_*): how the networks hold their weight matrices; F16 and BF16
+    /// halve their memory, and joints drift from F32's by under 1 cm over 40 frames.
+    static Ret<Model> load(const char *path, uint32_t weights = RSMT_WEIGHTS_F32) {
+        rsmt_model_options o = options(weights);
         rsmt_model h = 0;
-        RSMT_HPP_CHECK_(rsmt_load_model(path, &h));
+        RSMT_HPP_CHECK_(rsmt_load_model_with_options(path, &o, &h));
         return Model(h);
     }
-    static Ret<Model> load(const std::string &path) { return load(path.c_str()); }
+    static Ret<Model> load(const std::string &path, uint32_t weights = RSMT_WEIGHTS_F32) {
+        return load(path.c_str(), weights);
+    }
     /// Loads a bundle from memory (copied; the bytes may be freed afterwards).
-    static Ret<Model> load_from_memory(Span<const uint8_t> bytes) {
+    static Ret<Model> load_from_memory(Span<const uint8_t> bytes,
+                                       uint32_t weights = RSMT_WEIGHTS_F32) {
+        rsmt_model_options o = options(weights);
         rsmt_model h = 0;
-        RSMT_HPP_CHECK_(rsmt_load_model_from_memory(bytes.data(), bytes.size(), &h));
+        RSMT_HPP_CHECK_(
+            rsmt_load_model_from_memory_with_options(bytes.data(), bytes.size(), &o, &h));
         return Model(h);
     }
     /// The model embedded at build time (RSMT_STATUS_UNSUPPORTED when the build has none).
-    static Ret<Model> load_default() {
+    static Ret<Model> load_default(uint32_t weights = RSMT_WEIGHTS_F32) {
+        rsmt_model_options o = options(weights);
         rsmt_model h = 0;
-        RSMT_HPP_CHECK_(rsmt_load_default_model(&h));
+        RSMT_HPP_CHECK_(rsmt_load_default_model_with_options(&o, &h));
         return Model(h);
     }
 
@@ -899,6 +908,15 @@ class Model {
 
   private:
     explicit Model(rsmt_model handle) noexcept : id_(handle) {}
+    /// The defaults with `weights` set (an unknown value is the load's error to report).
+    static rsmt_model_options options(uint32_t weights) noexcept {
+        rsmt_model_options o;
+        std::memset(&o, 0, sizeof o);
+        o.struct_size = static_cast<uint32_t>(sizeof o);
+        rsmt_model_options_default(&o);
+        o.weights = weights;
+        return o;
+    }
 
     template <class F, class... A>
     Ret<std::string> text(F f, A... args) const {

@@ -77,6 +77,19 @@ namespace Rsmt
         Holding = 8,
     }
 
+    /// <summary>
+    /// How a model holds its weight matrices in memory (RSMT_WEIGHTS_*). F16 and Bf16 halve the
+    /// weight memory and the bytes a step reads; joints drift from F32's by under 1 cm over 40
+    /// frames. ABI 1.3.
+    /// </summary>
+    public enum Weights : uint
+    {
+        /// <summary>The default: the reference path.</summary>
+        F32 = 0,
+        F16 = 1,
+        Bf16 = 2,
+    }
+
     /// <summary>Coordinate convention of a character's poses (RSMT_CONVENTION_*).</summary>
     /// <summary>
     /// The model posture a rig's rest pose is matched against (rsmt_rig_desc.reference): it
@@ -218,6 +231,17 @@ namespace Rsmt
         public uint MinStartFrames;
         public uint PhaseChannels;
         public uint HasPae;
+        /// <summary>RSMT_WEIGHTS_*: how the model holds its weight matrices. ABI 1.3.</summary>
+        public uint Weights;
+    }
+
+    /// <summary>rsmt_model_options (ABI 1.3). Set StructSize, call rsmt_model_options_default.</summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public struct ModelOptions
+    {
+        public uint StructSize;
+        /// <summary>RSMT_WEIGHTS_*.</summary>
+        public uint Weights;
     }
 
     /// <summary>
@@ -233,8 +257,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 2;
-        public const uint RSMT_ABI_VERSION = 65538;
+        public const uint RSMT_ABI_VERSION_MINOR = 3;
+        public const uint RSMT_ABI_VERSION = 65539;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -247,6 +271,9 @@ namespace Rsmt
         public const uint RSMT_REFERENCE_UPRIGHT = 1;
         public const uint RSMT_REFERENCE_MODEL_REST = 2;
         public const uint RSMT_TARGET_USE_ROOT_VELOCITY = 1;
+        public const uint RSMT_WEIGHTS_F32 = 0;
+        public const uint RSMT_WEIGHTS_F16 = 1;
+        public const uint RSMT_WEIGHTS_BF16 = 2;
 
         // Library
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -267,6 +294,14 @@ namespace Rsmt
         public static extern Status rsmt_load_model_from_memory(byte* bytes, UIntPtr len, ulong* result);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_load_default_model(ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_options_default(ModelOptions* options);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_model_with_options(byte* path, ModelOptions* options, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_model_from_memory_with_options(byte* bytes, UIntPtr len, ModelOptions* options, ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_load_default_model_with_options(ModelOptions* options, ulong* result);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_destroy_model(ulong model);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -544,35 +579,50 @@ namespace Rsmt
             return NativeMethods.rsmt_destroy_model(handle);
         }
 
-        /// <summary>Loads a .rsmt file (tens to hundreds of ms; call it off the game thread).</summary>
-        public static Model Load(string path)
+        static ModelOptions Options(Weights weights)
+        {
+            ModelOptions o = new ModelOptions();
+            o.StructSize = (uint)sizeof(ModelOptions);
+            Library.Check(NativeMethods.rsmt_model_options_default(&o));
+            o.Weights = (uint)weights;
+            return o;
+        }
+
+        /// <summary>
+        /// Loads a .rsmt file (tens to hundreds of ms; call it off the game thread), its weight
+        /// matrices held as <paramref name="weights"/>.
+        /// </summary>
+        public static Model Load(string path, Weights weights = Weights.F32)
         {
             Library.Require(path != null, Status.NullArgument, "path is null");
             byte[] z = Library.ToUtf8Z(path);
+            ModelOptions o = Options(weights);
             ulong h = 0;
             fixed (byte* p = z)
             {
-                Library.Check(NativeMethods.rsmt_load_model(p, &h));
+                Library.Check(NativeMethods.rsmt_load_model_with_options(p, &o, &h));
             }
             return new Model(h);
         }
 
         /// <summary>Loads a bundle from memory (copied).</summary>
-        public static Model LoadFromMemory(ReadOnlySpan<byte> bytes)
+        public static Model LoadFromMemory(ReadOnlySpan<byte> bytes, Weights weights = Weights.F32)
         {
+            ModelOptions o = Options(weights);
             ulong h = 0;
             fixed (byte* p = &MemoryMarshal.GetReference(bytes))
             {
-                Library.Check(NativeMethods.rsmt_load_model_from_memory(p, (UIntPtr)bytes.Length, &h));
+                Library.Check(NativeMethods.rsmt_load_model_from_memory_with_options(p, (UIntPtr)bytes.Length, &o, &h));
             }
             return new Model(h);
         }
 
         /// <summary>The model embedded in the library (Status.Unsupported when there is none).</summary>
-        public static Model LoadDefault()
+        public static Model LoadDefault(Weights weights = Weights.F32)
         {
+            ModelOptions o = Options(weights);
             ulong h = 0;
-            Library.Check(NativeMethods.rsmt_load_default_model(&h));
+            Library.Check(NativeMethods.rsmt_load_default_model_with_options(&o, &h));
             return new Model(h);
         }
 

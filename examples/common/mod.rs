@@ -4,6 +4,8 @@
 use rsmt::batch::{BatchScratch, step_batch};
 use rsmt::character::{Character, StepFlags};
 use rsmt::error::Result;
+use rsmt::nets::{Graph, GraphState, Sizes};
+use rsmt::style::Style;
 
 /// This thread's CPU time in seconds.
 pub fn thread_seconds() -> f64 {
@@ -62,4 +64,29 @@ pub fn steady_step_times(
     }
     times.sort_by(f64::total_cmp);
     Ok(times)
+}
+
+/// A state of the `step` graph `graph` prepared for `batch` rows: every input 0.01 but the
+/// style caches, which are `style`'s (once, or once per row, as the plan takes them); run
+/// once.
+pub fn step_state(graph: &Graph, style: &Style, batch: usize) -> Result<(GraphState, Sizes)> {
+    let sizes = Sizes {
+        batch,
+        frames: 0,
+        style_frames: style.style_frames(),
+    };
+    let mut st = graph.spawn()?;
+    st.prepare(&sizes)?;
+    for i in 0..graph.inputs().len() {
+        st.with_input_mut(i, |x| x.fill(0.01))?;
+    }
+    for (k, c) in style.caches().iter().enumerate() {
+        st.with_input_mut(rsmt::nets::io::step::FILM_FIRST + k, |x| {
+            for row in x.chunks_mut(c.len()) {
+                row.copy_from_slice(c);
+            }
+        })?;
+    }
+    st.run_prepared()?;
+    Ok((st, sizes))
 }

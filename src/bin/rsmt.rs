@@ -16,6 +16,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use rsmt::nets::WeightFormat;
 
 // The crate root is src/bin/rsmt.rs, so its modules would be looked for in src/bin/.
 #[path = "rsmt/bake.rs"]
@@ -84,6 +85,9 @@ enum Cmd {
 pub struct InfoArgs {
     /// The .rsmt bundle; default: the model embedded in this build.
     pub bundle: Option<PathBuf>,
+    /// How the networks hold their weight matrices in memory.
+    #[arg(long, value_name = "f32|f16|bf16", default_value = "f32", value_parser = parse_weights)]
+    pub weights: WeightFormat,
 }
 
 #[derive(Args, Debug)]
@@ -151,6 +155,10 @@ pub struct BakeArgs {
         allow_negative_numbers = true
     )]
     pub noise: f32,
+    /// How the networks hold their weight matrices: f32 (the default, the reference), or f16 or
+    /// bf16 (half the memory and bandwidth; joints drift under 1 cm over 40 frames).
+    #[arg(long, value_name = "f32|f16|bf16", default_value = "f32", value_parser = parse_weights)]
+    pub weights: WeightFormat,
     /// Frame rate of the output BVH (resampled; default: the model's).
     #[arg(long, value_name = "FPS", allow_negative_numbers = true)]
     pub fps: Option<f32>,
@@ -248,6 +256,10 @@ fn parse_range(s: &str) -> Result<FrameRange, String> {
         }
     }
     Ok(r)
+}
+
+pub fn parse_weights(s: &str) -> Result<WeightFormat, String> {
+    WeightFormat::from_name(s).ok_or_else(|| format!("`{s}`: expected f32, f16 or bf16"))
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {

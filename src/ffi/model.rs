@@ -8,7 +8,8 @@ use super::panic::ffi_boundary;
 use super::ptr;
 use super::status::RsmtStatus;
 use crate::error::{Error, Result};
-use crate::model::Model;
+use crate::model::{Model, ModelOptions};
+use crate::nets::WeightFormat;
 
 /// Every live model. Characters and styles hold `Arc` clones, so destroying a model frees it
 /// only when the last of them goes.
@@ -53,10 +54,97 @@ pub struct RsmtModelInfo {
     pub phase_channels: u32,
     /// 1 if the bundle carries the phase autoencoder (`graph.pae`), else 0.
     pub has_pae: u32,
+    /// ABI 1.3: how the model holds its weight matrices, an `RSMT_WEIGHTS_*` value.
+    pub weights: u32,
 }
 
-/// Size of the first published `rsmt_model_info`; smaller `struct_size` values are rejected.
-const MODEL_INFO_V1_SIZE: usize = std::mem::size_of::<RsmtModelInfo>();
+/// Size of the first published `rsmt_model_info` (ABI 1.0, up to `has_pae`); smaller
+/// `struct_size` values are rejected.
+const MODEL_INFO_V1_SIZE: usize = std::mem::offset_of!(RsmtModelInfo, weights);
+
+/// Weight matrices as f32: the default, and the path the golden tests hold to the reference.
+pub const RSMT_WEIGHTS_F32: u32 = 0;
+/// Weight matrices as IEEE f16, widened to f32 in the product: half the weight memory and the
+/// bytes a step reads; joints drift from f32's by under 1 cm over 40 frames.
+pub const RSMT_WEIGHTS_F16: u32 = 1;
+/// Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision.
+pub const RSMT_WEIGHTS_BF16: u32 = 2;
+
+const WEIGHTS: [(u32, WeightFormat); 3] = [
+    (RSMT_WEIGHTS_F32, WeightFormat::F32),
+    (RSMT_WEIGHTS_F16, WeightFormat::F16),
+    (RSMT_WEIGHTS_BF16, WeightFormat::Bf16),
+];
+
+fn weights_code(w: WeightFormat) -> u32 {
+    WEIGHTS
+        .iter()
+        .find(|(_, f)| *f == w)
+        .map_or(RSMT_WEIGHTS_F32, |(c, _)| *c)
+}
+
+/// How a model is loaded (ABI 1.3). Fill it with `rsmt_model_options_default` (after setting
+/// `struct_size = sizeof(rsmt_model_options)`), then change what you need.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RsmtModelOptions {
+    /// In: `sizeof(rsmt_model_options)`.
+    pub struct_size: u32,
+    /// How the networks hold their weight matrices: `RSMT_WEIGHTS_*`. Default
+    /// `RSMT_WEIGHTS_F32`.
+    pub weights: u32,
+}
+
+impl Default for RsmtModelOptions {
+    fn default() -> Self {
+        RsmtModelOptions {
+            struct_size: std::mem::size_of::<RsmtModelOptions>() as u32,
+            weights: RSMT_WEIGHTS_F32,
+        }
+    }
+}
+
+const MODEL_OPTIONS_V1_SIZE: usize = std::mem::size_of::<RsmtModelOptions>();
+
+/// The options behind `options`, checked.
+///
+/// # Safety
+/// `options` is NULL or points to a readable `rsmt_model_options`.
+unsafe fn read_options(options: *const RsmtModelOptions) -> Result<ModelOptions> {
+    let o = unsafe { super::style::read_struct(options, MODEL_OPTIONS_V1_SIZE, "options") }?;
+    let weights = WEIGHTS
+        .iter()
+        .find(|(c, _)| *c == o.weights)
+        .map(|(_, f)| *f)
+        .ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "options->weights = {} is not an RSMT_WEIGHTS_* value (0 f32, 1 f16, 2 bf16)",
+                o.weights
+            ))
+        })?;
+    Ok(ModelOptions { weights })
+}
+
+/// Fills `*options` with the defaults listed at each field of `rsmt_model_options`. Set
+/// `options->struct_size = sizeof(rsmt_model_options)` first (it is kept).
+/// `RSMT_STATUS_NULL_ARGUMENT` if `options` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written)
+/// for a bad `struct_size`.
+///
+/// # Safety
+/// `options` must point to a writable `rsmt_model_options` of `options->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_options_default(options: *mut RsmtModelOptions) -> RsmtStatus {
+    ffi_boundary!({
+        unsafe {
+            super::style::write_default(
+                options,
+                MODEL_OPTIONS_V1_SIZE,
+                RsmtModelOptions::default(),
+                "options",
+            )
+        }
+    })
+}
 
 fn register(m: Model, out: *mut RsmtModel) -> Result<()> {
     let h = MODELS.insert(m)?;
@@ -75,21 +163,48 @@ fn register(m: Model, out: *mut RsmtModel) -> Result<()> {
 /// `path` must be a NUL-terminated string; `out` must point to a writable `rsmt_model`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn rsmt_load_model(path: *const c_char, out: *mut RsmtModel) -> RsmtStatus {
+    ffi_boundary!({ unsafe { load_model(path, ModelOptions::default(), out) } })
+}
+
+/// As `rsmt_load_model`, with `options` (ABI 1.3). `RSMT_STATUS_NULL_ARGUMENT` if `options`
+/// is NULL, `RSMT_STATUS_WRONG_SIZE` for a bad `options->struct_size`,
+/// `RSMT_STATUS_INVALID_ARGUMENT` for an unknown `options->weights`. `*out` is unchanged on
+/// error.
+///
+/// # Safety
+/// As `rsmt_load_model`; `options` must point to a readable `rsmt_model_options`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_model_with_options(
+    path: *const c_char,
+    options: *const RsmtModelOptions,
+    out: *mut RsmtModel,
+) -> RsmtStatus {
     ffi_boundary!({
-        let out = ptr::out_ptr(out, "out")?;
-        let path = unsafe { ptr::in_cstr(path, "path") }?;
-        #[cfg(unix)]
-        let path = {
-            use std::os::unix::ffi::OsStrExt;
-            std::path::PathBuf::from(std::ffi::OsStr::from_bytes(path.to_bytes()))
-        };
-        #[cfg(not(unix))]
-        let path = std::path::PathBuf::from(
-            path.to_str()
-                .map_err(|e| Error::InvalidArgument(format!("`path` is not UTF-8: {e}")))?,
-        );
-        register(Model::from_file(&path)?, out)
+        let options = unsafe { read_options(options) }?;
+        unsafe { load_model(path, options, out) }
     })
+}
+
+/// # Safety
+/// As `rsmt_load_model`.
+unsafe fn load_model(
+    path: *const c_char,
+    options: ModelOptions,
+    out: *mut RsmtModel,
+) -> Result<()> {
+    let out = ptr::out_ptr(out, "out")?;
+    let path = unsafe { ptr::in_cstr(path, "path") }?;
+    #[cfg(unix)]
+    let path = {
+        use std::os::unix::ffi::OsStrExt;
+        std::path::PathBuf::from(std::ffi::OsStr::from_bytes(path.to_bytes()))
+    };
+    #[cfg(not(unix))]
+    let path = std::path::PathBuf::from(
+        path.to_str()
+            .map_err(|e| Error::InvalidArgument(format!("`path` is not UTF-8: {e}")))?,
+    );
+    register(Model::from_file_with(&path, options)?, out)
 }
 
 /// As `rsmt_load_model`, from `len` bytes in memory (copied; the buffer may be freed after the
@@ -103,14 +218,41 @@ pub unsafe extern "C" fn rsmt_load_model_from_memory(
     len: usize,
     out: *mut RsmtModel,
 ) -> RsmtStatus {
+    ffi_boundary!({ unsafe { load_model_from_memory(bytes, len, ModelOptions::default(), out) } })
+}
+
+/// As `rsmt_load_model_from_memory`, with `options` (ABI 1.3; errors as
+/// `rsmt_load_model_with_options`). `*out` is unchanged on error.
+///
+/// # Safety
+/// As `rsmt_load_model_from_memory`; `options` must point to a readable `rsmt_model_options`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_model_from_memory_with_options(
+    bytes: *const u8,
+    len: usize,
+    options: *const RsmtModelOptions,
+    out: *mut RsmtModel,
+) -> RsmtStatus {
     ffi_boundary!({
-        let out = ptr::out_ptr(out, "out")?;
-        if bytes.is_null() {
-            return Err(Error::NullArgument("bytes"));
-        }
-        let data = unsafe { ptr::in_slice(bytes, len, "bytes") }?;
-        register(Model::from_bytes(data)?, out)
+        let options = unsafe { read_options(options) }?;
+        unsafe { load_model_from_memory(bytes, len, options, out) }
     })
+}
+
+/// # Safety
+/// As `rsmt_load_model_from_memory`.
+unsafe fn load_model_from_memory(
+    bytes: *const u8,
+    len: usize,
+    options: ModelOptions,
+    out: *mut RsmtModel,
+) -> Result<()> {
+    let out = ptr::out_ptr(out, "out")?;
+    if bytes.is_null() {
+        return Err(Error::NullArgument("bytes"));
+    }
+    let data = unsafe { ptr::in_slice(bytes, len, "bytes") }?;
+    register(Model::from_bytes_with(data, options)?, out)
 }
 
 /// Loads the model embedded in the library at build time (cargo feature `embed-default-model`,
@@ -124,6 +266,23 @@ pub unsafe extern "C" fn rsmt_load_default_model(out: *mut RsmtModel) -> RsmtSta
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
         register(Model::load_default()?, out)
+    })
+}
+
+/// As `rsmt_load_default_model`, with `options` (ABI 1.3; errors as
+/// `rsmt_load_model_with_options`). `*out` is unchanged on error.
+///
+/// # Safety
+/// `options` must point to a readable `rsmt_model_options`; `out` to a writable `rsmt_model`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_load_default_model_with_options(
+    options: *const RsmtModelOptions,
+    out: *mut RsmtModel,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let options = unsafe { read_options(options) }?;
+        let out = ptr::out_ptr(out, "out")?;
+        register(Model::load_default_with(options)?, out)
     })
 }
 
@@ -175,6 +334,7 @@ pub unsafe extern "C" fn rsmt_get_model_info(
             min_start_frames: crate::bundle::MIN_CONTEXT_FRAMES as u32,
             phase_channels: man.dims.phase,
             has_pae: man.graphs.contains_key("pae") as u32,
+            weights: weights_code(m.options().weights),
         };
         let n = size.min(std::mem::size_of::<RsmtModelInfo>());
         // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.

@@ -900,6 +900,93 @@ static void test_teardown(const char *path) {
     free(out);
 }
 
+/* Compact weights (ABI 1.3): the options struct, its errors, and f16/bf16 models whose poses
+ * stay near the f32 model's but are not the same bits. */
+static void test_compact_weights(const char *path) {
+    rsmt_model_options o, bad;
+    rsmt_model m = 0;
+    rsmt_model_info mi;
+    float *ref = (float *)calloc(N, sizeof(float));
+    float *out = (float *)calloc(N, sizeof(float));
+    FILE *f = fopen(path, "rb");
+    unsigned char *bytes = NULL;
+    long len = 0;
+    const uint32_t formats[2] = {RSMT_WEIGHTS_F16, RSMT_WEIGHTS_BF16};
+
+    memset(&o, 0xff, sizeof o);
+    o.struct_size = (uint32_t)sizeof o;
+    OK(rsmt_model_options_default(&o));
+    CHECK(o.struct_size == sizeof o && o.weights == RSMT_WEIGHTS_F32);
+    FAILS(rsmt_model_options_default(NULL), RSMT_STATUS_NULL_ARGUMENT);
+    bad = o;
+    bad.struct_size = 4;
+    FAILS(rsmt_model_options_default(&bad), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_load_model_with_options(path, &bad, &m), RSMT_STATUS_WRONG_SIZE);
+    bad = o;
+    bad.weights = 7;
+    FAILS(rsmt_load_model_with_options(path, &bad, &m), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(strstr(last_error(), "RSMT_WEIGHTS_") != NULL);
+    FAILS(rsmt_load_model_with_options(path, NULL, &m), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_load_default_model_with_options(&bad, &m), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(m == 0);
+    /* The model of main() is f32; a caller of ABI 1.2 (no `weights` field) is still served. */
+    CHECK(info.weights == RSMT_WEIGHTS_F32);
+    memset(&mi, 0, sizeof mi);
+    mi.struct_size = (uint32_t)offsetof(rsmt_model_info, weights);
+    mi.weights = 99;
+    OK(rsmt_get_model_info(model, &mi));
+    CHECK(mi.weights == 99 && mi.joint_count == info.joint_count);
+
+    if (f) {
+        fseek(f, 0, SEEK_END);
+        len = ftell(f);
+        fseek(f, 0, SEEK_SET);
+        bytes = (unsigned char *)malloc((size_t)len);
+        CHECK(fread(bytes, 1, (size_t)len, f) == (size_t)len);
+        fclose(f);
+    }
+    CHECK(bytes != NULL);
+    for (int k = 0; k < 2 && bytes; k++) {
+        rsmt_character a = make(11, RSMT_CONVENTION_NATIVE), b = 0;
+        rsmt_character_desc d = char_desc(11, RSMT_CONVENTION_NATIVE);
+        rsmt_target_desc t;
+        float worst = 0.0f;
+        o.weights = formats[k];
+        m = 0;
+        if (k == 0)
+            OK(rsmt_load_model_with_options(path, &o, &m));
+        else
+            OK(rsmt_load_model_from_memory_with_options(bytes, (size_t)len, &o, &m));
+        memset(&mi, 0, sizeof mi);
+        mi.struct_size = (uint32_t)sizeof mi;
+        OK(rsmt_get_model_info(m, &mi));
+        CHECK(mi.weights == formats[k] && mi.pose_floats == info.pose_floats);
+        OK(rsmt_create_character(m, &d, &b));
+        step(a, ref);
+        step(b, out);
+        ref[2] += 1.0f;
+        t = target_desc(ref, 0.8f);
+        OK(rsmt_set_target(a, &t));
+        OK(rsmt_set_target(b, &t));
+        for (int i = 0; i < 20; i++) {
+            step(a, ref);
+            step(b, out);
+            CHECK(all_finite(out, N));
+            float dd = max_diff(ref, out, N);
+            if (dd > worst) worst = dd;
+        }
+        /* The tiny model's random weights amplify the rounding (0.02-0.03 here); the shipped
+         * model's drift is held to 1 cm in tests/compact_weights.rs. */
+        CHECK(worst > 0.0f && worst < 0.1f);
+        OK(rsmt_destroy_character(a));
+        OK(rsmt_destroy_character(b));
+        OK(rsmt_destroy_model(m));
+    }
+    free(bytes);
+    free(ref);
+    free(out);
+}
+
 int main(int argc, char **argv) {
     const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
     rsmt_status s = rsmt_load_model(path, &model);
@@ -923,6 +1010,7 @@ int main(int argc, char **argv) {
     test_save_restore();
     test_conventions();
     test_retarget();
+    test_compact_weights(path);
     test_teardown(path);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;

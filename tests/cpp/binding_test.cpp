@@ -458,6 +458,10 @@ void test_errors(const rsmt::Model &model, const char *path) {
         }
         rsmt::Model from_memory = V(rsmt::Model::load_from_memory(bytes));
         CHECK(V(from_memory.info()).pose_floats == N);
+        CHECK(V(from_memory.info()).weights == RSMT_WEIGHTS_F32);
+        rsmt::Model half = V(rsmt::Model::load_from_memory(bytes, RSMT_WEIGHTS_BF16));
+        CHECK(V(half.info()).weights == RSMT_WEIGHTS_BF16);
+        EXPECT_ERROR(rsmt::Model::load(path, 7u), RSMT_STATUS_INVALID_ARGUMENT);
         bytes.resize(bytes.size() / 2);
         EXPECT_ERROR(rsmt::Model::load_from_memory(bytes), RSMT_STATUS_BUNDLE_FORMAT);
     }

@@ -119,7 +119,7 @@ static unsafe class BindingTest
     static void PrintLayouts()
     {
         Type[] types = { typeof(CharacterDesc), typeof(ClipView), typeof(TargetDesc), typeof(ModelInfo),
-                         typeof(RigDesc), typeof(RetargetInfo) };
+                         typeof(RigDesc), typeof(RetargetInfo), typeof(ModelOptions) };
         foreach (Type t in types)
         {
             string c = "rsmt_" + Snake(t.Name);
@@ -149,6 +149,12 @@ static unsafe class BindingTest
         int[] parents = model.JointParents();
         Check(parents.Length == info.JointCount && parents[0] == -1, "parents");
         Check(model.PoseFloats == N, "Model.PoseFloats");
+        Check(info.Weights == (uint)Weights.F32, "f32 weights by default");
+        Fails(Status.InvalidArgument, "unknown weights", () => Model.Load(modelPath, (Weights)7));
+        using (Model half = Model.LoadFromMemory(System.IO.File.ReadAllBytes(modelPath), Weights.F16))
+        {
+            Check(half.Info.Weights == (uint)Weights.F16 && half.PoseFloats == N, "f16 model");
+        }
     }
 
     static void TestArrival(Model model)

@@ -79,7 +79,7 @@ _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
 #: The structs below are ABI 1.2's (``rsmt_rig_desc.reference``).
-_ABI_MINOR = 2
+_ABI_MINOR = 3
 
 
 class RsmtError(Exception):
@@ -105,7 +105,25 @@ class _ModelInfo(ctypes.Structure):
     _fields_ = [(n, c_uint32) for n in ("struct_size", "joint_count", "pos_joint_count", "pose_floats")] + [
         ("fps", c_float)] + [(n, c_uint32) for n in (
             "min_duration_frames", "max_duration_frames", "min_style_clip_frames", "max_style_clip_frames",
-            "style_count", "start_count", "min_start_frames", "phase_channels", "has_pae")]
+            "style_count", "start_count", "min_start_frames", "phase_channels", "has_pae", "weights")]
+
+
+class _ModelOptions(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("weights", c_uint32)]
+
+
+#: ``rsmt_model_options.weights`` (``RSMT_WEIGHTS_*``) by name.
+WEIGHTS = {"f32": 0, "f16": 1, "bf16": 2}
+
+
+def _options(weights: str) -> "_ModelOptions":
+    if weights not in WEIGHTS:
+        raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
+    o = _ModelOptions()
+    o.struct_size = ctypes.sizeof(_ModelOptions)
+    _call("rsmt_model_options_default", byref(o))
+    o.weights = WEIGHTS[weights]
+    return o
 
 
 class _ClipView(ctypes.Structure):
@@ -189,6 +207,10 @@ def _declare(lib):
         "rsmt_load_model": ([c_char_p, POINTER(h)], st),
         "rsmt_load_model_from_memory": ([c_void_p, sz, POINTER(h)], st),
         "rsmt_load_default_model": ([POINTER(h)], st),
+        "rsmt_model_options_default": ([POINTER(_ModelOptions)], st),
+        "rsmt_load_model_with_options": ([c_char_p, POINTER(_ModelOptions), POINTER(h)], st),
+        "rsmt_load_model_from_memory_with_options": ([c_void_p, sz, POINTER(_ModelOptions), POINTER(h)], st),
+        "rsmt_load_default_model_with_options": ([POINTER(_ModelOptions), POINTER(h)], st),
         "rsmt_destroy_model": ([h], st),
         "rsmt_destroy_all": ([], st),
         "rsmt_get_model_info": ([h, POINTER(_ModelInfo)], st),
@@ -371,6 +393,8 @@ class ModelInfo:
     min_start_frames: int
     phase_channels: int
     has_pae: bool
+    #: How the model holds its weight matrices: ``"f32"``, ``"f16"`` or ``"bf16"``.
+    weights: str
 
 
 class Model(_Handle):
@@ -387,14 +411,18 @@ class Model(_Handle):
         _call("rsmt_get_model_info", self._h, byref(raw))
         fields = {f: getattr(raw, f) for f, _ in _ModelInfo._fields_ if f != "struct_size"}
         fields["has_pae"] = bool(fields["has_pae"])
+        fields["weights"] = {v: k for k, v in WEIGHTS.items()}.get(fields["weights"], str(fields["weights"]))
         #: :class:`ModelInfo`.
         self.info = ModelInfo(**fields)
 
     @classmethod
-    def load(cls, path: Union[str, os.PathLike]) -> "Model":
-        """Loads a ``.rsmt`` bundle file."""
+    def load(cls, path: Union[str, os.PathLike], weights: str = "f32") -> "Model":
+        """Loads a ``.rsmt`` bundle file. ``weights``: how the networks hold their weight matrices,
+        ``"f32"`` (the reference), or ``"f16"``/``"bf16"`` (half the memory and the bytes a step
+        reads; joints drift under 1 cm over 40 frames)."""
+        o = _options(weights)
         h = c_uint64(0)
-        _call("rsmt_load_model", os.fsencode(path), byref(h))
+        _call("rsmt_load_model_with_options", os.fsencode(path), byref(o), byref(h))
         try:
             with open(path, "rb") as f:
                 head = f.read(8)
@@ -404,18 +432,21 @@ class Model(_Handle):
         return cls(h.value, manifest)
 
     @classmethod
-    def from_bytes(cls, data: bytes) -> "Model":
-        """Loads a bundle from memory (copied)."""
+    def from_bytes(cls, data: bytes, weights: str = "f32") -> "Model":
+        """Loads a bundle from memory (copied); ``weights`` as in :meth:`load`."""
         data = bytes(data)
+        o = _options(weights)
         h = c_uint64(0)
-        _call("rsmt_load_model_from_memory", data, len(data), byref(h))
+        _call("rsmt_load_model_from_memory_with_options", data, len(data), byref(o), byref(h))
         return cls(h.value, _manifest_from_bytes(data))
 
     @classmethod
-    def default(cls) -> "Model":
-        """The model embedded in the library (raises ``RsmtError`` UNSUPPORTED if none)."""
+    def default(cls, weights: str = "f32") -> "Model":
+        """The model embedded in the library (raises ``RsmtError`` UNSUPPORTED if none);
+        ``weights`` as in :meth:`load`."""
+        o = _options(weights)
         h = c_uint64(0)
-        _call("rsmt_load_default_model", byref(h))
+        _call("rsmt_load_default_model_with_options", byref(o), byref(h))
         return cls(h.value)
 
     @property

@@ -39,6 +39,28 @@ def test_model_queries(model):
         assert d.pose_floats > 10
 
 
+def test_compact_weights_load_and_stay_near_f32(model):
+    assert model.info.weights == "f32"
+    with pytest.raises(ValueError, match="weights"):
+        rsmt.Model.load(TINY, weights="f8")
+    for weights in ("f16", "bf16"):
+        with rsmt.Model.from_bytes(TINY.read_bytes(), weights=weights) as m:
+            assert m.info.weights == weights
+            poses = []
+            for mm in (model, m):
+                with mm.character(start="walk", seed=5) as ch:
+                    pose, _ = ch.step()
+                    target = pose.copy()
+                    target[2] += 1.0
+                    ch.set_target(target, seconds=0.8)
+                    poses.append(np.stack([ch.step()[0] for _ in range(20)]))
+            d = np.abs(poses[0] - poses[1]).max()
+            # Near (the tiny model's random weights amplify rounding), and not the same bits.
+            assert 0 < d < 0.1, (weights, d)
+    with rsmt.Model.default(weights="f16") as d:
+        assert d.info.weights == "f16"
+
+
 def test_a_transition_reaches_arrived_after_the_planned_frames(model):
     with model.character(start="walk", seed=3) as ch:
         pose, flags = ch.step()

@@ -304,7 +304,8 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         }
     }
 
-    let loaded = info::load(a.bundle.as_deref(), "--bundle")?;
+    let options = rsmt::model::ModelOptions { weights: a.weights };
+    let loaded = info::load(a.bundle.as_deref(), "--bundle", options)?;
     if !a.quiet {
         if let Some(w) = info::tiny_warning(&loaded) {
             eprintln!("note: {w}");

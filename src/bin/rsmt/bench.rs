@@ -19,8 +19,8 @@ use tract_onnx::prelude::*;
 use rsmt::batch::{BatchScratch, step_batch};
 use rsmt::bundle::Manifest;
 use rsmt::character::{Character, Start, StepFlags};
-use rsmt::model::Model;
-use rsmt::nets::Sizes;
+use rsmt::model::{Model, ModelOptions};
+use rsmt::nets::{Sizes, WeightFormat};
 use rsmt::style::Style;
 
 use crate::CliError;
@@ -80,6 +80,11 @@ pub struct BenchArgs {
     /// the time other processes take on a busy machine; pass the same to the peer script).
     #[arg(long, value_enum, default_value_t = Clock::Wall)]
     pub clock: Clock,
+    /// How the networks hold their weight matrices. With f16 or bf16 the JSON's `bundle` also
+    /// gets `weights` and `drift_cm` (the largest joint distance from the f32 model's poses
+    /// over a 40-frame transition).
+    #[arg(long, value_name = "f32|f16|bf16", default_value = "f32", value_parser = crate::parse_weights)]
+    pub weights: WeightFormat,
     /// Print nothing but errors.
     #[arg(short, long)]
     pub quiet: bool,
@@ -286,6 +291,47 @@ fn retarget(ch: &mut Character, target: &mut [f32], m: &Manifest) -> Result<(), 
         .map_err(fail("set_target"))
 }
 
+/// The largest distance (cm) between a joint of `compact`'s poses and of `reference`'s, over a
+/// 40-frame transition 2 m ahead in each of the first three built-in styles (DESIGN §4 holds
+/// compact weights to 1 cm).
+fn drift_cm(reference: &Arc<Model>, compact: &Arc<Model>) -> Result<f64, CliError> {
+    use rsmt::features::{Layout, pose_to_global};
+    let m = reference.manifest();
+    let lay = Layout::new(m).map_err(fail("layout"))?;
+    let start = m
+        .starts
+        .first()
+        .ok_or_else(|| CliError::fail("the bundle has no start clip"))?;
+    let j = lay.joints;
+    let mut worst = 0f64;
+    for style in m.styles.iter().take(3) {
+        let mut poses = Vec::new();
+        for model in [reference, compact] {
+            let mut ch = Character::new(model.clone(), Start::Builtin(start), 3)
+                .map_err(fail("character"))?;
+            ch.set_style(Style::builtin(model, style).map_err(fail("style"))?)
+                .map_err(fail("style"))?;
+            let mut target = ch.current_pose().to_vec();
+            target[2] += 2.0;
+            ch.set_target(&target, None, None, 40.0 / m.fps)
+                .map_err(fail("set_target"))?;
+            let mut out = vec![0f32; lay.pose];
+            let (mut gpos, mut grot) = (vec![glam::Vec3::ZERO; j], vec![glam::Quat::IDENTITY; j]);
+            let mut all = Vec::new();
+            for _ in 0..40 {
+                ch.step(&mut out).map_err(fail("step"))?;
+                pose_to_global(&lay.skel, &out, &mut gpos, &mut grot);
+                all.extend_from_slice(&gpos);
+            }
+            poses.push(all);
+        }
+        for (a, b) in poses[0].iter().zip(&poses[1]) {
+            worst = worst.max(f64::from(a.distance(*b)));
+        }
+    }
+    Ok(worst)
+}
+
 struct StepTimes {
     median_us: f64,
     p90_us: f64,
@@ -399,7 +445,7 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     let mut model = None;
     for _ in 0..reps.min(3) {
         let t = a.clock.now();
-        let m = Model::from_bytes(&bytes)
+        let m = Model::from_bytes_with(&bytes, ModelOptions { weights: a.weights })
             .map_err(|e| CliError::usage(format!("{source}: not a usable model bundle: {e}")))?;
         load.push((a.clock.now() - t) * 1e3);
         model = Some(m);
@@ -436,8 +482,11 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
     .map_err(fail("style"))?
     .style_frames();
 
-    let (flops, weight_bytes) =
+    let (flops, mut weight_bytes) =
         step_cost(&model, style_frames).map_err(tract_fail("step graph cost"))?;
+    // The step reads its compact weights instead of their f32 originals.
+    let compact = model.nets().step.compact();
+    weight_bytes += compact.packed_bytes as f64 - compact.f32_bytes as f64;
     say(format!(
         "step: {:.2} MFLOP, {:.2} MB of weights per character-step (T' = {style_frames})",
         flops / 1e6,
@@ -508,6 +557,22 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
          {allocs_rsmt_own}, tract {tract_allocs}"
     ));
 
+    let mut bundle = json!({
+        "name": m.name,
+        "flops_per_step": flops,
+        "weight_bytes_per_step": weight_bytes,
+    });
+    if a.weights != WeightFormat::F32 {
+        let f32_model = Arc::new(Model::from_bytes(&bytes).map_err(fail("f32 model"))?);
+        let drift = drift_cm(&f32_model, &model)?;
+        say(format!(
+            "{} weights: joints within {drift:.4} cm of f32's over 40 frames",
+            a.weights
+        ));
+        bundle["weights"] = json!(a.weights.name());
+        bundle["drift_cm"] = json!(drift);
+    }
+
     let out = json!({
         "machine": machine(),
         "peak": {
@@ -515,11 +580,7 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
             "tract_matmul_gflops": tract_gflops,
             "bandwidth_gbs": bw,
         },
-        "bundle": {
-            "name": m.name,
-            "flops_per_step": flops,
-            "weight_bytes_per_step": weight_bytes,
-        },
+        "bundle": bundle,
         "step": Value::Object(step),
         "style_encode_ms": style_encode_ms,
         "set_target_us": set_target_us,

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rsmt::bundle::{Bundle, Manifest, OPTIONAL_GRAPHS, REQUIRED_GRAPHS};
-use rsmt::model::{Model, default_bundle_bytes, default_bundle_source};
+use rsmt::model::{Model, ModelOptions, default_bundle_bytes, default_bundle_source};
 
 use crate::motion::{read_input, show};
 use crate::{CliError, InfoArgs};
@@ -26,12 +26,12 @@ pub struct Loaded {
 
 /// Loads a bundle file (`what` names the argument it came from), or the embedded model. A bad
 /// file is a bad argument (exit code 2).
-pub fn load(bundle: Option<&Path>, what: &str) -> Result<Loaded, CliError> {
+pub fn load(bundle: Option<&Path>, what: &str, options: ModelOptions) -> Result<Loaded, CliError> {
     match bundle {
         Some(path) => {
             let bytes = read_input(path, what)?;
             let t = Instant::now();
-            let model = Model::from_bytes(&bytes).map_err(|e| {
+            let model = Model::from_bytes_with(&bytes, options).map_err(|e| {
                 CliError::usage(format!("{}: not a usable model bundle: {e}", show(path)))
             })?;
             let load_time = t.elapsed();
@@ -53,7 +53,7 @@ pub fn load(bundle: Option<&Path>, what: &str) -> Result<Loaded, CliError> {
             })?;
             let src = default_bundle_source().unwrap_or("?");
             let t = Instant::now();
-            let model = Model::from_bytes(bytes).map_err(|e| {
+            let model = Model::from_bytes_with(bytes, options).map_err(|e| {
                 CliError::fail(format!("the embedded model ({src}) does not load: {e}"))
             })?;
             let load_time = t.elapsed();
@@ -132,12 +132,23 @@ pub fn describe(l: &Loaded) -> String {
         "loaded in:  {:.1} ms (parse, graph checks and dry run)",
         l.load_time.as_secs_f64() * 1e3
     );
+    let compact = l.model.nets().compact();
     let _ = writeln!(
         s,
-        "precision:  {}",
+        "precision:  {} in the bundle; weights in memory {}{}",
         match m.precision {
             rsmt::bundle::Precision::F32 => "f32",
             rsmt::bundle::Precision::F16 => "f16",
+        },
+        l.model.options().weights,
+        if compact.products > 0 {
+            format!(
+                " ({} products, {} as f32)",
+                kb(compact.packed_bytes),
+                kb(compact.f32_bytes)
+            )
+        } else {
+            String::new()
         }
     );
     let _ = writeln!(
@@ -237,7 +248,8 @@ pub fn describe(l: &Loaded) -> String {
 }
 
 pub fn run(a: &InfoArgs) -> Result<(), CliError> {
-    let l = load(a.bundle.as_deref(), "bundle")?;
+    let options = ModelOptions { weights: a.weights };
+    let l = load(a.bundle.as_deref(), "bundle", options)?;
     println!("{}", describe(&l));
     Ok(())
 }
