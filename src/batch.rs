@@ -9,7 +9,7 @@
 //! arithmetic (within 1e-5).
 //!
 //! The `step` runs use two plans of the same graph. Each style with `SHARED_MIN_ROWS` (12) or
-//! more rows in the group (or the group's only style) runs its rows through
+//! more rows in the group (5 for the group's only style) runs its rows through
 //! [`crate::nets::Nets::step_shared`], in a run of its own whose style caches are one row
 //! broadcast over the batch (tract packs its keys and values once per run); the other rows run
 //! together through the per-row plan, one cache row each. Every run finishes before any
@@ -192,8 +192,15 @@ impl Runner {
 /// in the per-row run a row costs about 175 µs. So a run of its own breaks even near 12 rows.
 const SHARED_MIN_ROWS: usize = 12;
 
+/// When every row of a run shares one style, the shared-style plan needs this many rows to
+/// pay: below it, packing the style's keys and values costs more than reading them in place
+/// per row (`examples/plan_crossover.rs`, shipped model: per-row faster at 1-4 rows by 4-15%,
+/// shared faster from 5, f32 and f16 weights alike).
+const SHARED_ONLY_MIN_ROWS: usize = 5;
+
 /// Splits `from` (character indices, in order) into shared-style groups, one per style with at
-/// least [`SHARED_MIN_ROWS`] rows (or for the only style), written to `shared[..g]`, and the
+/// least [`SHARED_MIN_ROWS`] rows (or [`SHARED_ONLY_MIN_ROWS`] for the only style), written to
+/// `shared[..g]`, and the
 /// per-row rest; returns `g`. Groups come in the order of their styles' first rows, and every
 /// list keeps `from`'s order. No groups unless `have_shared`. `styles` is scratch.
 fn split_rows(
@@ -226,7 +233,12 @@ fn split_rows(
     let only_one = styles.len() == 1;
     let mut groups = 0;
     for e in styles.iter_mut() {
-        e.1 = if only_one || e.1 >= SHARED_MIN_ROWS {
+        let min = if only_one {
+            SHARED_ONLY_MIN_ROWS
+        } else {
+            SHARED_MIN_ROWS
+        };
+        e.1 = if e.1 >= min {
             groups += 1;
             groups
         } else {
@@ -838,8 +850,13 @@ mod tests {
         );
         assert_eq!(
             split(&all[26..29]),
-            (vec![range(26, 29)], vec![]),
-            "one style: all shared"
+            (vec![], range(26, 29)),
+            "one style, 3 rows: per-row"
+        );
+        assert_eq!(
+            split(&all[14..19]),
+            (vec![range(14, 19)], vec![]),
+            "one style, 5 rows: shared"
         );
         drop(refs);
 

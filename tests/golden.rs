@@ -568,9 +568,8 @@ fn a_steady_state_step_allocates_no_more_than_the_bare_tract_run() {
             frames: 0,
             style_frames: style.style_frames(),
         };
-        // The plan one style's characters run: the shared-style one, caches at batch 1.
-        let nets = m.nets();
-        let step = nets.step_shared.as_ref().unwrap_or(&nets.step);
+        // The plan up to four characters of one style run: the per-row one.
+        let step = &m.nets().step;
         let mut data: Vec<Vec<f32>> = (0..io::step::INPUTS)
             .map(|i| vec![0.0; step.input_len(i, &sizes).unwrap()])
             .collect();
