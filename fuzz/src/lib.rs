@@ -399,18 +399,25 @@ pub mod sequence {
         walk: Vec<f32>,
     }
 
-    fn load() -> RsmtModel {
+    /// The tiny model with its weight matrices held as `weights` (`RSMT_WEIGHTS_*`).
+    fn load(weights: u32) -> RsmtModel {
         let mut m = 0;
+        let options = RsmtModelOptions {
+            weights,
+            ..Default::default()
+        };
         assert_eq!(
-            unsafe { rsmt_load_model_from_memory(TINY.as_ptr(), TINY.len(), &mut m) },
+            unsafe {
+                rsmt_load_model_from_memory_with_options(TINY.as_ptr(), TINY.len(), &options, &mut m)
+            },
             S::Ok
         );
         m
     }
 
     impl World {
-        fn new() -> World {
-            let model = load();
+        fn new(weights: u32) -> World {
+            let model = load(weights);
             let mut info = RsmtModelInfo {
                 struct_size: std::mem::size_of::<RsmtModelInfo>() as u32,
                 ..Default::default()
@@ -757,11 +764,24 @@ pub mod sequence {
     /// One input.
     pub fn run(data: &[u8]) {
         thread_local! {
-            static WORLD: std::cell::RefCell<Option<World>> = const { std::cell::RefCell::new(None) };
+            /// One world per weight format: f32, f16 and bf16.
+            static WORLDS: std::cell::RefCell<[Option<World>; 3]> =
+                const { std::cell::RefCell::new([None, None, None]) };
         }
-        WORLD.with(|cell| {
-            let mut slot = cell.borrow_mut();
-            let w = slot.get_or_insert_with(World::new);
+        // The first byte picks the weights: f32 for half the inputs, f16 or bf16 for the rest.
+        let (format, data) = match data.split_first() {
+            Some((b, rest)) => ([0, 0, 1, 2][*b as usize % 4], rest),
+            None => (0, data),
+        };
+        WORLDS.with(|cell| {
+            let mut worlds = cell.borrow_mut();
+            let w = worlds[format].get_or_insert_with(|| World::new(format as u32));
+            // Another world's `destroy_all` left this one's model handle stale.
+            if get_model(w.model).is_err() {
+                w.model = rsmt::ffi::model::MODELS
+                    .insert_arc(w.loaded.clone())
+                    .expect("registers");
+            }
             let mut r = Reader::new(data);
             program(w, &mut r);
             // Each input starts from the same world: this run's characters and styles go.

@@ -5,7 +5,8 @@ use std::sync::Arc;
 use godot::classes::{FileAccess, IResource, Resource};
 use godot::prelude::*;
 use rsmt::error::{Error, Result};
-use rsmt::model::Model;
+use rsmt::model::{Model, ModelOptions};
+use rsmt::nets::WeightFormat;
 
 /// A motion model (a `.rsmt` bundle). Set `bundle_path` to a `res://` (or `user://`, or
 /// absolute) path; leave it empty for the model built into the extension. The file is read
@@ -17,8 +18,13 @@ pub struct RsmtModel {
     /// The bundle file; empty: the model embedded in the extension.
     #[export(file = "*.rsmt")]
     bundle_path: GString,
-    /// The loaded model and the path it came from.
-    loaded: Option<(GString, Arc<Model>)>,
+    /// How the networks hold their weight matrices: F32 (the reference), or F16 / BF16 (half
+    /// the memory and the bytes a step reads; joints drift from F32's by under 1 cm over 40
+    /// frames, F16 the least).
+    #[export(enum = (F32 = 0, F16 = 1, BF16 = 2))]
+    weights: i32,
+    /// The loaded model, and the path and weights it came from.
+    loaded: Option<(GString, i32, Arc<Model>)>,
     base: Base<Resource>,
 }
 
@@ -69,15 +75,26 @@ impl RsmtModel {
 }
 
 impl RsmtModel {
-    /// The model, loaded on first use (again when `bundle_path` changed).
+    /// The model, loaded on first use (again when `bundle_path` or `weights` changed).
     pub(crate) fn model(&mut self) -> Result<Arc<Model>> {
-        if let Some((path, m)) = &self.loaded
+        if let Some((path, weights, m)) = &self.loaded
             && *path == self.bundle_path
+            && *weights == self.weights
         {
             return Ok(Arc::clone(m));
         }
-        let m = Arc::new(load(&self.bundle_path)?);
-        self.loaded = Some((self.bundle_path.clone(), Arc::clone(&m)));
+        let weights = match self.weights {
+            0 => WeightFormat::F32,
+            1 => WeightFormat::F16,
+            2 => WeightFormat::Bf16,
+            w => {
+                return Err(Error::InvalidArgument(format!(
+                    "weights = {w}: expected 0 (F32), 1 (F16) or 2 (BF16)"
+                )));
+            }
+        };
+        let m = Arc::new(load(&self.bundle_path, ModelOptions { weights })?);
+        self.loaded = Some((self.bundle_path.clone(), self.weights, Arc::clone(&m)));
         Ok(m)
     }
 
@@ -92,9 +109,9 @@ impl RsmtModel {
     }
 }
 
-fn load(path: &GString) -> Result<Model> {
+fn load(path: &GString, options: ModelOptions) -> Result<Model> {
     if path.is_empty() {
-        return Model::load_default();
+        return Model::load_default_with(options);
     }
     if !FileAccess::file_exists(path) {
         return Err(Error::Io(format!("no bundle file at {path}")));
@@ -106,5 +123,6 @@ fn load(path: &GString) -> Result<Model> {
             FileAccess::get_open_error()
         )));
     }
-    Model::from_bytes(bytes.as_slice()).map_err(|e| e.context(format!("loading {path}")))
+    Model::from_bytes_with(bytes.as_slice(), options)
+        .map_err(|e| e.context(format!("loading {path}")))
 }
