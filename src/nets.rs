@@ -19,7 +19,7 @@ use crate::error::{Error, Result};
 
 mod compact;
 mod ops;
-pub use compact::{CompactReport, WeightFormat};
+pub use compact::{CompactReport, WeightFormat, WeightStore};
 pub use ops::onnx;
 
 /// Canonical input/output indices of each graph (docs/bundle.md §4 table order).
@@ -167,20 +167,21 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
     ) -> Result<Graph> {
-        Self::from_onnx_broadcast(name, bytes, declared, canonical, &[], WeightFormat::F32)
+        let f32_weights = WeightStore::new(WeightFormat::F32);
+        Self::from_onnx_broadcast(name, bytes, declared, canonical, &[], &f32_weights)
     }
 
     /// [`Graph::from_onnx`] with the inputs named in `broadcast` taken at batch 1 (their leading
     /// `batch` axis fixed to 1), broadcast over the other inputs' batch by the graph's own ops.
     /// Fails where the graph cannot broadcast them (a reshape that names the batch, say).
-    /// `weights`: how its weight matrices are held ([`WeightFormat`]).
+    /// `weights`: how its weight matrices are held, shared with the model's other graphs.
     pub fn from_onnx_broadcast(
         name: &str,
         bytes: &[u8],
         declared: &GraphDesc,
         canonical: &GraphDesc,
         broadcast: &[&str],
-        weights: WeightFormat,
+        weights: &WeightStore,
     ) -> Result<Graph> {
         // tract may panic on malformed protobufs (it indexes by name); keep that inside.
         let r = catch_unwind(AssertUnwindSafe(|| {
@@ -201,7 +202,7 @@ impl Graph {
         declared: &GraphDesc,
         canonical: &GraphDesc,
         broadcast: &[&str],
-        weights: WeightFormat,
+        weights: &WeightStore,
     ) -> Result<Graph> {
         // Output and intermediate shapes are inferred by tract rather than read from
         // value-info: dynamo exports name derived dims (`frames - 8`) in ways tract cannot
@@ -774,6 +775,7 @@ impl Nets {
     /// `weights`: how the graphs hold their weight matrices.
     pub fn from_bundle(bundle: &Bundle, weights: WeightFormat) -> Result<Nets> {
         let m = bundle.manifest();
+        let weights = &WeightStore::new(weights);
         let load = |name: &str, broadcast: &[&str]| -> Result<Graph> {
             let bytes = bundle.graph_bytes(name).ok_or_else(|| {
                 Error::BundleContract(format!("the bundle has no graph `{name}`"))
@@ -993,6 +995,7 @@ mod tests {
         for weights in [WeightFormat::F16, WeightFormat::Bf16] {
             let options = crate::model::ModelOptions { weights };
             let model = crate::model::Model::from_bytes_with(&bytes, options).unwrap();
+            let mut held = Vec::new();
             for graph in [Some(&model.nets().step), model.nets().step_shared.as_ref()] {
                 let graph = graph.unwrap();
                 let m = graph.inner.plan.model();
@@ -1001,6 +1004,9 @@ mod tests {
                     .iter()
                     .filter_map(|n| n.op_as::<compact::CompactProduct>())
                     .collect();
+                let mut at: Vec<_> = products.iter().map(|p| p.weights_at()).collect();
+                at.sort();
+                held.push(at);
                 assert_eq!(products.len(), 19, "{weights}");
                 assert_eq!(graph.compact().products, 19);
                 assert!(
@@ -1023,6 +1029,10 @@ mod tests {
                     }
                 }
             }
+            // The two plans hold one copy of the weights; the second packed nothing new.
+            assert_eq!(held[0], held[1], "{weights}");
+            let shared = model.nets().step_shared.as_ref().unwrap().compact();
+            assert_eq!((shared.products, shared.packed_bytes), (19, 0), "{weights}");
         }
     }
 

@@ -408,7 +408,12 @@ pub mod sequence {
         };
         assert_eq!(
             unsafe {
-                rsmt_load_model_from_memory_with_options(TINY.as_ptr(), TINY.len(), &options, &mut m)
+                rsmt_load_model_from_memory_with_options(
+                    TINY.as_ptr(),
+                    TINY.len(),
+                    &options,
+                    &mut m,
+                )
             },
             S::Ok
         );

@@ -456,6 +456,11 @@ impl CompactProduct {
     pub fn has_bias(&self) -> bool {
         self.bias.is_some()
     }
+
+    /// Where its weights are (graphs of one model share equal ones).
+    pub fn weights_at(&self) -> *const CompactWeights {
+        Arc::as_ptr(&self.weights)
+    }
 }
 
 impl Op for CompactProduct {
@@ -539,12 +544,45 @@ impl TypedOp for CompactProduct {
     as_op!();
 }
 
+/// The weight format of a model's graphs, and the compact weights packed so far: graphs loaded
+/// through one store share equal matrices (the two plans of the step graph hold one copy).
+#[derive(Debug)]
+pub struct WeightStore {
+    format: WeightFormat,
+    packed: std::sync::Mutex<Vec<Arc<CompactWeights>>>,
+}
+
+impl WeightStore {
+    pub fn new(format: WeightFormat) -> WeightStore {
+        WeightStore {
+            format,
+            packed: std::sync::Mutex::new(Vec::new()),
+        }
+    }
+
+    pub fn format(&self) -> WeightFormat {
+        self.format
+    }
+
+    /// The stored copy of `w` if there is one (and `false`), else `w`, now stored (and `true`).
+    fn share(&self, w: CompactWeights) -> (Arc<CompactWeights>, bool) {
+        let mut packed = self.packed.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(have) = packed.iter().find(|p| ***p == w) {
+            return (Arc::clone(have), false);
+        }
+        let w = Arc::new(w);
+        packed.push(Arc::clone(&w));
+        (w, true)
+    }
+}
+
 /// What [`use_compact_weights`] did to one graph.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CompactReport {
     /// Products now reading compact weights.
     pub products: usize,
-    /// Their weights' bytes as f32, and as packed.
+    /// Their weights' bytes as f32, and as packed (less those another graph of the model
+    /// already holds).
     pub f32_bytes: usize,
     pub packed_bytes: usize,
     /// Products left f32 because a weight does not fit the format (f16's ±65504).
@@ -556,8 +594,9 @@ pub struct CompactReport {
 /// aside), by a [`CompactProduct`] in `format`. Other products are left to tract.
 pub fn use_compact_weights(
     model: &mut TypedModel,
-    format: WeightFormat,
+    store: &WeightStore,
 ) -> TractResult<CompactReport> {
+    let format = store.format;
     let mut report = CompactReport::default();
     if format == WeightFormat::F32 {
         return Ok(report);
@@ -601,13 +640,17 @@ pub fn use_compact_weights(
             report.kept_f32 += 1;
             continue;
         }
-        let weights = CompactWeights::pack(format, values, k, n, k_stride, n_stride);
+        let (weights, new) = store.share(CompactWeights::pack(
+            format, values, k, n, k_stride, n_stride,
+        ));
         report.products += 1;
         report.f32_bytes += k * n * 4;
-        report.packed_bytes += weights.bytes();
+        if new {
+            report.packed_bytes += weights.bytes();
+        }
         let x = node.inputs[xi];
         let op = CompactProduct {
-            weights: Arc::new(weights),
+            weights,
             out_axes,
             bias: None,
         };
@@ -869,7 +912,7 @@ mod tests {
         let want = run(graph(false));
         for format in [WeightFormat::F16, WeightFormat::Bf16] {
             let mut m = graph(false);
-            let report = use_compact_weights(&mut m, format).unwrap();
+            let report = use_compact_weights(&mut m, &WeightStore::new(format)).unwrap();
             assert_eq!((report.products, report.kept_f32), (1, 0), "{format}");
             let ops: Vec<String> = m
                 .eval_order()
@@ -892,7 +935,7 @@ mod tests {
                 assert!((g - w).abs() < tol, "{format}: {g} vs {w}");
             }
             let mut m = graph(true);
-            let report = use_compact_weights(&mut m, format).unwrap();
+            let report = use_compact_weights(&mut m, &WeightStore::new(format)).unwrap();
             let kept = format == WeightFormat::F16;
             assert_eq!(
                 (report.products, report.kept_f32),
