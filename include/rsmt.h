@@ -127,13 +127,15 @@
 #define RSMT_WEIGHTS_F32 0
 
 /**
- * Weight matrices as IEEE f16, widened to f32 in the product: half the weight memory and the
- * bytes a step reads; joints drift from f32's by under 1 cm over 40 frames.
+ * Weight matrices as IEEE f16, widened to f32 in the product: they take half the memory and a
+ * step reads half the bytes (about twice as fast at batch 1); joints stay within 1 cm of f32's
+ * over 40 frames (0.03 cm measured for an f32-stored bundle).
  */
 #define RSMT_WEIGHTS_F16 1
 
 /**
- * Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision.
+ * Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision
+ * (up to 0.9 cm measured). Prefer `RSMT_WEIGHTS_F16`.
  */
 #define RSMT_WEIGHTS_BF16 2
 

@@ -1,7 +1,7 @@
 //! Compact weights: the graphs' constant weight matrices held as 16-bit floats (IEEE f16 or
 //! bfloat16) and widened to f32 inside the product kernel, so a step reads half the weight
 //! bytes. Activations, sums and every other op stay f32. Opt-in (DESIGN §4: f32 is the default
-//! and the golden path); the drift against f32 is tested (`tests/golden.rs`).
+//! and the golden path); the drift against f32 is tested (`tests/compact_weights.rs`).
 //!
 //! tract folds 16-bit initializers to f32 at load and has no mixed-precision product on x86,
 //! so [`use_compact_weights`] replaces each decluttered `EinSum` of a computed input and a
@@ -65,7 +65,7 @@ impl std::fmt::Display for WeightFormat {
     }
 }
 
-/// Output columns per weight block: two 8-lane AVX registers.
+/// Output columns per weight block: one AVX-512 register, two AVX2 ones.
 pub const LANES: usize = 16;
 
 /// The product kernels, by the CPU features they need.
@@ -162,8 +162,8 @@ impl CompactWeights {
     }
 
     /// `out[r, j] = Σₖ x[r, k] · w[k, j]` for `rows` rows (`x` is `rows × k`, `out` `rows × n`,
-    /// both row-major). The order of the sums depends on the row count modulo 4 and on the
-    /// row's place (the same inputs in the same batch give the same bits).
+    /// both row-major). Each output is one FMA chain over `k` in order, from zero, in every
+    /// kernel: the bits depend neither on the CPU's kernel nor on the batch around a row.
     pub fn product(&self, x: &[f32], rows: usize, out: &mut [f32]) {
         self.product_with(Kernel::best(), x, rows, out)
     }
@@ -628,6 +628,9 @@ pub fn use_compact_weights(
         };
         let w = facts[wi].konst.clone().unwrap();
         let (d0, d1) = (w.shape()[0], w.shape()[1]);
+        if d0 == 0 || d1 == 0 {
+            continue;
+        }
         let (k, n, k_stride, n_stride) = if k_pos == 0 {
             (d0, d1, d1, 1)
         } else {
