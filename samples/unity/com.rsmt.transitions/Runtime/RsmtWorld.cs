@@ -17,6 +17,11 @@ namespace Rsmt.Unity
                  "library was built with a trained default).")]
         public TextAsset model;
 
+        [Tooltip("How the networks hold their weight matrices. F16 halves their memory and makes a step " +
+                 "of few characters about twice as fast; poses stay within 1 cm of F32's over 40 frames. " +
+                 "F32 is the reference.")]
+        public Weights weights = Weights.F32;
+
         [Tooltip("Model frames stepped at most per rendered frame; a longer stall is dropped.")]
         public int maxStepsPerFrame = 4;
 
@@ -70,7 +75,7 @@ namespace Rsmt.Unity
             }
             try
             {
-                loaded = model == null ? Model.LoadDefault() : Model.LoadFromMemory(model.bytes);
+                loaded = model == null ? Model.LoadDefault(weights) : Model.LoadFromMemory(model.bytes, weights);
             }
             catch (RsmtException e)
             {
