@@ -21,8 +21,9 @@ void URsmtSubsystem::Initialize(FSubsystemCollectionBase& Collection)
 	}
 	const URsmtSettings* Settings = GetDefault<URsmtSettings>();
 	rsmt::Result<rsmt::Model> Loaded = Settings->ModelFile.IsEmpty()
-		? rsmt::Model::load_default()
-		: rsmt::Model::load(TCHAR_TO_UTF8(*FPaths::Combine(FPaths::ProjectDir(), Settings->ModelFile)));
+		? rsmt::Model::load_default(static_cast<uint32_t>(Settings->Weights))
+		: rsmt::Model::load(TCHAR_TO_UTF8(*FPaths::Combine(FPaths::ProjectDir(), Settings->ModelFile)),
+			  static_cast<uint32_t>(Settings->Weights));
 	if (!Loaded)
 	{
 		UE_LOG(LogRsmtWorld, Error, TEXT("rsmt: cannot load the model %s: %s"), *Settings->ModelFile,
