@@ -463,6 +463,20 @@ impl CompactProduct {
     }
 }
 
+impl CompactProduct {
+    /// The output's shape for an input of shape `input` (concrete or symbolic).
+    fn output_shape<D: DimLike>(&self, input: &[D]) -> TVec<D> {
+        self.out_axes
+            .iter()
+            .map(|a| match a {
+                OutAxis::Input(p) => input[*p].clone(),
+                OutAxis::Columns => D::from(self.weights.n),
+                OutAxis::One => D::from(1),
+            })
+            .collect()
+    }
+}
+
 impl Op for CompactProduct {
     fn name(&self) -> StaticName {
         "CompactProduct".into()
@@ -488,15 +502,7 @@ impl EvalOp for CompactProduct {
             x.shape()
         );
         let rows = len / k;
-        let dims: TVec<usize> = self
-            .out_axes
-            .iter()
-            .map(|a| match a {
-                OutAxis::Input(p) => x.shape()[*p],
-                OutAxis::Columns => n,
-                OutAxis::One => 1,
-            })
-            .collect();
+        let dims = self.output_shape(x.shape());
         let xv = x.try_as_plain_ram()?;
         let xs = xv.as_slice::<f32>()?;
         // SAFETY: f32 has no invalid bit patterns, and `product` writes every element.
@@ -520,17 +526,7 @@ impl EvalOp for CompactProduct {
 
 impl TypedOp for CompactProduct {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
-        let s = &inputs[0].shape;
-        let dims: TVec<TDim> = self
-            .out_axes
-            .iter()
-            .map(|a| match a {
-                OutAxis::Input(p) => s[*p].clone(),
-                OutAxis::Columns => self.weights.n.to_dim(),
-                OutAxis::One => 1.to_dim(),
-            })
-            .collect();
-        Ok(tvec!(f32::fact(dims)))
+        Ok(tvec!(f32::fact(self.output_shape(&inputs[0].shape))))
     }
 
     fn cost(&self, inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
@@ -558,10 +554,6 @@ impl WeightStore {
             format,
             packed: std::sync::Mutex::new(Vec::new()),
         }
-    }
-
-    pub fn format(&self) -> WeightFormat {
-        self.format
     }
 
     /// The stored copy of `w` if there is one (and `false`), else `w`, now stored (and `true`).
