@@ -8,6 +8,10 @@
 //! and no definite leaks. Without a C++ compiler the tests print SKIPPED and pass.
 //! `unreal_rig_math_passes` builds tests/cpp/unreal_math_test.cpp the same way (C++17), the
 //! engine-free half of the Unreal plugin (samples/unreal/Rsmt/Source/Rsmt/Public/RsmtRigMath.h).
+//! `headers_survive_engine_macros` builds tests/cpp/engine_macros_test.cpp, which includes
+//! rsmt.hpp and RsmtRigMath.h after tests/cpp/engine_macros.h defines the macros of Unreal
+//! (`check`, `verify`, `ensure`, `TEXT`, `PI`, ...) and <windows.h> (`min`, `max`, `near`, `far`,
+//! `ERROR`, `IN`, `OUT`, ...), as C++17 without exceptions (Unreal's mode) and as C++20.
 
 mod common;
 
@@ -86,6 +90,18 @@ fn unreal_rig_math_passes() {
         &["-std=c++17"],
         false,
     );
+}
+
+#[test]
+fn headers_survive_engine_macros() {
+    let source = "tests/cpp/engine_macros_test.cpp";
+    build_and_run_source(
+        source,
+        "engine_macros_unreal",
+        &["-std=c++17", "-fno-exceptions", "-DRSMT_NO_EXCEPTIONS"],
+        false,
+    );
+    build_and_run_source(source, "engine_macros_cxx20", &["-std=c++20"], false);
 }
 
 #[test]

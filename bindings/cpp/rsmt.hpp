@@ -39,6 +39,12 @@
 //   As the C API: models and styles may be shared by any thread; different characters may be
 //   used concurrently from different threads; one character must not be used by two threads at
 //   once. Error messages are per thread.
+//
+// ENGINE MACROS
+//   No name here is one that Unreal (check, verify, ensure, TEXT, PI, ...) or <windows.h>
+//   (min, max, near, far, ERROR, IN, OUT, ...) defines as a macro, so the header may follow
+//   CoreMinimal.h or <windows.h> (tests/cpp/engine_macros_test.cpp). X11's Status macro would
+//   break rsmt::Status: include this header before <X11/Xlib.h>.
 #ifndef RSMT_HPP
 #define RSMT_HPP
 
@@ -195,9 +201,9 @@ class
 
     bool has_value() const noexcept { return ok_; }
     explicit operator bool() const noexcept { return ok_; }
-    T &value() & { check(); return value_; }
-    const T &value() const & { check(); return value_; }
-    T &&value() && { check(); return std::move(value_); }
+    T &value() & { abort_if_error(); return value_; }
+    const T &value() const & { abort_if_error(); return value_; }
+    T &&value() && { abort_if_error(); return std::move(value_); }
     T &operator*() & { return value(); }
     const T &operator*() const & { return value(); }
     T &&operator*() && { return std::move(*this).value(); }
@@ -212,7 +218,7 @@ class
     Status status() const noexcept { return error_.status(); }
 
   private:
-    void check() const {
+    void abort_if_error() const {
         if (!ok_) std::abort();
     }
     bool ok_;

@@ -11,7 +11,9 @@ inline int failed = 0;
 /// Hook that prints more after a failure (the binding test prints the library's last error).
 inline void (*on_failure)() = nullptr;
 
-inline void check(bool ok, const char *what, int line) {
+/// Counts one check (not named check: engine_macros_test.cpp uses CHECK where Unreal's check()
+/// macro is defined).
+inline void record(bool ok, const char *what, int line) {
     if (ok) {
         passed++;
     } else {
@@ -23,4 +25,4 @@ inline void check(bool ok, const char *what, int line) {
 
 } // namespace test
 
-#define CHECK(c) ::test::check(static_cast<bool>(c), #c, __LINE__)
+#define CHECK(c) ::test::record(static_cast<bool>(c), #c, __LINE__)

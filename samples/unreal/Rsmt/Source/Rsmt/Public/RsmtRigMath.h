@@ -132,9 +132,9 @@ class StepClock {
         accumulated_ += dt;
         int steps = static_cast<int>(accumulated_ / period_);
         accumulated_ -= static_cast<float>(steps) * period_;
-        return std::min(steps, max_steps);
+        return (std::min)(steps, max_steps);
     }
-    float alpha() const { return period_ > 0 ? std::min(1.0f, accumulated_ / period_) : 1.0f; }
+    float alpha() const { return period_ > 0 ? (std::min)(1.0f, accumulated_ / period_) : 1.0f; }
 
   private:
     float period_;
@@ -168,7 +168,7 @@ class CharacterSet {
         const size_t n = entries_.size();
         if (n == 0) return failed;
         size_t stride = 1;
-        for (const Entry &e : entries_) stride = std::max(stride, e.current.size());
+        for (const Entry &e : entries_) stride = (std::max)(stride, e.current.size());
         handles_.resize(n);
         for (size_t i = 0; i < n; i++) handles_[i] = entries_[i].handle;
         poses_.assign(n * stride, 0.0f);
