@@ -2,6 +2,8 @@
 
 #include "Animation/AnimInstance.h"
 #include "Animation/AnimInstanceProxy.h"
+#include "BoneContainer.h"
+#include "BonePose.h"
 #include "GameFramework/Actor.h"
 
 void FAnimNode_RsmtPose::PreUpdate(const UAnimInstance* InAnimInstance)

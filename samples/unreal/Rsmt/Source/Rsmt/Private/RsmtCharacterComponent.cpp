@@ -2,7 +2,10 @@
 
 #include "Components/SkeletalMeshComponent.h"
 #include "Engine/SkeletalMesh.h"
+#include "Engine/World.h"
 #include "GameFramework/Actor.h"
+#include "Misc/ScopeLock.h"
+#include "ReferenceSkeleton.h"
 #include "RsmtSubsystem.h"
 
 DEFINE_LOG_CATEGORY_STATIC(LogRsmtCharacter, Log, All);
@@ -18,7 +21,12 @@ URsmtCharacterComponent::URsmtCharacterComponent()
 	PrimaryComponentTick.TickGroup = TG_PrePhysics;
 }
 
-bool URsmtCharacterComponent::BuildRig(rsmt::Rig& Rig)
+FTransform URsmtCharacterComponent::MeshInActor() const
+{
+	return Mesh->GetComponentTransform().GetRelativeTransform(GetOwner()->GetActorTransform());
+}
+
+bool URsmtCharacterComponent::BuildRig(rsmt::Rig& Rig) const
 {
 	const USkeletalMesh* Asset = Mesh ? Mesh->GetSkeletalMeshAsset() : nullptr;
 	if (!Asset)
@@ -27,9 +35,9 @@ bool URsmtCharacterComponent::BuildRig(rsmt::Rig& Rig)
 	}
 	const FReferenceSkeleton& Ref = Asset->GetRefSkeleton();
 	const TArray<FTransform>& Rest = Ref.GetRefBonePose();
-	// Bones without a parent are given relative to the actor (the mesh's usual -90° yaw and
-	// height offset included), as the retarget map expects.
-	const FTransform MeshRelative = Mesh->GetRelativeTransform();
+	// Bones without a parent are given relative to the actor (the mesh's yaw, usually -90°, and
+	// its height offset included), as the retarget map expects.
+	const FTransform MeshRelative = MeshInActor();
 	Rig.convention = RSMT_CONVENTION_UNREAL;
 	for (int32 i = 0; i < Ref.GetNum(); i++)
 	{
@@ -54,11 +62,24 @@ bool URsmtCharacterComponent::BuildRig(rsmt::Rig& Rig)
 void URsmtCharacterComponent::BeginPlay()
 {
 	Super::BeginPlay();
-	World = GetWorld() ? GetWorld()->GetSubsystem<URsmtSubsystem>() : nullptr;
-	Mesh = GetOwner() ? GetOwner()->FindComponentByClass<USkeletalMeshComponent>() : nullptr;
+	UWorld* W = GetWorld();
+	World = W ? W->GetSubsystem<URsmtSubsystem>() : nullptr;
+	Mesh = GetOwner()->FindComponentByClass<USkeletalMeshComponent>();
+	if (!World || !Mesh)
+	{
+		UE_LOG(LogRsmtCharacter, Error, TEXT("rsmt: %s needs a game world and a skeletal mesh"), *GetOwner()->GetName());
+		return;
+	}
+	// The mesh evaluates its animation (the anim node's PreUpdate snapshot) after this tick.
+	Mesh->AddTickPrerequisiteComponent(this);
+	World->WhenModelReady(this);
+}
+
+void URsmtCharacterComponent::StartCharacter()
+{
 	const rsmt::Model* Model = World ? World->GetModel() : nullptr;
 	rsmt::Rig Rig;
-	if (!Model || !BuildRig(Rig))
+	if (!Model || !Mesh || !BuildRig(Rig))
 	{
 		UE_LOG(LogRsmtCharacter, Error, TEXT("rsmt: %s needs a loaded model and a skeletal mesh"), *GetOwner()->GetName());
 		return;
@@ -99,7 +120,7 @@ void URsmtCharacterComponent::BeginPlay()
 			Shared.Driven[i] = J && J.value() >= 0;
 		}
 		Shared.Hips = int32(Retarget.info().hips_bone);
-		Shared.MeshRelative = Mesh->GetRelativeTransform();
+		Shared.MeshRelative = MeshInActor();
 	}
 	World->Join(this, Character);
 }
@@ -124,8 +145,10 @@ void URsmtCharacterComponent::TickComponent(float DeltaTime, ELevelTick TickType
 		const FQuat Q = ToUE(rsmt::ue::normalized(Frame.to_engine(rsmt::ue::root_rotation(Pose.data()))));
 		Owner->SetActorLocationAndRotation(P, Q);
 	}
+	const FTransform MeshRelative = MeshInActor();
 	FScopeLock L(&Lock);
 	Shared.Pose = Pose;
+	Shared.MeshRelative = MeshRelative;
 	Shared.bValid = true;
 }
 
@@ -175,6 +198,10 @@ void URsmtCharacterComponent::Snapshot(FRsmtPoseSnapshot& Out) const
 
 void URsmtCharacterComponent::Detach()
 {
+	if (IsValid(Mesh))
+	{
+		Mesh->RemoveTickPrerequisiteComponent(this);
+	}
 	if (World)
 	{
 		World->Leave(this, Character.id());

@@ -1,11 +1,32 @@
 #include "RsmtSubsystem.h"
 
-#include "Misc/Paths.h"
+#include "Async/Async.h"
+#include "Engine/World.h"
 #include "RsmtCharacterComponent.h"
 #include "RsmtModule.h"
 #include "RsmtSettings.h"
+#include "Stats/Stats.h"
 
 DEFINE_LOG_CATEGORY_STATIC(LogRsmtWorld, Log, All);
+
+/// Loads the bundle at Path (empty: the built-in model). Runs on a thread-pool thread: the
+/// library's error message is per thread, so it is read here.
+static FRsmtLoadedModel LoadModel(const FString& Path, uint32 Weights)
+{
+	FRsmtLoadedModel Out;
+	rsmt::Result<rsmt::Model> Loaded = Path.IsEmpty()
+		? rsmt::Model::load_default(Weights)
+		: rsmt::Model::load(std::string(TCHAR_TO_UTF8(*Path)), Weights);
+	if (Loaded)
+	{
+		Out.Handle = MoveTemp(Loaded).value().release();
+	}
+	else
+	{
+		Out.Error = UTF8_TO_TCHAR(Loaded.error().message().c_str());
+	}
+	return Out;
+}
 
 bool URsmtSubsystem::DoesSupportWorldType(const EWorldType::Type WorldType) const
 {
@@ -20,24 +41,49 @@ void URsmtSubsystem::Initialize(FSubsystemCollectionBase& Collection)
 		return;
 	}
 	const URsmtSettings* Settings = GetDefault<URsmtSettings>();
-	rsmt::Result<rsmt::Model> Loaded = Settings->ModelFile.IsEmpty()
-		? rsmt::Model::load_default(static_cast<uint32_t>(Settings->Weights))
-		: rsmt::Model::load(TCHAR_TO_UTF8(*FPaths::Combine(FPaths::ProjectDir(), Settings->ModelFile)),
-			  static_cast<uint32_t>(Settings->Weights));
-	if (!Loaded)
+	const FString Path = Settings->ModelPath();
+	const uint32 Weights = static_cast<uint32>(Settings->Weights);
+	MaxStepsPerFrame = FMath::Max(1, Settings->MaxStepsPerFrame);
+	// Tens to hundreds of milliseconds: off the game thread.
+	Loading = Async(EAsyncExecution::ThreadPool, [Path, Weights]() { return LoadModel(Path, Weights); });
+}
+
+void URsmtSubsystem::FinishLoad()
+{
+	const FRsmtLoadedModel Loaded = Loading.Get();
+	Loading.Reset();
+	TArray<TObjectPtr<URsmtCharacterComponent>> Ready = MoveTemp(Waiting);
+	Waiting.Reset();
+	if (!Loaded.Handle)
 	{
-		UE_LOG(LogRsmtWorld, Error, TEXT("rsmt: cannot load the model %s: %s"), *Settings->ModelFile,
-			UTF8_TO_TCHAR(Loaded.error().message().c_str()));
+		const URsmtSettings* Settings = GetDefault<URsmtSettings>();
+		UE_LOG(LogRsmtWorld, Error, TEXT("rsmt: cannot load the model %s: %s; %d characters stay still"),
+			*Settings->ModelPath(), *Loaded.Error, Ready.Num());
 		return;
 	}
-	Model = MoveTemp(Loaded).value();
+	Model = rsmt::Model::adopt(Loaded.Handle);
 	rsmt::Result<rsmt::ModelInfo> Info = Model.info();
 	Clock = MakeUnique<rsmt::ue::StepClock>(Info ? Info.value().fps : 30.0f);
-	Clock->max_steps = FMath::Max(1, Settings->MaxStepsPerFrame);
+	Clock->max_steps = MaxStepsPerFrame;
+	for (URsmtCharacterComponent* Component : Ready)
+	{
+		if (IsValid(Component))
+		{
+			Component->StartCharacter();
+		}
+	}
 }
 
 void URsmtSubsystem::Deinitialize()
 {
+	if (Loading.IsValid())
+	{
+		// Waits for the task; the model it loaded is not wanted any more.
+		const FRsmtLoadedModel Loaded = Loading.Get();
+		Loading.Reset();
+		rsmt_destroy_model(Loaded.Handle);
+	}
+	Waiting.Reset();
 	for (int32 i = Members.Num() - 1; i >= 0; i--)
 	{
 		if (Members[i])
@@ -50,6 +96,18 @@ void URsmtSubsystem::Deinitialize()
 	Super::Deinitialize();
 }
 
+void URsmtSubsystem::WhenModelReady(URsmtCharacterComponent* Component)
+{
+	if (Model.id())
+	{
+		Component->StartCharacter();
+	}
+	else if (Loading.IsValid())
+	{
+		Waiting.AddUnique(Component);
+	}
+}
+
 void URsmtSubsystem::Join(URsmtCharacterComponent* Component, const rsmt::Character& Character)
 {
 	Members.Add(Component);
@@ -58,12 +116,17 @@ void URsmtSubsystem::Join(URsmtCharacterComponent* Component, const rsmt::Charac
 
 void URsmtSubsystem::Leave(URsmtCharacterComponent* Component, rsmt_character Character)
 {
+	Waiting.Remove(Component);
 	Members.Remove(Component);
 	Characters.remove(Character);
 }
 
 void URsmtSubsystem::Tick(float DeltaTime)
 {
+	if (Loading.IsValid() && Loading.IsReady())
+	{
+		FinishLoad();
+	}
 	if (!Clock)
 	{
 		return;

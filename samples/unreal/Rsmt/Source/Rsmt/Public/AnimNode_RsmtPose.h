@@ -1,7 +1,7 @@
 #pragma once
 
-#include "Animation/AnimNodeBase.h"
 #include "CoreMinimal.h"
+#include "Animation/AnimNodeBase.h"
 #include "RsmtCharacterComponent.h"
 #include "AnimNode_RsmtPose.generated.h"
 

@@ -1,7 +1,7 @@
 #pragma once
 
-#include "Components/ActorComponent.h"
 #include "CoreMinimal.h"
+#include "Components/ActorComponent.h"
 #include "HAL/CriticalSection.h"
 #include "RsmtRigMath.h"
 #include "RsmtCharacterComponent.generated.h"
@@ -28,14 +28,21 @@ struct FRsmtPoseSnapshot
 	TArray<int32> Parents;
 	TArray<bool> Driven;
 	int32 Hips = INDEX_NONE;
+	/// The mesh component's transform relative to the actor (MeshInActor).
 	FTransform MeshRelative;
 	bool bValid = false;
 };
 
 /// Drives the owner's skeletal mesh with rsmt: reads the mesh's reference skeleton as the rig
 /// (names, parents, rest transforms in actor space), creates a retargeted character in the
-/// world's URsmtSubsystem, applies root motion to the actor each tick, and hands the pose to
-/// the "rsmt Pose" AnimGraph node (FAnimNode_RsmtPose) in the mesh's Anim Blueprint.
+/// world's URsmtSubsystem once its model has loaded, applies root motion to the actor each tick,
+/// and hands the pose to the "rsmt Pose" AnimGraph node (FAnimNode_RsmtPose) in the mesh's Anim
+/// Blueprint. The mesh ticks after this component, so the node gets this frame's pose.
+///
+/// Actor space is rsmt's Unreal convention: +X front, +Z up, centimetres. The mesh must face the
+/// actor's +X in the viewport: a Character Blueprint's mesh usually has a -90° yaw for that (the
+/// UE Mannequin asset faces +Y), which the rig takes in with the mesh's transform relative to the
+/// actor; a mesh asset that faces +X needs none.
 UCLASS(ClassGroup = (Animation), meta = (BlueprintSpawnableComponent))
 class RSMT_API URsmtCharacterComponent : public UActorComponent
 {
@@ -74,6 +81,8 @@ public:
 
 	/// Copies the latest pose for the anim node (any thread).
 	void Snapshot(FRsmtPoseSnapshot& Out) const;
+	/// Creates the character (URsmtSubsystem calls it once the model has loaded).
+	void StartCharacter();
 	void Detach();
 
 protected:
@@ -82,7 +91,10 @@ protected:
 	virtual void TickComponent(float DeltaTime, ELevelTick TickType, FActorComponentTickFunction* ThisTickFunction) override;
 
 private:
-	bool BuildRig(rsmt::Rig& Rig);
+	bool BuildRig(rsmt::Rig& Rig) const;
+	/// The mesh component's transform relative to the actor's: right whether the mesh is the
+	/// root, its child, or deeper.
+	FTransform MeshInActor() const;
 
 	UPROPERTY()
 	TObjectPtr<URsmtSubsystem> World;

@@ -11,8 +11,9 @@ class RSMT_API URsmtSettings : public UDeveloperSettings
 	GENERATED_BODY()
 
 public:
-	/// The .rsmt bundle, relative to the project directory (add its folder to "Additional
-	/// Non-Asset Directories to Copy" so packaged builds carry it). Empty: the library's built-in model.
+	/// The .rsmt bundle: relative to the project directory (made absolute when loading), or
+	/// absolute. Add its folder to "Additional Non-Asset Directories to Copy" so packaged builds
+	/// carry it. Empty: the library's built-in model.
 	UPROPERTY(Config, EditAnywhere, Category = "Model")
 	FString ModelFile;
 
@@ -25,4 +26,11 @@ public:
 	/// Model frames stepped at most per engine frame; a longer stall is dropped.
 	UPROPERTY(Config, EditAnywhere, Category = "Stepping", meta = (ClampMin = 1))
 	int32 MaxStepsPerFrame = 4;
+
+	/// The settings' category: "Plugins" (a Config = Game class would otherwise appear under "Game").
+	virtual FName GetCategoryName() const override { return FName(TEXT("Plugins")); }
+
+	/// ModelFile as an absolute path (FPaths::ProjectDir() is relative in packaged builds); empty
+	/// when ModelFile is.
+	FString ModelPath() const;
 };

@@ -1,14 +1,25 @@
 #pragma once
 
 #include "CoreMinimal.h"
+#include "Async/Future.h"
 #include "Subsystems/WorldSubsystem.h"
+#include "Templates/UniquePtr.h"
 #include "RsmtRigMath.h"
 #include "RsmtSubsystem.generated.h"
 
 class URsmtCharacterComponent;
 
+/// What the model's load task hands back to the game thread.
+struct FRsmtLoadedModel
+{
+	/// The model's handle; 0 when it failed.
+	rsmt_model Handle = 0;
+	FString Error;
+};
+
 /// Owns the rsmt model for a game world and steps every URsmtCharacterComponent once per model
-/// frame in one rsmt_step_batch call (rsmt::ue::CharacterSet).
+/// frame in one rsmt_step_batch call (rsmt::ue::CharacterSet). The model loads on a thread-pool
+/// task started in Initialize; components that begin play before it is ready wait for it.
 UCLASS()
 class RSMT_API URsmtSubsystem : public UTickableWorldSubsystem
 {
@@ -21,19 +32,29 @@ public:
 	virtual void Tick(float DeltaTime) override;
 	virtual TStatId GetStatId() const override;
 
-	/// The loaded model (null when loading failed; the log says why).
+	/// The loaded model (null while it loads and when loading failed; the log says why).
 	const rsmt::Model* GetModel() const { return Model.id() ? &Model : nullptr; }
 	const rsmt::ue::CharacterSet& GetCharacters() const { return Characters; }
 	/// Fraction of the way between the last two model frames.
 	float GetAlpha() const { return Clock ? Clock->alpha() : 1.0f; }
 
+	/// Calls Component->StartCharacter() once the model has loaded: now when it has, else from
+	/// the tick that finishes the load. Never when the load fails.
+	void WhenModelReady(URsmtCharacterComponent* Component);
 	void Join(URsmtCharacterComponent* Component, const rsmt::Character& Character);
 	void Leave(URsmtCharacterComponent* Component, rsmt_character Character);
 
 private:
+	/// Takes the finished load's model (game thread) and starts the waiting components.
+	void FinishLoad();
+
+	TFuture<FRsmtLoadedModel> Loading;
+	int32 MaxStepsPerFrame = 4;
 	rsmt::Model Model;
 	TUniquePtr<rsmt::ue::StepClock> Clock;
 	rsmt::ue::CharacterSet Characters;
 	UPROPERTY()
 	TArray<TObjectPtr<URsmtCharacterComponent>> Members;
+	UPROPERTY()
+	TArray<TObjectPtr<URsmtCharacterComponent>> Waiting;
 };

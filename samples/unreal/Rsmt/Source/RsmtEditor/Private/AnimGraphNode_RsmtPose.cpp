@@ -1,5 +1,6 @@
 #include "AnimGraphNode_RsmtPose.h"
 
+#include "Internationalization/Text.h"
 #include "Modules/ModuleManager.h"
 
 #define LOCTEXT_NAMESPACE "RsmtEditor"

@@ -1,5 +1,6 @@
 #pragma once
 
+#include "CoreMinimal.h"
 #include "AnimGraphNode_Base.h"
 #include "AnimNode_RsmtPose.h"
 #include "AnimGraphNode_RsmtPose.generated.h"
