@@ -25,6 +25,17 @@
 // from different threads at once; one character must not be used by two threads at once.
 // Error messages are per thread, and RsmtException captures the message on the failing thread.
 //
+// Finalizers run on the runtime's finalizer thread, at any time. A NativeHandle's finalizer does
+// one thing there: the destroy call of its handle (rsmt_destroy_model / _style / _character /
+// _retarget), status ignored. include/rsmt.h allows it: "Every function may be called from any
+// thread", and of rsmt_destroy_character, "The handle is invalid at once (a call running on
+// another thread finishes first)"; each destroy takes the write lock of its handle registry
+// (src/ffi/handles.rs), and the object lives on while a character or a batch in flight holds it.
+// It touches no managed state but the object's own id and never calls back into engine code.
+// The one call it must not overlap, rsmt_destroy_all ("Must not run concurrently with other
+// calls that use those handles"), is kept apart by a lock that Library.DestroyAll and the
+// finalizers share.
+//
 // C# 7.2 only (mcs -langversion:7.2): no `using` declarations, nullable references or other C# 8
 // features, no pattern-based `fixed` over spans (fixed on MemoryMarshal.GetReference instead).
 
@@ -436,9 +447,18 @@ namespace Rsmt
 
         /// <summary>
         /// Destroys every model, style and character (engine domain reloads). Wrapper objects
-        /// then hold stale handles; disposing them is harmless. Must not overlap other calls.
+        /// then hold stale handles; disposing them is harmless. Must not overlap other calls
+        /// (finalizers wait for it).
         /// </summary>
-        public static void DestroyAll() { Check(NativeMethods.rsmt_destroy_all()); }
+        public static void DestroyAll()
+        {
+            Status s;
+            lock (FinalizerGate) s = NativeMethods.rsmt_destroy_all();
+            Check(s);
+        }
+
+        /// <summary>Held by DestroyAll and by each finalizer's destroy call.</summary>
+        internal static readonly object FinalizerGate = new object();
 
         /// <summary>Throws RsmtException with this thread's message unless status is Ok.</summary>
         public static void Check(Status status)
@@ -527,10 +547,12 @@ namespace Rsmt
             Library.Check(DestroyHandle(h));
         }
 
+        // On the finalizer thread: only the destroy call (see "Finalizers" at the top).
         ~NativeHandle()
         {
             ulong h = unchecked((ulong)Interlocked.Exchange(ref id, 0));
-            if (h != 0) DestroyHandle(h);
+            if (h == 0) return;
+            lock (Library.FinalizerGate) DestroyHandle(h);
         }
 
         protected abstract Status DestroyHandle(ulong handle);

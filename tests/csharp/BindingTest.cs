@@ -596,6 +596,56 @@ static unsafe class BindingTest
         return n;
     }
 
+    // Finalizers run on the finalizer thread while another thread steps a character, and next
+    // to DestroyAll: their destroy calls leave the live character alone.
+    static void TestFinalizerThread(string path)
+    {
+        using (Model m = Model.Load(path))
+        using (Character kept = m.CreateCharacter(5))
+        {
+            int failures = 0, steps = 0;
+            var worker = new System.Threading.Thread(() =>
+            {
+                float[] pose = kept.NewPose();
+                for (int i = 0; i < 200; i++)
+                {
+                    try { kept.Step(pose); steps++; }
+                    catch (RsmtException) { failures++; }
+                }
+            });
+            worker.Start();
+            var leaked = new List<ulong>();
+            for (int i = 0; i < 20; i++)
+            {
+                leaked.Add(MakeGarbage(path));
+                GC.Collect();
+                GC.WaitForPendingFinalizers();
+            }
+            worker.Join();
+            for (int k = 0; k < 3; k++)
+            {
+                GC.Collect();
+                GC.WaitForPendingFinalizers();
+            }
+            Check(failures == 0 && steps == 200, "steps beside the finalizer thread: " + failures + " failed");
+            int live = 0;
+            float[] buf = new float[N];
+            foreach (ulong h in leaked)
+            {
+                fixed (float* p = buf)
+                {
+                    if (NativeMethods.rsmt_step(h, p, (UIntPtr)N, null) != Status.StaleHandle) live++;
+                }
+            }
+            // Mono scans stacks conservatively: a stale slot may keep the last one alive.
+            Check(live <= 1, "finalizers destroyed the dropped characters: " + live + " left");
+        }
+        MakeGarbage(path);
+        Library.DestroyAll();
+        GC.Collect();
+        GC.WaitForPendingFinalizers();
+    }
+
     static void TestDestroyAll(string path)
     {
         Model m = Model.Load(path);
@@ -789,6 +839,7 @@ static unsafe class BindingTest
             TestErrors(model, path);
             TestRetarget(model);
             model.Dispose();
+            TestFinalizerThread(path);
             TestDestroyAll(path);
         }
         catch (Exception e)

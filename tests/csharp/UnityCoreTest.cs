@@ -1,10 +1,13 @@
 // The engine-free half of the Unity package (samples/unity/com.rsmt.transitions/Runtime/Core)
 // against the real librsmt (args[0]: tests/fixtures/tiny.rsmt), under mono: the math helpers,
-// the step clock, the root frame, and a CharacterSet of retargeted characters stepped in
-// batches, compared with characters stepped one by one. Prints "N passed, M failed".
+// the step clock, the root frame (identity by default, scaled characters), a CharacterSet of
+// retargeted characters stepped in batches, compared with characters stepped one by one, the
+// background model load and the skinned-mesh bone collection. Prints "N passed, M failed".
 
 using System;
 using System.Collections.Generic;
+using System.IO;
+using System.Threading;
 using Rsmt;
 using Rsmt.Unity;
 
@@ -52,6 +55,96 @@ static class UnityCoreTest
         Check(Near(f.ToEngine(Quatf.Yaw(0.2f)).YawAngle, 1.0f, 1e-5f), "root frame turns the start");
         Vec3f back = f.FromEngine(f.ToEngine(new Vec3f(1, 2, 3)));
         Check(Near(back.x, 1, 1e-5f) && Near(back.y, 2, 1e-5f) && Near(back.z, 3, 1e-5f), "root frame round trip");
+
+        // A frame that was never aligned is the identity, not a zero rotation.
+        RootFrame none = default(RootFrame);
+        Vec3f same = none.ToEngine(new Vec3f(1, 2, 3));
+        Quatf turn = none.FromEngine(Quatf.Yaw(0.3f));
+        Check(Near(same.x, 1, 0) && Near(same.y, 2, 0) && Near(same.z, 3, 0) && none.Scale == 1, "default frame keeps positions");
+        Check(Near(turn.YawAngle, 0.3f, 1e-6f) && Near(turn.w, (float)Math.Cos(0.15), 1e-6f), "default frame keeps rotations");
+
+        // A character at scale 2: rsmt lengths are half the engine's, in both directions.
+        RootFrame s2 = RootFrame.Align(new Vec3f(5, 1, -2), Quatf.Yaw(1.0f), new Vec3f(0.3f, 0, 0.1f), Quatf.Yaw(0.2f), 2f);
+        at = s2.ToEngine(new Vec3f(0.3f, 0, 0.1f));
+        Check(Near(at.x, 5, 1e-5f) && Near(at.y, 1, 1e-5f) && Near(at.z, -2, 1e-5f), "scaled frame places the start");
+        Vec3f step = s2.ToEngine(new Vec3f(0.3f, 0, 1.1f)) - at;
+        Check(Near(step.Length, 2, 1e-5f) && Near(s2.DeltaToEngine(new Vec3f(0, 0, 1)).Length, 2, 1e-5f), "a metre of rsmt is two engine units");
+        back = s2.FromEngine(s2.ToEngine(new Vec3f(1, 2, 3)));
+        Check(Near(back.x, 1, 1e-5f) && Near(back.y, 2, 1e-5f) && Near(back.z, 3, 1e-5f), "scaled round trip");
+        Vec3f len = s2.LengthFromEngine(s2.LengthToEngine(new Vec3f(1, 2, 3)));
+        Check(Near(s2.LengthToEngine(new Vec3f(0, 1, 0)).y, 2, 0) && Near(len.z, 3, 1e-6f), "bone lengths scale");
+        Check(RootFrame.Unaligned(3f).Scale == 3 && RootFrame.Unaligned(0f).Scale == 1, "unaligned scale");
+
+        List<string> bones = RigBones.Collect(new[] { new[] { "hips", null, "spine" }, null, new[] { "spine", "head", "prop" } }, n => n != "prop");
+        Check(string.Join(",", bones) == "hips,spine,head", "bones of several skinned meshes: " + string.Join(",", bones));
+    }
+
+    /// <summary>
+    /// A scaled character does not slide: its hips, placed as RsmtCharacter places them (the
+    /// root through the frame, the hips offset scaled by it), stay where the same pose placed
+    /// whole through the frame puts them, frame after frame of a transition.
+    /// </summary>
+    static void TestScaledCharacter(Model model)
+    {
+        var o = new CharacterOptions();
+        o.Convention = Convention.Unity;
+        using (Character c = model.CreateCharacter(o))
+        {
+            float[] pose = c.NewPose();
+            c.Step(pose);
+            RootFrame f = RootFrame.Align(new Vec3f(2, 0, 3), Quatf.Yaw(0.7f), RigPose.RootPosition(pose), RigPose.RootRotation(pose), 2.5f);
+            float[] target = (float[])pose.Clone();
+            target[2] += 1.5f;
+            c.SetTarget(target, 1.0f);
+            float worst = 0, moved = 0;
+            Vec3f start = f.ToEngine(RigPose.RootPosition(pose));
+            for (int i = 0; i < 30; i++)
+            {
+                c.Step(pose);
+                Vec3f root = RigPose.RootPosition(pose);
+                Quatf rot = RigPose.RootRotation(pose).Normalized;
+                Vec3f hips = RigPose.HipsPosition(pose);
+                Vec3f shown = f.ToEngine(root) + f.ToEngine(rot).Rotate(f.LengthToEngine(hips));
+                Vec3f whole = f.ToEngine(root + rot.Rotate(hips));
+                worst = Math.Max(worst, (shown - whole).Length);
+                moved = (f.ToEngine(root) - start).Length;
+            }
+            Check(worst < 1e-4f, "scaled hips follow the scaled root: " + worst);
+            Check(moved > 0, "the root moved");
+        }
+    }
+
+    static void TestModelLoad(string path)
+    {
+        byte[] bytes = File.ReadAllBytes(path);
+        var load = new ModelLoad(() => Model.LoadFromMemory(bytes));
+        Model m = null;
+        Exception error = null;
+        bool done = false;
+        for (int i = 0; i < 3000 && !done; i++)
+        {
+            done = load.TryTake(out m, out error);
+            if (!done) Thread.Sleep(10);
+        }
+        Check(done && error == null && m != null && m.Info.Fps > 0, "the model loads on a pool thread: " + error);
+        Model again;
+        Check(!load.TryTake(out again, out error), "taken once");
+        if (m != null) m.Dispose();
+
+        var bad = new ModelLoad(() => Model.LoadFromMemory(new byte[] { 1, 2, 3 }));
+        done = false;
+        for (int i = 0; i < 3000 && !done; i++)
+        {
+            done = bad.TryTake(out m, out error);
+            if (!done) Thread.Sleep(10);
+        }
+        Check(done && m == null && error is RsmtException, "a failed load hands over its error: " + error);
+
+        var gone = new ModelLoad(() => Model.LoadFromMemory(bytes));
+        gone.Abandon();
+        Check(!gone.TryTake(out m, out error), "an abandoned load hands nothing over");
+        for (int i = 0; i < 3000 && !gone.IsDone; i++) Thread.Sleep(10);
+        Check(gone.IsDone, "the abandoned load finishes");
     }
 
     static Rig TestRig(Model model)
@@ -154,7 +247,12 @@ static class UnityCoreTest
         try
         {
             TestMath();
-            using (Model model = Model.Load(path)) TestCharacterSet(model);
+            using (Model model = Model.Load(path))
+            {
+                TestCharacterSet(model);
+                TestScaledCharacter(model);
+            }
+            TestModelLoad(path);
         }
         catch (Exception e)
         {

@@ -35,6 +35,15 @@ namespace UnityEngine
         public Vector3 lossyScale { get { throw new NotSupportedException(); } }
         public Transform parent { get { throw new NotSupportedException(); } }
         public void SetPositionAndRotation(Vector3 position, Quaternion rotation) { }
+        public bool IsChildOf(Transform parent) { throw new NotSupportedException(); }
+    }
+
+    public class Renderer : Component { }
+
+    public class SkinnedMeshRenderer : Renderer
+    {
+        public Transform[] bones { get { throw new NotSupportedException(); } set { } }
+        public Transform rootBone { get { throw new NotSupportedException(); } set { } }
     }
 
     public class Animator : Behaviour

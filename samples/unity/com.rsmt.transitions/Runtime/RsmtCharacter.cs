@@ -1,8 +1,10 @@
 // RsmtCharacter: one character on the user's own rig. At Awake it reads the rig's rest pose
-// from the bones (an Animator's humanoid bones, or every transform under Root Bone), matches it
-// to the model's joints (rsmt's retarget map), and from then on writes the bones in LateUpdate
-// from the world's batched steps, interpolated to the render frame, with root motion applied
-// to this transform. Poses are in the Unity convention.
+// from the bones (an Animator's humanoid bones, or the bones of its skinned meshes), and once
+// the world's model has loaded it matches them to the model's joints (rsmt's retarget map).
+// Each frame, after the world has stepped (execution order), Update samples the pose
+// interpolated to the frame time and moves this transform with the root; LateUpdate, after the
+// Animator, writes the bones. Poses are in the Unity convention; lengths in rsmt are the rig's
+// own (this transform's local units), scaled by the root frame (RootFrame) alone.
 
 using System;
 using System.Collections.Generic;
@@ -17,14 +19,21 @@ namespace Rsmt.Unity
         [Tooltip("The bone of this rig it drives (a transform name, or a HumanBodyBones name).")] public string rigBone;
     }
 
+    // After RsmtWorld (-100) has stepped, before default-order scripts and every LateUpdate
+    // (cameras following the character see where it is this frame).
+    [DefaultExecutionOrder(-50)]
     [AddComponentMenu("rsmt/Rsmt Character")]
     public sealed class RsmtCharacter : MonoBehaviour
     {
         [Tooltip("A humanoid Animator: its HumanBodyBones are the rig. Its controller should be empty " +
                  "or disabled while rsmt drives the character.")]
         public Animator animator;
-        [Tooltip("Without a humanoid Animator: every transform under this one is a rig bone, by name " +
-                 "(Mixamo and UE Mannequin names are matched automatically).")]
+        [Tooltip("Without a humanoid Animator: the skinned meshes whose bones are the rig (empty: every " +
+                 "SkinnedMeshRenderer under this character). Bones are matched by name (Mixamo and UE " +
+                 "Mannequin names automatically).")]
+        public SkinnedMeshRenderer[] skinnedMeshes = new SkinnedMeshRenderer[0];
+        [Tooltip("Optional, without a humanoid Animator: only the skinned meshes' bones under this " +
+                 "transform (the armature, say) are rig bones.")]
         public Transform rootBone;
         [Tooltip("A built-in start clip of the model, or empty for its first.")]
         public string startClip = "";
@@ -49,10 +58,11 @@ namespace Rsmt.Unity
         RsmtWorld world;
         float[] pose, latest;
         Quatf[] rootSpace;
-        RootFrame frame;
-        bool aligned;
+        // Unaligned (the rig's scale, no turn) until the first pose places it.
+        RootFrame frame = RootFrame.Identity;
+        bool aligned, sampled;
 
-        /// <summary>The native character (null until Start, or when no world is enabled).</summary>
+        /// <summary>The native character (null until the world's model has loaded, or when no world is enabled).</summary>
         public Character Character { get { return character; } }
         public Retarget Retarget { get { return retarget; } }
 
@@ -76,19 +86,25 @@ namespace Rsmt.Unity
                     boneNames.Add(b.ToString());
                 }
             }
-            else if (rootBone != null)
+            else
             {
-                foreach (Transform t in rootBone.GetComponentsInChildren<Transform>(true))
+                SkinnedMeshRenderer[] meshes = skinnedMeshes != null && skinnedMeshes.Length > 0
+                    ? skinnedMeshes : GetComponentsInChildren<SkinnedMeshRenderer>(true);
+                var lists = new List<Transform[]>();
+                foreach (SkinnedMeshRenderer m in meshes)
+                    if (m != null) lists.Add(m.bones);
+                Transform under = rootBone;
+                foreach (Transform t in RigBones.Collect(lists, b => under == null || b.IsChildOf(under)))
                 {
                     list.Add(t);
                     boneNames.Add(t.name);
                 }
-            }
-            else
-            {
-                Debug.LogError("rsmt: set a humanoid Animator or a Root Bone on " + name, this);
-                enabled = false;
-                return;
+                if (list.Count == 0)
+                {
+                    Debug.LogError("rsmt: set a humanoid Animator, or give " + name + " a SkinnedMeshRenderer with bones", this);
+                    enabled = false;
+                    return;
+                }
             }
             bones = list.ToArray();
             names = boneNames.ToArray();
@@ -107,13 +123,13 @@ namespace Rsmt.Unity
             order = RigPose.ParentFirstOrder(parents);
             rig = new Rig();
             rig.Convention = Convention.Unity;
-            float unit = 1f / transform.lossyScale.x;
+            frame = RootFrame.Unaligned(transform.lossyScale.x);
             for (int i = 0; i < bones.Length; i++)
             {
                 Quaternion pr = parents[i] < 0 ? transform.rotation : bones[parents[i]].rotation;
                 Vector3 pp = parents[i] < 0 ? transform.position : bones[parents[i]].position;
                 Quaternion r = Quaternion.Inverse(pr) * bones[i].rotation;
-                Vector3 o = Quaternion.Inverse(pr) * (bones[i].position - pp) * unit;
+                Vec3f o = frame.LengthFromEngine(Vec(Quaternion.Inverse(pr) * (bones[i].position - pp)));
                 rig.AddBone(names[i], parents[i], r.x, r.y, r.z, r.w, o.x, o.y, o.z);
             }
             foreach (RsmtBonePair p in pairs) rig.AddPair(p.modelJoint, p.rigBone);
@@ -121,15 +137,27 @@ namespace Rsmt.Unity
             rootSpace = new Quatf[bones.Length];
         }
 
+        static Vec3f Vec(Vector3 v) { return new Vec3f(v.x, v.y, v.z); }
+        static Vector3 Vec(Vec3f v) { return new Vector3(v.x, v.y, v.z); }
+        static Quatf Quat(Quaternion q) { return new Quatf(q.x, q.y, q.z, q.w); }
+        static Quaternion Quat(Quatf q) { return new Quaternion(q.x, q.y, q.z, q.w); }
+
         void Start()
         {
             world = RsmtWorld.Instance;
-            if (world == null || world.Model == null)
+            if (world == null)
             {
                 Debug.LogError("rsmt: no enabled RsmtWorld in the scene", this);
                 enabled = false;
                 return;
             }
+            world.WhenReady(this);
+        }
+
+        /// <summary>Creates the character (RsmtWorld calls it once its model has loaded).</summary>
+        internal void Begin()
+        {
+            if (rig == null || character != null) return;
             try
             {
                 retarget = world.Model.CreateRetarget(rig);
@@ -157,12 +185,23 @@ namespace Rsmt.Unity
             world.Join(this, character);
         }
 
+        // Places rsmt's world so that the first pose stands where this transform is.
+        bool EnsureAligned()
+        {
+            if (aligned) return true;
+            if (character == null || !world.Characters.Latest(character, latest)) return false;
+            frame = RootFrame.Align(Vec(transform.position), Quat(transform.rotation),
+                                    RigPose.RootPosition(latest), RigPose.RootRotation(latest), frame.Scale);
+            aligned = true;
+            return true;
+        }
+
         /// <summary>Plans a transition to stand at `worldPosition` facing `worldYawDegrees` in `seconds`.</summary>
         public void MoveTo(Vector3 worldPosition, float worldYawDegrees, float seconds)
         {
-            if (character == null || !world.Characters.Latest(character, latest))
+            if (!EnsureAligned() || !world.Characters.Latest(character, latest))
                 throw new InvalidOperationException("rsmt: the character has not stepped yet");
-            Vec3f p = frame.FromEngine(new Vec3f(worldPosition.x, worldPosition.y, worldPosition.z));
+            Vec3f p = frame.FromEngine(Vec(worldPosition));
             p.y = RigPose.RootPosition(latest).y;
             Quatf q = frame.FromEngine(Quatf.Yaw(worldYawDegrees * Mathf.Deg2Rad));
             RigPose.SetRoot(latest, p, q);
@@ -184,53 +223,42 @@ namespace Rsmt.Unity
         /// </summary>
         public void PushCurrentBones()
         {
-            float unit = 1f / transform.lossyScale.x;
+            if (!EnsureAligned())
+                throw new InvalidOperationException("rsmt: the character has not stepped yet");
             Quaternion rootRot = transform.rotation;
             for (int k = 0; k < bones.Length; k++)
             {
                 Quaternion pr = parents[k] < 0 ? rootRot : bones[parents[k]].rotation;
-                Quaternion l = Quaternion.Inverse(pr) * bones[k].rotation;
-                RigPose.SetLocal(pose, k, new Quatf(l.x, l.y, l.z, l.w));
+                RigPose.SetLocal(pose, k, Quat(Quaternion.Inverse(pr) * bones[k].rotation));
             }
             Transform hp = bones[hips];
             Quaternion hr = parents[hips] < 0 ? rootRot : bones[parents[hips]].rotation;
             Vector3 hpp = parents[hips] < 0 ? transform.position : bones[parents[hips]].position;
-            Vector3 h = Quaternion.Inverse(hr) * (hp.position - hpp) * unit;
-            RigPose.SetHips(pose, new Vec3f(h.x, h.y, h.z));
-            Vector3 tp = transform.position;
-            Quaternion tr = transform.rotation;
-            RigPose.SetRoot(pose, frame.FromEngine(new Vec3f(tp.x, tp.y, tp.z)),
-                            frame.FromEngine(new Quatf(tr.x, tr.y, tr.z, tr.w)));
+            RigPose.SetHips(pose, frame.LengthFromEngine(Vec(Quaternion.Inverse(hr) * (hp.position - hpp))));
+            RigPose.SetRoot(pose, frame.FromEngine(Vec(transform.position)), frame.FromEngine(Quat(rootRot)));
             character.PushFrame(pose);
+        }
+
+        void Update()
+        {
+            sampled = character != null && world.Characters.Sample(character, world.Alpha, pose) && EnsureAligned();
+            if (!sampled || !applyRootMotion) return;
+            Vec3f p = frame.ToEngine(RigPose.RootPosition(pose));
+            Quatf q = frame.ToEngine(RigPose.RootRotation(pose)).Normalized;
+            transform.SetPositionAndRotation(Vec(p), Quat(q));
         }
 
         void LateUpdate()
         {
-            if (character == null || !world.Characters.Sample(character, world.Alpha, pose)) return;
-            if (!aligned)
-            {
-                Vector3 tp = transform.position;
-                Quaternion tr = transform.rotation;
-                frame = RootFrame.Align(new Vec3f(tp.x, tp.y, tp.z), new Quatf(tr.x, tr.y, tr.z, tr.w),
-                                        RigPose.RootPosition(pose), RigPose.RootRotation(pose));
-                aligned = true;
-            }
-            if (applyRootMotion)
-            {
-                Vec3f p = frame.ToEngine(RigPose.RootPosition(pose));
-                Quatf q = frame.ToEngine(RigPose.RootRotation(pose)).Normalized;
-                transform.SetPositionAndRotation(new Vector3(p.x, p.y, p.z), new Quaternion(q.x, q.y, q.z, q.w));
-            }
+            if (!sampled) return;
             RigPose.RootSpaceRotations(pose, parents, order, rootSpace);
             Quaternion root = transform.rotation;
             for (int i = 0; i < order.Length; i++)
             {
                 int k = order[i];
-                Quatf r = rootSpace[k];
-                bones[k].rotation = root * new Quaternion(r.x, r.y, r.z, r.w);
+                bones[k].rotation = root * Quat(rootSpace[k]);
             }
-            Vec3f hv = RigPose.HipsPosition(pose);
-            Vector3 local = new Vector3(hv.x, hv.y, hv.z) * transform.lossyScale.x;
+            Vector3 local = Vec(frame.LengthToEngine(RigPose.HipsPosition(pose)));
             if (parents[hips] < 0)
                 bones[hips].position = transform.position + root * local;
             else

@@ -1,6 +1,6 @@
-// RsmtWorld: owns the rsmt model, steps every RsmtCharacter once per model frame in one batch
-// call, and survives domain reloads (rsmt_destroy_all before scripts reload and when play mode
-// starts without a reload).
+// RsmtWorld: owns the rsmt model (loaded on a thread-pool thread; characters wait for it), steps
+// every RsmtCharacter once per model frame in one batch call, and survives domain reloads
+// (rsmt_destroy_all before scripts reload and when play mode starts without a reload).
 
 using System;
 using System.Collections.Generic;
@@ -26,15 +26,17 @@ namespace Rsmt.Unity
         public int maxStepsPerFrame = 4;
 
         static RsmtWorld instance;
+        ModelLoad loading;
         Model loaded;
         StepClock clock;
         readonly CharacterSet characters = new CharacterSet();
         readonly List<RsmtCharacter> members = new List<RsmtCharacter>();
+        readonly List<RsmtCharacter> waiting = new List<RsmtCharacter>();
 
         /// <summary>The active world (the first enabled one), or null.</summary>
         public static RsmtWorld Instance { get { return instance; } }
 
-        /// <summary>The loaded model (null before OnEnable).</summary>
+        /// <summary>The loaded model (null until the load started in OnEnable has finished).</summary>
         public Model Model { get { return loaded; } }
 
         /// <summary>Fraction of the way between the last two model frames, for interpolation.</summary>
@@ -73,29 +75,55 @@ namespace Rsmt.Unity
                 enabled = false;
                 return;
             }
-            try
+            // TextAsset.bytes must be read here, on the main thread; the load itself is not.
+            byte[] bytes = model == null ? null : model.bytes;
+            Weights w = weights;
+            loading = new ModelLoad(() => bytes == null ? Model.LoadDefault(w) : Model.LoadFromMemory(bytes, w));
+            instance = this;
+        }
+
+        // Takes the finished load's model and starts the characters that waited for it.
+        void FinishLoad()
+        {
+            Model m;
+            Exception error;
+            if (!loading.TryTake(out m, out error)) return;
+            loading = null;
+            if (error != null)
             {
-                loaded = model == null ? Model.LoadDefault(weights) : Model.LoadFromMemory(model.bytes, weights);
-            }
-            catch (RsmtException e)
-            {
-                Debug.LogError("rsmt: cannot load the model: " + e.Message, this);
+                Debug.LogError("rsmt: cannot load the model: " + error.Message, this);
+                waiting.Clear();
                 enabled = false;
                 return;
             }
+            loaded = m;
             clock = new StepClock(loaded.Info.Fps);
             clock.MaxStepsPerTick = Math.Max(1, maxStepsPerFrame);
             characters.OnFailure = (c, s) => Debug.LogWarning("rsmt: a character did not step: " + s, this);
-            instance = this;
+            var ready = new List<RsmtCharacter>(waiting);
+            waiting.Clear();
+            foreach (RsmtCharacter c in ready)
+                if (c != null) c.Begin();
+        }
+
+        /// <summary>Calls c.Begin() once the model has loaded: now when it has, else from the Update that finishes the load.</summary>
+        internal void WhenReady(RsmtCharacter c)
+        {
+            if (loaded != null) c.Begin();
+            else if (!waiting.Contains(c)) waiting.Add(c);
         }
 
         void OnDisable()
         {
             if (instance != this) return;
+            if (loading != null) loading.Abandon();
+            loading = null;
+            waiting.Clear();
             for (int i = members.Count - 1; i >= 0; i--) members[i].Detach();
             members.Clear();
             if (loaded != null) loaded.Dispose();
             loaded = null;
+            clock = null;
             instance = null;
         }
 
@@ -107,12 +135,15 @@ namespace Rsmt.Unity
 
         internal void Leave(RsmtCharacter c, Character character)
         {
+            waiting.Remove(c);
             members.Remove(c);
             if (character != null) characters.Remove(character);
         }
 
         void Update()
         {
+            if (loading != null) FinishLoad();
+            if (clock == null) return;
             int steps = clock.Tick(Time.deltaTime);
             characters.Step(steps);
         }

@@ -7,6 +7,7 @@
 
 using System;
 using System.Collections.Generic;
+using System.Threading.Tasks;
 
 namespace Rsmt.Unity
 {
@@ -154,31 +155,54 @@ namespace Rsmt.Unity
     }
 
     /// <summary>
-    /// Where rsmt's world sits in the engine's: a yaw and a translation, fixed when a character
-    /// starts, so that the start pose appears at the character's transform. Root positions and
-    /// rotations of poses go through it (root motion then moves the transform), and targets
-    /// given in engine world space come back through it.
+    /// Where rsmt's world sits in the engine's: a yaw, a scale and a translation, fixed when a
+    /// character starts, so that the start pose appears at the character's transform. rsmt's
+    /// lengths are the rig's own (the character's local space: RsmtCharacter reads the rig
+    /// divided by the character's scale), engine lengths are Scale times those: every position
+    /// and length between the two goes through here (root motion, targets, pushed bones, the
+    /// hips), so a scaled character's feet keep pace with its root. default(RootFrame) is the
+    /// identity (no turn, no offset, scale 1).
     /// </summary>
     public struct RootFrame
     {
+        // All zero in default(RootFrame): read as the identity turn and scale 1.
         Quatf yaw;
         Vec3f offset;
+        float scale;
 
-        /// <summary>Places rsmt's pose root (`poseRootPos`, `poseRootRot`) at the engine transform.</summary>
-        public static RootFrame Align(Vec3f enginePos, Quatf engineRot, Vec3f poseRootPos, Quatf poseRootRot)
+        public static readonly RootFrame Identity = default(RootFrame);
+
+        Quatf Turn { get { return yaw.x == 0 && yaw.y == 0 && yaw.z == 0 && yaw.w == 0 ? Quatf.Identity : yaw; } }
+
+        /// <summary>Engine length per rsmt length (1 unless set).</summary>
+        public float Scale { get { return scale > 0 ? scale : 1f; } }
+
+        /// <summary>No turn or offset yet, and this scale (a character before its first pose).</summary>
+        public static RootFrame Unaligned(float scale)
         {
-            RootFrame f;
-            f.yaw = Quatf.Yaw(engineRot.YawAngle - poseRootRot.YawAngle);
-            f.offset = enginePos - f.yaw.Rotate(poseRootPos);
+            RootFrame f = Identity;
+            f.scale = scale > 0 ? scale : 1f;
             return f;
         }
 
-        public Vec3f ToEngine(Vec3f p) { return yaw.Rotate(p) + offset; }
-        public Quatf ToEngine(Quatf q) { return yaw * q; }
-        public Vec3f FromEngine(Vec3f p) { return yaw.Inverse.Rotate(p - offset); }
-        public Quatf FromEngine(Quatf q) { return yaw.Inverse * q; }
-        /// <summary>A displacement (root motion): rotated, not offset.</summary>
-        public Vec3f DeltaToEngine(Vec3f d) { return yaw.Rotate(d); }
+        /// <summary>Places rsmt's pose root (`poseRootPos`, `poseRootRot`) at the engine transform.</summary>
+        public static RootFrame Align(Vec3f enginePos, Quatf engineRot, Vec3f poseRootPos, Quatf poseRootRot, float scale = 1f)
+        {
+            RootFrame f = Unaligned(scale);
+            f.yaw = Quatf.Yaw(engineRot.YawAngle - poseRootRot.YawAngle);
+            f.offset = enginePos - f.yaw.Rotate(poseRootPos * f.Scale);
+            return f;
+        }
+
+        public Vec3f ToEngine(Vec3f p) { return Turn.Rotate(p * Scale) + offset; }
+        public Quatf ToEngine(Quatf q) { return Turn * q; }
+        public Vec3f FromEngine(Vec3f p) { return Turn.Inverse.Rotate(p - offset) * (1f / Scale); }
+        public Quatf FromEngine(Quatf q) { return Turn.Inverse * q; }
+        /// <summary>A displacement (root motion): rotated and scaled, not offset.</summary>
+        public Vec3f DeltaToEngine(Vec3f d) { return Turn.Rotate(d * Scale); }
+        /// <summary>A bone-local length (a rest offset, the hips position): scaled only.</summary>
+        public Vec3f LengthToEngine(Vec3f v) { return v * Scale; }
+        public Vec3f LengthFromEngine(Vec3f v) { return v * (1f / Scale); }
     }
 
     /// <summary>
@@ -312,6 +336,63 @@ namespace Rsmt.Unity
             if (i < 0 || entries[i].fresh) return false;
             RigPose.Interpolate(entries[i].previous, entries[i].current, alpha, output);
             return true;
+        }
+    }
+
+    /// <summary>
+    /// A model loading on a thread-pool thread (tens to hundreds of milliseconds), polled from
+    /// the main thread: TryTake hands over the model, or the load's error, once it is done.
+    /// Abandon disposes whatever the load still produces.
+    /// </summary>
+    public sealed class ModelLoad
+    {
+        readonly Task<Model> task;
+        bool taken;
+
+        public ModelLoad(Func<Model> load) { task = Task.Run(load); }
+
+        /// <summary>True once the load has finished (loaded or failed).</summary>
+        public bool IsDone { get { return task.IsCompleted; } }
+
+        /// <summary>False while loading; then true once, with the model, or null and the error.</summary>
+        public bool TryTake(out Model model, out Exception error)
+        {
+            model = null;
+            error = null;
+            if (taken || !task.IsCompleted) return false;
+            taken = true;
+            if (task.IsFaulted) error = task.Exception.InnerException ?? task.Exception;
+            else model = task.Result;
+            return true;
+        }
+
+        /// <summary>Gives the load up: its model, when it comes, is disposed (on a pool thread).</summary>
+        public void Abandon()
+        {
+            if (taken) return;
+            taken = true;
+            task.ContinueWith(t => { if (t.Status == TaskStatus.RanToCompletion) t.Result.Dispose(); });
+        }
+    }
+
+    /// <summary>Helpers for building a rig from engine objects.</summary>
+    public static class RigBones
+    {
+        /// <summary>
+        /// The distinct non-null entries of several bone lists (skinned meshes' bones), in the
+        /// order first seen, keeping those `keep` accepts (null: all).
+        /// </summary>
+        public static List<T> Collect<T>(IEnumerable<T[]> lists, Func<T, bool> keep) where T : class
+        {
+            var seen = new HashSet<T>();
+            var bones = new List<T>();
+            foreach (T[] list in lists)
+            {
+                if (list == null) continue;
+                foreach (T b in list)
+                    if (b != null && (keep == null || keep(b)) && seen.Add(b)) bones.Add(b);
+            }
+            return bones;
         }
     }
 }
