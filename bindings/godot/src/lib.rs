@@ -8,6 +8,8 @@
 //!   or onto a node.
 //! - `RsmtWorld` (engine singleton): owns the characters and steps them all in one batch per
 //!   frame.
+//! - `RsmtBundleLoader` (ResourceFormatLoader): `.rsmt` files load as `RsmtModel` resources and
+//!   are exported with the game.
 //!
 //! The logic that needs no engine is in [`world`] (batched advance by engine time) and [`rig`]
 //! (bone poses, target placement), unit-tested with `cargo test -p rsmt-godot`; [`classes`]
@@ -71,4 +73,16 @@ struct RsmtExtension;
 
 /// Entry symbol `gdext_rust_init` (the .gdextension file names it).
 #[gdextension]
-unsafe impl ExtensionLibrary for RsmtExtension {}
+unsafe impl ExtensionLibrary for RsmtExtension {
+    fn on_stage_init(stage: InitStage) {
+        if stage == InitStage::Scene {
+            classes::loader::register();
+        }
+    }
+
+    fn on_stage_deinit(stage: InitStage) {
+        if stage == InitStage::Scene {
+            classes::loader::unregister();
+        }
+    }
+}

@@ -42,14 +42,14 @@ fn gdextension_file_matches_the_crate() {
     let get = |k: &str| conf.iter().find(|(a, _)| a == k).map(|(_, v)| v.as_str());
     // gdext's default entry symbol (lib.rs does not override it).
     assert_eq!(get("entry_symbol"), Some("gdext_rust_init"));
-    // The API level the crate is built against is the oldest Godot it loads in.
+    // The API level the crate is built against by default is the oldest Godot it loads in.
     let manifest = read("bindings/godot/Cargo.toml");
     let api = manifest
         .lines()
-        .find(|l| l.starts_with("godot ="))
+        .find(|l| l.starts_with("default = ["))
         .and_then(|l| l.split("\"api-").nth(1))
         .and_then(|s| s.split('"').next())
-        .expect("bindings/godot/Cargo.toml selects an api-4-x feature");
+        .expect("bindings/godot/Cargo.toml's default features select an api-4-x level");
     assert_eq!(
         get("compatibility_minimum"),
         Some(api.replace('-', ".").as_str())

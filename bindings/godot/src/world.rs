@@ -11,6 +11,10 @@
 //!
 //! Characters are addressed by [`CharacterId`], a generational index: an id stays invalid after
 //! its character is removed, even when the slot is reused.
+//!
+//! Also here, for the Godot classes: the world's shared default model
+//! ([`World::default_model`]), the once-per-frame gate of its tick ([`FrameGate`]) and the
+//! main-thread rule ([`require_main_thread`]).
 
 use std::sync::Arc;
 
@@ -18,6 +22,7 @@ use glam::{Quat, Vec3};
 use rsmt::batch::{BatchScratch, step_batch};
 use rsmt::character::{Character, RootMotion, StepFlags};
 use rsmt::error::{Error, Result};
+use rsmt::model::Model;
 use rsmt::style::lerp_pose;
 
 /// A character's id in a [`World`]: slot index and the slot's generation at insertion.
@@ -88,6 +93,8 @@ pub struct World {
     batch: Vec<u32>,
     outs: Vec<f32>,
     flags: Vec<StepFlags>,
+    /// The model of characters that name none, loaded once for the whole world.
+    default_model: Option<Arc<Model>>,
 }
 
 fn root_of(pose: &[f32]) -> (Vec3, Quat) {
@@ -124,6 +131,17 @@ impl World {
     }
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// The world's default model (for characters that set none): `load`ed on the first call,
+    /// the same `Arc` afterwards. A failed load is returned and tried again on the next call.
+    pub fn default_model(&mut self, load: impl FnOnce() -> Result<Model>) -> Result<Arc<Model>> {
+        if let Some(m) = &self.default_model {
+            return Ok(Arc::clone(m));
+        }
+        let m = Arc::new(load()?);
+        self.default_model = Some(Arc::clone(&m));
+        Ok(m)
     }
 
     /// Adds a character; it shows its newest history pose until the first tick steps it.
@@ -383,6 +401,43 @@ fn stale(id: CharacterId) -> Error {
     ))
 }
 
+/// Lets the world tick once per engine frame, whichever character's modifier runs first in it.
+/// A frame is its number and whether it is a physics frame (a skeleton whose modifiers run in
+/// physics processing), so physics frames without a process frame, and several in one, tick
+/// too. Characters of one world should share one callback mode: each mode ticks the world by
+/// its own deltas.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrameGate {
+    last: Option<(bool, u64)>,
+}
+
+impl FrameGate {
+    /// True the first time it is asked about this frame.
+    pub fn first(&mut self, physics: bool, frame: u64) -> bool {
+        let key = (physics, frame);
+        if self.last == Some(key) {
+            return false;
+        }
+        self.last = Some(key);
+        true
+    }
+}
+
+/// The world and every character live on the main thread: Godot objects of this extension are
+/// not shared between threads (godot-rust without `experimental-threads`), and every character
+/// borrows the one world. An error, naming `what()`, unless `is_main`.
+pub fn require_main_thread(is_main: bool, what: impl FnOnce() -> String) -> Result<()> {
+    if is_main {
+        return Ok(());
+    }
+    Err(Error::InvalidArgument(format!(
+        "{} ran off the main thread (a node with process_thread_group = Sub Thread, or a \
+         thread of your own); rsmt's characters share one world and run on the main thread only: \
+         set process_thread_group to Main Thread (or Inherit under a main-thread parent)",
+        what()
+    )))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -560,5 +615,48 @@ mod tests {
         world.tick(0.0).unwrap();
         assert!(max_diff(world.pose(id).unwrap(), &pushed) <= 1e-6);
         assert_eq!(world.flags(id).unwrap(), StepFlags::HOLDING);
+    }
+
+    #[test]
+    fn one_default_model_per_world() {
+        let mut world = World::new();
+        let loads = std::cell::Cell::new(0);
+        let load = || {
+            loads.set(loads.get() + 1);
+            Model::from_file(crate::test_support::repo("tests/fixtures/tiny.rsmt"))
+        };
+        let a = world.default_model(load).unwrap();
+        let b = world.default_model(load).unwrap();
+        assert!(Arc::ptr_eq(&a, &b));
+        assert_eq!(loads.get(), 1, "loaded once");
+        let mut other = World::new();
+        let failed = other.default_model(|| Err(Error::Io("no bundle".into())));
+        assert!(failed.is_err());
+        let c = other.default_model(load).unwrap();
+        assert!(!Arc::ptr_eq(&a, &c), "each world has its own");
+        assert_eq!(loads.get(), 2, "a failed load is tried again");
+    }
+
+    #[test]
+    fn frame_gate_ticks_once_per_frame() {
+        let mut g = FrameGate::default();
+        assert!(g.first(false, 10));
+        assert!(!g.first(false, 10), "the second character of a frame");
+        assert!(g.first(false, 11));
+        assert!(g.first(true, 11), "a physics frame is another frame");
+        assert!(g.first(true, 12), "two physics frames in one process frame");
+        assert!(!g.first(true, 12));
+    }
+
+    #[test]
+    fn main_thread_only() {
+        assert!(require_main_thread(true, || unreachable!()).is_ok());
+        let e = require_main_thread(false, || "RsmtCharacter Bob".into())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("RsmtCharacter Bob") && e.contains("process_thread_group"),
+            "{e}"
+        );
     }
 }

@@ -3,9 +3,11 @@ extends Node3D
 ## arrives, in the model's next built-in style. The skeleton has no mesh; its bones are drawn
 ## as lines.
 
-## The model: a bundle copied here (README step 2), e.g. one you trained. Without it the model
-## built into the extension is used: models/default.rsmt (20 Bandai Namco styles) when the
-## extension was built with it, else the tiny random test model (it moves, but not like a person).
+## The model: a bundle copied here (README step 2), e.g. one you trained. It loads as an
+## RsmtModel resource (the extension's loader for .rsmt files), so exports carry it. Without it
+## the model built into the extension is used, and the label says so: models/default.rsmt
+## (20 Bandai Namco styles) when the extension was built with it, else the tiny random test
+## model (it moves, but not like a person). An exported game without it is an error.
 const BUNDLE := "res://models/default.rsmt"
 
 @onready var skeleton: Skeleton3D = $Character/Skeleton3D
@@ -16,20 +18,31 @@ const BUNDLE := "res://models/default.rsmt"
 var styles := PackedStringArray()
 var style_index := 0
 var mesh := ImmediateMesh.new()
+var model_note := BUNDLE
 
 
 func _ready() -> void:
-	var model := RsmtModel.new()
-	if FileAccess.file_exists(BUNDLE):
-		model.bundle_path = BUNDLE
-	else:
-		push_warning("%s not found: using the model built into the extension" % BUNDLE)
+	var model := _load_model()
 	character.model = model
 	styles = model.get_style_names()
 	character.arrived.connect(_on_arrived)
 	lines.mesh = mesh
 	skeleton.skeleton_updated.connect(_draw_bones)
 	_next_target()
+
+
+func _load_model() -> RsmtModel:
+	if ResourceLoader.exists(BUNDLE):
+		var loaded := load(BUNDLE) as RsmtModel
+		if loaded != null:
+			return loaded
+		push_error("%s did not load as an RsmtModel (is the rsmt extension loaded?)" % BUNDLE)
+	elif OS.has_feature("template"):
+		push_error("%s is not in this export: an export made without the rsmt extension loaded in the editor skips .rsmt files; add *.rsmt to the preset's non-resource filter" % BUNDLE)
+	else:
+		push_warning("%s not found: using the model built into the extension" % BUNDLE)
+	model_note = "the built-in model (no usable %s)" % BUNDLE
+	return RsmtModel.new()
 
 
 func _on_arrived() -> void:
@@ -50,8 +63,8 @@ func _next_target() -> void:
 
 
 func _process(_delta: float) -> void:
-	label.text = "style: %s   frames left: %d   bones driven: %d / %d   characters in RsmtWorld: %d\n%s" % [
-		character.style, character.get_frames_left(), character.get_matched_bone_count(),
+	label.text = "model: %s   style: %s   frames left: %d   bones driven: %d / %d   characters in RsmtWorld: %d\n%s" % [
+		model_note, character.style, character.get_frames_left(), character.get_matched_bone_count(),
 		skeleton.get_bone_count(), RsmtWorld.get_character_count(), character.get_last_error()]
 
 

@@ -3,6 +3,7 @@
 use std::sync::Arc;
 
 use glam::{Quat, Vec3};
+use godot::classes::skeleton_3d::ModifierCallbackModeProcess;
 use godot::classes::{Engine, ISkeletonModifier3D, Node3D, Skeleton3D, SkeletonModifier3D};
 use godot::prelude::*;
 use rsmt::character::{Character, StepFlags};
@@ -14,7 +15,7 @@ use rsmt::style::Style;
 
 use super::{RsmtModel, RsmtWorld, affine_in, affine_out, quat_out, rotation_in, vec_in, vec_out};
 use crate::rig::{self, BonePose, Placement, RootMode, SkeletonDesc};
-use crate::world::CharacterId;
+use crate::world::{CharacterId, require_main_thread};
 
 /// Moves its parent `Skeleton3D` with real-time stylized motion transitions: give it a target
 /// (a place, a facing and a time) and a style, and the model walks the character there. Add
@@ -30,6 +31,12 @@ use crate::world::CharacterId;
 /// `root_motion_node` empty the root bones carry its motion (the skeleton walks away from its
 /// node); with it set, that node (say the CharacterBody3D above the skeleton) is moved by the
 /// root's motion each frame and the bones stay relative to it.
+///
+/// Built with the `api-4-5` feature it implements `_process_modification_with_delta` (Godot
+/// 4.5+) and steps by the delta it is given; with `api-4-3` (the default) the deprecated
+/// `_process_modification`, which Godot 4.5+ still calls unless built without deprecated
+/// features, with the skeleton's process or physics delta. Main thread only: a skeleton in a
+/// sub-thread process group gets an error, once, and is left alone.
 #[derive(GodotClass)]
 #[class(base = SkeletonModifier3D, init)]
 pub struct RsmtCharacter {
@@ -81,6 +88,8 @@ pub struct RsmtCharacter {
     live: Option<Live>,
     /// Set-up failed; not retried until a property changes.
     failed: bool,
+    /// The modifier ran off the main thread and said so (once).
+    off_main_thread: bool,
     last_error: GString,
     base: Base<SkeletonModifier3D>,
 }
@@ -116,82 +125,23 @@ impl Live {
 
 #[godot_api]
 impl ISkeletonModifier3D for RsmtCharacter {
+    #[cfg(not(feature = "api-4-5"))]
     fn process_modification(&mut self) {
-        let Some(mut skeleton) = self.base().get_skeleton() else {
+        let Some(skeleton) = self.base().get_skeleton() else {
             return;
         };
-        if self.ensure_live(&skeleton).is_err() {
-            return;
-        }
-        let frame = Engine::singleton().get_process_frames();
-        let delta = self.base().get_process_delta_time();
-        let mode = self.root_mode();
-        let node = self.motion_node();
-        let skel_global = affine_in(skeleton.get_global_transform());
-        let follow = self.follow_animation;
-        let live = self.live.as_mut().expect("ensure_live");
-        let old_root = live.root();
-        if follow {
-            let r = record(live, &skeleton, mode, frame, delta);
-            if let Err(e) = r {
-                self.follow_animation = false;
-                self.report(e);
-            }
-            return;
-        }
-        let in_world = {
-            let mut world = RsmtWorld::singleton();
-            let mut w = world.bind_mut();
-            w.tick_frame(frame, delta);
-            match (w.core.pose(live.id), w.core.flags(live.id)) {
-                (Ok(pose), Ok(flags)) => {
-                    live.pose.copy_from_slice(pose);
-                    live.flags = flags;
-                    true
-                }
-                _ => false,
-            }
+        let delta = if physics_mode(&skeleton) {
+            self.base().get_physics_process_delta_time()
+        } else {
+            self.base().get_process_delta_time()
         };
-        if !in_world {
-            // The world no longer has it (a hot reload made a new world): rebuild next frame.
-            self.live = None;
-            return;
-        }
-        if live
-            .map
-            .to_rig(&live.pose, &mut live.rig_pose, &mut live.scratch)
-            .is_err()
-            || rig::bone_poses(
-                &live.skel,
-                live.map.rig_hips(),
-                &live.rig_pose,
-                mode,
-                &mut live.bones,
-            )
-            .is_err()
-        {
-            return;
-        }
-        for b in &live.bones {
-            skeleton.set_bone_pose_rotation(b.bone as i32, quat_out(b.rotation));
-            if let Some(p) = b.position {
-                skeleton.set_bone_pose_position(b.bone as i32, vec_out(p));
-            }
-        }
-        let new_root = live.root();
-        let scale = live.map.scale();
-        let before = Placement::new(mode, skel_global, scale, old_root);
-        live.motion_pos = before.to_global.transform_vector3(new_root.0 - old_root.0);
-        live.motion_rot = old_root.1.inverse() * new_root.1;
-        if let (RootMode::OnNode, Some(mut node)) = (mode, node) {
-            let g = affine_in(node.get_global_transform());
-            let moved = rig::carried_node(g, skel_global, old_root, new_root, scale);
-            // Deferred: the skeleton is being updated below that node right now.
-            node.call_deferred("set_global_transform", &[affine_out(moved).to_variant()]);
-        }
-        if live.flags.contains(StepFlags::ARRIVED) {
-            self.base_mut()
-                .call_deferred("emit_signal", &["arrived".to_variant()]);
+        self.modify(skeleton, delta);
+    }
+
+    #[cfg(feature = "api-4-5")]
+    fn process_modification_with_delta(&mut self, delta: f64) {
+        if let Some(skeleton) = self.base().get_skeleton() {
+            self.modify(skeleton, delta);
         }
     }
 
@@ -243,7 +193,7 @@ impl RsmtCharacter {
         let old = std::mem::replace(&mut self.style, style);
         if let Some(live) = &self.live {
             let r = style_of(&live.model, &self.style)
-                .and_then(|s| RsmtWorld::singleton().bind_mut().core.set_style(live.id, s));
+                .and_then(|s| self.world()?.bind_mut().core.set_style(live.id, s));
             if let Err(e) = r {
                 self.style = old;
                 self.report(e);
@@ -254,10 +204,9 @@ impl RsmtCharacter {
     fn set_noise_scale(&mut self, scale: f32) {
         let old = std::mem::replace(&mut self.noise_scale, scale);
         if let Some(live) = &self.live {
-            let r = RsmtWorld::singleton()
-                .bind_mut()
-                .core
-                .set_noise_scale(live.id, scale);
+            let r = self
+                .world()
+                .and_then(|mut w| w.bind_mut().core.set_noise_scale(live.id, scale));
             if let Err(e) = r {
                 self.noise_scale = old;
                 self.report(e);
@@ -267,7 +216,10 @@ impl RsmtCharacter {
 
     /// Sends the character to `target` (global space: its origin is where the root ends, its
     /// +Z axis the facing, flattened to the ground) in `seconds`, arriving with `velocity`
-    /// (global m/s; zero to arrive standing). The body pose of the target is the character's
+    /// (global m/s; zero to arrive standing). +Z is Godot's model front
+    /// (`Vector3.MODEL_FRONT`): a marker turned with `look_at(point)` points its -Z at the point
+    /// and so faces away from it here; turn it with `look_at(point, Vector3.UP, true)`
+    /// (`use_model_front`) instead. The body pose of the target is the character's
     /// current one. Durations outside the model's range are clamped (a warning says so).
     /// Returns false, with the error printed and kept in `get_last_error()`, on bad input.
     #[func]
@@ -374,9 +326,108 @@ impl RsmtCharacter {
         self.last_error = GString::from(msg.as_str());
     }
 
+    /// One modifier pass: ticks the world (once per engine frame) by `delta` and poses the
+    /// skeleton.
+    fn modify(&mut self, mut skeleton: Gd<Skeleton3D>, delta: f64) {
+        let mut world = match self.world() {
+            Ok(w) => w,
+            Err(e) => {
+                if !std::mem::replace(&mut self.off_main_thread, true) {
+                    self.report(e);
+                }
+                return;
+            }
+        };
+        if self.ensure_live(&skeleton).is_err() {
+            return;
+        }
+        let physics = physics_mode(&skeleton);
+        let engine = Engine::singleton();
+        let frame = if physics {
+            engine.get_physics_frames()
+        } else {
+            engine.get_process_frames()
+        };
+        let mode = self.root_mode();
+        let node = self.motion_node();
+        let skel_global = affine_in(skeleton.get_global_transform());
+        let follow = self.follow_animation;
+        let live = self.live.as_mut().expect("ensure_live");
+        let old_root = live.root();
+        if follow {
+            let r = record(live, &mut world, &skeleton, mode, (physics, frame), delta);
+            if let Err(e) = r {
+                self.follow_animation = false;
+                self.report(e);
+            }
+            return;
+        }
+        let in_world = {
+            let mut w = world.bind_mut();
+            w.tick_frame(physics, frame, delta);
+            match (w.core.pose(live.id), w.core.flags(live.id)) {
+                (Ok(pose), Ok(flags)) => {
+                    live.pose.copy_from_slice(pose);
+                    live.flags = flags;
+                    true
+                }
+                _ => false,
+            }
+        };
+        if !in_world {
+            // The world no longer has it (a hot reload made a new world): rebuild next frame.
+            self.live = None;
+            return;
+        }
+        if live
+            .map
+            .to_rig(&live.pose, &mut live.rig_pose, &mut live.scratch)
+            .is_err()
+            || rig::bone_poses(
+                &live.skel,
+                live.map.rig_hips(),
+                &live.rig_pose,
+                mode,
+                &mut live.bones,
+            )
+            .is_err()
+        {
+            return;
+        }
+        for b in &live.bones {
+            skeleton.set_bone_pose_rotation(b.bone as i32, quat_out(b.rotation));
+            if let Some(p) = b.position {
+                skeleton.set_bone_pose_position(b.bone as i32, vec_out(p));
+            }
+        }
+        let new_root = live.root();
+        let scale = live.map.scale();
+        let before = Placement::new(mode, skel_global, scale, old_root);
+        live.motion_pos = before.to_global.transform_vector3(new_root.0 - old_root.0);
+        live.motion_rot = old_root.1.inverse() * new_root.1;
+        if let (RootMode::OnNode, Some(mut node)) = (mode, node) {
+            let g = affine_in(node.get_global_transform());
+            let moved = rig::carried_node(g, skel_global, old_root, new_root, scale);
+            // Deferred: the skeleton is being updated below that node right now.
+            node.call_deferred("set_global_transform", &[affine_out(moved).to_variant()]);
+        }
+        if live.flags.contains(StepFlags::ARRIVED) {
+            self.base_mut()
+                .call_deferred("emit_signal", &["arrived".to_variant()]);
+        }
+    }
+
+    /// The world singleton; an error off the main thread.
+    fn world(&self) -> Result<Gd<RsmtWorld>> {
+        require_main_thread(godot::init::is_main_thread(), || {
+            format!("RsmtCharacter {}", self.base().get_name())
+        })?;
+        Ok(RsmtWorld::singleton())
+    }
+
     fn with_character<R>(&self, f: impl FnOnce(&Character) -> R) -> Option<R> {
         let live = self.live.as_ref()?;
-        let world = RsmtWorld::singleton();
+        let world = self.world().ok()?;
         let w = world.bind();
         w.core.character(live.id).ok().map(f)
     }
@@ -384,8 +435,16 @@ impl RsmtCharacter {
     /// Removes the character from the world (it is rebuilt at the next frame).
     fn release(&mut self) {
         self.failed = false;
-        if let Some(live) = self.live.take() {
-            RsmtWorld::singleton().bind_mut().core.remove(live.id);
+        if self.live.is_none() {
+            return;
+        }
+        match self.world() {
+            Ok(mut w) => {
+                if let Some(live) = self.live.take() {
+                    w.bind_mut().core.remove(live.id);
+                }
+            }
+            Err(e) => self.report(e),
         }
     }
 
@@ -410,9 +469,11 @@ impl RsmtCharacter {
     }
 
     fn build(&mut self, skeleton: &Gd<Skeleton3D>) -> Result<Live> {
+        let mut world = self.world()?;
         let model = match &mut self.model {
             Some(m) => m.bind_mut().model()?,
-            None => Arc::new(Model::load_default()?),
+            // One per world, not one per character.
+            None => world.bind_mut().core.default_model(Model::load_default)?,
         };
         let skel = describe(skeleton);
         let pairs = self
@@ -445,7 +506,7 @@ impl RsmtCharacter {
         ch.set_noise_scale(self.noise_scale)?;
         let pose = ch.current_pose().to_vec();
         let flags = ch.flags();
-        let id = RsmtWorld::singleton().bind_mut().core.add(ch);
+        let id = world.bind_mut().core.add(ch);
         Ok(Live {
             id,
             scratch: map.scratch(),
@@ -524,7 +585,7 @@ impl RsmtCharacter {
         let mut target = vec![0.0; live.pose.len()];
         rig::with_root(&live.pose, target_root, &mut target);
         let vel = (velocity != Vec3::ZERO).then_some(velocity.to_array());
-        RsmtWorld::singleton()
+        self.world()?
             .bind_mut()
             .core
             .set_target(live.id, &target, None, vel, seconds)
@@ -535,14 +596,14 @@ impl RsmtCharacter {
 /// is due, reads the skeleton's bone poses and pushes them as the character's newest frame.
 fn record(
     live: &mut Live,
+    world: &mut Gd<RsmtWorld>,
     skeleton: &Gd<Skeleton3D>,
     mode: RootMode,
-    frame: u64,
+    (physics, frame): (bool, u64),
     delta: f64,
 ) -> Result<()> {
-    let mut world = RsmtWorld::singleton();
     let mut w = world.bind_mut();
-    w.tick_frame(frame, delta);
+    w.tick_frame(physics, frame, delta);
     live.follow_acc += delta * live.model.manifest().fps as f64;
     if live.follow_acc < 1.0 {
         return Ok(());
@@ -572,6 +633,11 @@ fn record(
     live.pose = pose;
     live.flags = StepFlags::HOLDING;
     r
+}
+
+/// Whether the skeleton runs its modifiers in physics processing.
+fn physics_mode(skeleton: &Gd<Skeleton3D>) -> bool {
+    skeleton.get_modifier_callback_mode_process() == ModifierCallbackModeProcess::PHYSICS
 }
 
 /// The bones of a Skeleton3D.

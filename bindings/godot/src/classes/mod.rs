@@ -1,10 +1,12 @@
 //! The Godot classes: thin wrappers over [`crate::world`] and [`crate::rig`].
 
 mod character;
+pub mod loader;
 mod model;
 mod world;
 
 pub use character::RsmtCharacter;
+pub use loader::RsmtBundleLoader;
 pub use model::RsmtModel;
 pub use world::RsmtWorld;
 

@@ -8,10 +8,12 @@ use rsmt::error::{Error, Result};
 use rsmt::model::{Model, ModelOptions};
 use rsmt::nets::WeightFormat;
 
-/// A motion model (a `.rsmt` bundle). Set `bundle_path` to a `res://` (or `user://`, or
-/// absolute) path; leave it empty for the model built into the extension. The file is read
-/// through `FileAccess`, so it works from an exported `.pck` too. Loaded on first use and
-/// shared by every `RsmtCharacter` that uses this resource.
+/// A motion model (a `.rsmt` bundle). `load("res://x.rsmt")` gives one (RsmtBundleLoader), with
+/// the bundle parsed; or set `bundle_path` to a `res://` (or `user://`, or absolute) path, or
+/// leave it empty for the model built into the extension. The file is read through
+/// `FileAccess`, so it works from an exported `.pck` too (the loader makes exports carry
+/// `.rsmt` files). Loaded on first use and shared by every `RsmtCharacter` that uses this
+/// resource.
 #[derive(GodotClass)]
 #[class(base = Resource, init)]
 pub struct RsmtModel {
@@ -75,6 +77,18 @@ impl RsmtModel {
 }
 
 impl RsmtModel {
+    /// A resource for the bundle at `path`, loaded now (RsmtBundleLoader).
+    pub(crate) fn from_bundle(path: GString) -> Result<Gd<RsmtModel>> {
+        let mut gd = Gd::from_init_fn(|base| RsmtModel {
+            bundle_path: path,
+            weights: 0,
+            loaded: None,
+            base,
+        });
+        gd.bind_mut().model()?;
+        Ok(gd)
+    }
+
     /// The model, loaded on first use (again when `bundle_path` or `weights` changed).
     pub(crate) fn model(&mut self) -> Result<Arc<Model>> {
         if let Some((path, weights, m)) = &self.loaded

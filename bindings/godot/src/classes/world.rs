@@ -2,19 +2,21 @@
 
 use godot::prelude::*;
 
-use crate::world::World;
+use crate::world::{FrameGate, World};
 
 /// Steps every `RsmtCharacter` of the scene together, once per frame: the first character
 /// whose skeleton modifier runs in a frame ticks the world by that frame's delta, which steps
 /// the model frames due for all characters in one batched run per model (see
 /// `rsmt-godot`'s `world` module); the others read their poses. Available in GDScript as the
-/// global `RsmtWorld`.
+/// global `RsmtWorld`. Main thread only: every character borrows this one object, so
+/// characters refuse to run from a sub-thread process group (an error says so) rather than
+/// borrow it from two threads at once.
 #[derive(GodotClass)]
 #[class(init, singleton)]
 pub struct RsmtWorld {
     pub(crate) core: World,
-    /// The process frame of the last tick (`Engine.get_process_frames()`), none before one.
-    last_frame: Option<u64>,
+    /// The engine frame of the last tick.
+    gate: FrameGate,
     ticks: u64,
     last_error: GString,
     base: Base<Object>,
@@ -58,10 +60,9 @@ impl RsmtWorld {
 }
 
 impl RsmtWorld {
-    /// Ticks by `delta` unless `frame` was ticked already.
-    pub(crate) fn tick_frame(&mut self, frame: u64, delta: f64) {
-        if self.last_frame != Some(frame) {
-            self.last_frame = Some(frame);
+    /// Ticks by `delta` unless this frame (a physics frame when `physics`) was ticked already.
+    pub(crate) fn tick_frame(&mut self, physics: bool, frame: u64, delta: f64) {
+        if self.gate.first(physics, frame) {
             self.tick(delta);
         }
     }
