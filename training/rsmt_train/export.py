@@ -23,6 +23,7 @@ import torch
 
 from . import features as ft
 from .bundle import CACHE_NAMES, Bundle, write_bundle
+from .rot_stats import rot_stats_from_poses
 from .config import ModelConfig, get_config
 from .nets import Layout, Model, init_random
 from .skeleton import Skeleton, xsens23
@@ -312,7 +313,9 @@ def random_bundle(cfg: ModelConfig, seed: int, f16: bool = False, skel: Skeleton
     manifest = build_manifest(cfg, skel, f"{cfg.name}-random", "f16" if f16 else "f32", provenance,
                               "MIT OR Apache-2.0 (random weights, no training data)")
     stats = {"pos_mean": np.zeros((skel.num_pos_joints, 3), np.float32),
-             "pos_std": np.full((skel.num_pos_joints, 3), 10.0, np.float32)}
+             "pos_std": np.full((skel.num_pos_joints, 3), 10.0, np.float32),
+             # no training data: the rotation ranges (docs/bundle.md §5.1) of the start clip
+             **rot_stats_from_poses([np.asarray(start, np.float32)], skel.num_joints)}
     graphs = export_all(model, f16)
     bundle = Bundle(manifest, graphs, stats, {"neutral": style_caches(model, skel, walk)}, {"walk": start})
     return bundle, model
@@ -334,6 +337,8 @@ def main(argv=None):
     src.add_argument("--init", choices=["random"], help="random weights (fixtures, tests)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--f16", action="store_true", help="store weights as f16 (a Cast to f32 follows each)")
+    ap.add_argument("--f16-styles", action="store_true",
+                    help="store the built-in style caches as f16 too (bundle format 2; half their size)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--official-state-dict", type=Path, help="also write the official implementation's layout")
     ap.add_argument("--threads", type=int, default=1)
@@ -347,7 +352,7 @@ def main(argv=None):
 
         bundle, model = bundle_from_run(args.run, cfg, args.f16)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    data = write_bundle(args.out, bundle)
+    data = write_bundle(args.out, bundle, f16_styles=args.f16_styles)
     if args.official_state_dict:
         from .official import official_state_dict
 

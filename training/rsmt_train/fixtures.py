@@ -4,6 +4,13 @@
 
 Golden files (docs/bundle.md §7) are written from the reference roll-out (rsmt_train.rollout)
 running the bundle's graphs in onnxruntime, so the runtime is held to exactly what ships.
+
+The bundle is format 2 with digests and rotation ranges (docs/bundle.md §5.1). A random model has
+no training data: the means are its start clip's (as `python -m rsmt_train.bundle upgrade IN OUT
+--rot-from-starts` computes them) and every range is π, since a random model's poses are nowhere
+near any real range and the golden and flag tests expect no `OUT_OF_RANGE` (tests of the flag
+narrow the ranges themselves). Only new random weights (another torch or exporter) change the
+other tensors; then the golden files must be regenerated with it, as this does.
 """
 from __future__ import annotations
 
@@ -116,14 +123,17 @@ def main(argv=None):
     args = ap.parse_args(argv)
     import torch
 
-    from .bundle import write_bundle
+    from .bundle import read_bundle, write_bundle
     from .config import TINY
     from .export import random_bundle
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     bundle, model = random_bundle(TINY, seed=0)
+    bundle.stats["rot_range"] = np.full_like(bundle.stats["rot_range"], np.pi)  # see the docstring
     write_bundle(args.out / "tiny.rsmt", bundle)
+    written = read_bundle(args.out / "tiny.rsmt")
+    assert written.verified and "rot_mean" in written.stats, "the fixture is format 2 with rotation ranges"
     print(f"wrote {write_graph_io(model, args.out)}")
     for p in write_goldens(bundle, "tiny.rsmt", args.out):
         print(f"wrote {p.relative_to(ROOT) if p.is_relative_to(ROOT) else p}")

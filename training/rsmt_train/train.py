@@ -814,6 +814,7 @@ def bundle_from_run(run_dir: Path, cfg: ModelConfig | None, f16: bool = False):
     """Export a trained run: every graph, a style per training style, start clips, statistics."""
     from .bundle import Bundle
     from .export import build_manifest, export_all, git_commit
+    from .rot_stats import training_rot_stats
 
     run_dir = Path(run_dir)
     meta = json.loads((run_dir / "config.json").read_text())
@@ -842,8 +843,8 @@ def bundle_from_run(run_dir: Path, cfg: ModelConfig | None, f16: bool = False):
                               provenance, DS[dmeta["dataset"]].licence)
     mean, std = l2p_stats(data)
     graphs = export_all(model, f16)
-    bundle = Bundle(manifest, graphs, {"pos_mean": mean, "pos_std": std}, builtin_styles(model, data),
-                    builtin_starts(data))
+    stats = {"pos_mean": mean, "pos_std": std, **training_rot_stats(data)}  # rotation ranges: docs/bundle.md §5.1
+    bundle = Bundle(manifest, graphs, stats, builtin_styles(model, data), builtin_starts(data))
     return bundle, model
 
 

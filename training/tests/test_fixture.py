@@ -45,7 +45,7 @@ def test_validator_rejects_damaged_bundles(fixtures_dir):
             validate(bad)
     n = int.from_bytes(data[:8], "little")
     header = json.loads(data[8:8 + n])
-    header["__metadata__"]["rsmt.format"] = "2"
+    header["__metadata__"]["rsmt.format"] = "3"
     raw = json.dumps(header).encode()
     raw += b" " * (-len(raw) % 8)
     with pytest.raises(BundleError, match="format"):
