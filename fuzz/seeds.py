@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Writes the committed seed corpus of each fuzz target into fuzz/seeds/<target>/ (small files,
 made from the fixture bundle and a small BVH). Run from the repository root: python3 fuzz/seeds.py"""
+import hashlib
 import json
 import os
 import random
@@ -18,9 +19,15 @@ def write(target, name, b):
         f.write(b)
 
 
-def bundle(hdr, tensors):
-    """A safetensors file from a header (minus offsets) and tensor bytes by name."""
-    out, h, at = b"", {"__metadata__": hdr["__metadata__"]}, 0
+def bundle(hdr, tensors, digests=True):
+    """A safetensors file from a header (minus offsets) and tensor bytes by name; format 2 gets
+    the tensors' SHA-256 digests (rsmt.digests)."""
+    meta = dict(hdr["__metadata__"])
+    if digests:
+        meta["rsmt.digests"] = json.dumps({k: hashlib.sha256(v).hexdigest() for k, v in sorted(tensors.items())})
+    else:
+        meta.pop("rsmt.digests", None)
+    out, h, at = b"", {"__metadata__": meta}, 0
     for k, v in tensors.items():
         h[k] = dict(hdr[k], data_offsets=[at, at + len(v)])
         out += v
@@ -29,7 +36,9 @@ def bundle(hdr, tensors):
     return struct.pack("<Q", len(hb)) + hb + out
 
 
-# bundle: the fixture with each ONNX graph cut to 8 bytes (the reader does not parse ONNX).
+# bundle: the fixture (format 2) with each ONNX graph cut to 8 bytes (the reader does not parse
+# ONNX), with its digests recomputed; the same as format 1 (no digests, no rotation ranges, so
+# mutations reach the content rules instead of the digest check); with f16 style caches.
 tensors = {}
 for k, v in header.items():
     if k == "__metadata__":
@@ -44,9 +53,22 @@ small = bundle(header, tensors)
 write("bundle", "small-valid", small)
 write("bundle", "truncated", small[: len(small) // 2])
 write("bundle", "trailing", small + b"garbage")
+v1 = json.loads(json.dumps(header))
+v1["__metadata__"]["rsmt.format"] = "1"
+write("bundle", "small-valid-v1", bundle(v1, {k: v for k, v in tensors.items() if not k.startswith("stats.rot_")},
+                                         digests=False))
+f16 = json.loads(json.dumps(header))
+half = {}
+for k, v in tensors.items():
+    if k.startswith("style."):
+        half[k] = struct.pack(f"<{len(v) // 4}e", *struct.unpack(f"<{len(v) // 4}f", v))
+        f16[k] = dict(f16[k], dtype="F16")
+    else:
+        half[k] = v
+write("bundle", "f16-styles", bundle(f16, half))
 wrong = json.loads(json.dumps(header))
-wrong["__metadata__"]["rsmt.format"] = "2"
-write("bundle", "format-2", bundle(wrong, tensors))
+wrong["__metadata__"]["rsmt.format"] = "3"
+write("bundle", "format-3", bundle(wrong, tensors))
 
 # manifest: the fixture's manifest, compact and pretty.
 manifest = header["__metadata__"]["rsmt.manifest"]

@@ -1,8 +1,10 @@
-//! Reader for the `.rsmt` bundle, version 1 (docs/bundle.md is the contract).
+//! Reader for the `.rsmt` bundle, formats 2 and 1 (docs/bundle.md is the contract).
 //!
 //! [`Bundle::from_bytes`] parses and validates everything the format states that can be checked
 //! without running the networks; `nets::Nets` then checks each ONNX graph against the manifest
 //! and dry-runs it. The bundle owns copies of all data, so the input bytes can be dropped.
+//! Format 2 adds a SHA-256 per tensor (`rsmt.digests`, all checked before anything else is read),
+//! optional joint rotation ranges ([`RotStats`]) and f16 style caches (widened to f32 here).
 //! Tensor data in a safetensors file may be unaligned: f32 values are copied out with
 //! `f32::from_le_bytes`. No input makes this module panic; every failure is a typed [`Error`].
 
@@ -11,11 +13,17 @@ use std::path::Path;
 
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
 
-/// The bundle format version this build reads (`rsmt.format`).
-pub const FORMAT_VERSION: &str = "1";
+/// The newest bundle format this build reads (`rsmt.format`), the one the trainer writes.
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest bundle format this build still reads: format 1 has no digests, no rotation
+/// ranges and F32 style caches only.
+pub const MIN_FORMAT_VERSION: u32 = 1;
+/// How far from 1 the norm of a `stats.rot_mean` quaternion may be.
+pub const ROT_UNIT_TOLERANCE: f32 = 1e-3;
 
 /// The eight outputs of the `style` graph, in this canonical order: a built-in style stores one
 /// tensor per name (`style.<name>.<output>`) and the `step` graph takes the same names as inputs.
@@ -170,7 +178,7 @@ pub struct GraphDesc {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TensorDesc {
     pub name: String,
-    /// Always `"f32"` in version 1.
+    /// Always `"f32"` (formats 1 and 2).
     pub dtype: String,
     pub shape: Vec<Dim>,
 }
@@ -352,7 +360,8 @@ impl Manifest {
 // ---------------------------------------------------------------------------------------------
 // Owned bundle contents.
 
-/// A built-in style: the eight `style` graph outputs at batch 1, in [`STYLE_OUTPUTS`] order.
+/// A built-in style: the eight `style` graph outputs at batch 1, in [`STYLE_OUTPUTS`] order
+/// (f32 here; format 2 may store them as f16, widened at load).
 /// Gamma/beta are `style` floats; keys/values are `style_frames × style` floats, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StyleCache {
@@ -385,6 +394,49 @@ pub struct Stats {
     pub pos_std: Vec<f32>,
 }
 
+/// Joint rotation ranges (docs/bundle.md §5.1; format 2, optional): over every frame of the
+/// training split, each joint's mean local rotation and the largest angle any frame's local
+/// rotation of that joint makes with it. Local rotations are those of the pose layout (§6.1):
+/// joint 0 relative to the root, the others relative to their parent. A local rotation `q` of
+/// joint `j` is within the training range when [`RotStats::angle_from_mean`]`(j, q) <= range[j]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RotStats {
+    /// `(J, 4)`: the mean local rotation of each joint, unit quaternions `x, y, z, w` (native
+    /// convention, `w >= 0`).
+    pub mean: Vec<f32>,
+    /// `(J,)`: the largest angle, radians in `[0, π]`, between a training frame's local rotation
+    /// of the joint and `mean`: `2·acos(min(1, |q·mean|))`.
+    pub range: Vec<f32>,
+}
+
+impl RotStats {
+    /// Joints J.
+    pub fn joint_count(&self) -> usize {
+        self.range.len()
+    }
+
+    /// The mean local rotation of `joint`, `[x, y, z, w]`.
+    pub fn mean_of(&self, joint: usize) -> Option<[f32; 4]> {
+        let at = joint.checked_mul(4)?;
+        let m = self.mean.get(at..at.checked_add(4)?)?;
+        Some([m[0], m[1], m[2], m[3]])
+    }
+
+    /// The angle in radians between a local rotation `q` (`[x, y, z, w]`) of `joint` and its
+    /// mean, both normalised: `2·acos(min(1, |q̂·mean̂|))`, in `[0, π]`; compare it with
+    /// `range[joint]`. A zero or non-finite `q` gives π. `None` for a joint out of range.
+    pub fn angle_from_mean(&self, joint: usize, q: [f32; 4]) -> Option<f32> {
+        let m = self.mean_of(joint)?;
+        let norm = |v: &[f32; 4]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        let n = norm(&q) * norm(&m);
+        if !(n.is_finite() && n > 0.0) {
+            return Some(std::f32::consts::PI);
+        }
+        let dot: f32 = q.iter().zip(&m).map(|(a, b)| a * b).sum::<f32>() / n;
+        Some(2.0 * dot.abs().min(1.0).acos())
+    }
+}
+
 /// A validated bundle. Immutable once built.
 #[derive(Debug, Clone)]
 pub struct Bundle {
@@ -393,6 +445,17 @@ pub struct Bundle {
     styles: Vec<StyleCache>,
     starts: Vec<StartClip>,
     stats: Stats,
+    format_version: u32,
+    rot_stats: Option<RotStats>,
+}
+
+/// The parts [`Bundle::collect`] reads from the tensors.
+struct Contents {
+    graphs: BTreeMap<String, Vec<u8>>,
+    styles: Vec<StyleCache>,
+    starts: Vec<StartClip>,
+    stats: Stats,
+    rot_stats: Option<RotStats>,
 }
 
 fn format_err(msg: impl Into<String>) -> Error {
@@ -400,6 +463,23 @@ fn format_err(msg: impl Into<String>) -> Error {
 }
 fn contract(msg: impl Into<String>) -> Error {
     Error::BundleContract(msg.into())
+}
+
+/// At most 64 characters of a name from the file, for messages.
+fn short(s: &str) -> String {
+    s.chars().take(64).collect()
+}
+
+/// The lowercase hex SHA-256 of `data`: the form of every `rsmt.digests` entry (a tensor's
+/// bytes as stored in the file).
+pub fn sha256_hex(data: &[u8]) -> String {
+    use std::fmt::Write;
+    Sha256::digest(data)
+        .iter()
+        .fold(String::with_capacity(64), |mut s, b| {
+            let _ = write!(s, "{b:02x}");
+            s
+        })
 }
 
 /// `[a-z0-9][a-z0-9_-]*`, at most [`MAX_NAME_LEN`] bytes.
@@ -451,27 +531,26 @@ impl Bundle {
         let (_, meta) = SafeTensors::read_metadata(bytes)
             .map_err(|e| format_err(format!("not a valid safetensors file: {e}")))?;
         let md = meta.metadata().clone().unwrap_or_default();
-        let manifest = parse_metadata(&md)?;
+        let (format_version, manifest, digests) = parse_metadata(&md)?;
+        // Integrity first: a damaged tensor is reported as damage, not as whatever rule its
+        // garbage happens to break.
+        if let Some(digests) = &digests {
+            check_digests(&st, digests)?;
+        }
         validate_manifest(&manifest)?;
-        Self::collect(&manifest, &st).map(|(graphs, styles, starts, stats)| Bundle {
+        let c = Self::collect(&manifest, &st, format_version)?;
+        Ok(Bundle {
             manifest,
-            graphs,
-            styles,
-            starts,
-            stats,
+            graphs: c.graphs,
+            styles: c.styles,
+            starts: c.starts,
+            stats: c.stats,
+            format_version,
+            rot_stats: c.rot_stats,
         })
     }
 
-    #[allow(clippy::type_complexity)]
-    fn collect(
-        m: &Manifest,
-        st: &SafeTensors<'_>,
-    ) -> Result<(
-        BTreeMap<String, Vec<u8>>,
-        Vec<StyleCache>,
-        Vec<StartClip>,
-        Stats,
-    )> {
+    fn collect(m: &Manifest, st: &SafeTensors<'_>, version: u32) -> Result<Contents> {
         let present: BTreeSet<String> = st.names().into_iter().map(str::to_string).collect();
         let mut expected: BTreeSet<String> = BTreeSet::new();
 
@@ -508,8 +587,8 @@ impl Bundle {
 
         // Statistics (read_f32 has rejected NaN/Inf already).
         let jp = m.pos_joint_count();
-        let pos_mean = read_f32(st, "stats.pos_mean", &[jp, 3])?;
-        let pos_std = read_f32(st, "stats.pos_std", &[jp, 3])?;
+        let pos_mean = read_f32(st, "stats.pos_mean", &[jp, 3], false)?;
+        let pos_std = read_f32(st, "stats.pos_std", &[jp, 3], false)?;
         if let Some((i, v)) = pos_std.iter().enumerate().find(|(_, v)| **v < 0.999e-3) {
             return Err(contract(format!(
                 "stats.pos_std[{i}] = {v}: the standard deviation is floored at 1e-3"
@@ -517,6 +596,10 @@ impl Bundle {
         }
         expected.insert("stats.pos_mean".into());
         expected.insert("stats.pos_std".into());
+        let rot_stats = read_rot_stats(st, &present, m.joint_count(), version)?;
+        if rot_stats.is_some() {
+            expected.extend(ROT_STATS_TENSORS.iter().map(|k| k.to_string()));
+        }
 
         // Built-in styles: shapes from the style graph's outputs at batch 1.
         // Canonical shapes (T' as `style_frames`), not the declared ones (`frames - 8`).
@@ -576,7 +659,8 @@ impl Bundle {
                         }
                     });
                 }
-                tensors[i] = read_f32(st, &key, &want)?;
+                // Format 2 may store style caches as F16 (widened to f32 here).
+                tensors[i] = read_f32(st, &key, &want, version >= 2)?;
                 expected.insert(key);
             }
             let style_frames = style_frames.ok_or_else(|| {
@@ -610,7 +694,7 @@ impl Bundle {
                     "`{key}` has {t} poses, expected {MIN_CONTEXT_FRAMES}..={MAX_FRAMES}"
                 )));
             }
-            let poses = read_f32(st, &key, &[t, pf])?;
+            let poses = read_f32(st, &key, &[t, pf], false)?;
             starts.push(StartClip { frames: t, poses });
             expected.insert(key);
         }
@@ -627,7 +711,13 @@ impl Bundle {
                     .join(", ")
             )));
         }
-        Ok((graphs, styles, starts, Stats { pos_mean, pos_std }))
+        Ok(Contents {
+            graphs,
+            styles,
+            starts,
+            stats: Stats { pos_mean, pos_std },
+            rot_stats,
+        })
     }
 
     /// The validated manifest.
@@ -685,19 +775,132 @@ impl Bundle {
     pub fn stats(&self) -> &Stats {
         &self.stats
     }
+
+    /// The bundle's format version (`rsmt.format`): 1 or 2 ([`MIN_FORMAT_VERSION`]..=[`FORMAT_VERSION`]).
+    pub fn format_version(&self) -> u32 {
+        self.format_version
+    }
+
+    /// Whether every tensor was checked against a SHA-256 digest at load (`rsmt.digests`):
+    /// true for format 2, where the check is mandatory and a mismatch fails the load; false for
+    /// format 1, which has no digests, so damage to a tensor's bytes can go unnoticed.
+    pub fn verified(&self) -> bool {
+        self.format_version >= 2
+    }
+
+    /// The joint rotation ranges (docs/bundle.md §5.1), when the bundle has them (format 2,
+    /// optional): the reference for "out of the training range" poses.
+    pub fn rot_stats(&self) -> Option<&RotStats> {
+        self.rot_stats.as_ref()
+    }
 }
 
-/// Copies an F32 tensor of exactly `shape` out of the file, checking every value is finite.
-fn read_f32(st: &SafeTensors<'_>, key: &str, shape: &[usize]) -> Result<Vec<f32>> {
+/// The two optional rotation-range tensors (format 2): both or neither.
+const ROT_STATS_TENSORS: [&str; 2] = ["stats.rot_mean", "stats.rot_range"];
+
+/// `stats.rot_mean` (J, 4) unit quaternions and `stats.rot_range` (J,) in [0, π], both or
+/// neither, format 2 only (docs/bundle.md §5.1).
+fn read_rot_stats(
+    st: &SafeTensors<'_>,
+    present: &BTreeSet<String>,
+    j: usize,
+    version: u32,
+) -> Result<Option<RotStats>> {
+    let [mean_key, range_key] = ROT_STATS_TENSORS;
+    match (present.contains(mean_key), present.contains(range_key)) {
+        (false, false) => return Ok(None),
+        (true, true) => {}
+        (has_mean, _) => {
+            let (here, missing) = if has_mean {
+                (mean_key, range_key)
+            } else {
+                (range_key, mean_key)
+            };
+            return Err(contract(format!(
+                "`{here}` comes with `{missing}`: a bundle has both rotation-range tensors or neither"
+            )));
+        }
+    }
+    if version < 2 {
+        return Err(contract(format!(
+            "`{mean_key}` and `{range_key}` need bundle format 2 (this bundle is format {version})"
+        )));
+    }
+    let mean = read_f32(st, mean_key, &[j, 4], false)?;
+    let range = read_f32(st, range_key, &[j], false)?;
+    for (i, q) in mean.chunks_exact(4).enumerate() {
+        let n = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if (n - 1.0).abs() > ROT_UNIT_TOLERANCE {
+            return Err(contract(format!(
+                "`{mean_key}` joint {i} has norm {n}: the means are unit quaternions (within {ROT_UNIT_TOLERANCE})"
+            )));
+        }
+    }
+    if let Some((i, r)) = range
+        .iter()
+        .enumerate()
+        .find(|(_, r)| !(0.0..=std::f32::consts::PI).contains(*r))
+    {
+        return Err(contract(format!(
+            "`{range_key}`[{i}] = {r} is outside [0, π]: it is an angle between rotations"
+        )));
+    }
+    Ok(Some(RotStats { mean, range }))
+}
+
+/// Format 2: every tensor has an `rsmt.digests` entry, every entry names a tensor, and each
+/// tensor's bytes hash to it. Every failure is [`Error::BundleFormat`] naming the tensor.
+fn check_digests(st: &SafeTensors<'_>, digests: &BTreeMap<String, String>) -> Result<()> {
+    let mut names = st.names();
+    names.sort();
+    for name in &names {
+        if !digests.contains_key(*name) {
+            return Err(format_err(format!(
+                "tensor `{}` has no entry in rsmt.digests (format 2 lists every tensor's SHA-256)",
+                short(name)
+            )));
+        }
+    }
+    for (name, hex) in digests {
+        let Ok(v) = st.tensor(name) else {
+            return Err(format_err(format!(
+                "rsmt.digests names tensor `{}`, which the bundle does not have",
+                short(name)
+            )));
+        };
+        if hex.len() != 64 || !hex.bytes().all(|c| matches!(c, b'0'..=b'9' | b'a'..=b'f')) {
+            return Err(format_err(format!(
+                "rsmt.digests entry for `{}` is not a lowercase hex SHA-256 (64 characters 0-9a-f)",
+                short(name)
+            )));
+        }
+        if sha256_hex(v.data()) != *hex {
+            return Err(format_err(format!(
+                "tensor `{}` is corrupt: its SHA-256 does not match rsmt.digests \
+                 (the file was damaged or edited after export)",
+                short(name)
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Copies an F32 tensor of exactly `shape` out of the file (or, with `allow_f16`, an F16 one,
+/// widened), checking every value is finite.
+fn read_f32(st: &SafeTensors<'_>, key: &str, shape: &[usize], allow_f16: bool) -> Result<Vec<f32>> {
     let v = st
         .tensor(key)
         .map_err(|_| contract(format!("tensor `{key}` is missing")))?;
-    if v.dtype() != Dtype::F32 {
-        return Err(contract(format!(
-            "`{key}` must be F32, got {:?}",
-            v.dtype()
-        )));
-    }
+    let width = match v.dtype() {
+        Dtype::F32 => 4,
+        Dtype::F16 if allow_f16 => 2,
+        other => {
+            return Err(contract(format!(
+                "`{key}` must be F32{}, got {other:?}",
+                if allow_f16 { " or F16" } else { "" }
+            )));
+        }
+    };
     if v.shape() != shape {
         return Err(contract(format!(
             "`{key}` has shape {:?}, expected {shape:?}",
@@ -705,54 +908,90 @@ fn read_f32(st: &SafeTensors<'_>, key: &str, shape: &[usize]) -> Result<Vec<f32>
         )));
     }
     let data = v.data();
-    // safetensors validated len == prod(shape) * 4; check again rather than trust it.
+    // safetensors validated len == prod(shape) * width; check again rather than trust it.
     let n = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
-    if n.and_then(|n| n.checked_mul(4)) != Some(data.len()) {
+    if n.and_then(|n| n.checked_mul(width)) != Some(data.len()) {
         return Err(format_err(format!(
             "`{key}`: data length {} does not match its shape",
             data.len()
         )));
     }
-    let out: Vec<f32> = data
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    let out: Vec<f32> = if width == 4 {
+        data.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    } else {
+        data.chunks_exact(2)
+            .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+            .collect()
+    };
     if let Some(i) = out.iter().position(|x| !x.is_finite()) {
         return Err(contract(format!("`{key}`[{i}] = {} is not finite", out[i])));
     }
     Ok(out)
 }
 
-fn parse_metadata(md: &HashMap<String, String>) -> Result<Manifest> {
+/// The format version, the manifest and (format 2) the digests of `__metadata__`.
+#[allow(clippy::type_complexity)]
+fn parse_metadata(
+    md: &HashMap<String, String>,
+) -> Result<(u32, Manifest, Option<BTreeMap<String, String>>)> {
     let format = md.get("rsmt.format").ok_or_else(|| {
         format_err("not an rsmt bundle: the safetensors metadata has no `rsmt.format` entry")
     })?;
-    if format != FORMAT_VERSION {
-        return Err(Error::VersionMismatch(format!(
-            "bundle format `{}`, this build reads format `{FORMAT_VERSION}`",
-            format.chars().take(32).collect::<String>()
-        )));
-    }
+    let version = match format.as_str() {
+        "1" => 1,
+        "2" => 2,
+        _ => {
+            return Err(Error::VersionMismatch(format!(
+                "bundle format `{}`, this build reads formats {MIN_FORMAT_VERSION} to {FORMAT_VERSION}",
+                format.chars().take(32).collect::<String>()
+            )));
+        }
+    };
     let json = md
         .get("rsmt.manifest")
         .ok_or_else(|| format_err("the safetensors metadata has no `rsmt.manifest` entry"))?;
+    let allowed: &[&str] = if version >= 2 {
+        &["rsmt.format", "rsmt.manifest", "rsmt.digests"]
+    } else {
+        &["rsmt.format", "rsmt.manifest"]
+    };
     let mut extra: Vec<&String> = md
         .keys()
-        .filter(|k| *k != "rsmt.format" && *k != "rsmt.manifest")
+        .filter(|k| !allowed.contains(&k.as_str()))
         .collect();
     if !extra.is_empty() {
         extra.sort();
         return Err(contract(format!(
-            "unexpected metadata entries (version 1 has only rsmt.format and rsmt.manifest): {}",
+            "unexpected metadata entries (format {version} has only {}): {}",
+            allowed.join(", "),
             extra
                 .iter()
-                .map(|s| format!("`{}`", s.chars().take(64).collect::<String>()))
+                .map(|s| format!("`{}`", short(s)))
                 .collect::<Vec<_>>()
                 .join(", ")
         )));
     }
-    serde_json::from_str::<Manifest>(json)
-        .map_err(|e| format_err(format!("rsmt.manifest is not a valid manifest: {e}")))
+    let digests = if version >= 2 {
+        let text = md.get("rsmt.digests").ok_or_else(|| {
+            format_err(
+                "format 2 needs the metadata entry `rsmt.digests` (a SHA-256 per tensor); it is missing",
+            )
+        })?;
+        Some(
+            serde_json::from_str::<BTreeMap<String, String>>(text).map_err(|e| {
+                format_err(format!(
+                    "rsmt.digests is not a JSON object of tensor names to SHA-256 digests: {e}"
+                ))
+            })?,
+        )
+    } else {
+        None
+    };
+    let manifest = serde_json::from_str::<Manifest>(json)
+        .map_err(|e| format_err(format!("rsmt.manifest is not a valid manifest: {e}")))?;
+    Ok((version, manifest, digests))
 }
 
 /// Checks every rule of docs/bundle.md §3 and §4 that the manifest alone decides.
@@ -949,7 +1188,7 @@ pub fn validate_manifest(m: &Manifest) -> Result<()> {
     for (name, desc) in &m.graphs {
         let expected = m.expected_graph(name).ok_or_else(|| {
             contract(format!(
-                "unknown graph `{}` in `graphs` (version 1 has style, target, step, phase, pae)",
+                "unknown graph `{}` in `graphs` (the format has style, target, step, phase, pae)",
                 name.chars().take(64).collect::<String>()
             ))
         })?;
@@ -1045,4 +1284,62 @@ fn check_graph_desc(graph: &str, got: &GraphDesc, want: &GraphDesc) -> Result<()
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bundle_digests_are_lowercase_hex_sha256() {
+        // FIPS 180-2 test vectors.
+        assert_eq!(
+            sha256_hex(b""),
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+    }
+
+    #[test]
+    fn bundle_rot_stats_angle_from_mean() {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        // Joint 0: identity; joint 1: 90° about y.
+        let r = RotStats {
+            mean: vec![0.0, 0.0, 0.0, 1.0, 0.0, h, 0.0, h],
+            range: vec![0.5, 1.0],
+        };
+        assert_eq!(r.joint_count(), 2);
+        let close = |a: Option<f32>, want: f32| {
+            let a = a.unwrap();
+            assert!((a - want).abs() < 1e-3, "{a} vs {want}");
+        };
+        close(r.angle_from_mean(0, [0.0, 0.0, 0.0, 1.0]), 0.0);
+        // Either sign of a quaternion is the same rotation; the length does not matter.
+        close(r.angle_from_mean(0, [0.0, 0.0, 0.0, -3.0]), 0.0);
+        // 1 rad about x.
+        let (s, c) = (0.5f32.sin(), 0.5f32.cos());
+        close(r.angle_from_mean(0, [s, 0.0, 0.0, c]), 1.0);
+        close(
+            r.angle_from_mean(1, [0.0, 0.0, 0.0, 1.0]),
+            std::f32::consts::FRAC_PI_2,
+        );
+        close(r.angle_from_mean(1, [0.0, -h, 0.0, -h]), 0.0);
+        // The opposite rotation, 180° away: π.
+        close(
+            r.angle_from_mean(0, [1.0, 0.0, 0.0, 0.0]),
+            std::f32::consts::PI,
+        );
+        // Degenerate input is as far as it gets; a joint out of range has no angle.
+        assert_eq!(r.angle_from_mean(0, [0.0; 4]), Some(std::f32::consts::PI));
+        assert_eq!(
+            r.angle_from_mean(0, [f32::NAN, 0.0, 0.0, 1.0]),
+            Some(std::f32::consts::PI)
+        );
+        assert_eq!(r.angle_from_mean(2, [0.0, 0.0, 0.0, 1.0]), None);
+        assert_eq!(r.angle_from_mean(usize::MAX, [0.0, 0.0, 0.0, 1.0]), None);
+        assert_eq!(r.mean_of(1), Some([0.0, h, 0.0, h]));
+    }
 }

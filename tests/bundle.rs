@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use rsmt::bundle::{Bundle, STYLE_OUTPUTS};
+use rsmt::bundle::{Bundle, STYLE_OUTPUTS, sha256_hex};
 use rsmt::error::Error;
 use rsmt::model::Model;
 use rsmt::nets::{Sizes, io};
@@ -275,8 +275,12 @@ fn format_version_and_metadata() {
             ("rsmt.manifest".to_string(), m.to_string()),
         ]))
     };
-    let b = build_with(&m, &tensors(), meta("2"));
-    expect_err(&b, |e| matches!(e, Error::VersionMismatch(_)), "format `2`");
+    let b = build_with(&m, &tensors(), meta("3"));
+    expect_err(&b, |e| matches!(e, Error::VersionMismatch(_)), "format `3`");
+    for f in ["0", "01", "2.0", " 2", ""] {
+        let b = build_with(&m, &tensors(), meta(f));
+        expect_err(&b, |e| matches!(e, Error::VersionMismatch(_)), "format `");
+    }
     let b = build_with(
         &m,
         &tensors(),
@@ -679,6 +683,462 @@ fn from_file_errors_name_the_path() {
 }
 
 // ------------------------------------------------------------------------------------------
+// Format 2 (docs/bundle.md §1.1, §5.1, §2): digests, rotation ranges, f16 style caches.
+
+/// `rsmt.digests` for `tensors`: every name and the SHA-256 of its bytes.
+fn digests_json(tensors: &Tensors) -> String {
+    let m: BTreeMap<&str, String> = tensors
+        .iter()
+        .map(|(k, (_, _, data))| (k.as_str(), sha256_hex(data)))
+        .collect();
+    serde_json::to_string(&m).unwrap()
+}
+
+fn meta_v2(manifest: &str, digests: &str) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("rsmt.format".to_string(), "2".to_string()),
+        ("rsmt.manifest".to_string(), manifest.to_string()),
+        ("rsmt.digests".to_string(), digests.to_string()),
+    ])
+}
+
+/// A format-2 bundle of `tensors` with their true digests.
+fn build_v2(manifest: &Value, tensors: &Tensors) -> Vec<u8> {
+    build_with(
+        manifest,
+        tensors,
+        Some(meta_v2(&manifest.to_string(), &digests_json(tensors))),
+    )
+}
+
+/// Rotation ranges for the synthetic skeleton: identity means, ranges 0.5, 1, 0 rad.
+fn rot_tensors(t: &mut Tensors) {
+    t.insert(
+        "stats.rot_mean".into(),
+        f32_tensor(&[J, 4], |i| if i % 4 == 3 { 1.0 } else { 0.0 }),
+    );
+    t.insert(
+        "stats.rot_range".into(),
+        f32_tensor(&[J], |i| [0.5, 1.0, 0.0][i]),
+    );
+}
+
+fn v2_with_tensors(edit: impl FnOnce(&mut Tensors)) -> Vec<u8> {
+    let mut t = tensors();
+    rot_tensors(&mut t);
+    edit(&mut t);
+    build_v2(&manifest(), &t)
+}
+
+/// The fixture's tensors and metadata, for re-serialising it.
+fn fixture_parts() -> Option<(Tensors, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(fixture("tiny.rsmt")?).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let tensors = st
+        .tensors()
+        .into_iter()
+        .map(|(k, v)| (k, (v.dtype(), v.shape().to_vec(), v.data().to_vec())))
+        .collect();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = meta.metadata().clone().unwrap().into_iter().collect();
+    Some((tensors, meta))
+}
+
+/// Where tensor `name`'s bytes lie in a safetensors file.
+fn payload_range(bytes: &[u8], name: &str) -> std::ops::Range<usize> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let h: Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let o = &h[name]["data_offsets"];
+    let (a, b) = (
+        o[0].as_u64().unwrap() as usize,
+        o[1].as_u64().unwrap() as usize,
+    );
+    8 + n + a..8 + n + b
+}
+
+#[track_caller]
+fn expect_corrupt(bytes: &[u8], tensor: &str) {
+    let needle = format!(
+        "tensor `{tensor}` is corrupt: its SHA-256 does not match rsmt.digests (the file was damaged or edited after export)"
+    );
+    expect_err(bytes, is_format, &needle);
+}
+
+#[test]
+fn fixture_is_format_2_verified_with_rotation_ranges() {
+    let Some(path) = fixture("tiny.rsmt") else {
+        return;
+    };
+    let b = Bundle::from_file(&path).unwrap();
+    assert_eq!(b.format_version(), 2);
+    assert!(b.verified());
+    let j = b.manifest().joint_count();
+    let r = b.rot_stats().expect("the fixture has rotation ranges");
+    assert_eq!(
+        (r.mean.len(), r.range.len(), r.joint_count()),
+        (4 * j, j, j)
+    );
+    // They were computed from the fixture's own start clip: every frame of it is within range.
+    let (frames, poses) = b.start_clip("walk").unwrap();
+    let pf = b.manifest().pose_floats();
+    for f in 0..frames {
+        for k in 0..j {
+            let q = &poses[f * pf + 10 + 4 * k..f * pf + 14 + 4 * k];
+            let a = r.angle_from_mean(k, [q[0], q[1], q[2], q[3]]).unwrap();
+            assert!(
+                a <= r.range[k] + 1e-3,
+                "frame {f} joint {k}: {a} > {}",
+                r.range[k]
+            );
+        }
+    }
+    assert!(
+        r.range.iter().any(|&x| x > 0.1),
+        "plausible ranges: {:?}",
+        r.range
+    );
+}
+
+#[test]
+fn ff_bytes_in_the_step_graph_fail_the_load_naming_it() {
+    let Some(path) = fixture("tiny.rsmt") else {
+        return;
+    };
+    let mut bytes = std::fs::read(path).unwrap();
+    let r = payload_range(&bytes, "graph.step");
+    let at = r.start + r.len() / 2;
+    bytes[at..at + 64].fill(0xFF);
+    expect_corrupt(&bytes, "graph.step");
+    // The model loader reports the same (it never reaches the ONNX parser).
+    match Model::from_bytes(&bytes) {
+        Err(Error::BundleFormat(m)) => assert!(m.contains("`graph.step` is corrupt"), "{m}"),
+        other => panic!("expected BundleFormat, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_flipped_byte_in_any_tensor_is_caught_and_named() {
+    let Some(path) = fixture("tiny.rsmt") else {
+        return;
+    };
+    let bytes = std::fs::read(path).unwrap();
+    let (tensors, _) = fixture_parts().unwrap();
+    assert!(tensors.keys().any(|k| k.starts_with("style.")));
+    for name in tensors.keys() {
+        let r = payload_range(&bytes, name);
+        for at in [r.start, r.start + r.len() / 2, r.end - 1] {
+            let mut b = bytes.clone();
+            b[at] ^= 0x01;
+            expect_corrupt(&b, name);
+        }
+    }
+    // A style value changed to another finite value: nothing but the digest could tell.
+    let mut b = bytes.clone();
+    let r = payload_range(&b, "style.neutral.film1_keys");
+    let v = f32::from_le_bytes(b[r.start..r.start + 4].try_into().unwrap());
+    b[r.start..r.start + 4].copy_from_slice(&(v + 0.5).to_le_bytes());
+    expect_corrupt(&b, "style.neutral.film1_keys");
+}
+
+#[test]
+fn format_1_rebuilt_from_the_fixture_loads_unverified() {
+    let Some((mut ft, meta)) = fixture_parts() else {
+        return;
+    };
+    let v2 = Bundle::from_file(fixture("tiny.rsmt").unwrap()).unwrap();
+    let man: Value = serde_json::from_str(&meta["rsmt.manifest"]).unwrap();
+    let rot: Tensors = ["stats.rot_mean", "stats.rot_range"]
+        .into_iter()
+        .map(|k| (k.to_string(), ft.remove(k).unwrap()))
+        .collect();
+    let v1 = build(&man, &ft);
+    let b = Bundle::from_bytes(&v1).unwrap();
+    assert_eq!(b.format_version(), 1);
+    assert!(!b.verified());
+    assert!(b.rot_stats().is_none());
+    assert_eq!(b.graph_bytes("step"), v2.graph_bytes("step"));
+    assert_eq!(b.style_tensors("neutral"), v2.style_tensors("neutral"));
+    assert_eq!(b.start_clip("walk"), v2.start_clip("walk"));
+    assert_eq!(b.stats(), v2.stats());
+    assert_eq!(b.manifest(), v2.manifest());
+    // Format 1 has no digests entry and no rotation ranges.
+    let mut with_digests = meta.clone();
+    with_digests.insert("rsmt.format".into(), "1".into());
+    expect_err(
+        &build_with(&man, &ft, Some(with_digests)),
+        is_contract,
+        "`rsmt.digests`",
+    );
+    let mut all = ft.clone();
+    all.extend(rot);
+    expect_err(&build(&man, &all), is_contract, "need bundle format 2");
+    // Format 1 reads its style caches as F32 only.
+    let mut t = tensors();
+    for o in STYLE_OUTPUTS {
+        let (_, shape, data) = &t[&format!("style.neutral.{o}")];
+        let half: Vec<u8> = data
+            .chunks_exact(4)
+            .flat_map(|c| {
+                half::f16::from_f32(f32::from_le_bytes(c.try_into().unwrap())).to_le_bytes()
+            })
+            .collect();
+        let shape = shape.clone();
+        t.insert(format!("style.neutral.{o}"), (Dtype::F16, shape, half));
+    }
+    expect_err(&build(&manifest(), &t), is_contract, "must be F32, got F16");
+}
+
+#[test]
+fn format_2_without_digests_is_refused() {
+    let Some((tensors, mut meta)) = fixture_parts() else {
+        return;
+    };
+    let man: Value = serde_json::from_str(&meta["rsmt.manifest"]).unwrap();
+    meta.remove("rsmt.digests");
+    expect_err(
+        &build_with(&man, &tensors, Some(meta)),
+        is_format,
+        "needs the metadata entry `rsmt.digests`",
+    );
+    // Synthetic ones too, with and without rotation ranges.
+    let m = manifest_text_v2_without_digests();
+    expect_err(&m, is_format, "rsmt.digests");
+}
+
+fn manifest_text_v2_without_digests() -> Vec<u8> {
+    let m = manifest();
+    build_with(
+        &m,
+        &tensors(),
+        Some(BTreeMap::from([
+            ("rsmt.format".to_string(), "2".to_string()),
+            ("rsmt.manifest".to_string(), m.to_string()),
+        ])),
+    )
+}
+
+#[test]
+fn digests_must_name_exactly_the_tensors() {
+    let m = manifest();
+    let t = tensors();
+    let mut d: BTreeMap<String, String> = serde_json::from_str(&digests_json(&t)).unwrap();
+    let with = |d: &BTreeMap<String, String>| {
+        build_with(
+            &m,
+            &t,
+            Some(meta_v2(&m.to_string(), &serde_json::to_string(d).unwrap())),
+        )
+    };
+    assert!(Bundle::from_bytes(&with(&d)).unwrap().verified());
+    // A digest for a tensor the file does not have.
+    let mut extra = d.clone();
+    extra.insert("graph.pae".into(), sha256_hex(b"nothing"));
+    expect_err(
+        &with(&extra),
+        is_format,
+        "rsmt.digests names tensor `graph.pae`, which the bundle does not have",
+    );
+    // A tensor without a digest.
+    let mut missing = d.clone();
+    missing.remove("stats.pos_std");
+    expect_err(
+        &with(&missing),
+        is_format,
+        "tensor `stats.pos_std` has no entry in rsmt.digests",
+    );
+    // Malformed digests: upper case, short, not hex; digests not a JSON object of strings.
+    for bad in [
+        sha256_hex(&[1, 2, 3]).to_uppercase(),
+        "abc".to_string(),
+        "g".repeat(64),
+    ] {
+        d.insert("graph.step".into(), bad);
+        expect_err(&with(&d), is_format, "not a lowercase hex SHA-256");
+    }
+    for bad in ["[]", "{\"graph.step\": 3}", "not json"] {
+        expect_err(
+            &build_with(&m, &t, Some(meta_v2(&m.to_string(), bad))),
+            is_format,
+            "rsmt.digests is not a JSON object",
+        );
+    }
+    // A correct digest of other bytes.
+    let mut other = serde_json::from_str::<BTreeMap<String, String>>(&digests_json(&t)).unwrap();
+    other.insert("start.stand".into(), sha256_hex(b"other"));
+    expect_corrupt(&with(&other), "start.stand");
+}
+
+#[test]
+fn rotation_range_rules() {
+    let b = Bundle::from_bytes(&v2_with_tensors(|_| {})).unwrap();
+    let r = b.rot_stats().unwrap();
+    assert_eq!(r.range, vec![0.5, 1.0, 0.0]);
+    assert_eq!(r.mean_of(2), Some([0.0, 0.0, 0.0, 1.0]));
+    // Without them, format 2 is fine.
+    let plain = Bundle::from_bytes(&build_v2(&manifest(), &tensors())).unwrap();
+    assert!(plain.verified() && plain.rot_stats().is_none());
+    // Both or neither.
+    for k in ["stats.rot_mean", "stats.rot_range"] {
+        expect_err(
+            &v2_with_tensors(|t| drop(t.remove(k))),
+            is_contract,
+            "both rotation-range tensors or neither",
+        );
+    }
+    let set = |k: &'static str, v: (Dtype, Vec<usize>, Vec<u8>)| {
+        v2_with_tensors(move |t| drop(t.insert(k.into(), v)))
+    };
+    let unit = |i: usize| if i % 4 == 3 { 1.0 } else { 0.0 };
+    expect_err(
+        &set("stats.rot_mean", f32_tensor(&[J + 1, 4], unit)),
+        is_contract,
+        "stats.rot_mean",
+    );
+    expect_err(
+        &set("stats.rot_mean", f32_tensor(&[J, 3], unit)),
+        is_contract,
+        "stats.rot_mean",
+    );
+    expect_err(
+        &set("stats.rot_range", f32_tensor(&[J, 1], |_| 0.1)),
+        is_contract,
+        "stats.rot_range",
+    );
+    expect_err(
+        &set("stats.rot_mean", f32_tensor(&[J, 4], |i| 1.01 * unit(i))),
+        is_contract,
+        "unit quaternions",
+    );
+    expect_err(
+        &set("stats.rot_mean", f32_tensor(&[J, 4], |_| 0.0)),
+        is_contract,
+        "unit quaternions",
+    );
+    // Within the tolerance is accepted.
+    assert!(
+        Bundle::from_bytes(&set(
+            "stats.rot_mean",
+            f32_tensor(&[J, 4], |i| 1.0009 * unit(i))
+        ))
+        .is_ok()
+    );
+    expect_err(
+        &set(
+            "stats.rot_mean",
+            f32_tensor(&[J, 4], |i| if i == 5 { f32::NAN } else { unit(i) }),
+        ),
+        is_contract,
+        "not finite",
+    );
+    for bad in [-0.01, std::f32::consts::PI + 1e-3, f32::INFINITY] {
+        let v = f32_tensor(&[J], move |i| if i == 1 { bad } else { 0.2 });
+        let want = if bad.is_finite() {
+            "outside [0, π]"
+        } else {
+            "not finite"
+        };
+        expect_err(&set("stats.rot_range", v), is_contract, want);
+    }
+    assert!(
+        Bundle::from_bytes(&set(
+            "stats.rot_range",
+            f32_tensor(&[J], |_| std::f32::consts::PI)
+        ))
+        .is_ok()
+    );
+    expect_err(
+        &set("stats.rot_range", (Dtype::F16, vec![J], vec![0; 2 * J])),
+        is_contract,
+        "must be F32",
+    );
+}
+
+#[test]
+fn f16_style_caches_are_widened_in_format_2() {
+    let mut want = Vec::new();
+    let b = v2_with_tensors(|t| {
+        for o in STYLE_OUTPUTS {
+            let key = format!("style.neutral.{o}");
+            let (_, shape, data) = t[&key].clone();
+            let vals: Vec<f32> = data
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes(c.try_into().unwrap()) + 0.001)
+                .collect();
+            let half: Vec<half::f16> = vals.iter().map(|&v| half::f16::from_f32(v)).collect();
+            want.push(half.iter().map(|h| h.to_f32()).collect::<Vec<f32>>());
+            let bytes = half.iter().flat_map(|h| h.to_le_bytes()).collect();
+            t.insert(key, (Dtype::F16, shape, bytes));
+        }
+    });
+    let bundle = Bundle::from_bytes(&b).unwrap();
+    let s = bundle.style_tensors("neutral").unwrap();
+    for (i, o) in STYLE_OUTPUTS.iter().enumerate() {
+        assert_eq!(s.get(o).unwrap(), &want[i][..], "{o}");
+    }
+    assert_eq!(s.style_frames, TP);
+    // An f16 infinity is refused like an f32 one; other tensors stay F32 only.
+    let inf = half::f16::INFINITY.to_le_bytes();
+    expect_err(
+        &v2_with_tensors(|t| {
+            t.insert(
+                "style.neutral.film1_beta".into(),
+                (Dtype::F16, vec![1, 4], [inf; 4].concat()),
+            );
+        }),
+        is_contract,
+        "not finite",
+    );
+    expect_err(
+        &v2_with_tensors(|t| {
+            t.insert(
+                "start.stand".into(),
+                (Dtype::F16, vec![10, POSE], vec![0; 10 * POSE * 2]),
+            );
+        }),
+        is_contract,
+        "must be F32, got F16",
+    );
+    expect_err(
+        &v2_with_tensors(|t| {
+            t.insert(
+                "style.neutral.film1_beta".into(),
+                (Dtype::BF16, vec![1, 4], vec![0; 8]),
+            );
+        }),
+        is_contract,
+        "must be F32 or F16",
+    );
+}
+
+#[test]
+fn format_2_corruption_is_caught_before_any_other_rule() {
+    // A NaN written over a start clip after export is damage, reported as such (not as a
+    // non-finite pose), in the synthetic bundle as in the fixture.
+    let b = v2_with_tensors(|_| {});
+    let mut bad = b.clone();
+    let r = payload_range(&bad, "start.stand");
+    bad[r.start..r.start + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    expect_corrupt(&bad, "start.stand");
+    // Any change to a tensor byte is refused as corrupt. (The header, manifest included, has no
+    // digest: a change there must only never panic.)
+    let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+    for _ in 0..500 {
+        let mut c = b.clone();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let i = (rng as usize) % c.len();
+        c[i] = c[i].wrapping_add(1 + ((rng >> 32) as u8 % 255));
+        match Bundle::from_bytes(&c) {
+            Err(Error::BundleFormat(m)) if i >= 8 + n => assert!(m.contains("is corrupt"), "{m}"),
+            Ok(_) if i >= 8 + n => panic!("tensor byte {i} changed and accepted"),
+            _ => {}
+        }
+    }
+}
+
+// ------------------------------------------------------------------------------------------
 // The tiny fixture: real graphs.
 
 fn fixture(name: &str) -> Option<PathBuf> {
@@ -958,7 +1418,8 @@ mod c_api {
         assert_eq!(out, 77);
         assert_eq!(info(0).unwrap_err(), S::NullHandle);
         assert_eq!(info(0x0100_0001_0000_0063).unwrap_err(), S::StaleHandle);
-        assert_eq!(info(0x0300_0001_0000_0000).unwrap_err(), S::WrongHandleKind);
+        // A character-kind value that no character has: stale, not the wrong kind.
+        assert_eq!(info(0x0300_0001_0000_0000).unwrap_err(), S::StaleHandle);
         assert_eq!(rsmt_destroy_model(0), S::Ok);
         assert_eq!(rsmt_destroy_model(0x0100_0001_0000_0063), S::StaleHandle);
 

@@ -243,6 +243,7 @@ fn info_describes_the_bundle() {
         "loaded in:",
         "random",
         "step plans: per-row, and shared-style",
+        "bundle:     format 2, every tensor's SHA-256 checked at load; joint rotation ranges",
     ] {
         assert!(out.contains(want), "`{want}` missing from:\n{out}");
     }

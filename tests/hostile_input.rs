@@ -675,15 +675,22 @@ fn damaged_bundles_fail_cleanly_and_live_characters_carry_on() {
     assert!(msg.contains("limit"), "{msg}");
     let n = u64::from_le_bytes(TINY[..8].try_into().unwrap()) as usize;
     let header = std::str::from_utf8(&TINY[8..8 + n]).unwrap();
-    let v2 = header.replace("\"rsmt.format\":\"1\"", "\"rsmt.format\":\"2\"");
+    let v3 = header.replace("\"rsmt.format\":\"2\"", "\"rsmt.format\":\"3\"");
     assert_ne!(
-        v2, header,
+        v3, header,
         "the fixture's format entry is spelt as expected"
     );
-    let mut b = (v2.len() as u64).to_le_bytes().to_vec();
-    b.extend_from_slice(v2.as_bytes());
+    let mut b = (v3.len() as u64).to_le_bytes().to_vec();
+    b.extend_from_slice(v3.as_bytes());
     b.extend_from_slice(&TINY[8 + n..]);
     status(load_bytes(&b).0, S::VersionMismatch);
+    // Damaged tensor bytes (format 2 digests): 64 bytes of 0xFF in the step graph.
+    let h: serde_json::Value = serde_json::from_str(header).unwrap();
+    let start = 8 + n + h["graph.step"]["data_offsets"][0].as_u64().unwrap() as usize;
+    let mut damaged = TINY.to_vec();
+    damaged[start + 1000..start + 1064].fill(0xFF);
+    let msg = status(load_bytes(&damaged).0, S::BundleFormat);
+    assert!(msg.contains("tensor `graph.step` is corrupt"), "{msg}");
     // Huge manifests: 200k levels of nesting (no stack overflow), a 30 MB provenance string
     // (accepted: unknown keys are ignored), a million joints (refused by the skeleton checks).
     let deep = format!("{}{}", "[".repeat(200_000), "]".repeat(200_000));

@@ -97,14 +97,38 @@ pub fn tiny_with_manifest(manifest: &str) -> Vec<u8> {
 /// Bundle bytes: any byte string given to the bundle reader is either a bundle that keeps every
 /// promise of docs/bundle.md or a clear error, never a panic, a hang or an out-of-memory.
 /// Seeds: the fixture with its ONNX graphs cut to a few bytes (the reader does not parse ONNX;
-/// `manifest` and `sequence` cover the graphs), so mutations land in the header and tensors.
+/// `manifest` and `sequence` cover the graphs), so mutations land in the header and tensors; as
+/// format 2 (digests, rotation ranges; also with f16 style caches) and as format 1 (no digests,
+/// so mutated tensor bytes reach the content rules).
 pub mod bundle {
-    use rsmt::bundle::Bundle;
+    use rsmt::bundle::{Bundle, FORMAT_VERSION, MIN_FORMAT_VERSION, ROT_UNIT_TOLERANCE};
 
     /// One input.
     pub fn run(data: &[u8]) {
         if let Ok(b) = Bundle::from_bytes(data) {
             let m = b.manifest();
+            let v = b.format_version();
+            assert!(
+                (MIN_FORMAT_VERSION..=FORMAT_VERSION).contains(&v),
+                "format {v}"
+            );
+            assert_eq!(b.verified(), v >= 2);
+            if let Some(r) = b.rot_stats() {
+                assert!(v >= 2, "rotation ranges in format {v}");
+                assert_eq!(r.mean.len(), 4 * m.joint_count());
+                assert_eq!(r.range.len(), m.joint_count());
+                for j in 0..m.joint_count() {
+                    let q = r.mean_of(j).expect("a mean per joint");
+                    let n = q.iter().map(|x| x * x).sum::<f32>().sqrt();
+                    assert!((n - 1.0).abs() <= ROT_UNIT_TOLERANCE, "joint {j}: norm {n}");
+                    assert!((0.0..=std::f32::consts::PI).contains(&r.range[j]));
+                    let a = r.angle_from_mean(j, q).expect("an angle");
+                    assert!(
+                        a.is_finite() && a <= 1e-2,
+                        "joint {j}: the mean is {a} rad from itself"
+                    );
+                }
+            }
             assert_eq!(m.pose_floats(), 10 + 4 * m.joint_count());
             for name in &m.starts {
                 let (frames, poses) = b.start_clip(name).expect("a listed start has its clip");

@@ -132,6 +132,21 @@ pub fn describe(l: &Loaded) -> String {
         "loaded in:  {:.1} ms (parse, graph checks and dry run)",
         l.load_time.as_secs_f64() * 1e3
     );
+    let _ = writeln!(
+        s,
+        "bundle:     format {}, {}; {}",
+        b.format_version(),
+        if b.verified() {
+            "every tensor's SHA-256 checked at load"
+        } else {
+            "no digests (upgrade: python -m rsmt_train.bundle upgrade IN OUT)"
+        },
+        if b.rot_stats().is_some() {
+            "joint rotation ranges (docs/bundle.md §5.1)"
+        } else {
+            "no joint rotation ranges"
+        }
+    );
     let compact = l.model.nets().compact();
     let _ = writeln!(
         s,
