@@ -3,15 +3,19 @@
  *
  * LIFECYCLE
  *   rsmt_load_model / rsmt_load_model_from_memory / rsmt_load_default_model -> rsmt_model.
- *   Styles and characters are made from a model; destroy each with its rsmt_destroy_* call,
- *   or everything at once with rsmt_destroy_all (for engine domain reloads).
+ *   Styles, retarget maps (rsmt_create_retarget) and characters are made from a model;
+ *   destroy each with its rsmt_destroy_* call, or everything at once with rsmt_destroy_all
+ *   (for engine domain reloads). A model, with everything rsmt built for it on any thread
+ *   (batch scratch included), is freed when its handle and the last style, retarget map and
+ *   character using it are destroyed. Threads that called rsmt may end at any time.
  *
  * HANDLES
- *   Opaque 64-bit ids (rsmt_model, rsmt_style, rsmt_character); 0 is the null handle. A
- *   destroyed, foreign or wrong-kind handle gives RSMT_STATUS_STALE_HANDLE /
- *   RSMT_STATUS_WRONG_HANDLE_KIND / RSMT_STATUS_NULL_HANDLE, never undefined behaviour.
- *   Objects are reference-counted inside: destroying a model still used by characters
- *   invalidates its handle at once and frees it when the last character goes.
+ *   Opaque 64-bit ids (rsmt_model, rsmt_style, rsmt_retarget, rsmt_character); 0 is the null
+ *   handle. A destroyed or never-issued handle gives RSMT_STATUS_STALE_HANDLE, a live handle
+ *   of another kind RSMT_STATUS_WRONG_HANDLE_KIND, 0 RSMT_STATUS_NULL_HANDLE; never undefined
+ *   behaviour. Objects are reference-counted inside: destroying a model, style or retarget
+ *   map still used by characters invalidates its handle at once and frees it when the last
+ *   user goes.
  *
  * ERRORS
  *   Every function that can fail returns rsmt_status (RSMT_STATUS_OK = 0). Out-parameters are
@@ -23,14 +27,26 @@
  * STRINGS
  *   UTF-8. Inputs are NUL-terminated. Outputs use the two-call pattern: pass (NULL, 0, &needed)
  *   to learn the size (NUL included), then a buffer of that size; a short buffer gets a
- *   truncated, NUL-terminated copy and RSMT_STATUS_BUFFER_TOO_SMALL.
+ *   truncated, NUL-terminated copy and RSMT_STATUS_BUFFER_TOO_SMALL. rsmt_save_state's size
+ *   query (buf NULL, len 0) returns RSMT_STATUS_OK and leaves rsmt_last_error alone.
  *
  * THREADING
  *   Every function may be called from any thread. Models and styles are immutable and may be
  *   shared by any number of threads and characters. Different characters may be used
  *   concurrently from different threads; one character must not be used by two threads at
  *   once (detected calls return RSMT_STATUS_BUSY). rsmt_destroy_all must not overlap other
- *   calls. The last-error message is per thread.
+ *   calls. The last-error message is per thread. rsmt never starts threads of its own, and
+ *   keeps no per-thread state but the last-error message: any thread may end at any time.
+ *   Moving a re-plan off the game thread: rsmt_set_target (game thread), then
+ *   rsmt_prepare_target or rsmt_prepare_batch on a worker (the target and phase networks and
+ *   the warm-up), then the next rsmt_step / rsmt_step_batch on the game thread costs a steady
+ *   step; the worker's call must have returned before that step (else RSMT_STATUS_BUSY).
+ *
+ * DETERMINISM
+ *   A character's poses depend only on its model, inputs and seed: the same calls give the
+ *   same bits on every run on the same CPU features. rsmt_step and rsmt_step_batch agree
+ *   within 1e-5 (the batched products sum in another order) but are not bit-identical with
+ *   f32 weights; for lockstep netcode step every peer's characters the same way.
  *
  * UNITS AND LAYOUTS
  *   Time: model frames at the model's fps (rsmt_model_info.fps); durations in seconds.
@@ -43,7 +59,8 @@
  *   Every value of a pose passed in (targets, pushed frames, histories, style clips, retarget
  *   conversions) must be finite (else RSMT_STATUS_NOT_FINITE) and within +-1e5, that is 100 km
  *   for positions in native metres (else RSMT_STATUS_INVALID_ARGUMENT); so must a root velocity
- *   in m/s.
+ *   in m/s. A quaternion shorter than 1e-3 (a zero rotation) is refused with
+ *   RSMT_STATUS_INVALID_ARGUMENT naming it; any other length is accepted and normalised.
  *
  * VERSIONING
  *   RSMT_ABI_VERSION is the header's (major << 16) | minor; rsmt_abi_version() the library's.
@@ -66,13 +83,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 3
+#define RSMT_ABI_VERSION_MINOR 4
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65539
+#define RSMT_ABI_VERSION 65540
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -93,6 +110,14 @@
  * Step flag: no transition; the character holds its last frame.
  */
 #define RSMT_FLAG_HOLDING 8
+
+/**
+ * Step flag: some joint's rotation in this pose is farther from the rotations the model was
+ * trained on than any training frame, by over 15 degrees: the pose may be broken (a knee bent
+ * backwards, the head turned round); a game may fall back to its own animation. Only models
+ * whose bundle records the training range raise it (`rsmt_model_info.has_pose_range`).
+ */
+#define RSMT_FLAG_OUT_OF_RANGE 16
 
 /**
  * Coordinate convention: right-handed, +Y up, +Z the character's front, +X its left, metres.
@@ -426,6 +451,36 @@ typedef struct rsmt_target_desc {
 } rsmt_target_desc;
 
 /**
+ * How far a transition's last pose ended from its target: filled by `rsmt_get_arrival`.
+ */
+typedef struct rsmt_arrival {
+    /**
+     * In: `sizeof(rsmt_arrival)`. Unchanged by the call.
+     */
+    uint32_t struct_size;
+    /**
+     * 1 when the character has arrived since its last `rsmt_set_target` (the fields below
+     * describe that arrival), else 0 (and they are 0).
+     */
+    uint32_t arrived;
+    /**
+     * Distance between the arrival pose's root and the target's, metres (whatever the
+     * convention).
+     */
+    float root_distance;
+    /**
+     * Angle between their root headings about the up axis, radians in [0, pi].
+     */
+    float facing_error;
+    /**
+     * The largest angle between a joint's local rotation and the target's, radians in [0, pi],
+     * and that joint (model joint order).
+     */
+    float max_joint_angle;
+    uint32_t joint;
+} rsmt_arrival;
+
+/**
  * How a model is loaded (ABI 1.3). Fill it with `rsmt_model_options_default` (after setting
  * `struct_size = sizeof(rsmt_model_options)`), then change what you need.
  */
@@ -503,6 +558,20 @@ typedef struct rsmt_model_info {
      * ABI 1.3: how the model holds its weight matrices, an `RSMT_WEIGHTS_*` value.
      */
     uint32_t weights;
+    /**
+     * ABI 1.4: the bundle's format version (docs/bundle.md): 1 or 2.
+     */
+    uint32_t bundle_format;
+    /**
+     * ABI 1.4: 1 when every tensor of the bundle matched its SHA-256 digest at load (format
+     * 2); 0 for a format-1 bundle, which has no digests, so corruption could go unnoticed.
+     */
+    uint32_t verified;
+    /**
+     * ABI 1.4: 1 when the bundle records the joint rotations it was trained on, so steps can
+     * raise `RSMT_FLAG_OUT_OF_RANGE`; else 0.
+     */
+    uint32_t has_pose_range;
 } rsmt_model_info;
 
 /**
@@ -826,11 +895,87 @@ rsmt_status rsmt_get_frames_left(rsmt_character character,
                                  uint32_t *frames);
 
 /**
+ * Writes the character's current pose (the newest model frame: what `rsmt_step` last wrote,
+ * or the newest history pose before any step; not `rsmt_advance`'s interpolation) into
+ * `pose_out` (`n` floats, the character's convention and layout) without stepping it.
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE`, the handle statuses,
+ * `RSMT_STATUS_BUSY`; `pose_out` is unchanged on error.
+ *
+ * # Safety
+ * `pose_out` must point to `n` writable floats.
+ */
+rsmt_status rsmt_get_pose(rsmt_character character,
+                          float *pose_out,
+                          size_t n);
+
+/**
+ * Places the character: moves and turns its whole history rigidly so that its root stands at
+ * `root_position` (3 floats) facing the heading of `root_rotation` (4 floats, x y z w; only its
+ * turn about the up axis is used, its length does not matter), both in the character's
+ * convention and units. Joint rotations are unchanged; root motion restarts from the new place.
+ * Use it to spawn a character where it stands, or to teleport it. Refused with
+ * `RSMT_STATUS_INVALID_ARGUMENT` during a transition or with a target pending (place it before
+ * `rsmt_set_target`, or once it holds). Other errors: `RSMT_STATUS_NULL_ARGUMENT`,
+ * `RSMT_STATUS_NOT_FINITE`, a zero `root_rotation` (`RSMT_STATUS_INVALID_ARGUMENT`), the handle
+ * statuses, `RSMT_STATUS_BUSY`. On error the character is unchanged.
+ *
+ * # Safety
+ * `root_position` must point to 3 readable floats, `root_rotation` to 4.
+ */
+rsmt_status rsmt_place_character(rsmt_character character,
+                                 const float *root_position,
+                                 const float *root_rotation);
+
+/**
+ * Writes the residual of the character's last arrival into `*arrival` (set
+ * `arrival->struct_size = sizeof(rsmt_arrival)` first): what `RSMT_FLAG_ARRIVED` does not
+ * promise. The networks aim at the target and the arrival step is their attempt; nothing snaps
+ * the pose onto it, so check these numbers (or blend the last frames yourself) when a game needs
+ * the exact target. The target a residual is measured against is the one planned: moved toward
+ * the character when it was too far (`RSMT_FLAG_CLAMPED`). A saved state does not carry it.
+ * Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`struct_size`), the handle
+ * statuses, `RSMT_STATUS_BUSY`; `*arrival` is unchanged on error.
+ *
+ * # Safety
+ * `arrival` must point to a writable `rsmt_arrival` of `arrival->struct_size` bytes.
+ */
+rsmt_status rsmt_get_arrival(rsmt_character character,
+                             struct rsmt_arrival *arrival);
+
+/**
+ * Does the work a new target costs now, on the calling thread: the `target` and `phase`
+ * networks and the warm-up steps of a target set since the character's last step. Its next
+ * step then costs a steady step, and its poses are the ones it would have had without this
+ * call. Use it to move the re-plan off the game thread: `rsmt_set_target`, then this call on a
+ * worker, then the next frame's step (see THREADING in the header). Does nothing when no target
+ * is pending. Errors: no style (`RSMT_STATUS_INVALID_ARGUMENT`), the handle statuses,
+ * `RSMT_STATUS_BUSY` (the character is in use on another thread), `RSMT_STATUS_INFERENCE`; on
+ * error the target stays pending.
+ */
+rsmt_status rsmt_prepare_target(rsmt_character character);
+
+/**
+ * `rsmt_prepare_target` for `count` characters at once, batched as `rsmt_step_batch` batches
+ * (one run of each network per group of characters of one model). Characters without a pending
+ * target are left alone. Statuses and failures as `rsmt_step_batch`: `status_out` (may be NULL)
+ * gets each character's status; when some fail the others are prepared and the call returns
+ * `RSMT_STATUS_PARTIAL` (or the first failure's status when none was); a failed character's
+ * target stays pending. `characters` may be NULL when `count` is 0.
+ *
+ * # Safety
+ * `characters` must point to `count` readable handles; `status_out`, when not NULL, to `count`
+ * writable entries.
+ */
+rsmt_status rsmt_prepare_batch(const rsmt_character *characters,
+                               size_t count,
+                               rsmt_status *status_out);
+
+/**
  * Saves the whole character state (history, transition, style, noise stream, advance clock)
  * as a versioned blob, for rollback, replays and save games, using the two-call pattern:
- * `*needed` (may be NULL) always gets the blob's size in bytes; with `len` smaller than that
- * the call returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing into `buf` (`buf` may be
- * NULL when `len` is 0). The blob restores only into a character of the same model
+ * `*needed` (may be NULL) always gets the blob's size in bytes. A size query (`buf` NULL,
+ * `len` 0) returns `RSMT_STATUS_OK` and leaves `rsmt_last_error` alone; with a buffer smaller
+ * than the blob the call returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing into it. The blob restores only into a character of the same model
  * (`rsmt_restore_state`); the convention is not part of it.
  *
  * # Safety
@@ -1058,6 +1203,24 @@ rsmt_status rsmt_model_joint_parents(rsmt_model model,
                                      size_t *needed);
 
 /**
+ * Copies every joint's rest offset from its parent into `offsets` (`count` >= 3 * joint_count
+ * floats, x y z per joint, bundle order) in `convention`'s axes and units: with
+ * `rsmt_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
+ * IK or debug drawing. Offset 0 is the hips' rest position above the root. With a smaller
+ * `count` returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing (a size query with
+ * `offsets` NULL and `count` 0 returns `RSMT_STATUS_OK`); `*needed` (may be NULL) gets
+ * 3 * joint_count. `RSMT_STATUS_INVALID_ARGUMENT` for an unknown convention.
+ *
+ * # Safety
+ * `offsets` must point to `count` writable floats; `needed`, if not NULL, to a `size_t`.
+ */
+rsmt_status rsmt_model_joint_offsets(rsmt_model model,
+                                     uint32_t convention,
+                                     float *offsets,
+                                     size_t count,
+                                     size_t *needed);
+
+/**
  * Fills `*desc` with the defaults listed at each field of `rsmt_rig_desc`. Set
  * `desc->struct_size = sizeof(rsmt_rig_desc)` first (it is kept). `RSMT_STATUS_NULL_ARGUMENT`
  * if `desc` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written) for a bad `struct_size`.
@@ -1150,6 +1313,24 @@ rsmt_status rsmt_retarget_from_rig(rsmt_retarget retarget,
                                    size_t m,
                                    float *model_pose_out,
                                    size_t n);
+
+/**
+ * Converts one pose (`n` floats: `10 + 4 * k` for a skeleton of k joints, bundle.md's pose
+ * layout) from convention `from` into convention `to` (`RSMT_CONVENTION_*`): positions change
+ * axes and units, rotations change axes and handedness; joint order and rest poses are
+ * untouched (`rsmt_retarget_to_rig` maps between skeletons). `pose` and `pose_out` may be the
+ * same buffer. Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`n` not
+ * `10 + 4 * k`), `RSMT_STATUS_INVALID_ARGUMENT` (an unknown convention, misaligned),
+ * `RSMT_STATUS_NOT_FINITE`; `pose_out` is unchanged on error.
+ *
+ * # Safety
+ * `pose` must point to `n` readable floats and `pose_out` to `n` writable ones.
+ */
+rsmt_status rsmt_convert_pose(uint32_t from,
+                              uint32_t to,
+                              const float *pose,
+                              float *pose_out,
+                              size_t n);
 
 /**
  * Returns a static, NUL-terminated English description of `status` (any `rsmt_status` value;

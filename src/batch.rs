@@ -625,6 +625,11 @@ impl BatchScratch {
     pub fn new() -> BatchScratch {
         BatchScratch::default()
     }
+
+    /// Frees the engines of models that are gone ([`step_batch`] also does at each call).
+    pub fn release_dead(&mut self) {
+        self.engines.retain(|(_, e)| e.model.strong_count() > 0);
+    }
 }
 
 fn group_key(ch: &Character) -> (usize, usize) {
@@ -672,65 +677,94 @@ pub fn step_batch(
             )));
         }
     }
-    scratch.engines.retain(|(_, e)| e.model.strong_count() > 0);
+    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
+        let r = engine.step_group(chars, group, outs, stride, flags);
+        if r.is_err() {
+            for &i in group {
+                flags[i] = StepFlags::NONE;
+            }
+        }
+        r
+    })
+}
+
+/// Does the work of every pending target among `characters` now, batched as [`step_batch`]
+/// would (one `target` and one `phase` run per group, warm-up batched), so that their next step
+/// costs a steady step ([`Character::prepare`] for many). Characters without a pending target,
+/// or without a style, are left alone. When a group's runs fail its targets stay pending, the
+/// other groups' are prepared, and the call returns [`Error::Partial`] (or the error when every
+/// group failed).
+pub fn prepare_batch(scratch: &mut BatchScratch, characters: &mut [&mut Character]) -> Result<()> {
+    for_each_group(scratch, characters, "prepared", |engine, chars, group| {
+        engine.resolve_pending(chars, group).map(|_| ())
+    })
+}
+
+/// Groups `characters` (with a style) by model and style length and runs `f` on each group
+/// with its engine; collects the failures as [`step_batch`] documents.
+fn for_each_group(
+    scratch: &mut BatchScratch,
+    characters: &mut [&mut Character],
+    done: &str,
+    mut f: impl FnMut(&mut Engine, &mut [&mut Character], &[usize]) -> Result<()>,
+) -> Result<()> {
+    let n = characters.len();
+    scratch.release_dead();
     scratch.order.clear();
-    scratch.order.extend(0..n);
+    scratch
+        .order
+        .extend((0..n).filter(|&i| characters[i].st.style.is_some()));
     scratch
         .order
         .sort_unstable_by_key(|&i| (group_key(characters[i]), i));
-    let mut failed = 0usize;
+    let (mut failed, mut total) = (0usize, 0usize);
     let mut first_err: Option<Error> = None;
     let mut at = 0;
-    while at < n {
+    while at < scratch.order.len() {
         let key = group_key(characters[scratch.order[at]]);
         let mut end = at;
-        while end < n && group_key(characters[scratch.order[end]]) == key {
+        while end < scratch.order.len() && group_key(characters[scratch.order[end]]) == key {
             end += 1;
         }
         scratch.group.clear();
         scratch.group.extend_from_slice(&scratch.order[at..end]);
-        let r = run_group(scratch, characters, key, outs, stride, flags);
+        let r = engine_for(scratch, characters, key)
+            .and_then(|pos| f(&mut scratch.engines[pos].1, characters, &scratch.group));
         if let Err(e) = r {
-            for &i in &scratch.group {
-                flags[i] = StepFlags::NONE;
-            }
             failed += end - at;
             first_err.get_or_insert(e);
         }
+        total += end - at;
         at = end;
     }
     match first_err {
         None => Ok(()),
-        Some(e) if failed == n => Err(e),
+        Some(e) if failed == total => Err(e),
         Some(e) => Err(Error::Partial(format!(
-            "{failed} of {n} characters were not stepped: {e}"
+            "{failed} of {total} characters were not {done}: {e}"
         ))),
     }
 }
 
-fn run_group(
+/// The index in `scratch.engines` of the engine for group `key` (made on first use).
+fn engine_for(
     scratch: &mut BatchScratch,
-    chars: &mut [&mut Character],
+    chars: &[&mut Character],
     key: (usize, usize),
-    outs: &mut [f32],
-    stride: usize,
-    flags: &mut [StepFlags],
-) -> Result<()> {
+) -> Result<usize> {
     let ch = &*chars[scratch.group[0]];
-    let pos = match scratch
+    match scratch
         .engines
         .iter()
         .position(|(tp, e)| *tp == key.1 && e.model.as_ptr() as usize == key.0)
     {
-        Some(p) => p,
+        Some(p) => Ok(p),
         None => {
             let e = Engine::new(&ch.model, &ch.lay, scratch.group.len(), true)?;
             scratch.engines.push((key.1, e));
-            scratch.engines.len() - 1
+            Ok(scratch.engines.len() - 1)
         }
-    };
-    let BatchScratch { engines, group, .. } = scratch;
-    engines[pos].1.step_group(chars, group, outs, stride, flags)
+    }
 }
 
 #[cfg(test)]

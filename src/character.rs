@@ -25,7 +25,7 @@ use crate::features::{
     CONTEXT, Layout, canonical_frame, check_pose_values, check_within_limit, pae_features,
     pos_rot_features, pose_to_global, state_features,
 };
-use crate::geometry::{CanonicalFrame, quat_apply, quat_inv, quat_mul, quat_normalize};
+use crate::geometry::{CanonicalFrame, quat_apply, quat_inv, quat_mul, quat_normalize, yaw_quat};
 use crate::model::Model;
 use crate::post::Post;
 use crate::style::{Style, lerp_pose};
@@ -44,7 +44,11 @@ impl StepFlags {
     pub const CLAMPED: StepFlags = StepFlags(4);
     /// No transition: the character holds its last frame.
     pub const HOLDING: StepFlags = StepFlags(8);
-    const ALL: u32 = 15;
+    /// Some joint's rotation in the emitted pose is outside the range the model was trained on,
+    /// by more than [`crate::pose_range::MARGIN`]: the pose may be broken (only for models
+    /// whose bundle has rotation ranges, [`crate::pose_range::PoseRange`]).
+    pub const OUT_OF_RANGE: StepFlags = StepFlags(16);
+    const ALL: u32 = 31;
 
     pub fn bits(self) -> u32 {
         self.0
@@ -86,6 +90,25 @@ pub struct RootMotion {
     /// Yaw change of the root about +Y, radians in (−π, π].
     pub delta_yaw: f32,
 }
+
+/// How far the pose of a transition's last frame ended from the target it was asked for: what
+/// [`StepFlags::ARRIVED`] does not promise. The network aims at the target; it does not snap to
+/// it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Arrival {
+    /// Distance between the root positions, metres.
+    pub root_distance: f32,
+    /// Angle between the root headings (about +Y), radians in [0, π].
+    pub facing_error: f32,
+    /// The largest angle between a joint's local rotation and the target's, radians in [0, π],
+    /// and which joint.
+    pub max_joint_angle: f32,
+    pub joint: u32,
+}
+
+/// Average speed a target may ask of the root over its transition, m/s (a sprint). Farther
+/// targets are moved toward the character until they fit, and flagged [`StepFlags::CLAMPED`].
+pub const MAX_TARGET_SPEED: f32 = 8.0;
 
 /// Transition state (all sizes from the layout), canonical frame, cm.
 #[derive(Clone, Debug)]
@@ -208,6 +231,8 @@ pub struct Character {
     pub(crate) sc: Scratch,
     engine: Option<Box<Engine>>,
     fingerprint: OnceLock<u64>,
+    /// The residual of the last arrival since the last target (not part of a saved state).
+    arrival: Option<Arrival>,
 }
 
 impl std::fmt::Debug for Character {
@@ -228,7 +253,7 @@ fn check_pose(lay: &Layout, what: &str, pose: &[f32]) -> Result<()> {
             lay.pose
         )));
     }
-    check_pose_values(what, pose)
+    check_pose_values(what, pose, lay.pose)
 }
 
 /// Normal deviates by Box–Muller from the seeded stream, times `scale`.
@@ -245,6 +270,44 @@ fn draw_normals(rng: &mut ChaCha8Rng, scale: f64, out: &mut [f32]) {
             out[i + 1] = (r * a.sin()) as f32;
         }
         i += 2;
+    }
+}
+
+/// Heading of a root rotation: the angle about +Y of its front (+Z), radians.
+fn heading_of(q: Quat) -> f32 {
+    let f = quat_apply(q, Vec3::Z);
+    f.x.atan2(f.z)
+}
+
+/// Angle of the rotation between two quaternions, radians in [0, π].
+fn angle_between(a: Quat, b: Quat) -> f32 {
+    let d = quat_normalize(a).dot(quat_normalize(b)).abs().min(1.0);
+    2.0 * d.acos()
+}
+
+/// The residual between an emitted pose and its target (both native poses).
+fn arrival_residual(pose: &[f32], target: &[f32]) -> Arrival {
+    let (p, r) = root_of(pose);
+    let (tp, tr) = root_of(target);
+    let mut facing = (heading_of(r) - heading_of(tr)).abs() % std::f32::consts::TAU;
+    if facing > std::f32::consts::PI {
+        facing = std::f32::consts::TAU - facing;
+    }
+    let (mut worst, mut joint) = (0.0f32, 0u32);
+    for (j, at) in (10..pose.len()).step_by(4).enumerate() {
+        let a = angle_between(
+            Quat::from_slice(&pose[at..at + 4]),
+            Quat::from_slice(&target[at..at + 4]),
+        );
+        if a > worst {
+            (worst, joint) = (a, j as u32);
+        }
+    }
+    Arrival {
+        root_distance: (p - tp).length(),
+        facing_error: facing,
+        max_joint_angle: worst,
+        joint,
     }
 }
 
@@ -281,7 +344,7 @@ impl Character {
                 history.len()
             )));
         }
-        check_pose_values("start history", history)?;
+        check_pose_values("start history", history, n)?;
         let hist = history[history.len() - CONTEXT * n..].to_vec();
         let style = match model.manifest().styles.first() {
             Some(name) => Some(Style::builtin(&model, name)?),
@@ -347,6 +410,7 @@ impl Character {
             sc,
             engine: Some(Box::new(engine)),
             fingerprint: OnceLock::new(),
+            arrival: None,
         })
     }
 
@@ -381,6 +445,10 @@ impl Character {
         } else {
             0
         }
+    }
+    /// Whether a target was set that neither a step nor [`Character::prepare`] has planned yet.
+    pub fn has_pending_target(&self) -> bool {
+        self.st.plan.active
     }
     pub fn is_in_transition(&self) -> bool {
         self.st.plan.active || self.st.tr.active
@@ -447,7 +515,7 @@ impl Character {
                 poses.len()
             )));
         }
-        check_pose_values("pushed pose", poses)?;
+        check_pose_values("pushed pose", poses, n)?;
         for p in poses.chunks_exact(n) {
             self.append(p, false);
         }
@@ -482,7 +550,9 @@ impl Character {
     /// it), or `root_velocity` (world m/s: the previous frame is the target moved back by
     /// `v / fps`), or, with neither, a still target. The duration is rounded to model frames and
     /// clamped to the model's range (flagged [`StepFlags::CLAMPED`]); zero, negative or
-    /// non-finite is an error. Noise is drawn from the character's stream. Every input is
+    /// non-finite is an error. A target farther from the current root than
+    /// [`MAX_TARGET_SPEED`] × duration is moved toward it until it is that far (also flagged
+    /// [`StepFlags::CLAMPED`]). Noise is drawn from the character's stream. Every input is
     /// checked before anything changes: on error the character is untouched.
     pub fn set_target(
         &mut self,
@@ -551,6 +621,20 @@ impl Character {
         len: u32,
         clamped: bool,
     ) -> StepFlags {
+        // A target beyond MAX_TARGET_SPEED × duration is moved (with its previous frame) along
+        // the line from the current root until it fits (in f64: the shift nearly cancels the
+        // target's position).
+        let reach = (MAX_TARGET_SPEED * len as f32 / self.lay.fps) as f64;
+        let (here, _) = root_of(self.current_pose());
+        let here = here.as_dvec3();
+        let away = Vec3::from_slice(&target[0..3]).as_dvec3() - here;
+        let shift = if away.length() > reach {
+            away.normalize() * reach - away
+        } else {
+            glam::DVec3::ZERO
+        };
+        let clamped = clamped || shift != glam::DVec3::ZERO;
+        self.arrival = None;
         let st = &mut self.st;
         let plan = &mut st.plan;
         plan.target.copy_from_slice(target);
@@ -559,6 +643,13 @@ impl Character {
         if let Some(v) = root_velocity {
             for (a, vi) in plan.target_prev[0..3].iter_mut().zip(v) {
                 *a -= vi / self.lay.fps;
+            }
+        }
+        if shift != glam::DVec3::ZERO {
+            for pose in [&mut plan.target, &mut plan.target_prev] {
+                for (a, d) in pose[0..3].iter_mut().zip(shift.to_array()) {
+                    *a = (*a as f64 + d) as f32;
+                }
             }
         }
         plan.len = len;
@@ -574,6 +665,56 @@ impl Character {
         } else {
             StepFlags::NONE
         }
+    }
+
+    /// Does the work a new target costs now (the `target` and `phase` graphs and the warm-up
+    /// steps) instead of at the next step, which then costs a steady step. Returns whether
+    /// there was a pending target. The result is the one the next step would have computed.
+    /// On error the target stays pending and nothing else changes.
+    pub fn prepare(&mut self) -> Result<bool> {
+        if !self.st.plan.active {
+            return Ok(false);
+        }
+        self.with_engine(|e, one| e.resolve_pending(one, &[0]).map(|_| true))
+    }
+
+    /// The residual of the last arrival since the last `set_target` (`None` before it).
+    pub fn arrival(&self) -> Option<Arrival> {
+        self.arrival
+    }
+
+    /// Moves and turns the whole history rigidly so that the newest root is at `root_pos`
+    /// (native, metres) facing `heading` (radians about +Y, 0 facing +Z): a spawn or a teleport.
+    /// Joint rotations and the hips' offset are unchanged; root motion restarts. Refused during
+    /// a transition or with a target pending ([`Error::InvalidArgument`]): place the character
+    /// before `set_target`, or once it holds.
+    pub fn place(&mut self, root_pos: [f32; 3], heading: f32) -> Result<()> {
+        check_within_limit("root position", &root_pos, "metres")?;
+        check_finite("heading", &[heading])?;
+        if self.is_in_transition() {
+            return Err(Error::InvalidArgument(
+                "the character is in a transition (or has a target pending): place it before \
+                 set_target or once it holds"
+                    .into(),
+            ));
+        }
+        let (p0, r0) = root_of(self.current_pose());
+        let turn = yaw_quat(heading - heading_of(r0));
+        let to = Vec3::from_array(root_pos);
+        let n = self.lay.pose;
+        let move_pose = |pose: &mut [f32]| {
+            let p = to + quat_apply(turn, Vec3::from_slice(&pose[0..3]) - p0);
+            let q = quat_normalize(quat_mul(turn, Quat::from_slice(&pose[3..7])));
+            pose[0..3].copy_from_slice(&p.to_array());
+            pose[3..7].copy_from_slice(&q.to_array());
+        };
+        self.st.hist.chunks_exact_mut(n).for_each(move_pose);
+        self.st.adv.ready = false;
+        let (p, r) = root_of(self.current_pose());
+        self.st.emitted_pos = p;
+        self.st.emitted_rot = r;
+        self.st.motion = RootMotion::default();
+        Ok(())
     }
 
     /// Advances one model frame and writes the pose (`10 + 4·J` floats) into `out`.
@@ -868,11 +1009,16 @@ impl Character {
         } else {
             StepFlags::NONE
         };
+        let range = match self.model.pose_range() {
+            Some(r) if r.outside(&out[..n]).is_some() => StepFlags::OUT_OF_RANGE,
+            _ => StepFlags::NONE,
+        };
         if tr.k >= tr.len {
             tr.active = false;
-            StepFlags::ARRIVED | c
+            self.arrival = Some(arrival_residual(&out[..n], &self.st.plan.target));
+            StepFlags::ARRIVED | c | range
         } else {
-            StepFlags::IN_TRANSITION | c
+            StepFlags::IN_TRANSITION | c | range
         }
     }
 
@@ -1005,6 +1151,7 @@ impl Character {
     pub fn restore_state(&mut self, blob: &[u8]) -> Result<()> {
         let st = self.parse_state(blob)?;
         self.st = st;
+        self.arrival = None;
         Ok(())
     }
 
@@ -1379,6 +1526,81 @@ mod tests {
         let last = out.clone();
         assert_eq!(c.step(&mut out).unwrap(), StepFlags::HOLDING);
         assert_eq!(out, last);
+    }
+
+    #[test]
+    fn poses_outside_the_trained_rotations_are_flagged() {
+        use crate::model::test_fixture_with_range;
+        use crate::pose_range::PoseRange;
+        let j = model().manifest().joint_count();
+        let mean: Vec<f32> = (0..j).flat_map(|_| [0.0, 0.0, 0.0, 1.0]).collect();
+        let run = |range: Option<PoseRange>| -> Vec<StepFlags> {
+            let mut c = Character::new(test_fixture_with_range(range), Start::Builtin("walk"), 1)
+                .unwrap();
+            let mut target = c.current_pose().to_vec();
+            target[2] += 1.0;
+            c.set_target(&target, None, None, 0.5).unwrap();
+            let mut out = vec![0.0; c.pose_floats()];
+            (0..15).map(|_| c.step(&mut out).unwrap()).collect()
+        };
+        let none = run(None);
+        let wide = run(Some(PoseRange::new(&mean, &vec![std::f32::consts::PI; j]).unwrap()));
+        // Ranges of zero: every generated pose of the random model is far outside them.
+        let narrow = run(Some(PoseRange::new(&mean, &vec![0.0; j]).unwrap()));
+        assert_eq!(none, wide);
+        assert!(none.iter().all(|f| !f.contains(StepFlags::OUT_OF_RANGE)));
+        for (a, b) in none.iter().zip(&narrow) {
+            let generated = !a.contains(StepFlags::HOLDING);
+            assert_eq!(b.contains(StepFlags::OUT_OF_RANGE), generated, "{a:?} {b:?}");
+            assert_eq!(StepFlags(b.0 & !StepFlags::OUT_OF_RANGE.0), *a);
+        }
+    }
+
+    #[test]
+    fn placing_moves_and_turns_the_history_and_prepare_changes_nothing() {
+        let m = model();
+        let mut a = Character::new(m.clone(), Start::Builtin("walk"), 4).unwrap();
+        let mut b = Character::new(m, Start::Builtin("walk"), 4).unwrap();
+        let before = a.current_pose().to_vec();
+        a.place([3.0, 0.0, -2.0], 1.0).unwrap();
+        let (p, r) = root_of(a.current_pose());
+        assert!((p - Vec3::new(3.0, 0.0, -2.0)).length() < 1e-5);
+        assert!((heading_of(r) - 1.0).abs() < 1e-5);
+        assert_eq!(&a.current_pose()[7..], &before[7..]);
+        assert_eq!(a.root_motion(), RootMotion::default());
+        b.place([3.0, 0.0, -2.0], 1.0).unwrap();
+        let mut target = a.current_pose().to_vec();
+        target[0] += 1.0;
+        for c in [&mut a, &mut b] {
+            c.set_target(&target, None, None, 0.6).unwrap();
+        }
+        assert!(a.place([0.0; 3], 0.0).is_err(), "a target is pending");
+        assert!(b.prepare().unwrap());
+        assert!(!b.prepare().unwrap());
+        let (mut oa, mut ob) = (vec![0.0; a.pose_floats()], vec![0.0; b.pose_floats()]);
+        for k in 0..18 {
+            let (fa, fb) = (a.step(&mut oa).unwrap(), b.step(&mut ob).unwrap());
+            assert_eq!(fa, fb);
+            assert_eq!(oa, ob, "frame {k}: prepared and unprepared twins differ");
+        }
+        let arr = a.arrival().expect("arrived");
+        assert!(arr.root_distance.is_finite() && arr.facing_error <= std::f32::consts::PI);
+        assert!((arr.joint as usize) < a.lay.joints);
+    }
+
+    #[test]
+    fn a_target_beyond_reach_is_moved_within_it() {
+        let mut c = Character::new(model(), Start::Builtin("walk"), 1).unwrap();
+        let mut target = c.current_pose().to_vec();
+        target[2] += 90_000.0;
+        let f = c.set_target(&target, None, None, 1.0).unwrap();
+        assert_eq!(f, StepFlags::CLAMPED);
+        let (here, _) = root_of(c.current_pose());
+        let (planned, _) = root_of(&c.st.plan.target);
+        let reach = MAX_TARGET_SPEED * c.st.plan.len as f32 / c.lay.fps;
+        assert!(((planned - here).length() - reach).abs() < 1e-3);
+        target[2] -= 90_000.0 - 1.0;
+        assert_eq!(c.set_target(&target, None, None, 1.0).unwrap(), StepFlags::NONE);
     }
 
     #[test]

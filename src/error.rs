@@ -6,7 +6,7 @@
 pub enum Error {
     /// A required pointer argument was NULL. The payload names the argument.
     #[error("null argument: `{0}` must not be NULL")]
-    NullArgument(&'static str),
+    NullArgument(std::borrow::Cow<'static, str>),
     /// An argument is out of range or otherwise unusable.
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
@@ -119,7 +119,7 @@ mod tests {
     #[test]
     fn messages_name_the_problem() {
         assert_eq!(
-            Error::NullArgument("out").to_string(),
+            Error::NullArgument("out".into()).to_string(),
             "null argument: `out` must not be NULL"
         );
         assert_eq!(

@@ -24,10 +24,35 @@ pub const WARMUP: usize = CONTEXT - 2;
 /// overflow f32 while every input is still finite.
 pub const POSE_LIMIT: f32 = 1.0e5;
 
-/// Checks poses coming in from a caller (native convention): every value finite
-/// ([`Error::NotFinite`]) and within ±[`POSE_LIMIT`] ([`Error::InvalidArgument`]).
-pub fn check_pose_values(what: &str, poses: &[f32]) -> Result<()> {
-    check_within_limit(what, poses, "(metres for positions)")
+/// Quaternions shorter than this are refused: they have no direction to normalise to.
+pub const MIN_QUAT_NORM: f32 = 1.0e-3;
+
+/// Checks poses coming in from a caller (native convention, whole `pose_floats`-float poses):
+/// every value finite ([`Error::NotFinite`]) and within ±[`POSE_LIMIT`], and every quaternion
+/// (the root's and each joint's) at least [`MIN_QUAT_NORM`] long ([`Error::InvalidArgument`]).
+/// Other non-unit quaternions are accepted and normalised where they are used.
+pub fn check_pose_values(what: &str, poses: &[f32], pose_floats: usize) -> Result<()> {
+    check_within_limit(what, poses, "(metres for positions)")?;
+    for (f, pose) in poses.chunks_exact(pose_floats).enumerate() {
+        let quats = std::iter::once(3).chain((10..pose.len()).step_by(4));
+        for at in quats {
+            let q = &pose[at..at + 4];
+            let norm = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+            if norm < MIN_QUAT_NORM {
+                let whose = if at == 3 {
+                    "the root rotation".to_string()
+                } else {
+                    format!("joint {}'s rotation", (at - 10) / 4)
+                };
+                return Err(Error::InvalidArgument(format!(
+                    "{what}: pose {f}: {whose} (floats {}..{}) is a zero quaternion (length {norm:e})",
+                    f * pose_floats + at,
+                    f * pose_floats + at + 4
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Every value finite and within ±[`POSE_LIMIT`], `units` naming them in the message.

@@ -25,6 +25,7 @@ pub mod ffi;
 pub mod geometry;
 pub mod model;
 pub mod nets;
+pub mod pose_range;
 pub mod post;
 pub mod preview;
 pub mod retarget;

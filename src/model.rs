@@ -8,6 +8,7 @@ use crate::bundle::{Bundle, Manifest};
 use crate::error::{Error, Result};
 use crate::features::{Layout, TtaTable};
 use crate::nets::{Nets, WeightFormat};
+use crate::pose_range::PoseRange;
 
 /// How a model is loaded. `Default` is the golden path: f32 weights.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -26,6 +27,8 @@ pub struct Model {
     nets: Arc<Nets>,
     /// Time-to-arrival embeddings of the step's `tta_enc` and `tta_style` inputs, per τ.
     tta: [TtaTable; 2],
+    /// The training range of the joint rotations, when the bundle has it.
+    pose_range: Option<PoseRange>,
 }
 
 impl Model {
@@ -40,6 +43,10 @@ impl Model {
         let nets = Nets::from_bundle(&bundle, options.weights)?;
         nets.dry_run(bundle.manifest())?;
         let l = Layout::new(bundle.manifest())?;
+        let pose_range = match bundle.rot_stats() {
+            Some(r) => Some(PoseRange::new(&r.mean, &r.range)?),
+            None => None,
+        };
         Ok(Model {
             bundle,
             options,
@@ -48,6 +55,7 @@ impl Model {
                 TtaTable::new(l.enc, l.tta_max),
                 TtaTable::new(l.style, l.tta_max),
             ],
+            pose_range,
         })
     }
 
@@ -110,6 +118,12 @@ impl Model {
         &self.nets
     }
 
+    /// The joint rotation ranges of the training data, for [`crate::character::StepFlags::OUT_OF_RANGE`]
+    /// (`None` for bundles without them).
+    pub fn pose_range(&self) -> Option<&PoseRange> {
+        self.pose_range.as_ref()
+    }
+
     /// The step's time-to-arrival embeddings: `[tta_enc, tta_style]` (enc and style widths).
     pub fn tta_tables(&self) -> &[TtaTable; 2] {
         &self.tta
@@ -142,6 +156,15 @@ pub fn default_bundle_source() -> Option<&'static str> {
     {
         None
     }
+}
+
+/// The fixture model with its rotation ranges replaced (`None`: without them), for tests of
+/// [`crate::character::StepFlags::OUT_OF_RANGE`].
+#[cfg(test)]
+pub(crate) fn test_fixture_with_range(range: Option<PoseRange>) -> Arc<Model> {
+    let mut m = Arc::try_unwrap(test_fixture()).expect("a fresh model");
+    m.pose_range = range;
+    Arc::new(m)
 }
 
 /// The tiny random fixture bundle (`tests/fixtures/tiny.rsmt`), for unit tests.

@@ -75,7 +75,7 @@ impl Style {
                 clip.len()
             )));
         }
-        check_pose_values("style clip", clip)?;
+        check_pose_values("style clip", clip, n)?;
         if !(fps.is_finite() && fps > 0.0) {
             return Err(Error::InvalidArgument(format!(
                 "style clip fps = {fps} must be finite and positive"

@@ -52,10 +52,18 @@ fn check_shape(j: &Value) {
             "step",
             "style_encode_ms",
             "set_target_us",
+            "replan_batch64",
             "load_ms",
             "allocs_per_step"
         ])
     );
+    assert_eq!(
+        keys(&j["replan_batch64"]),
+        set(&["replan_ms", "steady_ms", "ratio_vs_steady", "prepare_ms"])
+    );
+    for k in ["replan_ms", "steady_ms", "ratio_vs_steady", "prepare_ms"] {
+        positive(&j["replan_batch64"][k], k);
+    }
     assert_eq!(keys(&j["machine"]), set(&["cpu", "flags"]));
     assert_eq!(
         keys(&j["peak"]),

@@ -24,8 +24,14 @@ fn compiler() -> cc::Tool {
 
 /// Compiles `src` into `exe`, linked with librsmt in `lib`.
 fn build(src: &Path, exe: &Path, lib: &Path) {
+    build_with(src, exe, lib, &[]);
+}
+
+/// [`build`] with extra compiler flags.
+fn build_with(src: &Path, exe: &Path, lib: &Path, flags: &[&str]) {
     let mut cmd = compiler().to_command();
     cmd.args(["-std=c11", "-Wall", "-Wextra", "-pedantic", "-Werror", "-g"])
+        .args(flags)
         .arg(format!("-I{}", root().join("include").display()))
         .arg(src)
         .arg("-o")
@@ -53,6 +59,53 @@ fn c_harness_passes() {
     let exe = tmp().join("harness");
     build(&root().join("tests/c/harness.c"), &exe, &lib);
     common::run_test_program(&exe, "running the C harness", valgrind_requested());
+}
+
+/// Threads that step and then exit, a churning pool, and teardown (tests/c/threads.c): the
+/// process must not abort when a thread that ran batches ends, and under valgrind nothing
+/// leaks.
+#[test]
+fn c_threads_that_step_and_exit() {
+    let Some(lib) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to the test binary");
+        return;
+    };
+    let exe = tmp().join("threads");
+    build_with(&root().join("tests/c/threads.c"), &exe, &lib, &["-pthread"]);
+    common::run_test_program(&exe, "running tests/c/threads.c", valgrind_requested());
+}
+
+/// tests/c/threads.c built with AddressSanitizer (heap errors and leaks in what the program and
+/// the library allocate through malloc). Skipped where the compiler has no ASan runtime.
+#[test]
+fn c_threads_under_address_sanitizer() {
+    let Some(lib) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to the test binary");
+        return;
+    };
+    let probe = tmp().join("asan_probe");
+    let probe_src = tmp().join("asan_probe.c");
+    std::fs::write(&probe_src, "int main(void) { return 0; }\n").unwrap();
+    let mut cmd = compiler().to_command();
+    cmd.args(["-fsanitize=address"]).arg(&probe_src).arg("-o").arg(&probe);
+    if !output(&mut cmd, "probing for ASan").0 || !output(&mut Command::new(&probe), "ASan probe").0 {
+        eprintln!("SKIPPED: this C compiler cannot build AddressSanitizer programs");
+        return;
+    }
+    let exe = tmp().join("threads_asan");
+    build_with(
+        &root().join("tests/c/threads.c"),
+        &exe,
+        &lib,
+        &["-pthread", "-fsanitize=address", "-fno-omit-frame-pointer"],
+    );
+    let mut cmd = Command::new(&exe);
+    cmd.arg(root().join("tests/fixtures/tiny.rsmt"))
+        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:exitcode=23");
+    let (ok, text) = output(&mut cmd, "running tests/c/threads.c under ASan");
+    println!("{text}");
+    assert!(ok, "tests/c/threads.c under ASan failed:\n{text}");
+    common::assert_all_passed(&text);
 }
 
 #[test]

@@ -72,10 +72,8 @@ fn forward_target(cur: &[f32], metres: f32) -> Vec<f32> {
 
 fn save(c: RsmtCharacter) -> Vec<u8> {
     let mut needed = 0usize;
-    assert_eq!(
-        unsafe { rsmt_save_state(c, null_mut(), 0, &mut needed) },
-        S::BufferTooSmall
-    );
+    // A size query is not an error.
+    ok(unsafe { rsmt_save_state(c, null_mut(), 0, &mut needed) });
     let mut buf = vec![0u8; needed];
     ok(unsafe { rsmt_save_state(c, buf.as_mut_ptr() as *mut c_void, buf.len(), &mut needed) });
     assert_eq!(needed, buf.len());

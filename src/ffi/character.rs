@@ -6,7 +6,6 @@
 //! before they are converted into per-character buffers, so a steady-state step, push or
 //! target allocates nothing here.
 
-use std::cell::RefCell;
 use std::ffi::{c_char, c_void};
 use std::sync::Arc;
 
@@ -21,7 +20,7 @@ use super::style::{
     RsmtClipView, clip_in, convention, get_style, poses_in, read_struct, write_default,
 };
 use super::{RsmtCharacter, RsmtModel, RsmtRetarget, RsmtStyle};
-use crate::batch::{BatchScratch, step_batch};
+use crate::batch::{BatchScratch, prepare_batch, step_batch};
 use crate::character::{Character, Start, StepFlags};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
@@ -34,12 +33,18 @@ pub const RSMT_FLAG_ARRIVED: u32 = 2;
 pub const RSMT_FLAG_CLAMPED: u32 = 4;
 /// Step flag: no transition; the character holds its last frame.
 pub const RSMT_FLAG_HOLDING: u32 = 8;
+/// Step flag: some joint's rotation in this pose is farther from the rotations the model was
+/// trained on than any training frame, by over 15 degrees: the pose may be broken (a knee bent
+/// backwards, the head turned round); a game may fall back to its own animation. Only models
+/// whose bundle records the training range raise it (`rsmt_model_info.has_pose_range`).
+pub const RSMT_FLAG_OUT_OF_RANGE: u32 = 16;
 
 const _: () = {
     assert!(RSMT_FLAG_IN_TRANSITION == StepFlags::IN_TRANSITION.0);
     assert!(RSMT_FLAG_ARRIVED == StepFlags::ARRIVED.0);
     assert!(RSMT_FLAG_CLAMPED == StepFlags::CLAMPED.0);
     assert!(RSMT_FLAG_HOLDING == StepFlags::HOLDING.0);
+    assert!(RSMT_FLAG_OUT_OF_RANGE == StepFlags::OUT_OF_RANGE.0);
 };
 
 /// Coordinate convention: right-handed, +Y up, +Z the character's front, +X its left, metres.
@@ -227,7 +232,7 @@ unsafe fn pose_arg<'a>(
     what: &'static str,
 ) -> Result<&'a [f32]> {
     if p.is_null() {
-        return Err(Error::NullArgument(what));
+        return Err(Error::NullArgument(what.into()));
     }
     if n != want {
         return Err(Error::WrongSize(format!(
@@ -250,7 +255,7 @@ unsafe fn pose_out_arg<'a>(
     what: &'static str,
 ) -> Result<&'a mut [f32]> {
     if p.is_null() {
-        return Err(Error::NullArgument(what));
+        return Err(Error::NullArgument(what.into()));
     }
     if n != want {
         return Err(Error::WrongSize(format!(
@@ -376,7 +381,7 @@ pub unsafe extern "C" fn rsmt_create_character(
             }
             (true, true) => {
                 if d.history_frames != 0 {
-                    return Err(Error::NullArgument("desc->history"));
+                    return Err(Error::NullArgument("desc->history".into()));
                 }
                 let first = m.manifest().starts.first().ok_or_else(|| {
                     Error::InvalidArgument(
@@ -408,6 +413,8 @@ pub extern "C" fn rsmt_destroy_character(character: RsmtCharacter) -> RsmtStatus
             return Ok(());
         }
         drop(CHARACTERS.remove(character)?);
+        // The model's last reference may have gone with it: free its batch engines too.
+        release_batch_engines(false);
         Ok(())
     })
 }
@@ -538,7 +545,7 @@ pub unsafe extern "C" fn rsmt_set_phase(
 ) -> RsmtStatus {
     ffi_boundary!({
         if phase.is_null() {
-            return Err(Error::NullArgument("phase"));
+            return Err(Error::NullArgument("phase".into()));
         }
         with_character(character, |c| {
             let want = c.ch.lay.phase;
@@ -569,7 +576,7 @@ pub unsafe extern "C" fn rsmt_push_frame(
 ) -> RsmtStatus {
     ffi_boundary!({
         if pose.is_null() {
-            return Err(Error::NullArgument("pose"));
+            return Err(Error::NullArgument("pose".into()));
         }
         with_character(character, |c| {
             let want = c.pose_floats();
@@ -626,7 +633,7 @@ pub unsafe extern "C" fn rsmt_advance(
 ) -> RsmtStatus {
     ffi_boundary!({
         if pose_out.is_null() {
-            return Err(Error::NullArgument("pose_out"));
+            return Err(Error::NullArgument("pose_out".into()));
         }
         if !dt_seconds.is_finite() {
             return Err(Error::NotFinite(format!("dt_seconds = {dt_seconds}")));
@@ -652,7 +659,7 @@ unsafe fn step_into(
     run: impl FnOnce(&mut Character, &mut [f32]) -> Result<StepFlags>,
 ) -> Result<()> {
     if pose_out.is_null() {
-        return Err(Error::NullArgument("pose_out"));
+        return Err(Error::NullArgument("pose_out".into()));
     }
     let flags = opt_out(flags, "flags")?;
     with_character(character, |c| {
@@ -721,11 +728,185 @@ pub unsafe extern "C" fn rsmt_get_frames_left(
     })
 }
 
+/// Writes the character's current pose (the newest model frame: what `rsmt_step` last wrote,
+/// or the newest history pose before any step; not `rsmt_advance`'s interpolation) into
+/// `pose_out` (`n` floats, the character's convention and layout) without stepping it.
+/// Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE`, the handle statuses,
+/// `RSMT_STATUS_BUSY`; `pose_out` is unchanged on error.
+///
+/// # Safety
+/// `pose_out` must point to `n` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_get_pose(
+    character: RsmtCharacter,
+    pose_out: *mut f32,
+    n: usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        with_character(character, |c| {
+            let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
+            let FfiCharacter { ch, io, .. } = c;
+            io.from_model(ch.current_pose(), out);
+            Ok(())
+        })
+    })
+}
+
+/// Places the character: moves and turns its whole history rigidly so that its root stands at
+/// `root_position` (3 floats) facing the heading of `root_rotation` (4 floats, x y z w; only its
+/// turn about the up axis is used, its length does not matter), both in the character's
+/// convention and units. Joint rotations are unchanged; root motion restarts from the new place.
+/// Use it to spawn a character where it stands, or to teleport it. Refused with
+/// `RSMT_STATUS_INVALID_ARGUMENT` during a transition or with a target pending (place it before
+/// `rsmt_set_target`, or once it holds). Other errors: `RSMT_STATUS_NULL_ARGUMENT`,
+/// `RSMT_STATUS_NOT_FINITE`, a zero `root_rotation` (`RSMT_STATUS_INVALID_ARGUMENT`), the handle
+/// statuses, `RSMT_STATUS_BUSY`. On error the character is unchanged.
+///
+/// # Safety
+/// `root_position` must point to 3 readable floats, `root_rotation` to 4.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_place_character(
+    character: RsmtCharacter,
+    root_position: *const f32,
+    root_rotation: *const f32,
+) -> RsmtStatus {
+    ffi_boundary!({
+        if root_position.is_null() {
+            return Err(Error::NullArgument("root_position".into()));
+        }
+        if root_rotation.is_null() {
+            return Err(Error::NullArgument("root_rotation".into()));
+        }
+        let p = unsafe { ptr::in_slice(root_position, 3, "root_position") }?;
+        let r = unsafe { ptr::in_slice(root_rotation, 4, "root_rotation") }?;
+        check_finite("root_position", p)?;
+        check_finite("root_rotation", r)?;
+        let len = r.iter().map(|v| v * v).sum::<f32>().sqrt();
+        if len < crate::features::MIN_QUAT_NORM {
+            return Err(Error::InvalidArgument(format!(
+                "root_rotation is a zero quaternion (length {len:e})"
+            )));
+        }
+        with_character(character, |c| {
+            let conv = c.io.conv;
+            let pos = conv.pos_from_engine(Vec3::from_slice(p)) / c.scale();
+            let rot = conv.quat_from_engine(Quat::from_slice(r).normalize());
+            let front = rot * Vec3::Z;
+            c.ch.place(pos.to_array(), front.x.atan2(front.z))
+        })
+    })
+}
+
+/// How far a transition's last pose ended from its target: filled by `rsmt_get_arrival`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RsmtArrival {
+    /// In: `sizeof(rsmt_arrival)`. Unchanged by the call.
+    pub struct_size: u32,
+    /// 1 when the character has arrived since its last `rsmt_set_target` (the fields below
+    /// describe that arrival), else 0 (and they are 0).
+    pub arrived: u32,
+    /// Distance between the arrival pose's root and the target's, metres (whatever the
+    /// convention).
+    pub root_distance: f32,
+    /// Angle between their root headings about the up axis, radians in [0, pi].
+    pub facing_error: f32,
+    /// The largest angle between a joint's local rotation and the target's, radians in [0, pi],
+    /// and that joint (model joint order).
+    pub max_joint_angle: f32,
+    pub joint: u32,
+}
+
+/// Writes the residual of the character's last arrival into `*arrival` (set
+/// `arrival->struct_size = sizeof(rsmt_arrival)` first): what `RSMT_FLAG_ARRIVED` does not
+/// promise. The networks aim at the target and the arrival step is their attempt; nothing snaps
+/// the pose onto it, so check these numbers (or blend the last frames yourself) when a game needs
+/// the exact target. The target a residual is measured against is the one planned: moved toward
+/// the character when it was too far (`RSMT_FLAG_CLAMPED`). A saved state does not carry it.
+/// Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`struct_size`), the handle
+/// statuses, `RSMT_STATUS_BUSY`; `*arrival` is unchanged on error.
+///
+/// # Safety
+/// `arrival` must point to a writable `rsmt_arrival` of `arrival->struct_size` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_get_arrival(
+    character: RsmtCharacter,
+    arrival: *mut RsmtArrival,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let out = ptr::out_ptr(arrival, "arrival")?;
+        let size = unsafe { out.cast::<u32>().read() } as usize;
+        let want = std::mem::size_of::<RsmtArrival>();
+        if size < want {
+            return Err(Error::WrongSize(format!(
+                "arrival->struct_size = {size}; sizeof(rsmt_arrival) is {want}"
+            )));
+        }
+        let a = with_character(character, |c| Ok(c.ch.arrival()))?;
+        let v = match a {
+            Some(a) => RsmtArrival {
+                struct_size: size as u32,
+                arrived: 1,
+                root_distance: a.root_distance,
+                facing_error: a.facing_error,
+                max_joint_angle: a.max_joint_angle,
+                joint: a.joint,
+            },
+            None => RsmtArrival {
+                struct_size: size as u32,
+                ..RsmtArrival::default()
+            },
+        };
+        unsafe { out.write(v) };
+        Ok(())
+    })
+}
+
+/// Does the work a new target costs now, on the calling thread: the `target` and `phase`
+/// networks and the warm-up steps of a target set since the character's last step. Its next
+/// step then costs a steady step, and its poses are the ones it would have had without this
+/// call. Use it to move the re-plan off the game thread: `rsmt_set_target`, then this call on a
+/// worker, then the next frame's step (see THREADING in the header). Does nothing when no target
+/// is pending. Errors: no style (`RSMT_STATUS_INVALID_ARGUMENT`), the handle statuses,
+/// `RSMT_STATUS_BUSY` (the character is in use on another thread), `RSMT_STATUS_INFERENCE`; on
+/// error the target stays pending.
+#[unsafe(no_mangle)]
+pub extern "C" fn rsmt_prepare_target(character: RsmtCharacter) -> RsmtStatus {
+    ffi_boundary!({ with_character(character, |c| c.ch.prepare().map(|_| ())) })
+}
+
+/// `rsmt_prepare_target` for `count` characters at once, batched as `rsmt_step_batch` batches
+/// (one run of each network per group of characters of one model). Characters without a pending
+/// target are left alone. Statuses and failures as `rsmt_step_batch`: `status_out` (may be NULL)
+/// gets each character's status; when some fail the others are prepared and the call returns
+/// `RSMT_STATUS_PARTIAL` (or the first failure's status when none was); a failed character's
+/// target stays pending. `characters` may be NULL when `count` is 0.
+///
+/// # Safety
+/// `characters` must point to `count` readable handles; `status_out`, when not NULL, to `count`
+/// writable entries.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_prepare_batch(
+    characters: *const RsmtCharacter,
+    count: usize,
+    status_out: *mut RsmtStatus,
+) -> RsmtStatus {
+    ffi_boundary!({
+        if count == 0 {
+            return Ok(());
+        }
+        let hs = unsafe { ptr::in_slice(characters, count, "characters") }?;
+        let mut fl = unsafe { Failures::new(count, std::ptr::null_mut(), status_out) }?;
+        with_batch_ctx(|ctx| prepare_in(ctx, hs, &mut fl));
+        fl.result(count, "prepared")
+    })
+}
+
 /// Saves the whole character state (history, transition, style, noise stream, advance clock)
 /// as a versioned blob, for rollback, replays and save games, using the two-call pattern:
-/// `*needed` (may be NULL) always gets the blob's size in bytes; with `len` smaller than that
-/// the call returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing into `buf` (`buf` may be
-/// NULL when `len` is 0). The blob restores only into a character of the same model
+/// `*needed` (may be NULL) always gets the blob's size in bytes. A size query (`buf` NULL,
+/// `len` 0) returns `RSMT_STATUS_OK` and leaves `rsmt_last_error` alone; with a buffer smaller
+/// than the blob the call returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing into it. The blob restores only into a character of the same model
 /// (`rsmt_restore_state`); the convention is not part of it.
 ///
 /// # Safety
@@ -740,11 +921,14 @@ pub unsafe extern "C" fn rsmt_save_state(
     ffi_boundary!({
         let needed = opt_out(needed, "needed")?;
         if buf.is_null() && len > 0 {
-            return Err(Error::NullArgument("buf"));
+            return Err(Error::NullArgument("buf".into()));
         }
         let blob = with_character(character, |c| Ok(c.ch.save_state()))?;
         if let Some(p) = needed {
             unsafe { p.write(blob.len()) };
+        }
+        if buf.is_null() {
+            return Ok(()); // a size query
         }
         if len < blob.len() {
             return Err(Error::BufferTooSmall { needed: blob.len() });
@@ -770,7 +954,7 @@ pub unsafe extern "C" fn rsmt_restore_state(
 ) -> RsmtStatus {
     ffi_boundary!({
         if buf.is_null() {
-            return Err(Error::NullArgument("buf"));
+            return Err(Error::NullArgument("buf".into()));
         }
         let blob = unsafe { ptr::in_slice(buf.cast::<u8>(), len, "buf") }?;
         with_character(character, |c| c.ch.restore_state(blob))
@@ -780,8 +964,8 @@ pub unsafe extern "C" fn rsmt_restore_state(
 // ---------------------------------------------------------------------------------------------
 // batch
 
-/// Per-thread buffers of `rsmt_step_batch`, reused across calls so that a steady-state batch
-/// allocates nothing here. `locks` and `refs` are always empty between calls.
+/// Buffers of `rsmt_step_batch`, reused across calls so that a steady-state batch allocates
+/// nothing here. `locks` and `refs` are always empty between calls.
 #[derive(Default)]
 struct BatchCtx {
     scratch: BatchScratch,
@@ -795,8 +979,40 @@ struct BatchCtx {
     refs: Vec<&'static mut Character>,
 }
 
-thread_local! {
-    static BATCH: RefCell<BatchCtx> = RefCell::new(BatchCtx::default());
+// SAFETY: a context is only sent between threads while it sits in `BATCH_POOL`, and then
+// `locks` and `refs` (the fields that are not `Send`: lock guards and references of a call)
+// are empty, and `arcs` too; only their allocations move. Everything else is `Send`.
+unsafe impl Send for BatchCtx {}
+
+/// Idle batch contexts: a call takes one (or makes one) and puts it back, so concurrent batches
+/// on different threads each have their own. The contexts hold tract states; they live here
+/// rather than in thread-locals because tract states must not be dropped while a thread's
+/// locals are being destroyed (tract touches its own thread-locals on drop), and so that
+/// destroying a model frees its engines at once ([`release_batch_engines`]).
+static BATCH_POOL: parking_lot::Mutex<Vec<BatchCtx>> = parking_lot::Mutex::new(Vec::new());
+
+/// Frees the pooled batch engines of models that are gone (every engine with `all`): called
+/// after anything that may drop a model's last reference, and by `rsmt_destroy_all`. Engines
+/// in use by a batch on another thread are freed when it returns them.
+pub fn release_batch_engines(all: bool) {
+    let dropped: Vec<BatchCtx> = {
+        let mut pool = BATCH_POOL.lock();
+        if all {
+            std::mem::take(&mut *pool)
+        } else {
+            pool.iter_mut().for_each(|c| c.scratch.release_dead());
+            Vec::new()
+        }
+    };
+    drop(dropped); // outside the lock
+}
+
+fn with_batch_ctx<R>(f: impl FnOnce(&mut BatchCtx) -> R) -> R {
+    let mut ctx = BATCH_POOL.lock().pop().unwrap_or_default();
+    let r = f(&mut ctx);
+    ctx.scratch.release_dead();
+    BATCH_POOL.lock().push(ctx);
+    r
 }
 
 /// An empty vector of lock guards with another lifetime (the allocation is kept).
@@ -821,6 +1037,46 @@ struct Failures<'s> {
 }
 
 impl Failures<'_> {
+    /// The per-character outputs of a batch call (either may be NULL), statuses set to OK.
+    ///
+    /// # Safety
+    /// Non-NULL pointers must point to `count` writable entries.
+    unsafe fn new<'s>(
+        count: usize,
+        flags_out: *mut u32,
+        status_out: *mut RsmtStatus,
+    ) -> Result<Failures<'s>> {
+        let flags_out = match flags_out.is_null() {
+            true => None,
+            false => Some(unsafe { ptr::out_slice(flags_out, count, "flags_out") }?),
+        };
+        let mut status_out = match status_out.is_null() {
+            true => None,
+            false => Some(unsafe { ptr::out_slice(status_out, count, "status_out") }?),
+        };
+        if let Some(s) = status_out.as_deref_mut() {
+            s.fill(RsmtStatus::Ok);
+        }
+        Ok(Failures {
+            status_out,
+            flags_out,
+            count: 0,
+            first: None,
+        })
+    }
+
+    /// The call's status: OK, the failure when every character failed, else PARTIAL.
+    fn result(self, count: usize, done: &str) -> Result<()> {
+        match self.first {
+            None => Ok(()),
+            Some((i, e)) if self.count == count => Err(e.context(format!("characters[{i}]"))),
+            Some((i, e)) => Err(Error::Partial(format!(
+                "{} of {count} characters were not {done}; characters[{i}]: {e}",
+                self.count
+            ))),
+        }
+    }
+
     fn fail(&mut self, i: usize, e: Error) {
         if let Some(s) = self.status_out.as_deref_mut() {
             s[i] = RsmtStatus::from(&e);
@@ -875,67 +1131,27 @@ pub unsafe extern "C" fn rsmt_step_batch(
             Error::InvalidArgument(format!("count {count} * n_each {n_each} overflows"))
         })?;
         if poses_out.is_null() {
-            return Err(Error::NullArgument("poses_out"));
+            return Err(Error::NullArgument("poses_out".into()));
         }
         let outs = unsafe { ptr::out_slice(poses_out, total, "poses_out") }?;
-        let flags_out = if flags_out.is_null() {
-            None
-        } else {
-            Some(unsafe { ptr::out_slice(flags_out, count, "flags_out") }?)
-        };
-        let status_out = if status_out.is_null() {
-            None
-        } else {
-            Some(unsafe { ptr::out_slice(status_out, count, "status_out") }?)
-        };
-        let mut fl = Failures {
-            status_out,
-            flags_out,
-            count: 0,
-            first: None,
-        };
-        if let Some(s) = fl.status_out.as_deref_mut() {
-            s.fill(RsmtStatus::Ok);
-        }
-        let mut run = |ctx: &mut BatchCtx, fl: &mut Failures<'_>| {
-            batch_in(ctx, hs, outs, n_each, fl);
-        };
-        match BATCH.try_with(|b| match b.try_borrow_mut() {
-            Ok(mut ctx) => run(&mut ctx, &mut fl),
-            Err(_) => run(&mut BatchCtx::default(), &mut fl),
-        }) {
-            Ok(()) => {}
-            // During thread teardown: fresh buffers.
-            Err(_) => run(&mut BatchCtx::default(), &mut fl),
-        }
-        match fl.first {
-            None => Ok(()),
-            Some((i, e)) if fl.count == count => Err(e.context(format!("characters[{i}]"))),
-            Some((i, e)) => Err(Error::Partial(format!(
-                "{} of {count} characters were not stepped; characters[{i}]: {e}",
-                fl.count
-            ))),
-        }
+        let mut fl = unsafe { Failures::new(count, flags_out, status_out) }?;
+        with_batch_ctx(|ctx| batch_in(ctx, hs, outs, n_each, &mut fl));
+        fl.result(count, "stepped")
     })
 }
 
-fn batch_in(
-    ctx: &mut BatchCtx,
+/// Looks up and locks (without waiting) the characters of `hs` into `ctx.arcs` order: each
+/// one that fails (stale, busy, a duplicate, no style, a pose larger than `n_each` when given)
+/// is recorded in `fl`. Returns the locks; `ctx.locked_at[j]` is lock `j`'s index in `hs`.
+fn lock_batch<'a>(
+    arcs: &'a mut Vec<Arc<Guarded<FfiCharacter>>>,
+    at: &mut Vec<usize>,
+    locked_at: &mut Vec<usize>,
+    locks: &mut Vec<GuardedLock<'static, FfiCharacter>>,
     hs: &[RsmtCharacter],
-    outs: &mut [f32],
-    n_each: usize,
+    n_each: Option<usize>,
     fl: &mut Failures<'_>,
-) {
-    let BatchCtx {
-        scratch,
-        arcs,
-        at,
-        locked_at,
-        out,
-        flags,
-        locks,
-        refs,
-    } = ctx;
+) -> Vec<GuardedLock<'a, FfiCharacter>> {
     arcs.clear();
     at.clear();
     locked_at.clear();
@@ -948,6 +1164,7 @@ fn batch_in(
             Err(e) => fl.fail(i, e),
         }
     }
+    let arcs: &'a Vec<_> = arcs;
     let mut lk = relock(std::mem::take(locks));
     for (k, a) in arcs.iter().enumerate() {
         let i = at[k];
@@ -969,7 +1186,7 @@ fn batch_in(
             }
         };
         let n = g.pose_floats();
-        if n_each < n {
+        if let Some(n_each) = n_each.filter(|&m| m < n) {
             fl.fail(
                 i,
                 Error::WrongSize(format!(
@@ -988,6 +1205,56 @@ fn batch_in(
         lk.push(g);
         locked_at.push(i);
     }
+    lk
+}
+
+fn prepare_in(ctx: &mut BatchCtx, hs: &[RsmtCharacter], fl: &mut Failures<'_>) {
+    let BatchCtx {
+        scratch,
+        arcs,
+        at,
+        locked_at,
+        locks,
+        refs,
+        ..
+    } = ctx;
+    let mut lk = lock_batch(arcs, at, locked_at, locks, hs, None, fl);
+    if !lk.is_empty() {
+        let mut rf = reref(std::mem::take(refs));
+        rf.extend(lk.iter_mut().map(|g| &mut g.ch));
+        let r = prepare_batch(scratch, &mut rf);
+        *refs = reref(rf);
+        if let Err(e) = r {
+            // A failed group's targets are still pending: those are the failures.
+            for (j, g) in lk.iter().enumerate() {
+                if g.ch.has_pending_target() {
+                    fl.fail(locked_at[j], e.clone());
+                }
+            }
+        }
+    }
+    *locks = relock(lk);
+    arcs.clear();
+}
+
+fn batch_in(
+    ctx: &mut BatchCtx,
+    hs: &[RsmtCharacter],
+    outs: &mut [f32],
+    n_each: usize,
+    fl: &mut Failures<'_>,
+) {
+    let BatchCtx {
+        scratch,
+        arcs,
+        at,
+        locked_at,
+        out,
+        flags,
+        locks,
+        refs,
+    } = ctx;
+    let mut lk = lock_batch(arcs, at, locked_at, locks, hs, Some(n_each), fl);
     let k = lk.len();
     if k > 0 {
         // Native model poses first (a rig pose may be shorter than its model's).

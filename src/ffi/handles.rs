@@ -131,12 +131,19 @@ impl<T> Registry<T> {
         let (kind, generation, slot) = unpack(h);
         match HandleKind::from_u8(kind) {
             Some(k) if k == self.kind => Ok((generation, slot)),
-            Some(k) => Err(Error::WrongHandleKind {
+            // A live handle of another kind is the wrong kind; anything else with that kind's
+            // tag (destroyed, or never issued) is stale.
+            Some(k) if super::is_live_handle(h) => Err(Error::WrongHandleKind {
                 expected: self.kind.name(),
                 found: k.name(),
             }),
-            None => Err(Error::StaleHandle(self.kind.name())),
+            _ => Err(Error::StaleHandle(self.kind.name())),
         }
+    }
+
+    /// Whether `h` is a live handle of this registry.
+    pub fn is_live(&self, h: RawHandle) -> bool {
+        self.get(h).is_ok()
     }
 
     /// The object behind `h`, or NullHandle / WrongHandleKind / StaleHandle.
@@ -353,14 +360,10 @@ mod tests {
         let h = r.insert(1).unwrap();
         assert_eq!(r.get(0).unwrap_err(), Error::NullHandle("model"));
         let (_, g, s) = unpack(h);
+        // A style-kind value that no live style has is stale (the wrong kind needs a live one,
+        // tests/bundle.rs).
         let as_style = pack(HandleKind::Style, g, s);
-        assert_eq!(
-            r.get(as_style).unwrap_err(),
-            Error::WrongHandleKind {
-                expected: "model",
-                found: "style"
-            }
-        );
+        assert_eq!(r.get(as_style).unwrap_err(), Error::StaleHandle("model"));
         // Foreign values: unknown kind, slot out of range, generation never issued.
         assert_eq!(r.get(0xDEAD_BEEF).unwrap_err(), Error::StaleHandle("model"));
         assert_eq!(

@@ -35,10 +35,10 @@ pub type RsmtRetarget = u64;
 /// ABI major version: bumped on any incompatible change to this header.
 pub const RSMT_ABI_VERSION_MAJOR: u32 = 1;
 /// ABI minor version: bumped when functions or struct fields are added compatibly.
-pub const RSMT_ABI_VERSION_MINOR: u32 = 3;
+pub const RSMT_ABI_VERSION_MINOR: u32 = 4;
 /// `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
 /// majors must be equal and the library's minor at least the header's.
-pub const RSMT_ABI_VERSION: u32 = 0x0001_0003;
+pub const RSMT_ABI_VERSION: u32 = 0x0001_0004;
 
 const _: () = assert!(RSMT_ABI_VERSION == (RSMT_ABI_VERSION_MAJOR << 16) | RSMT_ABI_VERSION_MINOR);
 
@@ -66,6 +66,18 @@ pub extern "C" fn rsmt_destroy_all() -> RsmtStatus {
     })
 }
 
+/// Whether `h` is a live handle of any kind (for telling a wrong-kind handle from a stale one).
+pub(crate) fn is_live_handle(h: handles::RawHandle) -> bool {
+    let (kind, _, _) = handles::unpack(h);
+    match handles::HandleKind::from_u8(kind) {
+        Some(handles::HandleKind::Model) => model::MODELS.is_live(h),
+        Some(handles::HandleKind::Style) => style::STYLES.is_live(h),
+        Some(handles::HandleKind::Character) => character::CHARACTERS.is_live(h),
+        Some(handles::HandleKind::Retarget) => retarget::RETARGETS.is_live(h),
+        None => false,
+    }
+}
+
 /// Clears every registry, dependants first. Objects still referenced elsewhere (a batch in
 /// flight on another thread) are freed when that reference goes.
 pub fn destroy_all() {
@@ -75,4 +87,5 @@ pub fn destroy_all() {
     drop(retarget::RETARGETS.clear());
     drop(style::STYLES.clear());
     drop(model::MODELS.clear());
+    character::release_batch_engines(true);
 }

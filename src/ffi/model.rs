@@ -56,6 +56,14 @@ pub struct RsmtModelInfo {
     pub has_pae: u32,
     /// ABI 1.3: how the model holds its weight matrices, an `RSMT_WEIGHTS_*` value.
     pub weights: u32,
+    /// ABI 1.4: the bundle's format version (docs/bundle.md): 1 or 2.
+    pub bundle_format: u32,
+    /// ABI 1.4: 1 when every tensor of the bundle matched its SHA-256 digest at load (format
+    /// 2); 0 for a format-1 bundle, which has no digests, so corruption could go unnoticed.
+    pub verified: u32,
+    /// ABI 1.4: 1 when the bundle records the joint rotations it was trained on, so steps can
+    /// raise `RSMT_FLAG_OUT_OF_RANGE`; else 0.
+    pub has_pose_range: u32,
 }
 
 /// Size of the first published `rsmt_model_info` (ABI 1.0, up to `has_pae`); smaller
@@ -251,7 +259,7 @@ unsafe fn load_model_from_memory(
 ) -> Result<()> {
     let out = ptr::out_ptr(out, "out")?;
     if bytes.is_null() {
-        return Err(Error::NullArgument("bytes"));
+        return Err(Error::NullArgument("bytes".into()));
     }
     let data = unsafe { ptr::in_slice(bytes, len, "bytes") }?;
     register(Model::from_bytes_with(data, options)?, out)
@@ -298,6 +306,8 @@ pub extern "C" fn rsmt_destroy_model(model: RsmtModel) -> RsmtStatus {
             return Ok(());
         }
         drop(MODELS.remove(model)?);
+        // The model's last reference may have gone with it: free its batch engines too.
+        super::character::release_batch_engines(false);
         Ok(())
     })
 }
@@ -316,7 +326,9 @@ pub unsafe extern "C" fn rsmt_get_model_info(
         let size = unsafe { info.cast::<u32>().read() } as usize;
         if size < MODEL_INFO_V1_SIZE {
             return Err(Error::WrongSize(format!(
-                "info->struct_size = {size}, expected sizeof(rsmt_model_info) = {MODEL_INFO_V1_SIZE}"
+                "info->struct_size = {size}: the smallest rsmt_model_info (ABI 1.0) is \
+                 {MODEL_INFO_V1_SIZE} bytes, this library's is {}",
+                std::mem::size_of::<RsmtModelInfo>()
             )));
         }
         let m = get_model(model)?;
@@ -337,6 +349,9 @@ pub unsafe extern "C" fn rsmt_get_model_info(
             phase_channels: man.dims.phase,
             has_pae: man.graphs.contains_key("pae") as u32,
             weights: weights_code(m.options().weights),
+            bundle_format: m.bundle().format_version(),
+            verified: m.bundle().verified() as u32,
+            has_pose_range: m.pose_range().is_some() as u32,
         };
         let n = size.min(std::mem::size_of::<RsmtModelInfo>());
         // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.
@@ -480,6 +495,48 @@ pub unsafe extern "C" fn rsmt_model_joint_parents(
         }
         let out = unsafe { ptr::out_slice(parents, count, "parents") }?;
         out[..src.len()].copy_from_slice(src);
+        Ok(())
+    })
+}
+
+/// Copies every joint's rest offset from its parent into `offsets` (`count` >= 3 * joint_count
+/// floats, x y z per joint, bundle order) in `convention`'s axes and units: with
+/// `rsmt_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
+/// IK or debug drawing. Offset 0 is the hips' rest position above the root. With a smaller
+/// `count` returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing (a size query with
+/// `offsets` NULL and `count` 0 returns `RSMT_STATUS_OK`); `*needed` (may be NULL) gets
+/// 3 * joint_count. `RSMT_STATUS_INVALID_ARGUMENT` for an unknown convention.
+///
+/// # Safety
+/// `offsets` must point to `count` writable floats; `needed`, if not NULL, to a `size_t`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_offsets(
+    model: RsmtModel,
+    convention: u32,
+    offsets: *mut f32,
+    count: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let conv = super::style::convention(convention, "convention")?;
+        let m = get_model(model)?;
+        let src = &m.manifest().skeleton.offsets;
+        let want = 3 * src.len();
+        if !needed.is_null() {
+            unsafe { ptr::out_ptr(needed, "needed")?.write(want) };
+        }
+        if offsets.is_null() && count == 0 {
+            return Ok(());
+        }
+        if count < want {
+            return Err(Error::BufferTooSmall { needed: want });
+        }
+        let out = unsafe { ptr::out_slice(offsets, count, "offsets") }?;
+        for (o, v) in out.chunks_exact_mut(3).zip(src) {
+            // Offsets are vectors: the convention's axes and units, no translation.
+            let e = conv.pos_to_engine(glam::Vec3::from_array(*v));
+            o.copy_from_slice(&e.to_array());
+        }
         Ok(())
     })
 }

@@ -33,7 +33,7 @@ fn check_len<T>(len: usize, name: &'static str) -> Result<()> {
 /// `p`, if non-NULL and aligned, must point to a valid `T` that outlives `'a`.
 pub unsafe fn in_ref<'a, T>(p: *const T, name: &'static str) -> Result<&'a T> {
     if p.is_null() {
-        return Err(Error::NullArgument(name));
+        return Err(Error::NullArgument(name.into()));
     }
     check_aligned(p, name)?;
     Ok(unsafe { &*p })
@@ -42,7 +42,7 @@ pub unsafe fn in_ref<'a, T>(p: *const T, name: &'static str) -> Result<&'a T> {
 /// Validates an out-pointer (non-NULL, aligned). Write to it with `p.write(v)` only on success.
 pub fn out_ptr<T>(p: *mut T, name: &'static str) -> Result<*mut T> {
     if p.is_null() {
-        return Err(Error::NullArgument(name));
+        return Err(Error::NullArgument(name.into()));
     }
     check_aligned(p as *const T, name)?;
     Ok(p)
@@ -57,7 +57,7 @@ pub unsafe fn in_slice<'a, T>(p: *const T, len: usize, name: &'static str) -> Re
         return Ok(&[]);
     }
     if p.is_null() {
-        return Err(Error::NullArgument(name));
+        return Err(Error::NullArgument(name.into()));
     }
     check_aligned(p, name)?;
     check_len::<T>(len, name)?;
@@ -73,7 +73,7 @@ pub unsafe fn out_slice<'a, T>(p: *mut T, len: usize, name: &'static str) -> Res
         return Ok(&mut []);
     }
     if p.is_null() {
-        return Err(Error::NullArgument(name));
+        return Err(Error::NullArgument(name.into()));
     }
     check_aligned(p as *const T, name)?;
     check_len::<T>(len, name)?;
@@ -86,7 +86,7 @@ pub unsafe fn out_slice<'a, T>(p: *mut T, len: usize, name: &'static str) -> Res
 /// A non-NULL `p` must point to a NUL-terminated string that outlives `'a`.
 pub unsafe fn in_cstr<'a>(p: *const c_char, name: &'static str) -> Result<&'a CStr> {
     if p.is_null() {
-        return Err(Error::NullArgument(name));
+        return Err(Error::NullArgument(name.into()));
     }
     Ok(unsafe { CStr::from_ptr(p) })
 }
@@ -116,7 +116,7 @@ pub unsafe fn write_string(
     needed: *mut usize,
 ) -> Result<()> {
     if len > 0 && buf.is_null() {
-        return Err(Error::NullArgument("buf"));
+        return Err(Error::NullArgument("buf".into()));
     }
     if !needed.is_null() {
         check_aligned(needed as *const usize, "needed")?;

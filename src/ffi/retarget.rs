@@ -267,6 +267,9 @@ unsafe fn strings<'a>(
     ps.iter()
         .enumerate()
         .map(|(i, &s)| {
+            if s.is_null() {
+                return Err(Error::NullArgument(format!("{what}[{i}]").into()));
+            }
             unsafe { ptr::in_str(s, what) }.map_err(|e| e.context(format!("{what}[{i}]")))
         })
         .collect()
@@ -310,7 +313,7 @@ pub unsafe extern "C" fn rsmt_create_retarget(
             (d.rest_offsets.is_null(), "desc->rest_offsets"),
         ] {
             if p {
-                return Err(Error::NullArgument(what));
+                return Err(Error::NullArgument(what.into()));
             }
         }
         let names = unsafe { strings(d.bone_names, k, "desc->bone_names") }?;
@@ -324,7 +327,7 @@ pub unsafe extern "C" fn rsmt_create_retarget(
             Vec::new()
         } else {
             if d.pairs.is_null() {
-                return Err(Error::NullArgument("desc->pairs"));
+                return Err(Error::NullArgument("desc->pairs".into()));
             }
             let n2 = np
                 .checked_mul(2)
@@ -381,6 +384,8 @@ pub extern "C" fn rsmt_destroy_retarget(retarget: RsmtRetarget) -> RsmtStatus {
             return Ok(());
         }
         drop(RETARGETS.remove(retarget)?);
+        // The model's last reference may have gone with it: free its batch engines too.
+        super::character::release_batch_engines(false);
         Ok(())
     })
 }
@@ -472,18 +477,14 @@ unsafe fn convert(
 ) -> Result<()> {
     let conv = convention(conv, "convention")?;
     if src.is_null() {
-        return Err(Error::NullArgument(if to_rig {
-            "model_pose"
-        } else {
-            "rig_pose"
-        }));
+        return Err(Error::NullArgument(
+            (if to_rig { "model_pose" } else { "rig_pose" }).into(),
+        ));
     }
     if dst.is_null() {
-        return Err(Error::NullArgument(if to_rig {
-            "rig_pose_out"
-        } else {
-            "model_pose_out"
-        }));
+        return Err(Error::NullArgument(
+            (if to_rig { "rig_pose_out" } else { "model_pose_out" }).into(),
+        ));
     }
     let r = get_retarget(retarget)?;
     let (ms, rs) = (r.map.model_pose_floats(), r.map.rig_pose_floats());
@@ -504,11 +505,11 @@ unsafe fn convert(
             conv.pose_from_engine(&mut native)
                 .expect("sizes are checked");
         }
-        check_pose_values("pose", &native)?;
+        check_pose_values("pose", &native, ms)?;
         io.from_model(&native, d);
     } else {
         io.to_model(s, &mut native);
-        check_pose_values("pose", &native)?;
+        check_pose_values("pose", &native, ms)?;
         if conv != Convention::Native {
             conv.pose_to_engine(&mut native).expect("sizes are checked");
         }
@@ -557,5 +558,46 @@ pub unsafe extern "C" fn rsmt_retarget_from_rig(
 ) -> RsmtStatus {
     ffi_boundary!({
         unsafe { convert(retarget, convention, rig_pose, m, model_pose_out, n, false) }
+    })
+}
+
+/// Converts one pose (`n` floats: `10 + 4 * k` for a skeleton of k joints, bundle.md's pose
+/// layout) from convention `from` into convention `to` (`RSMT_CONVENTION_*`): positions change
+/// axes and units, rotations change axes and handedness; joint order and rest poses are
+/// untouched (`rsmt_retarget_to_rig` maps between skeletons). `pose` and `pose_out` may be the
+/// same buffer. Errors: `RSMT_STATUS_NULL_ARGUMENT`, `RSMT_STATUS_WRONG_SIZE` (`n` not
+/// `10 + 4 * k`), `RSMT_STATUS_INVALID_ARGUMENT` (an unknown convention, misaligned),
+/// `RSMT_STATUS_NOT_FINITE`; `pose_out` is unchanged on error.
+///
+/// # Safety
+/// `pose` must point to `n` readable floats and `pose_out` to `n` writable ones.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_convert_pose(
+    from: u32,
+    to: u32,
+    pose: *const f32,
+    pose_out: *mut f32,
+    n: usize,
+) -> RsmtStatus {
+    ffi_boundary!({
+        let (from, to) = (convention(from, "from")?, convention(to, "to")?);
+        if pose.is_null() {
+            return Err(Error::NullArgument("pose".into()));
+        }
+        if pose_out.is_null() {
+            return Err(Error::NullArgument("pose_out".into()));
+        }
+        if n < 10 || !(n - 10).is_multiple_of(4) {
+            return Err(Error::WrongSize(format!(
+                "n = {n}: a pose has 10 + 4 * joints floats"
+            )));
+        }
+        let mut p = unsafe { ptr::in_slice(pose, n, "pose") }?.to_vec();
+        check_finite("pose", &p)?;
+        from.pose_from_engine(&mut p).expect("the size is checked");
+        to.pose_to_engine(&mut p).expect("the size is checked");
+        let out = unsafe { ptr::out_slice(pose_out, n, "pose_out") }?;
+        out.copy_from_slice(&p);
+        Ok(())
     })
 }

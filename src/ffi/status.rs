@@ -259,7 +259,7 @@ mod tests {
     #[test]
     fn every_error_maps_to_its_status() {
         let cases = [
-            (Error::NullArgument("x"), RsmtStatus::NullArgument),
+            (Error::NullArgument("x".into()), RsmtStatus::NullArgument),
             (
                 Error::BufferTooSmall { needed: 3 },
                 RsmtStatus::BufferTooSmall,

@@ -148,7 +148,7 @@ pub(crate) unsafe fn poses_in(
     what: &'static str,
 ) -> Result<Vec<f32>> {
     if p.is_null() {
-        return Err(Error::NullArgument(what));
+        return Err(Error::NullArgument(what.into()));
     }
     if pose_floats != want_pose_floats {
         return Err(Error::WrongSize(format!(
@@ -288,6 +288,8 @@ pub extern "C" fn rsmt_destroy_style(style: RsmtStyle) -> RsmtStatus {
             return Ok(());
         }
         drop(STYLES.remove(style)?);
+        // The model's last reference may have gone with it: free its batch engines too.
+        super::character::release_batch_engines(false);
         Ok(())
     })
 }

@@ -98,7 +98,7 @@ static uint32_t step(rsmt_character c, float *out) {
 static unsigned char *save(rsmt_character c, size_t *len) {
     size_t needed = 0;
     unsigned char *buf;
-    CHECK(rsmt_save_state(c, NULL, 0, &needed) == RSMT_STATUS_BUFFER_TOO_SMALL && needed > 0);
+    CHECK(rsmt_save_state(c, NULL, 0, &needed) == RSMT_STATUS_OK && needed > 0);
     buf = (unsigned char *)malloc(needed);
     CHECK(rsmt_save_state(c, buf, needed, len) == RSMT_STATUS_OK && *len == needed);
     return buf;
@@ -872,6 +872,162 @@ static void test_retarget(void) {
     free(tr);
 }
 
+/* ABI 1.4: reading and placing a character, the skeleton, pose conversion, arrival residuals,
+ * preparing targets ahead of the step, far targets, zero quaternions, size queries, handles. */
+static void test_api_1_4(void) {
+    rsmt_character c = make(41, RSMT_CONVENTION_UNREAL), p = make(41, RSMT_CONVENTION_UNREAL);
+    rsmt_character pair[2];
+    float *pose = (float *)calloc(N, sizeof(float));
+    float *out = (float *)calloc(N, sizeof(float));
+    float *back = (float *)calloc(N, sizeof(float));
+    float *ref = (float *)calloc(N, sizeof(float));
+    float *offsets = (float *)calloc(3 * info.joint_count, sizeof(float));
+    float *unity = (float *)calloc(3 * info.joint_count, sizeof(float));
+    int32_t parents[128];
+    size_t needed = 0;
+    rsmt_arrival arr;
+    rsmt_target_desc t;
+    rsmt_status st[2];
+    uint32_t flags = 0;
+    float pos[3] = {250.0f, -120.0f, 0.0f}; /* Unreal: centimetres, +Z up */
+    float yaw90[4] = {0.0f, 0.0f, 0.70710678f, 0.70710678f};
+    float zero[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+
+    /* rsmt_get_pose: the newest pose, without stepping. */
+    OK(rsmt_get_pose(c, pose, N));
+    CHECK(step(c, out) == RSMT_FLAG_HOLDING && max_diff(pose, out, N) == 0.0f);
+    FAILS(rsmt_get_pose(c, pose, N - 1), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_get_pose(c, NULL, N), RSMT_STATUS_NULL_ARGUMENT);
+
+    /* rsmt_place_character: the root goes where asked, facing the given heading. */
+    OK(rsmt_place_character(c, pos, yaw90));
+    OK(rsmt_get_pose(c, pose, N));
+    CHECK(fabsf(pose[0] - 250.0f) < 1e-3f && fabsf(pose[1] + 120.0f) < 1e-3f);
+    CHECK(fabsf(fabsf(pose[5]) - 0.70710678f) < 1e-4f && fabsf(fabsf(pose[6]) - 0.70710678f) < 1e-4f);
+    CHECK(max_diff(pose + 7, out + 7, N - 7) < 1e-4f); /* joints unchanged */
+    FAILS(rsmt_place_character(c, pos, zero), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_place_character(c, NULL, yaw90), RSMT_STATUS_NULL_ARGUMENT);
+
+    /* Skeleton: offsets in any convention. */
+    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, NULL, 0, &needed));
+    CHECK(needed == 3 * (size_t)info.joint_count);
+    FAILS(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, 2, NULL),
+          RSMT_STATUS_BUFFER_TOO_SMALL);
+    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, needed, NULL));
+    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_UNITY, unity, needed, NULL));
+    for (uint32_t j = 0; j < info.joint_count; j++)
+        CHECK(unity[3 * j] == -offsets[3 * j] && unity[3 * j + 1] == offsets[3 * j + 1]);
+    OK(rsmt_model_joint_parents(model, parents, 128, NULL));
+    CHECK(parents[0] == -1);
+    FAILS(rsmt_model_joint_offsets(model, 9, offsets, needed, NULL), RSMT_STATUS_INVALID_ARGUMENT);
+
+    /* rsmt_convert_pose against the harness's own formulas, and back. */
+    OK(rsmt_convert_pose(RSMT_CONVENTION_UNREAL, RSMT_CONVENTION_NATIVE, pose, back, N));
+    pose_from_engine(RSMT_CONVENTION_UNREAL, pose, ref);
+    CHECK(max_diff(back, ref, N) < 1e-5f);
+    OK(rsmt_convert_pose(RSMT_CONVENTION_NATIVE, RSMT_CONVENTION_UNREAL, back, back, N));
+    CHECK(max_diff(back, pose, N) < 1e-3f);
+    FAILS(rsmt_convert_pose(0, 1, pose, back, N - 1), RSMT_STATUS_WRONG_SIZE);
+    FAILS(rsmt_convert_pose(0, 7, pose, back, N), RSMT_STATUS_INVALID_ARGUMENT);
+
+    /* Arrival residuals: none before an arrival, then the numbers of the last pose. */
+    memset(&arr, 0xEE, sizeof arr);
+    arr.struct_size = (uint32_t)sizeof arr;
+    OK(rsmt_get_arrival(c, &arr));
+    CHECK(arr.arrived == 0 && arr.root_distance == 0.0f);
+    memcpy(ref, pose, N * sizeof(float));
+    ref[0] += 80.0f; /* 0.8 m forward (Unreal +X) */
+    t = target_desc(ref, 0.6f);
+    OK(rsmt_set_target(c, &t));
+    OK(rsmt_set_target(p, &t)); /* p: the same target, prepared ahead */
+    OK(rsmt_prepare_target(p));
+    OK(rsmt_prepare_target(p)); /* nothing pending: nothing to do */
+    for (int k = 0; k < 40 && !(flags & RSMT_FLAG_ARRIVED); k++) flags = step(c, out);
+    CHECK(flags & RSMT_FLAG_ARRIVED);
+    OK(rsmt_get_arrival(c, &arr));
+    CHECK(arr.arrived == 1 && arr.struct_size == sizeof arr);
+    CHECK(arr.root_distance >= 0.0f && arr.root_distance < 100.0f && isfinite(arr.root_distance));
+    CHECK(arr.facing_error >= 0.0f && arr.facing_error <= 3.1416f);
+    CHECK(arr.max_joint_angle >= 0.0f && arr.max_joint_angle <= 3.1416f && arr.joint < info.joint_count);
+    arr.struct_size = 8;
+    FAILS(rsmt_get_arrival(c, &arr), RSMT_STATUS_WRONG_SIZE);
+    OK(rsmt_set_target(c, &t));
+    arr.struct_size = (uint32_t)sizeof arr;
+    OK(rsmt_get_arrival(c, &arr));
+    CHECK(arr.arrived == 0); /* a new target clears it */
+    FAILS(rsmt_place_character(c, pos, yaw90), RSMT_STATUS_INVALID_ARGUMENT); /* pending */
+
+    /* A prepared target gives the poses of an unprepared one. */
+    {
+        rsmt_character q = make(41, RSMT_CONVENTION_UNREAL);
+        OK(rsmt_place_character(q, pos, yaw90));
+        OK(rsmt_set_target(q, &t));
+        OK(rsmt_destroy_character(p));
+        p = make(41, RSMT_CONVENTION_UNREAL);
+        OK(rsmt_place_character(p, pos, yaw90));
+        OK(rsmt_set_target(p, &t));
+        pair[0] = p;
+        pair[1] = c;
+        OK(rsmt_prepare_batch(pair, 2, st));
+        CHECK(st[0] == RSMT_STATUS_OK && st[1] == RSMT_STATUS_OK);
+        for (int k = 0; k < 5; k++) {
+            step(p, out);
+            step(q, ref);
+            CHECK(max_diff(out, ref, N) <= 1e-3f); /* cm in Unreal units: 1e-5 m */
+        }
+        OK(rsmt_destroy_character(q));
+    }
+
+    /* A target 90 km away in one second is moved within reach and flagged. */
+    OK(rsmt_get_pose(p, ref, N));
+    ref[0] += 9.0e6f;
+    t = target_desc(ref, 1.0f);
+    OK(rsmt_set_target(p, &t));
+    flags = step(p, out);
+    CHECK(flags & RSMT_FLAG_CLAMPED);
+    for (int k = 0; k < 40 && !(flags & RSMT_FLAG_ARRIVED); k++) flags = step(p, out);
+    OK(rsmt_get_arrival(p, &arr));
+    CHECK(arr.arrived == 1);
+
+    /* Zero quaternions are refused, naming the joint; other lengths are normalised. */
+    OK(rsmt_get_pose(p, ref, N));
+    memset(ref + 10 + 4 * 2, 0, 4 * sizeof(float));
+    t = target_desc(ref, 1.0f);
+    FAILS(rsmt_set_target(p, &t), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(strstr(last_error(), "joint 2") != NULL);
+    FAILS(rsmt_push_frame(p, ref, N), RSMT_STATUS_INVALID_ARGUMENT);
+    OK(rsmt_get_pose(p, ref, N));
+    for (int k = 3; k < 7; k++) ref[k] *= 3.0f;
+    t = target_desc(ref, 1.0f);
+    OK(rsmt_set_target(p, &t));
+
+    /* A size query is not an error and keeps the last message. */
+    FAILS(rsmt_get_pose(p, NULL, N), RSMT_STATUS_NULL_ARGUMENT);
+    {
+        char before[2048];
+        strcpy(before, last_error());
+        needed = 0;
+        OK(rsmt_save_state(p, NULL, 0, &needed));
+        CHECK(needed > 0 && strcmp(before, last_error()) == 0);
+    }
+
+    /* Never-issued handles are stale; live ones of another kind are the wrong kind. */
+    FAILS(rsmt_step(((uint64_t)3 << 56) | ((uint64_t)999 << 32) | 4242u, out, N, NULL),
+          RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_step(((uint64_t)1 << 56) | ((uint64_t)999 << 32) | 4242u, out, N, NULL),
+          RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_step((rsmt_character)model, out, N, NULL), RSMT_STATUS_WRONG_HANDLE_KIND);
+
+    OK(rsmt_destroy_character(c));
+    OK(rsmt_destroy_character(p));
+    free(pose);
+    free(out);
+    free(back);
+    free(ref);
+    free(offsets);
+    free(unity);
+}
+
 /* A model destroyed under a live character, then rsmt_destroy_all. */
 static void test_teardown(const char *path) {
     rsmt_model m = 0;
@@ -1011,6 +1167,7 @@ int main(int argc, char **argv) {
     test_conventions();
     test_retarget();
     test_compact_weights(path);
+    test_api_1_4();
     test_teardown(path);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;

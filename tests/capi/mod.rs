@@ -77,10 +77,8 @@ pub fn retarget(c: u64, target: &[f32], seconds: f32) {
 
 pub fn saved(c: u64) -> Vec<u8> {
     let mut need = 0usize;
-    assert_eq!(
-        unsafe { rsmt_save_state(c, null_mut(), 0, &mut need) },
-        S::BufferTooSmall
-    );
+    // A size query is not an error.
+    ok(unsafe { rsmt_save_state(c, null_mut(), 0, &mut need) });
     let mut b = vec![0u8; need];
     ok(unsafe { rsmt_save_state(c, b.as_mut_ptr() as *mut c_void, b.len(), &mut need) });
     b

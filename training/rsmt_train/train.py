@@ -18,6 +18,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -307,7 +308,11 @@ class Trainer:
         t0 = time.time()
         acc = {}
         bar = tqdm(total=self.steps, initial=self.step, desc=self.stage, disable=not sys.stderr.isatty())
-        while self.step < self.steps:
+        # SIGTERM/SIGINT end the run cleanly after the current step, with a checkpoint.
+        stop = []
+        handler = lambda *_: stop.append(True)  # noqa: E731
+        old = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+        while self.step < self.steps and not stop:
             for gr in self.opt.param_groups:
                 gr["lr"] = self.lr_at(self.step)
             self.model.train()
@@ -339,6 +344,13 @@ class Trainer:
                 plot_losses(self.run, self.stage, self.history)
                 last_ck = time.time()
         bar.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        if stop:
+            self.save()
+            plot_losses(self.run, self.stage, self.history)
+            print(f"{self.stage}: stopped at step {self.step}, checkpoint written", flush=True)
+            return self.history
         self.save(done=True)
         plot_losses(self.run, self.stage, self.history)
         return self.history
@@ -683,7 +695,7 @@ def stage_sampler(model, data, run, args):
     train_b = SamplerBatches(data, data.train_takes, rng, cfg, B)
     val_b = SamplerBatches(data, data.val_takes, np.random.default_rng(99), cfg, B)
     lo, hi = cfg.min_frames, cfg.max_frames
-    ramp = max(1, steps // 10)
+    ramp = max(1, steps // 10 if args.length_ramp is None else args.length_ramp)
 
     def step_fn(step):
         # the upper bound grows from 2·lo to hi over the first tenth of training (reference §5.7)
@@ -699,7 +711,11 @@ def stage_sampler(model, data, run, args):
         prm.requires_grad_(False)
     S = model.sampler
     params = [p for n, p in S.named_parameters() if not n.startswith("decoder.")]
-    tr = Trainer(run, "sampler", model, params, steps, 1e-3, args, sched=linear_decay(1e-3, steps // 2, steps, 1e-4))
+    lr = args.lr or 1e-3
+    # `campaign`: a constant rate, for a run continued over many sessions (no decay to the floor
+    # within one stretch); `linear`: constant to half-way, then down to lr/10 at the last step.
+    sched = None if args.schedule == "campaign" else linear_decay(lr, steps // 2, steps, lr / 10)
+    tr = Trainer(run, "sampler", model, params, steps, lr, args, sched=sched)
     hist = tr.fit(step_fn, val_fn, log_every=25)
     for prm in model.manifold.parameters():
         prm.requires_grad_(True)
@@ -863,6 +879,12 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=float, default=180.0, help="seconds between checkpoints")
+    ap.add_argument("--lr", type=float, default=0.0, help="peak learning rate (0 = the stage default)")
+    ap.add_argument("--schedule", default="linear", choices=("linear", "campaign"),
+                    help="sampler learning-rate schedule: linear decay over the second half, or constant")
+    ap.add_argument("--length-ramp", type=int, default=None,
+                    help="sampler steps over which the transition-length bound grows to max_frames "
+                    "(default a tenth of --steps; 1 = the full range from the start)")
     ap.add_argument("--init-from", type=Path, help="start from the weights of a bundle")
     ap.add_argument("--phase-from", type=Path, help="take the phase autoencoder, its labels and the phase "
                     "estimator from another run on the same data (configs that share them, e.g. a size study)")

@@ -16,7 +16,7 @@ use clap::Args;
 use serde_json::{Value, json};
 use tract_onnx::prelude::*;
 
-use rsmt::batch::{BatchScratch, step_batch};
+use rsmt::batch::{BatchScratch, prepare_batch, step_batch};
 use rsmt::bundle::Manifest;
 use rsmt::character::{Character, Start, StepFlags};
 use rsmt::model::{Model, ModelOptions};
@@ -339,6 +339,20 @@ struct StepTimes {
     allocs: u64,
 }
 
+/// `batch` characters on the first built-in start (seeds 0, 1, ...), and the pose size.
+fn crowd(model: &Arc<Model>, batch: usize) -> Result<(Vec<Character>, usize), CliError> {
+    let m = model.manifest();
+    let start = m
+        .starts
+        .first()
+        .ok_or_else(|| CliError::fail("the bundle has no start clip"))?;
+    let chars = (0..batch)
+        .map(|i| Character::new(model.clone(), Start::Builtin(start), i as u64))
+        .collect::<Result<_, _>>()
+        .map_err(fail("character"))?;
+    Ok((chars, m.pose_floats()))
+}
+
 /// Times `frames` steady-state `step_batch` calls over `batch` characters of one built-in style
 /// (frames right after a re-plan, which run the 8 warm-up steps, are not counted).
 fn time_steps(
@@ -348,15 +362,7 @@ fn time_steps(
     clock: Clock,
 ) -> Result<StepTimes, CliError> {
     let m = model.manifest();
-    let start = m
-        .starts
-        .first()
-        .ok_or_else(|| CliError::fail("the bundle has no start clip"))?;
-    let n = m.pose_floats();
-    let mut chars: Vec<Character> = (0..batch)
-        .map(|i| Character::new(model.clone(), Start::Builtin(start), i as u64))
-        .collect::<Result<_, _>>()
-        .map_err(fail("character"))?;
+    let (mut chars, n) = crowd(model, batch)?;
     let mut target = vec![0f32; n];
     let mut scratch = BatchScratch::new();
     let mut outs = vec![0f32; n * batch];
@@ -388,6 +394,49 @@ fn time_steps(
         p90_us: quantile(&mut times, 0.9),
         allocs,
     })
+}
+
+/// Re-planning a crowd at once: `batch` characters all given new targets in the same frame.
+/// Returns the median time (ms) of the `step_batch` call that plans them (target and phase
+/// graphs, warm-up, the first step), of the same crowd's steady step, and of `prepare_batch`
+/// doing the planning alone (the part a game can move off its thread).
+fn time_replan(
+    model: &Arc<Model>,
+    batch: usize,
+    rounds: usize,
+    clock: Clock,
+) -> Result<(f64, f64, f64), CliError> {
+    let m = model.manifest();
+    let (mut chars, n) = crowd(model, batch)?;
+    let mut target = vec![0f32; n];
+    let mut scratch = BatchScratch::new();
+    let mut outs = vec![0f32; n * batch];
+    let mut flags = vec![StepFlags(0); batch];
+    let (mut replan, mut steady, mut prepare) = (Vec::new(), Vec::new(), Vec::new());
+    for round in 0..rounds + 1 {
+        for c in chars.iter_mut() {
+            retarget(c, &mut target, m)?;
+        }
+        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
+        let t = clock.now();
+        if round % 2 == 1 {
+            prepare_batch(&mut scratch, &mut refs).map_err(fail("prepare"))?;
+            prepare.push((clock.now() - t) * 1e3);
+        }
+        step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).map_err(fail("step"))?;
+        let planned = (clock.now() - t) * 1e3;
+        let t = clock.now();
+        step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags).map_err(fail("step"))?;
+        let dt = (clock.now() - t) * 1e3;
+        // The first round warms the engines up.
+        if round > 0 {
+            steady.push(dt);
+            if round % 2 == 0 {
+                replan.push(planned);
+            }
+        }
+    }
+    Ok((median(&mut replan), median(&mut steady), median(&mut prepare)))
 }
 
 /// Allocations inside one steady-state run of the `step` graph at `batch` as the runtime runs
@@ -539,6 +588,13 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
         median(&mut t)
     };
 
+    let (replan_ms, steady_ms, prepare_ms) = time_replan(&model, 64, reps.max(4) * 2, a.clock)?;
+    say(format!(
+        "64 characters re-targeted in one frame: {replan_ms:.2} ms ({:.1} × the steady batch-64 \
+         step of {steady_ms:.2} ms); prepare_batch alone {prepare_ms:.2} ms",
+        replan_ms / steady_ms
+    ));
+
     let tract_allocs = tract_step_allocs(&model, 64, style_frames).map_err(fail("step graph"))?;
     // The step graph's run is part of every steady step: what is left is rsmt's own.
     let allocs_rsmt_own = allocs_rsmt.saturating_sub(tract_allocs);
@@ -584,6 +640,12 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
         "step": Value::Object(step),
         "style_encode_ms": style_encode_ms,
         "set_target_us": set_target_us,
+        "replan_batch64": {
+            "replan_ms": replan_ms,
+            "steady_ms": steady_ms,
+            "ratio_vs_steady": replan_ms / steady_ms,
+            "prepare_ms": prepare_ms,
+        },
         "load_ms": load_ms,
         "allocs_per_step": { "rsmt": allocs_rsmt_own, "tract": tract_allocs },
     });
