@@ -55,6 +55,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
@@ -322,6 +323,25 @@ inline Ret<void> destroy_all() {
     return detail::ok();
 }
 
+/// Converts one pose (`10 + 4*k` floats for a skeleton of k joints) from convention `from` into
+/// `to` (RSMT_CONVENTION_*): positions change axes and units, rotations axes and handedness;
+/// joint order and rest poses are untouched (Retarget maps between skeletons). `pose_out` must
+/// have as many floats as `pose` and may be the same buffer. On error `pose_out` is unchanged.
+inline Ret<void> convert_pose(uint32_t from, uint32_t to, Span<const float> pose,
+                              Span<float> pose_out) {
+    RSMT_HPP_REQUIRE_(pose_out.size() == pose.size(), RSMT_STATUS_WRONG_SIZE,
+                      "pose_out must have as many floats as pose");
+    RSMT_HPP_CHECK_(rsmt_convert_pose(from, to, pose.data(), pose_out.data(), pose.size()));
+    return detail::ok();
+}
+
+/// As convert_pose(from, to, pose, pose_out), into a new buffer.
+inline Ret<std::vector<float>> convert_pose(uint32_t from, uint32_t to, Span<const float> pose) {
+    std::vector<float> out(pose.size());
+    RSMT_HPP_CHECK_(rsmt_convert_pose(from, to, pose.data(), out.data(), out.size()));
+    return out;
+}
+
 /// Model facts (rsmt_model_info): joint_count J, pose_floats (10 + 4*J), fps, the duration
 /// range in model frames, style clip frame limits, built-in style and start counts, ...
 using ModelInfo = rsmt_model_info;
@@ -404,6 +424,21 @@ struct RootMotion {
     std::array<float, 3> position{{0.0f, 0.0f, 0.0f}};
     /// Rotation change (x, y, z, w), a turn about the up axis.
     std::array<float, 4> rotation{{0.0f, 0.0f, 0.0f, 1.0f}};
+};
+
+/// How far a transition's last pose ended from its target (Character::arrival; rsmt_arrival).
+/// The networks aim at the target and nothing snaps the pose onto it: check these numbers (or
+/// blend the last frames yourself) when a game needs the exact target.
+struct Arrival {
+    /// Distance between the arrival pose's root and the target's, metres (whatever the
+    /// convention).
+    float root_distance = 0.0f;
+    /// Angle between their root headings about the up axis, radians in [0, pi].
+    float facing_error = 0.0f;
+    /// The largest angle between a joint's local rotation and the target's, radians in [0, pi],
+    /// and that joint (model joint order).
+    float max_joint_angle = 0.0f;
+    uint32_t joint = 0;
 };
 
 class Model;
@@ -668,6 +703,58 @@ class Character {
         return frames;
     }
 
+    /// Writes the current pose (what the last step wrote, or the newest history pose before
+    /// any step; not advance()'s interpolation) into `pose_out` (exactly pose_floats floats)
+    /// without stepping. On error `pose_out` is unchanged.
+    Ret<void> pose(Span<float> pose_out) const {
+        RSMT_HPP_CHECK_(rsmt_get_pose(id_, pose_out.data(), pose_out.size()));
+        return detail::ok();
+    }
+    /// The current pose, as pose(Span<float>), in a new buffer.
+    Ret<std::vector<float>> pose() const {
+        std::vector<float> out = make_pose();
+        RSMT_HPP_CHECK_(rsmt_get_pose(id_, out.data(), out.size()));
+        return out;
+    }
+
+    /// Places the character: moves and turns its whole history rigidly so that its root stands
+    /// at `root_position` facing the heading of `root_rotation` (x, y, z, w; only its turn about
+    /// the up axis is used), in the character's convention and units. For spawning and
+    /// teleporting; refused (RSMT_STATUS_INVALID_ARGUMENT) during a transition or with a target
+    /// pending. On error nothing changes.
+    Ret<void> place(const std::array<float, 3> &root_position,
+                    const std::array<float, 4> &root_rotation) {
+        RSMT_HPP_CHECK_(rsmt_place_character(id_, root_position.data(), root_rotation.data()));
+        return detail::ok();
+    }
+
+    /// The residual of the last arrival since the last set_target, or std::nullopt when the
+    /// character has not arrived since then (see Arrival).
+    Ret<std::optional<Arrival>> arrival() const {
+        rsmt_arrival raw;
+        std::memset(&raw, 0, sizeof raw);
+        raw.struct_size = static_cast<uint32_t>(sizeof raw);
+        RSMT_HPP_CHECK_(rsmt_get_arrival(id_, &raw));
+        std::optional<Arrival> out;
+        if (raw.arrived != 0) {
+            Arrival a;
+            a.root_distance = raw.root_distance;
+            a.facing_error = raw.facing_error;
+            a.max_joint_angle = raw.max_joint_angle;
+            a.joint = raw.joint;
+            out = a;
+        }
+        return out;
+    }
+
+    /// Does a pending target's re-plan now, on the calling thread (e.g. a worker), so that the
+    /// next step costs a steady step; the poses are the ones it would have had without this
+    /// call. Nothing to do when no target is pending. On error the target stays pending.
+    Ret<void> prepare() {
+        RSMT_HPP_CHECK_(rsmt_prepare_target(id_));
+        return detail::ok();
+    }
+
     /// The whole state as a versioned blob (rollback, replays, save games).
     Ret<std::vector<uint8_t>> save_state() const {
         size_t needed = 0;
@@ -816,6 +903,18 @@ class Model {
         std::vector<int32_t> parents(needed);
         RSMT_HPP_CHECK_(rsmt_model_joint_parents(id_, parents.data(), parents.size(), &needed));
         return parents;
+    }
+    /// Every joint's rest offset from its parent, x y z per joint (3 * joint_count floats,
+    /// bundle order), in `convention`'s axes and units (RSMT_CONVENTION_*); offset 0 is the
+    /// hips' rest position above the root. With joint_parents(), the model's skeleton.
+    Ret<std::vector<float>> joint_offsets(uint32_t convention = RSMT_CONVENTION_NATIVE) const {
+        size_t needed = 0;
+        const Status probe = rsmt_model_joint_offsets(id_, convention, nullptr, 0, &needed);
+        if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
+        std::vector<float> offsets(needed);
+        RSMT_HPP_CHECK_(
+            rsmt_model_joint_offsets(id_, convention, offsets.data(), offsets.size(), &needed));
+        return offsets;
     }
 
     /// A new handle to built-in style `name` (unknown names: RSMT_STATUS_INVALID_ARGUMENT, and
@@ -1002,6 +1101,15 @@ class BatchStepper {
     size_t n_each_ = 0;
 };
 
+namespace detail {
+/// The characters' raw handles, in order.
+inline std::vector<rsmt_character> handles(Span<const Character> characters) {
+    std::vector<rsmt_character> out(characters.size());
+    for (size_t i = 0; i < characters.size(); i++) out[i] = characters[i].id();
+    return out;
+}
+} // namespace detail
+
 /// One-shot batch step into caller buffers: character i's pose goes to
 /// poses_out[i * n_each ...], flags_out[i] and status_out[i] get its flags and status
 /// (flags_out / status_out may be empty; otherwise they need characters.size() entries).
@@ -1016,11 +1124,27 @@ inline Ret<void> step_batch(Span<const Character> characters, Span<float> poses_
                       "flags_out needs characters.size() entries");
     RSMT_HPP_REQUIRE_(status_out.empty() || status_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
                       "status_out needs characters.size() entries");
-    std::vector<rsmt_character> handles(count);
-    for (size_t i = 0; i < count; i++) handles[i] = characters[i].id();
+    const std::vector<rsmt_character> handles = detail::handles(characters);
     RSMT_HPP_CHECK_(rsmt_step_batch(handles.data(), count, poses_out.data(), n_each,
                                     flags_out.empty() ? nullptr : flags_out.data(),
                                     status_out.empty() ? nullptr : status_out.data()));
+    return detail::ok();
+}
+
+/// Character::prepare() for many characters in one rsmt_prepare_batch call (one run of each
+/// network per group of characters of one model), e.g. on a worker thread between set_target
+/// and the next step. Characters without a pending target are left alone. `status_out` (empty,
+/// or characters.size() entries) gets each character's status. When some fail it throws (or
+/// returns) RSMT_STATUS_PARTIAL (the first failure's status when none was prepared); a failed
+/// character's target stays pending.
+inline Ret<void> prepare_batch(Span<const Character> characters,
+                               Span<rsmt_status> status_out = Span<rsmt_status>()) {
+    const size_t count = characters.size();
+    RSMT_HPP_REQUIRE_(status_out.empty() || status_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
+                      "status_out needs characters.size() entries");
+    const std::vector<rsmt_character> handles = detail::handles(characters);
+    RSMT_HPP_CHECK_(rsmt_prepare_batch(handles.data(), count,
+                                       status_out.empty() ? nullptr : status_out.data()));
     return detail::ok();
 }
 

@@ -2,16 +2,20 @@
 // model queries, characters, built-in and clip styles, targets, single, advance and batch steps
 // (batch equal to single), retargeting to a user rig (rig poses map back onto the model
 // character's, rig clips, errors), arrival on the planned frame, save/restore, move semantics (moved-from
-// objects are null; destroying them does nothing), and every error surfacing as rsmt::Error with
+// objects are null; destroying them does nothing), ABI 1.4 (pose, place, arrival residuals,
+// prepare and prepare_batch, joint offsets, convert_pose), and every error surfacing as rsmt::Error with
 // the library's status and message. Builds as C++17 and C++20, with exceptions (the default) or
 // with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
 // "N passed, M failed"; exits 0 only when nothing failed.
 #include "rsmt.hpp"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <optional>
 #include <string>
 #include <type_traits>
 #include <utility>
@@ -811,6 +815,202 @@ void test_retarget(const rsmt::Model &model) {
     CHECK(V(both[1].step(out)) != 0u);
 }
 
+// ABI 1.4: pose(), place(), arrival(), prepare() / prepare_batch(), joint_offsets(),
+// convert_pose(), the new ModelInfo fields, zero quaternions and never-issued handles.
+void test_api_1_4(const rsmt::Model &model) {
+    CHECK(info.bundle_format == 1 || info.bundle_format == 2);
+    CHECK(info.verified <= 1 && info.has_pose_range <= 1);
+    CHECK(info.bundle_format == 2 || info.verified == 0); // format 1 has no digests
+
+    // pose(): the newest pose without stepping, equal to the last step's output.
+    rsmt::Character c = make(model, 41, RSMT_CONVENTION_UNREAL);
+    std::vector<float> out = c.make_pose();
+    CHECK(V(c.step(out)) == RSMT_FLAG_HOLDING);
+    std::vector<float> now = V(c.pose());
+    CHECK(now.size() == N && max_diff(now.data(), out.data(), N) == 0.0f);
+    std::vector<float> into(N, -1.0f);
+    V(c.pose(into));
+    CHECK(max_diff(into.data(), out.data(), N) == 0.0f);
+    std::vector<float> wrong(N - 1, -7.0f);
+    EXPECT_ERROR(c.pose(wrong), RSMT_STATUS_WRONG_SIZE);
+    CHECK(wrong[0] == -7.0f);
+    EXPECT_ERROR(c.pose(rsmt::Span<float>()), RSMT_STATUS_NULL_ARGUMENT);
+
+    // place(): the root goes where asked (Unreal: cm, +Z up), facing the heading given.
+    const std::array<float, 3> spot{{250.0f, -120.0f, 0.0f}};
+    const std::array<float, 4> yaw90{{0.0f, 0.0f, 0.70710678f, 0.70710678f}};
+    V(c.place(spot, yaw90));
+    now = V(c.pose());
+    CHECK(std::fabs(now[0] - 250.0f) < 1e-3f && std::fabs(now[1] + 120.0f) < 1e-3f);
+    CHECK(std::fabs(std::fabs(now[5]) - 0.70710678f) < 1e-4f &&
+          std::fabs(std::fabs(now[6]) - 0.70710678f) < 1e-4f);
+    CHECK(max_diff(now.data() + 7, out.data() + 7, N - 7) < 1e-4f); // joints unchanged
+    CHECK(V(c.step(out)) == RSMT_FLAG_HOLDING && max_diff(out.data(), now.data(), N) == 0.0f);
+    const std::array<float, 4> no_turn{{0.0f, 0.0f, 0.0f, 0.0f}};
+    const std::array<float, 3> nowhere{{NAN, 0.0f, 0.0f}};
+    EXPECT_ERROR(c.place(spot, no_turn), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_ERROR(c.place(nowhere, yaw90), RSMT_STATUS_NOT_FINITE);
+
+    // arrival(): none before an arrival, then sane residuals; a new target clears it.
+    CHECK(!V(c.arrival()).has_value());
+    std::vector<float> target = now;
+    target[0] += 80.0f; // 0.8 m forward (Unreal +X)
+    rsmt::Target t;
+    t.pose = target;
+    t.seconds = 0.6f;
+    V(c.set_target(t));
+    EXPECT_ERROR(c.place(spot, yaw90), RSMT_STATUS_INVALID_ARGUMENT); // a target pending
+    uint32_t flags = V(c.step(out));
+    CHECK(flags & RSMT_FLAG_IN_TRANSITION);
+    EXPECT_ERROR(c.place(spot, yaw90), RSMT_STATUS_INVALID_ARGUMENT); // mid-transition
+    CHECK(!V(c.arrival()).has_value());
+    bool out_of_range = (flags & RSMT_FLAG_OUT_OF_RANGE) != 0;
+    for (int k = 0; k < 60 && !(flags & RSMT_FLAG_ARRIVED); k++) {
+        flags = V(c.step(out));
+        out_of_range = out_of_range || (flags & RSMT_FLAG_OUT_OF_RANGE) != 0;
+    }
+    CHECK(flags & RSMT_FLAG_ARRIVED);
+    CHECK(!out_of_range); // the fixture's trained range is wide
+    const std::optional<rsmt::Arrival> a = V(c.arrival());
+    CHECK(a.has_value());
+    if (a) {
+        std::printf("arrival: root %.3g m, facing %.3g rad, joint %u %.3g rad\n",
+                    static_cast<double>(a->root_distance), static_cast<double>(a->facing_error),
+                    a->joint, static_cast<double>(a->max_joint_angle));
+        CHECK(std::isfinite(a->root_distance) && a->root_distance >= 0.0f &&
+              a->root_distance < 5.0f); // random weights: near the start, not the target
+        CHECK(a->facing_error >= 0.0f && a->facing_error <= 3.1416f);
+        CHECK(a->max_joint_angle >= 0.0f && a->max_joint_angle <= 3.1416f);
+        CHECK(a->joint < info.joint_count);
+    }
+    V(c.place(spot, yaw90)); // holding again: allowed
+    V(c.set_target(t));
+    CHECK(!V(c.arrival()).has_value());
+
+    // prepare(): a prepared target gives the poses of an unprepared twin.
+    rsmt::Character p = make(model, 42, RSMT_CONVENTION_UNREAL);
+    rsmt::Character q = make(model, 42, RSMT_CONVENTION_UNREAL);
+    V(p.prepare()); // nothing pending: nothing to do
+    V(p.place(spot, yaw90));
+    V(q.place(spot, yaw90));
+    V(p.set_target(t));
+    V(q.set_target(t));
+    V(p.prepare());
+    V(p.prepare()); // done already
+    std::vector<float> pp(N), qq(N);
+    float worst = 0.0f;
+    for (int k = 0; k < 8; k++) {
+        CHECK(V(p.step(pp)) == V(q.step(qq)));
+        worst = std::max(worst, max_diff(pp.data(), qq.data(), N));
+    }
+    std::printf("prepared vs unprepared: max |difference| %.3g cm\n", static_cast<double>(worst));
+    CHECK(worst <= 1e-3f); // cm in Unreal units: 1e-5 m
+
+    // prepare_batch(): the same for many characters, with per-character statuses.
+    std::vector<rsmt::Character> group;
+    group.push_back(make(model, 43));
+    group.push_back(make(model, 43));
+    group.push_back(make(model, 44)); // nothing pending
+    rsmt::Character twin = make(model, 43);
+    std::vector<float> start = current(group[0]);
+    start[2] += 1.0f;
+    t = rsmt::Target();
+    t.pose = start;
+    t.seconds = 0.8f;
+    V(group[0].set_target(t));
+    V(group[1].set_target(t));
+    V(twin.set_target(t));
+    std::vector<rsmt_status> statuses(3, RSMT_STATUS_PANIC);
+    V(rsmt::prepare_batch(group, statuses));
+    CHECK(statuses[0] == RSMT_STATUS_OK && statuses[1] == RSMT_STATUS_OK &&
+          statuses[2] == RSMT_STATUS_OK);
+    V(rsmt::prepare_batch(group));
+    V(rsmt::prepare_batch(std::vector<rsmt::Character>()));
+    worst = 0.0f;
+    std::vector<float> ga(N), gb(N);
+    for (int k = 0; k < 8; k++) {
+        V(group[0].step(ga));
+        V(twin.step(gb));
+        worst = std::max(worst, max_diff(ga.data(), gb.data(), N));
+        V(group[1].step(gb));
+        worst = std::max(worst, max_diff(ga.data(), gb.data(), N));
+    }
+    CHECK(worst <= 1e-5f);
+    EXPECT_WRAPPER_ERROR(rsmt::prepare_batch(group, rsmt::Span<rsmt_status>(statuses.data(), 1)),
+                         RSMT_STATUS_WRONG_SIZE);
+    CHECK(rsmt_destroy_character(group[1].id()) == RSMT_STATUS_OK); // stale behind its back
+    EXPECT_ERROR(rsmt::prepare_batch(group, statuses), RSMT_STATUS_PARTIAL);
+    CHECK(statuses[0] == RSMT_STATUS_OK && statuses[1] == RSMT_STATUS_STALE_HANDLE &&
+          statuses[2] == RSMT_STATUS_OK);
+    EXPECT_ERROR(group[1].prepare(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(group[1].pose(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(group[1].place(spot, yaw90), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(group[1].arrival(), RSMT_STATUS_STALE_HANDLE);
+
+    // joint_offsets(): 3 per joint, in any convention.
+    const std::vector<float> offsets = V(model.joint_offsets());
+    const std::vector<float> unity = V(model.joint_offsets(RSMT_CONVENTION_UNITY));
+    const std::vector<float> unreal = V(model.joint_offsets(RSMT_CONVENTION_UNREAL));
+    CHECK(offsets.size() == 3u * info.joint_count && unity.size() == offsets.size() &&
+          unreal.size() == offsets.size());
+    bool mirrored = all_finite(offsets), scaled = true;
+    for (uint32_t j = 0; j < info.joint_count; j++) {
+        mirrored = mirrored && unity[3 * j] == -offsets[3 * j] &&
+                   unity[3 * j + 1] == offsets[3 * j + 1] && unity[3 * j + 2] == offsets[3 * j + 2];
+        scaled = scaled && std::fabs(unreal[3 * j + 2] - 100.0f * offsets[3 * j + 1]) < 1e-3f;
+    }
+    CHECK(mirrored && scaled);
+    CHECK(offsets[1] > 0.0f); // the hips stand above the root
+    EXPECT_ERROR(model.joint_offsets(9), RSMT_STATUS_INVALID_ARGUMENT);
+
+    // convert_pose(): an Unreal character's pose is its native twin's, converted; and back.
+    rsmt::Character native = make(model, 45);
+    rsmt::Character engine = make(model, 45, RSMT_CONVENTION_UNREAL);
+    const std::vector<float> pn = current(native), pu = current(engine);
+    const std::vector<float> as_unreal =
+        V(rsmt::convert_pose(RSMT_CONVENTION_NATIVE, RSMT_CONVENTION_UNREAL, pn));
+    CHECK(as_unreal.size() == N && max_diff(as_unreal.data(), pu.data(), N) < 1e-3f);
+    std::vector<float> back(N);
+    V(rsmt::convert_pose(RSMT_CONVENTION_UNREAL, RSMT_CONVENTION_NATIVE, as_unreal, back));
+    CHECK(max_diff(back.data(), pn.data(), N) < 1e-5f);
+    std::vector<float> in_place = pn;
+    V(rsmt::convert_pose(RSMT_CONVENTION_NATIVE, RSMT_CONVENTION_UNITY, in_place, in_place));
+    V(rsmt::convert_pose(RSMT_CONVENTION_UNITY, RSMT_CONVENTION_NATIVE, in_place, in_place));
+    CHECK(max_diff(in_place.data(), pn.data(), N) < 1e-6f);
+    EXPECT_ERROR(rsmt::convert_pose(0, 1, rsmt::Span<const float>(pn.data(), N - 1)),
+                 RSMT_STATUS_WRONG_SIZE);
+    EXPECT_ERROR(rsmt::convert_pose(0, 7, pn), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_WRAPPER_ERROR(rsmt::convert_pose(0, 1, pn, rsmt::Span<float>(back.data(), N - 1)),
+                         RSMT_STATUS_WRONG_SIZE);
+    std::vector<float> nan_pose = pn;
+    nan_pose[3] = NAN;
+    EXPECT_ERROR(rsmt::convert_pose(0, 1, nan_pose, back), RSMT_STATUS_NOT_FINITE);
+
+    // A zero quaternion in an incoming pose is refused; never-issued handles are stale.
+    std::vector<float> zero_quat = pn;
+    for (int k = 0; k < 4; k++) zero_quat[10 + 4 * 2 + k] = 0.0f;
+    t = rsmt::Target();
+    t.pose = zero_quat;
+    EXPECT_ERROR(native.set_target(t), RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(rsmt::last_error().find("joint 2") != std::string::npos);
+    EXPECT_ERROR(native.push_frame(zero_quat), RSMT_STATUS_INVALID_ARGUMENT);
+    rsmt::Character never = rsmt::Character::adopt(
+        (static_cast<uint64_t>(3) << 56) | (static_cast<uint64_t>(999) << 32) | 4242u,
+        static_cast<uint32_t>(N));
+    EXPECT_ERROR(never.pose(), RSMT_STATUS_STALE_HANDLE);
+    EXPECT_ERROR(never.step(out), RSMT_STATUS_STALE_HANDLE);
+    (void)never.release();
+
+    // Retargeted characters give their pose in the rig's layout.
+    rsmt::Retarget rt = V(model.create_retarget(test_rig(model)));
+    rsmt::Character rigged = V(model.create_character(rt, 46, RSMT_CONVENTION_UNREAL));
+    std::vector<float> rig_out(rt.pose_floats());
+    V(rigged.step(rig_out));
+    const std::vector<float> rig_now = V(rigged.pose());
+    CHECK(rig_now.size() == rt.pose_floats() &&
+          max_diff(rig_now.data(), rig_out.data(), rig_out.size()) == 0.0f);
+}
+
 } // namespace
 
 int main(int argc, char **argv) {
@@ -853,6 +1053,7 @@ int main(int argc, char **argv) {
         test_save_restore(model);
         test_errors(model, path);
         test_retarget(model);
+        test_api_1_4(model);
         test_destroy_all(path);
 #if !defined(RSMT_NO_EXCEPTIONS)
     } catch (const rsmt::Error &e) {
