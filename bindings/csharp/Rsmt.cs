@@ -4,10 +4,12 @@
 //   * Rsmt.NativeMethods: one [DllImport] per function of include/rsmt.h, same names, same
 //     parameters (raw pointers, size_t as UIntPtr, handles as ulong), Cdecl, every #define of
 //     the header as a constant, and the header's structs (CharacterDesc, ClipView, TargetDesc,
-//     ModelInfo, RigDesc, RetargetInfo) with the same layout. tests/csharp_binding.rs checks all of it against the
-//     header, and the layouts against the C compiler's.
+//     ModelInfo, ModelOptions, RigDesc, RetargetInfo, Arrival) with the same layout.
+//     tests/csharp_binding.rs checks all of it against the header, and the layouts against the
+//     C compiler's.
 //   * Idiomatic wrappers: Model, Style, Character, Retarget (IDisposable, with finalizers), Rig,
-//     BatchStepper, RsmtException. Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
+//     BatchStepper, RsmtException; Library holds the library-wide calls (AbiVersion,
+//     ConvertPose, DestroyAll, ...). Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
 //     implicitly); an empty span is passed as NULL.
 //
 // Build: needs unsafe code (mcs -unsafe / "Allow unsafe code" in Unity) and Span<T> (C# 7.2:
@@ -86,6 +88,12 @@ namespace Rsmt
         Clamped = 4,
         /// <summary>No transition; the character holds its last frame.</summary>
         Holding = 8,
+        /// <summary>
+        /// Some joint's rotation is farther from the model's training rotations than any
+        /// training frame, by over 15 degrees: the pose may be broken. Only models whose bundle
+        /// records the range raise it (ModelInfo.HasPoseRange). ABI 1.4.
+        /// </summary>
+        OutOfRange = 16,
     }
 
     /// <summary>
@@ -244,6 +252,32 @@ namespace Rsmt
         public uint HasPae;
         /// <summary>RSMT_WEIGHTS_*: how the model holds its weight matrices. ABI 1.3.</summary>
         public uint Weights;
+        /// <summary>The bundle's format version (docs/bundle.md): 1 or 2. ABI 1.4.</summary>
+        public uint BundleFormat;
+        /// <summary>1 when every tensor matched its SHA-256 digest at load (format 2), else 0. ABI 1.4.</summary>
+        public uint Verified;
+        /// <summary>1 when the bundle records its training rotations, so steps can raise OutOfRange. ABI 1.4.</summary>
+        public uint HasPoseRange;
+    }
+
+    /// <summary>
+    /// rsmt_arrival: how far a transition's last pose ended from its target (ABI 1.4). Set
+    /// StructSize, call rsmt_get_arrival; Character.GetArrival wraps it.
+    /// </summary>
+    [StructLayout(LayoutKind.Sequential)]
+    public struct Arrival
+    {
+        public uint StructSize;
+        /// <summary>1 when the character has arrived since its last target (the fields below describe that arrival), else 0.</summary>
+        public uint Arrived;
+        /// <summary>Distance between the arrival pose's root and the target's, metres (whatever the convention).</summary>
+        public float RootDistance;
+        /// <summary>Angle between their root headings about the up axis, radians in [0, π].</summary>
+        public float FacingError;
+        /// <summary>The largest angle between a joint's local rotation and the target's, radians in [0, π].</summary>
+        public float MaxJointAngle;
+        /// <summary>That joint (model joint order).</summary>
+        public uint Joint;
     }
 
     /// <summary>rsmt_model_options (ABI 1.3). Set StructSize, call rsmt_model_options_default.</summary>
@@ -268,12 +302,13 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 3;
-        public const uint RSMT_ABI_VERSION = 65539;
+        public const uint RSMT_ABI_VERSION_MINOR = 4;
+        public const uint RSMT_ABI_VERSION = 65540;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
         public const uint RSMT_FLAG_HOLDING = 8;
+        public const uint RSMT_FLAG_OUT_OF_RANGE = 16;
         public const uint RSMT_CONVENTION_NATIVE = 0;
         public const uint RSMT_CONVENTION_UNITY = 1;
         public const uint RSMT_CONVENTION_UNREAL = 2;
@@ -329,6 +364,8 @@ namespace Rsmt
         public static extern Status rsmt_model_licence(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_model_joint_parents(ulong model, int* parents, UIntPtr count, UIntPtr* needed);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_model_joint_offsets(ulong model, uint convention, float* offsets, UIntPtr count, UIntPtr* needed);
 
         // Styles
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -366,6 +403,16 @@ namespace Rsmt
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_get_frames_left(ulong character, uint* frames);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_pose(ulong character, float* pose_out, UIntPtr n);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_place_character(ulong character, float* root_position, float* root_rotation);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_get_arrival(ulong character, Arrival* arrival);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_prepare_target(ulong character);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_prepare_batch(ulong* characters, UIntPtr count, Status* status_out);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_save_state(ulong character, void* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_restore_state(ulong character, void* buf, UIntPtr len);
@@ -387,6 +434,8 @@ namespace Rsmt
         public static extern Status rsmt_retarget_to_rig(ulong retarget, uint convention, float* model_pose, UIntPtr n, float* rig_pose_out, UIntPtr m);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_retarget_from_rig(ulong retarget, uint convention, float* rig_pose, UIntPtr m, float* model_pose_out, UIntPtr n);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_convert_pose(uint from, uint to, float* pose, float* pose_out, UIntPtr n);
     }
 
     /// <summary>
@@ -443,6 +492,32 @@ namespace Rsmt
                 NativeMethods.rsmt_last_error(p, (UIntPtr)buf.Length, &needed);
             }
             return Encoding.UTF8.GetString(buf, 0, Math.Max(0, Array.IndexOf(buf, (byte)0)));
+        }
+
+        /// <summary>
+        /// Converts one pose (10 + 4*k floats for a skeleton of k joints) from convention `from`
+        /// into `to`: positions change axes and units, rotations axes and handedness; joint order
+        /// and rest poses are untouched (Retarget maps between skeletons). `poseOut` must have as
+        /// many floats as `pose` and may be the same buffer; on error it is unchanged. ABI 1.4.
+        /// </summary>
+        public static void ConvertPose(Convention from, Convention to, ReadOnlySpan<float> pose, Span<float> poseOut)
+        {
+            Require(poseOut.Length == pose.Length, Status.WrongSize, "poseOut must have as many floats as pose");
+            Status s;
+            fixed (float* a = &MemoryMarshal.GetReference(pose))
+            fixed (float* b = &MemoryMarshal.GetReference(poseOut))
+            {
+                s = NativeMethods.rsmt_convert_pose((uint)from, (uint)to, a, b, (UIntPtr)pose.Length);
+            }
+            Check(s);
+        }
+
+        /// <summary>As ConvertPose(from, to, pose, poseOut), into a new array.</summary>
+        public static float[] ConvertPose(Convention from, Convention to, ReadOnlySpan<float> pose)
+        {
+            float[] output = new float[pose.Length];
+            ConvertPose(from, to, pose, output);
+            return output;
         }
 
         /// <summary>
@@ -690,6 +765,25 @@ namespace Rsmt
             }
             GC.KeepAlive(this);
             return parents;
+        }
+
+        /// <summary>
+        /// Every joint's rest offset from its parent, x y z per joint (3 * JointCount floats,
+        /// bundle order), in `convention`'s axes and units; offset 0 is the hips' rest position
+        /// above the root. With JointParents, the model's skeleton. ABI 1.4.
+        /// </summary>
+        public float[] JointOffsets(Convention convention = Convention.Native)
+        {
+            UIntPtr needed = UIntPtr.Zero;
+            Status probe = NativeMethods.rsmt_model_joint_offsets(Id, (uint)convention, null, UIntPtr.Zero, &needed);
+            if (probe != Status.BufferTooSmall) Library.Check(probe);
+            float[] offsets = new float[(int)needed.ToUInt64()];
+            fixed (float* p = offsets)
+            {
+                Library.Check(NativeMethods.rsmt_model_joint_offsets(Id, (uint)convention, p, (UIntPtr)offsets.Length, &needed));
+            }
+            GC.KeepAlive(this);
+            return offsets;
         }
 
         /// <summary>A new handle to built-in style `name`.</summary>
@@ -1039,6 +1133,105 @@ namespace Rsmt
                 Done(NativeMethods.rsmt_get_frames_left(Id, &frames));
                 return (int)frames;
             }
+        }
+
+        /// <summary>
+        /// Writes the current pose (what the last Step wrote, or the newest history pose before
+        /// any step; not Advance's interpolation) into `poseOut` (exactly PoseFloats floats)
+        /// without stepping. On error `poseOut` is unchanged. ABI 1.4.
+        /// </summary>
+        public void GetPose(Span<float> poseOut)
+        {
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(poseOut))
+            {
+                s = NativeMethods.rsmt_get_pose(Id, p, (UIntPtr)poseOut.Length);
+            }
+            Done(s);
+        }
+
+        /// <summary>The current pose, as GetPose(poseOut), in a new array.</summary>
+        public float[] GetPose()
+        {
+            float[] pose = NewPose();
+            GetPose(pose);
+            return pose;
+        }
+
+        /// <summary>
+        /// Places the character: moves and turns its whole history rigidly so that its root
+        /// stands at `rootPosition` (3 floats) facing the heading of `rootRotation` (4 floats,
+        /// x y z w; only its turn about the up axis is used), in the character's convention and
+        /// units. For spawning and teleporting; refused (Status.InvalidArgument) during a
+        /// transition or with a target pending. On error nothing changes. ABI 1.4.
+        /// </summary>
+        public void Place(ReadOnlySpan<float> rootPosition, ReadOnlySpan<float> rootRotation)
+        {
+            Library.Require(rootPosition.Length == 3, Status.WrongSize, "rootPosition needs 3 floats");
+            Library.Require(rootRotation.Length == 4, Status.WrongSize, "rootRotation needs 4 floats");
+            Status s;
+            fixed (float* p = &MemoryMarshal.GetReference(rootPosition))
+            fixed (float* r = &MemoryMarshal.GetReference(rootRotation))
+            {
+                s = NativeMethods.rsmt_place_character(Id, p, r);
+            }
+            Done(s);
+        }
+
+        /// <summary>
+        /// The residual of the character's last arrival since its last SetTarget (root
+        /// distance, facing error, largest joint angle and its joint), or null when it has not
+        /// arrived since then. Nothing snaps the pose onto the target: check these numbers when
+        /// a game needs the exact target. ABI 1.4.
+        /// </summary>
+        public Arrival? GetArrival()
+        {
+            Arrival a = new Arrival();
+            a.StructSize = (uint)sizeof(Arrival);
+            Done(NativeMethods.rsmt_get_arrival(Id, &a));
+            if (a.Arrived == 0) return null;
+            return a;
+        }
+
+        /// <summary>
+        /// Does a pending target's re-plan now, on the calling thread (a worker), so that the
+        /// next Step costs a steady step; the poses are the ones it would have had without this
+        /// call. Nothing to do when no target is pending; on error the target stays pending. ABI 1.4.
+        /// </summary>
+        public void Prepare()
+        {
+            Done(NativeMethods.rsmt_prepare_target(Id));
+        }
+
+        /// <summary>As PrepareBatch(characters, statusOut) without per-character statuses.</summary>
+        public static void PrepareBatch(IReadOnlyList<Character> characters)
+        {
+            PrepareBatch(characters, null);
+        }
+
+        /// <summary>
+        /// Prepare for many characters in one rsmt_prepare_batch call (one run of each network
+        /// per group of characters of one model). Characters without a pending target are left
+        /// alone. `statusOut` (null, or at least characters.Count entries) gets each character's
+        /// status, also when the call throws: Status.Partial when some failed (the first
+        /// failure's status when none was prepared); a failed character's target stays pending.
+        /// </summary>
+        public static void PrepareBatch(IReadOnlyList<Character> characters, Status[] statusOut)
+        {
+            Library.Require(characters != null, Status.NullArgument, "characters is null");
+            int n = characters.Count;
+            Library.Require(statusOut == null || statusOut.Length >= n, Status.WrongSize,
+                "statusOut needs characters.Count entries");
+            ulong[] handles = new ulong[n];
+            for (int i = 0; i < n; i++) handles[i] = characters[i] == null ? 0 : characters[i].Id;
+            Status s;
+            fixed (ulong* h = handles)
+            fixed (Status* st = statusOut)
+            {
+                s = NativeMethods.rsmt_prepare_batch(h, (UIntPtr)n, st);
+            }
+            GC.KeepAlive(characters);
+            Library.Check(s);
         }
 
         /// <summary>The whole state as a versioned blob (rollback, replays, save games).</summary>

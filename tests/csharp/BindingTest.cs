@@ -2,7 +2,8 @@
 // tests/fixtures/tiny.rsmt): struct layouts (printed as "layout ..." lines, compared with the C
 // compiler's by tests/csharp_binding.rs), load, model queries, characters, built-in and clip
 // styles, targets, single, advance and batch steps (batch equal to single), arrival on the
-// planned frame, save/restore, Dispose / finalizer semantics, and every error path: each comes
+// planned frame, save/restore, Dispose / finalizer semantics, ABI 1.4 (GetPose, Place,
+// GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), and every error path: each comes
 // back as RsmtException with the library's status and message. Raw NativeMethods calls cover
 // the NULL-pointer paths the wrappers never take. Prints "N passed, M failed"; exit code 0 only
 // when nothing failed. C# 7.2 (mcs -unsafe -langversion:7.2).
@@ -119,7 +120,7 @@ static unsafe class BindingTest
     static void PrintLayouts()
     {
         Type[] types = { typeof(CharacterDesc), typeof(ClipView), typeof(TargetDesc), typeof(ModelInfo),
-                         typeof(RigDesc), typeof(RetargetInfo), typeof(ModelOptions) };
+                         typeof(RigDesc), typeof(RetargetInfo), typeof(ModelOptions), typeof(Arrival) };
         foreach (Type t in types)
         {
             string c = "rsmt_" + Snake(t.Name);
@@ -808,6 +809,206 @@ static unsafe class BindingTest
         fromHistory.Dispose();
     }
 
+    // ABI 1.4: GetPose, Place, GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose, the
+    // new ModelInfo fields, zero quaternions and never-issued handles.
+    static void TestApi14(Model model)
+    {
+        Check(info.BundleFormat == 1 || info.BundleFormat == 2, "bundle format " + info.BundleFormat);
+        Check(info.Verified <= 1 && info.HasPoseRange <= 1, "verified, has pose range");
+        Check(info.BundleFormat == 2 || info.Verified == 0, "format 1 is never verified");
+        Check((uint)StepFlags.OutOfRange == NativeMethods.RSMT_FLAG_OUT_OF_RANGE, "OutOfRange flag");
+
+        // GetPose: the newest pose without stepping, equal to the last step's output.
+        Character c = model.CreateCharacter(41, Convention.Unreal);
+        float[] output = c.NewPose();
+        Check(c.Step(output) == StepFlags.Holding, "holding");
+        float[] now = c.GetPose();
+        Check(now.Length == N && MaxDiff(now, output) == 0, "GetPose equals the last step");
+        float[] into = new float[N];
+        c.GetPose(into);
+        Check(MaxDiff(into, output) == 0, "GetPose into a buffer");
+        float[] wrong = new float[N - 1];
+        wrong[0] = -7;
+        Fails(Status.WrongSize, "GetPose wrong size", delegate { c.GetPose(wrong); });
+        Check(wrong[0] == -7, "GetPose output untouched on error");
+        Fails(Status.NullArgument, "GetPose into nothing", delegate { c.GetPose(Span<float>.Empty); });
+
+        // Place: the root goes where asked (Unreal: cm, +Z up), facing the heading given.
+        float[] spot = { 250, -120, 0 };
+        float[] yaw90 = { 0, 0, 0.70710678f, 0.70710678f };
+        c.Place(spot, yaw90);
+        now = c.GetPose();
+        Check(Math.Abs(now[0] - 250) < 1e-3f && Math.Abs(now[1] + 120) < 1e-3f, "placed root " + now[0] + ", " + now[1]);
+        Check(Math.Abs(Math.Abs(now[5]) - 0.70710678f) < 1e-4f && Math.Abs(Math.Abs(now[6]) - 0.70710678f) < 1e-4f, "placed heading");
+        Check(MaxDiff(new ReadOnlySpan<float>(now, 7, N - 7), new ReadOnlySpan<float>(output, 7, N - 7)) < 1e-4f, "joints unchanged");
+        Check(c.Step(output) == StepFlags.Holding && MaxDiff(output, now) == 0, "holds the placed pose");
+        Fails(Status.InvalidArgument, "Place zero rotation", delegate { c.Place(spot, new float[4]); });
+        Fails(Status.NotFinite, "Place NaN", delegate { c.Place(new float[] { float.NaN, 0, 0 }, yaw90); });
+        Fails(Status.WrongSize, "Place short position", delegate { c.Place(new float[2], yaw90); }, true);
+        Fails(Status.WrongSize, "Place short rotation", delegate { c.Place(spot, new float[3]); }, true);
+
+        // GetArrival: none before an arrival, then sane residuals; a new target clears it.
+        Check(c.GetArrival() == null, "no arrival yet");
+        float[] target = (float[])now.Clone();
+        target[0] += 80; // 0.8 m forward (Unreal +X)
+        c.SetTarget(target, 0.6f);
+        Fails(Status.InvalidArgument, "Place with a target pending", delegate { c.Place(spot, yaw90); });
+        StepFlags f = c.Step(output);
+        Check((f & StepFlags.InTransition) != 0, "in transition");
+        Fails(Status.InvalidArgument, "Place mid-transition", delegate { c.Place(spot, yaw90); });
+        Check(c.GetArrival() == null, "no arrival mid-transition");
+        bool outOfRange = (f & StepFlags.OutOfRange) != 0;
+        for (int k = 0; k < 60 && (f & StepFlags.Arrived) == 0; k++)
+        {
+            f = c.Step(output);
+            outOfRange |= (f & StepFlags.OutOfRange) != 0;
+        }
+        Check((f & StepFlags.Arrived) != 0, "arrived");
+        Check(!outOfRange, "never out of range on the fixture");
+        Arrival? arrival = c.GetArrival();
+        Check(arrival.HasValue, "an arrival");
+        if (arrival.HasValue)
+        {
+            Arrival a = arrival.Value;
+            Console.WriteLine("arrival: root {0:G3} m, facing {1:G3} rad, joint {2} {3:G3} rad",
+                a.RootDistance, a.FacingError, a.Joint, a.MaxJointAngle);
+            Check(a.Arrived == 1 && a.StructSize == sizeof(Arrival), "arrival header");
+            Check(AllFinite(new[] { a.RootDistance }) && a.RootDistance >= 0 && a.RootDistance < 5, "root distance " + a.RootDistance);
+            Check(a.FacingError >= 0 && a.FacingError <= 3.1416f, "facing error " + a.FacingError);
+            Check(a.MaxJointAngle >= 0 && a.MaxJointAngle <= 3.1416f && a.Joint < info.JointCount, "joint angle");
+        }
+        c.Place(spot, yaw90); // holding again: allowed
+        c.SetTarget(target, 0.6f);
+        Check(c.GetArrival() == null, "a new target clears the arrival");
+        Arrival raw = new Arrival();
+        raw.StructSize = 8;
+        Is(Status.WrongSize, NativeMethods.rsmt_get_arrival(c.Id, &raw), "arrival struct size");
+        Is(Status.NullArgument, NativeMethods.rsmt_get_arrival(c.Id, null), "null arrival");
+
+        // Prepare: a prepared target gives the poses of an unprepared twin.
+        Character p = model.CreateCharacter(42, Convention.Unreal);
+        Character q = model.CreateCharacter(42, Convention.Unreal);
+        p.Prepare(); // nothing pending: nothing to do
+        p.Place(spot, yaw90);
+        q.Place(spot, yaw90);
+        p.SetTarget(target, 0.6f);
+        q.SetTarget(target, 0.6f);
+        p.Prepare();
+        p.Prepare(); // done already
+        float[] pp = new float[N], qq = new float[N];
+        float worst = 0;
+        bool sameFlags = true;
+        for (int k = 0; k < 8; k++)
+        {
+            sameFlags &= p.Step(pp) == q.Step(qq);
+            worst = Math.Max(worst, MaxDiff(pp, qq));
+        }
+        Console.WriteLine("prepared vs unprepared: max |difference| {0:G3} cm", worst);
+        Check(sameFlags && worst <= 1e-3f, "prepared equals unprepared (cm): " + worst);
+
+        // PrepareBatch: the same for many characters, with per-character statuses (native units).
+        var group = new List<Character> { model.CreateCharacter(43), model.CreateCharacter(43), model.CreateCharacter(44) };
+        Character twin = model.CreateCharacter(43);
+        float[] start = Current(group[0]);
+        start[2] += 1.0f;
+        group[0].SetTarget(start, 0.8f);
+        group[1].SetTarget(start, 0.8f);
+        twin.SetTarget(start, 0.8f);
+        Status[] statuses = { Status.Panic, Status.Panic, Status.Panic };
+        Character.PrepareBatch(group, statuses);
+        Check(statuses[0] == Status.Ok && statuses[1] == Status.Ok && statuses[2] == Status.Ok, "batch statuses");
+        Character.PrepareBatch(group);
+        Character.PrepareBatch(new List<Character>());
+        worst = 0;
+        float[] ga = new float[N], gb = new float[N];
+        for (int k = 0; k < 8; k++)
+        {
+            group[0].Step(ga);
+            twin.Step(gb);
+            worst = Math.Max(worst, MaxDiff(ga, gb));
+            group[1].Step(gb);
+            worst = Math.Max(worst, MaxDiff(ga, gb));
+        }
+        Check(worst <= 1e-5f, "batch-prepared equals unprepared: " + worst);
+        Fails(Status.WrongSize, "PrepareBatch short statuses", delegate { Character.PrepareBatch(group, new Status[1]); }, true);
+        Fails(Status.NullArgument, "PrepareBatch null", delegate { Character.PrepareBatch(null); }, true);
+        Is(Status.Ok, NativeMethods.rsmt_destroy_character(group[1].Id), "destroy behind its back");
+        Fails(Status.Partial, "PrepareBatch with a stale character", delegate { Character.PrepareBatch(group, statuses); });
+        Check(statuses[0] == Status.Ok && statuses[1] == Status.StaleHandle && statuses[2] == Status.Ok, "stale fails alone");
+        Fails(Status.StaleHandle, "stale Prepare", delegate { group[1].Prepare(); });
+        Fails(Status.StaleHandle, "stale GetPose", delegate { group[1].GetPose(); });
+        Fails(Status.StaleHandle, "stale Place", delegate { group[1].Place(spot, yaw90); });
+        Fails(Status.StaleHandle, "stale GetArrival", delegate { group[1].GetArrival(); });
+
+        // JointOffsets: 3 per joint, in any convention.
+        float[] offsets = model.JointOffsets();
+        float[] unity = model.JointOffsets(Convention.Unity);
+        float[] unreal = model.JointOffsets(Convention.Unreal);
+        Check(offsets.Length == 3 * info.JointCount && unity.Length == offsets.Length && unreal.Length == offsets.Length,
+            "offsets length " + offsets.Length);
+        bool mirrored = AllFinite(offsets), scaled = true;
+        for (int j = 0; j < info.JointCount; j++)
+        {
+            mirrored &= unity[3 * j] == -offsets[3 * j] && unity[3 * j + 1] == offsets[3 * j + 1] && unity[3 * j + 2] == offsets[3 * j + 2];
+            scaled &= Math.Abs(unreal[3 * j + 2] - 100 * offsets[3 * j + 1]) < 1e-3f;
+        }
+        Check(mirrored && scaled, "offsets in Unity and Unreal");
+        Check(offsets[1] > 0, "hips above the root");
+        Fails(Status.InvalidArgument, "JointOffsets unknown convention", delegate { model.JointOffsets((Convention)9); });
+        UIntPtr needed = UIntPtr.Zero;
+        Is(Status.Ok, NativeMethods.rsmt_model_joint_offsets(model.Id, 0, null, UIntPtr.Zero, &needed), "offsets size query");
+        Check(needed.ToUInt64() == 3 * info.JointCount, "offsets needed");
+
+        // ConvertPose: an Unreal character's pose is its native twin's, converted; and back.
+        Character native = model.CreateCharacter(45);
+        Character engine = model.CreateCharacter(45, Convention.Unreal);
+        float[] pn = Current(native), pu = Current(engine);
+        float[] asUnreal = Library.ConvertPose(Convention.Native, Convention.Unreal, pn);
+        Check(asUnreal.Length == N && MaxDiff(asUnreal, pu) < 1e-3f, "native to Unreal: " + MaxDiff(asUnreal, pu));
+        float[] back = new float[N];
+        Library.ConvertPose(Convention.Unreal, Convention.Native, asUnreal, back);
+        Check(MaxDiff(back, pn) < 1e-5f, "round trip: " + MaxDiff(back, pn));
+        float[] inPlace = (float[])pn.Clone();
+        Library.ConvertPose(Convention.Native, Convention.Unity, inPlace, inPlace);
+        Library.ConvertPose(Convention.Unity, Convention.Native, inPlace, inPlace);
+        Check(MaxDiff(inPlace, pn) < 1e-6f, "in-place round trip");
+        Fails(Status.WrongSize, "ConvertPose size", delegate { Library.ConvertPose(Convention.Native, Convention.Unity, new ReadOnlySpan<float>(pn, 0, N - 1)); });
+        Fails(Status.InvalidArgument, "ConvertPose convention", delegate { Library.ConvertPose(Convention.Native, (Convention)7, pn); });
+        Fails(Status.WrongSize, "ConvertPose output size", delegate { Library.ConvertPose(Convention.Native, Convention.Unity, pn, new float[N - 1]); }, true);
+        float[] nanPose = (float[])pn.Clone();
+        nanPose[3] = float.NaN;
+        Fails(Status.NotFinite, "ConvertPose NaN", delegate { Library.ConvertPose(Convention.Native, Convention.Unity, nanPose); });
+
+        // A zero quaternion in an incoming pose is refused; never-issued handles are stale.
+        float[] zeroQuat = (float[])pn.Clone();
+        for (int k = 0; k < 4; k++) zeroQuat[10 + 4 * 2 + k] = 0;
+        Fails(Status.InvalidArgument, "zero quaternion target", delegate { native.SetTarget(zeroQuat, 1); });
+        Check(Library.LastError().Contains("joint 2"), "the message names the joint: " + Library.LastError());
+        Fails(Status.InvalidArgument, "zero quaternion pushed frame", delegate { native.PushFrame(zeroQuat); });
+        var never = new Character((3UL << 56) | (999UL << 32) | 4242UL, N);
+        Fails(Status.StaleHandle, "never-issued GetPose", delegate { never.GetPose(); });
+        Fails(Status.StaleHandle, "never-issued Step", delegate { never.Step(output); });
+        never.Release();
+
+        // A retargeted character gives its pose in the rig's layout.
+        using (Retarget rt = model.CreateRetarget(TestRig(model, Convention.Unity)))
+        {
+            var o = new CharacterOptions();
+            o.Seed = 46;
+            o.Convention = Convention.Unreal;
+            o.Retarget = rt;
+            using (Character rigged = model.CreateCharacter(o))
+            {
+                float[] rigOut = rigged.NewPose();
+                rigged.Step(rigOut);
+                float[] rigNow = rigged.GetPose();
+                Check(rigNow.Length == rt.PoseFloats && MaxDiff(rigNow, rigOut) == 0, "rigged GetPose");
+            }
+        }
+        foreach (Character x in new[] { c, p, q, twin, native, engine }) x.Dispose();
+        foreach (Character x in group) x.Dispose();
+    }
+
     static string modelPath;
 
     static int Main(string[] args)
@@ -838,6 +1039,7 @@ static unsafe class BindingTest
             TestSaveRestore(model);
             TestErrors(model, path);
             TestRetarget(model);
+            TestApi14(model);
             model.Dispose();
             TestFinalizerThread(path);
             TestDestroyAll(path);
