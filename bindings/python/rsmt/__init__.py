@@ -17,6 +17,12 @@ rotations and offsets) to the model's joints; a :class:`Character` created with
 ``retarget=`` takes and gives rig poses (``10 + 4*K`` floats for K bones), and
 :meth:`Retarget.to_rig` / :meth:`Retarget.from_rig` convert poses offline.
 
+Also: :meth:`Character.pose` (the current pose without stepping), :meth:`Character.place`
+(spawn or teleport), :meth:`Character.arrival` (how far the last arrival ended from its target),
+:meth:`Character.prepare` / :func:`prepare_batch` (a new target's re-plan on a worker thread,
+before the next step), :meth:`Model.joint_offsets` (the skeleton's rest offsets) and
+:func:`convert_pose` (a pose from one convention into another).
+
 Every failing call raises :class:`RsmtError` with the status number, its name and the
 library's detailed message. Objects own C handles: close them with ``close()`` or use them as
 context managers; the garbage collector closes forgotten ones.
@@ -49,8 +55,9 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 __all__ = [
-    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "step_batch", "library", "library_path",
-    "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING",
+    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "prepare_batch",
+    "convert_pose", "library", "library_path",
+    "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING", "FLAG_OUT_OF_RANGE",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
 ]
 
@@ -58,6 +65,9 @@ FLAG_IN_TRANSITION = 1
 FLAG_ARRIVED = 2
 FLAG_CLAMPED = 4
 FLAG_HOLDING = 8
+#: Some joint's rotation is farther from the training rotations than any training frame, by over
+#: 15 degrees (the pose may be broken); only models with ``info.has_pose_range`` raise it.
+FLAG_OUT_OF_RANGE = 16
 
 CONVENTION_NATIVE = 0
 CONVENTION_UNITY = 1
@@ -78,8 +88,8 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
-#: The structs below are ABI 1.2's (``rsmt_rig_desc.reference``).
-_ABI_MINOR = 3
+#: The structs and functions below are ABI 1.4's (``rsmt_get_pose``, ``rsmt_arrival``, ...).
+_ABI_MINOR = 4
 
 
 class RsmtError(Exception):
@@ -105,7 +115,13 @@ class _ModelInfo(ctypes.Structure):
     _fields_ = [(n, c_uint32) for n in ("struct_size", "joint_count", "pos_joint_count", "pose_floats")] + [
         ("fps", c_float)] + [(n, c_uint32) for n in (
             "min_duration_frames", "max_duration_frames", "min_style_clip_frames", "max_style_clip_frames",
-            "style_count", "start_count", "min_start_frames", "phase_channels", "has_pae", "weights")]
+            "style_count", "start_count", "min_start_frames", "phase_channels", "has_pae", "weights",
+            "bundle_format", "verified", "has_pose_range")]
+
+
+class _Arrival(ctypes.Structure):
+    _fields_ = [("struct_size", c_uint32), ("arrived", c_uint32), ("root_distance", c_float),
+                ("facing_error", c_float), ("max_joint_angle", c_float), ("joint", c_uint32)]
 
 
 class _ModelOptions(ctypes.Structure):
@@ -220,6 +236,8 @@ def _declare(lib):
         "rsmt_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
         "rsmt_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
         "rsmt_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
+        "rsmt_model_joint_offsets": ([h, u32, fpm, sz, POINTER(sz)], st),
+        "rsmt_convert_pose": ([u32, u32, fp, fpm, sz], st),
         "rsmt_create_style": ([h, POINTER(_ClipView), POINTER(h)], st),
         "rsmt_get_builtin_style": ([h, c_char_p, POINTER(h)], st),
         "rsmt_destroy_style": ([h], st),
@@ -236,6 +254,11 @@ def _declare(lib):
         "rsmt_advance": ([h, c_float, fpm, sz, POINTER(u32)], st),
         "rsmt_get_root_motion": ([h, fpm, fpm], st),
         "rsmt_get_frames_left": ([h, POINTER(u32)], st),
+        "rsmt_get_pose": ([h, fpm, sz], st),
+        "rsmt_place_character": ([h, fp, fp], st),
+        "rsmt_get_arrival": ([h, POINTER(_Arrival)], st),
+        "rsmt_prepare_target": ([h], st),
+        "rsmt_prepare_batch": ([POINTER(h), sz, POINTER(u32)], st),
         "rsmt_save_state": ([h, c_void_p, sz, POINTER(sz)], st),
         "rsmt_restore_state": ([h, c_void_p, sz], st),
         "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
@@ -395,6 +418,26 @@ class ModelInfo:
     has_pae: bool
     #: How the model holds its weight matrices: ``"f32"``, ``"f16"`` or ``"bf16"``.
     weights: str
+    #: The bundle's format version (docs/bundle.md): 1 or 2.
+    bundle_format: int
+    #: Every tensor matched its SHA-256 digest at load (format 2); False for format 1 (no digests).
+    verified: bool
+    #: The bundle records its training rotations, so steps can raise ``FLAG_OUT_OF_RANGE``.
+    has_pose_range: bool
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """How far a transition's last pose ended from its target (:meth:`Character.arrival`).
+    Nothing snaps the pose onto the target: check these numbers when a game needs it exactly."""
+    #: Distance between the arrival pose's root and the target's, metres (whatever the convention).
+    root_distance: float
+    #: Angle between their root headings about the up axis, radians in [0, pi].
+    facing_error: float
+    #: The largest angle between a joint's local rotation and the target's, radians in [0, pi] ...
+    max_joint_angle: float
+    #: ... and that joint (model joint order).
+    joint: int
 
 
 class Model(_Handle):
@@ -410,7 +453,8 @@ class Model(_Handle):
         raw.struct_size = ctypes.sizeof(_ModelInfo)
         _call("rsmt_get_model_info", self._h, byref(raw))
         fields = {f: getattr(raw, f) for f, _ in _ModelInfo._fields_ if f != "struct_size"}
-        fields["has_pae"] = bool(fields["has_pae"])
+        for flag in ("has_pae", "verified", "has_pose_range"):
+            fields[flag] = bool(fields[flag])
         fields["weights"] = {v: k for k, v in WEIGHTS.items()}.get(fields["weights"], str(fields["weights"]))
         #: :class:`ModelInfo`.
         self.info = ModelInfo(**fields)
@@ -477,6 +521,15 @@ class Model(_Handle):
         out = np.zeros(self.info.joint_count, dtype=np.int32)
         needed = c_size_t(0)
         _call("rsmt_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out), byref(needed))
+        return out
+
+    def joint_offsets(self, convention: Union[str, int] = "native") -> np.ndarray:
+        """Every joint's rest offset from its parent, ``(joint_count, 3)`` in ``convention``'s axes
+        and units (bundle order); row 0 is the hips' rest position above the root. With
+        :attr:`parents` and :attr:`joint_names`, the model's skeleton."""
+        out = np.zeros((self.info.joint_count, 3), dtype=np.float32)
+        needed = c_size_t(0)
+        _call("rsmt_model_joint_offsets", self._live(), _convention(convention), _ptr(out), out.size, byref(needed))
         return out
 
     @property
@@ -684,12 +737,50 @@ class Character(_Handle):
         _call("rsmt_get_frames_left", self._live(), byref(v))
         return v.value
 
+    def pose(self, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """The current pose (what the last :meth:`step` returned, or the newest history pose
+        before any step; not :meth:`advance`'s interpolation), without stepping. ``out`` as in
+        :meth:`step`."""
+        o = np.empty(self.pose_floats, dtype=np.float32) if out is None else out
+        if o.dtype != np.float32 or not o.flags.c_contiguous:
+            raise ValueError("out must be a C-contiguous float32 array")
+        _call("rsmt_get_pose", self._live(), _ptr(o), o.size)
+        return o
+
+    def place(self, position: Sequence[float], rotation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)):
+        """Moves and turns the whole history rigidly so that the root stands at ``position``
+        (3 floats) facing the heading of ``rotation`` (x y z w; only its turn about the up axis is
+        used), in the character's convention and units: spawning, teleporting. Refused
+        (``INVALID_ARGUMENT``) during a transition or with a target pending."""
+        p = _f32(position, "position").reshape(-1)
+        r = _f32(rotation, "rotation").reshape(-1)
+        if p.shape != (3,) or r.shape != (4,):
+            raise RsmtError(STATUS["WRONG_SIZE"], f"position: {p.size} floats (3), rotation: {r.size} floats (4)",
+                            "rsmt_place_character")
+        _call("rsmt_place_character", self._live(), _ptr(p), _ptr(r))
+
+    def arrival(self) -> Optional[Arrival]:
+        """The residual of the last arrival since the last :meth:`set_target` (:class:`Arrival`),
+        or None when the character has not arrived since then."""
+        a = _Arrival()
+        a.struct_size = ctypes.sizeof(_Arrival)
+        _call("rsmt_get_arrival", self._live(), byref(a))
+        if not a.arrived:
+            return None
+        return Arrival(a.root_distance, a.facing_error, a.max_joint_angle, a.joint)
+
+    def prepare(self):
+        """Does a pending target's re-plan now, on this thread (a worker), so that the next step
+        costs a steady step; the poses are the ones it would have had without it. Nothing to do
+        when no target is pending; on error the target stays pending."""
+        _call("rsmt_prepare_target", self._live())
+
     def save(self) -> bytes:
         """The whole state as a versioned blob."""
         lib = library()
         needed = c_size_t(0)
         s = lib.rsmt_save_state(self._live(), None, 0, byref(needed))
-        if s != STATUS["BUFFER_TOO_SMALL"]:
+        if s != STATUS["BUFFER_TOO_SMALL"]:  # ABI 1.4's size query returns OK, older ones this
             _check(s, "rsmt_save_state")
         buf = ctypes.create_string_buffer(needed.value)
         _check(lib.rsmt_save_state(self._h, buf, len(buf), byref(needed)), "rsmt_save_state")
@@ -818,7 +909,7 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
     chars = list(characters)
     k = len(chars)
     n = max((c.pose_floats for c in chars), default=0)
-    hs = (c_uint64 * max(k, 1))(*[c._live() for c in chars])
+    hs = _handles(chars)
     poses = np.zeros((k, n), dtype=np.float32) if out is None else out
     if poses.dtype != np.float32 or poses.shape != (k, n) or not poses.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous float32 array of shape ({k}, {n})")
@@ -831,3 +922,38 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
         e.statuses, e.poses, e.flags = statuses, poses, flags
         raise e
     return poses, flags
+
+
+def _handles(chars: Sequence[Character]):
+    return (c_uint64 * max(len(chars), 1))(*[c._live() for c in chars])
+
+
+def prepare_batch(characters: Iterable[Character]):
+    """:meth:`Character.prepare` for many characters at once (one run of each network per
+    model), e.g. on a worker thread between ``set_target`` and the next step. Characters without a
+    pending target are left alone. When some fail, raises :class:`RsmtError` (``PARTIAL``, or the
+    failure's status when none was prepared) whose ``statuses`` holds one status per character; a
+    failed character's target stays pending."""
+    chars = list(characters)
+    statuses = np.zeros(len(chars), dtype=np.uint32)
+    s = library().rsmt_prepare_batch(_handles(chars), len(chars), statuses.ctypes.data_as(POINTER(c_uint32)))
+    if s != 0:
+        e = RsmtError(s, _last_error(), "rsmt_prepare_batch")
+        e.statuses = statuses
+        raise e
+
+
+def convert_pose(poses, from_convention: Union[str, int], to_convention: Union[str, int]) -> np.ndarray:
+    """Converts poses ``(..., n)`` (``n = 10 + 4*k`` for a skeleton of k joints) from one
+    coordinate convention into another: positions change axes and units, rotations axes and
+    handedness; joint order and rest poses are untouched (:class:`Retarget` maps between
+    skeletons). Returns a new array of the same shape."""
+    a = _f32(poses, "poses")
+    if a.ndim == 0:
+        raise RsmtError(STATUS["WRONG_SIZE"], "poses: a scalar, expected (..., n)", "rsmt_convert_pose")
+    rows = a.reshape(-1, a.shape[-1])
+    out = np.empty_like(rows)
+    src, dst = _convention(from_convention), _convention(to_convention)
+    for i, r in enumerate(rows):
+        _call("rsmt_convert_pose", src, dst, _ptr(r), _ptr(out[i]), r.shape[0])
+    return out.reshape(a.shape)
