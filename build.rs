@@ -4,7 +4,8 @@
 //!    `RSMT_WRITE_HEADER=1` (tests/header.rs fails when the two differ);
 //! 2. picks the bundle `rsmt_load_default_model` embeds: `models/default.rsmt`, else the tiny
 //!    test fixture `tests/fixtures/tiny.rsmt`, else none (`RSMT_DEFAULT_BUNDLE`, cfg
-//!    `rsmt_default_bundle`).
+//!    `rsmt_default_bundle`);
+//! 3. names the shared library after itself (SONAME / install name).
 
 use std::env;
 use std::fs;
@@ -26,6 +27,23 @@ fn main() {
     );
     default_bundle(&root);
     header(&root, &out_dir);
+    install_name();
+}
+
+/// The shared library's own name, so that a host finds it by that name wherever it is staged:
+/// the Linux SONAME `librsmt.so`, and on Apple targets the install name
+/// `@rpath/librsmt.dylib` (not rustc's absolute target/ path, which a weak-linked host would
+/// fail to resolve on another machine).
+fn install_name() {
+    match env::var("CARGO_CFG_TARGET_OS").as_deref() {
+        Ok("linux") | Ok("android") => {
+            println!("cargo:rustc-cdylib-link-arg=-Wl,-soname,librsmt.so")
+        }
+        Ok("macos") | Ok("ios") => {
+            println!("cargo:rustc-cdylib-link-arg=-Wl,-install_name,@rpath/librsmt.dylib")
+        }
+        _ => {}
+    }
 }
 
 fn default_bundle(root: &Path) {

@@ -43,10 +43,14 @@
  *   step; the worker's call must have returned before that step (else RSMT_STATUS_BUSY).
  *
  * DETERMINISM
- *   A character's poses depend only on its model, inputs and seed: the same calls give the
- *   same bits on every run on the same CPU features. rsmt_step and rsmt_step_batch agree
- *   within 1e-5 (the batched products sum in another order) but are not bit-identical with
- *   f32 weights; for lockstep netcode step every peer's characters the same way.
+ *   Bit-reproducible: the same calls with the same inputs and seeds give the same bits on
+ *   every run on CPUs with the same features (AVX-512, AVX2 or neither), whatever the thread;
+ *   rsmt_prepare_target before rsmt_step, or rsmt_prepare_batch before rsmt_step_batch of the
+ *   same characters, gives the bits the step alone would have. Not bit-identical (within
+ *   1e-5 of each other): a character stepped by rsmt_step and by rsmt_step_batch, or in
+ *   batches of other compositions, since the networks' products sum in another order per
+ *   batch size. For lockstep netcode, step the same characters in the same batches, in the
+ *   same order, on every peer.
  *
  * UNITS AND LAYOUTS
  *   Time: model frames at the model's fps (rsmt_model_info.fps); durations in seconds.
