@@ -101,7 +101,8 @@
 #define RSMT_FLAG_IN_TRANSITION 1
 
 /**
- * Step flag: the frame is the transition's last one (the network's attempt at the target).
+ * Step flag: the frame is the transition's last one: the network's attempt at the target, on
+ * time. It does not promise the pose equals the target; `rsmt_get_arrival` gives how far it is.
  */
 #define RSMT_FLAG_ARRIVED 2
 
@@ -788,14 +789,17 @@ rsmt_status rsmt_target_desc_default(struct rsmt_target_desc *desc);
  * the middle of a transition: it re-plans from the current frame). The duration becomes
  * `round(seconds * fps)` model frames, clamped to the model's range; the transition's frames
  * carry `RSMT_FLAG_IN_TRANSITION`, its last `RSMT_FLAG_ARRIVED`, then the character holds.
- * The noise is drawn from the character's seeded stream (scaled by its noise scale). The
- * networks run at the next step.
+ * A target whose root is farther from the character's than 8 m/s times the duration (more than
+ * a sprint) is moved toward it along the line between them until it is that far, and the
+ * transition is flagged `RSMT_FLAG_CLAMPED`. The noise is drawn from the character's seeded
+ * stream (scaled by its noise scale). The networks run at the next step, or earlier in
+ * `rsmt_prepare_target`.
  *
  * Errors, with the character unchanged: `RSMT_STATUS_NULL_ARGUMENT` (`desc` or `desc->target`
  * NULL), `RSMT_STATUS_WRONG_SIZE` (`struct_size`, `pose_floats`), `RSMT_STATUS_INVALID_ARGUMENT`
  * (unknown flags, `target_prev` together with `RSMT_TARGET_USE_ROOT_VELOCITY`, seconds <= 0,
- * misaligned pointers), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite value in a pose, the
- * velocity or the seconds), the handle statuses, `RSMT_STATUS_BUSY`.
+ * misaligned pointers, a zero quaternion), `RSMT_STATUS_NOT_FINITE` (a NaN or infinite value
+ * in a pose, the velocity or the seconds), the handle statuses, `RSMT_STATUS_BUSY`.
  *
  * # Safety
  * `desc` must point to a readable `rsmt_target_desc` whose pose pointers hold

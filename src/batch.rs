@@ -677,6 +677,8 @@ pub fn step_batch(
             )));
         }
     }
+    // A group that does not run (its engine could not be made) keeps flags 0.
+    flags.fill(StepFlags::NONE);
     for_each_group(scratch, characters, "stepped", |engine, chars, group| {
         let r = engine.step_group(chars, group, outs, stride, flags);
         if r.is_err() {

@@ -226,8 +226,9 @@ pub fn saved_state(c: u64) -> Option<Vec<u8>> {
     use rsmt::ffi::RsmtStatus as S;
     use rsmt::ffi::character::rsmt_save_state;
     let mut need = 0usize;
+    // A size query succeeds (ABI 1.4; a library before it said BUFFER_TOO_SMALL).
     let s = unsafe { rsmt_save_state(c, std::ptr::null_mut(), 0, &mut need) };
-    if s != S::BufferTooSmall {
+    if s != S::Ok && s != S::BufferTooSmall {
         return None;
     }
     let mut b = vec![0u8; need];
