@@ -651,17 +651,37 @@ pub fn step_batch(
     stride: usize,
     flags: &mut [StepFlags],
 ) -> Result<()> {
+    check_batch(characters, outs.len(), stride, flags.len())?;
+    // A group that does not run (its engine could not be made) keeps flags 0.
+    flags.fill(StepFlags::NONE);
+    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
+        let r = engine.step_group(chars, group, outs, stride, flags);
+        if r.is_err() {
+            for &i in group {
+                flags[i] = StepFlags::NONE;
+            }
+        }
+        r
+    })
+}
+
+/// The argument checks of [`step_batch`], given its outputs' lengths: `flags` and `outs` sized
+/// for the characters, `stride` fitting every pose, every character with a style.
+pub(crate) fn check_batch(
+    characters: &[&mut Character],
+    outs: usize,
+    stride: usize,
+    flags: usize,
+) -> Result<()> {
     let n = characters.len();
-    if flags.len() != n {
+    if flags != n {
         return Err(Error::WrongSize(format!(
-            "{} flags for {n} characters",
-            flags.len()
+            "{flags} flags for {n} characters"
         )));
     }
-    if outs.len() != n * stride {
+    if outs != n * stride {
         return Err(Error::WrongSize(format!(
-            "{} output floats for {n} characters × stride {stride}",
-            outs.len()
+            "{outs} output floats for {n} characters × stride {stride}"
         )));
     }
     for (i, ch) in characters.iter().enumerate() {
@@ -677,17 +697,7 @@ pub fn step_batch(
             )));
         }
     }
-    // A group that does not run (its engine could not be made) keeps flags 0.
-    flags.fill(StepFlags::NONE);
-    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
-        let r = engine.step_group(chars, group, outs, stride, flags);
-        if r.is_err() {
-            for &i in group {
-                flags[i] = StepFlags::NONE;
-            }
-        }
-        r
-    })
+    Ok(())
 }
 
 /// Does the work of every pending target among `characters` now, batched as [`step_batch`]

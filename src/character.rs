@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
 
 use crate::batch::Engine;
+use crate::clock::{Clock, Tick};
 use crate::error::{Error, Result, check_finite};
 use crate::features::{
     CONTEXT, Layout, canonical_frame, check_pose_values, check_within_limit, pae_features,
@@ -28,7 +29,7 @@ use crate::features::{
 use crate::geometry::{CanonicalFrame, quat_apply, quat_inv, quat_mul, quat_normalize, yaw_quat};
 use crate::model::Model;
 use crate::post::Post;
-use crate::style::{Style, lerp_pose};
+use crate::style::Style;
 
 /// Status flags of a step (and of `set_target`: only [`StepFlags::CLAMPED`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -167,16 +168,6 @@ pub(crate) struct Plan {
     pub phase: Vec<f32>,
 }
 
-#[derive(Clone, Debug)]
-struct Advance {
-    ready: bool,
-    /// Model frames elapsed since `cur`, in [0, 1).
-    acc: f64,
-    prev: Vec<f32>,
-    cur: Vec<f32>,
-    tmp: Vec<f32>,
-}
-
 /// Everything `save_state` writes.
 #[derive(Clone, Debug)]
 pub(crate) struct State {
@@ -195,10 +186,10 @@ pub(crate) struct State {
     pub tr: Transition,
     pub plan: Plan,
     last_flags: StepFlags,
-    emitted_pos: Vec3,
-    emitted_rot: Quat,
+    pub emitted_pos: Vec3,
+    pub emitted_rot: Quat,
     motion: RootMotion,
-    adv: Advance,
+    pub adv: Clock,
 }
 
 /// Per-character work buffers (not state).
@@ -379,13 +370,7 @@ impl Character {
             emitted_pos,
             emitted_rot,
             motion: RootMotion::default(),
-            adv: Advance {
-                ready: false,
-                acc: 0.0,
-                prev: vec![0.0; n],
-                cur: vec![0.0; n],
-                tmp: vec![0.0; n],
-            },
+            adv: Clock::new(n),
         };
         let j = lay.joints;
         let sc = Scratch {
@@ -760,7 +745,8 @@ impl Character {
     /// Returns the union of the flags of the steps taken, or the current status when none was
     /// due. Root motion is reported between consecutive `advance` outputs. An error in the
     /// first model frame leaves the character as it was; one in a later frame keeps the frames
-    /// stepped before it.
+    /// stepped before it. The clock is [`crate::clock`]'s; `advance_batch` there does this for
+    /// many characters at once.
     pub fn advance(&mut self, dt_seconds: f32, out: &mut [f32]) -> Result<StepFlags> {
         let n = self.lay.pose;
         if out.len() != n {
@@ -769,74 +755,21 @@ impl Character {
                 out.len()
             )));
         }
-        if !(dt_seconds.is_finite() && dt_seconds >= 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "dt = {dt_seconds} s must be finite and >= 0"
-            )));
-        }
-        let was_ready = self.st.adv.ready;
-        if !was_ready {
-            let s = self.slot(CONTEXT - 1);
-            let (hist, adv) = (&self.st.hist, &mut self.st.adv);
-            adv.prev.copy_from_slice(&hist[s * n..(s + 1) * n]);
-            adv.cur.copy_from_slice(&hist[s * n..(s + 1) * n]);
-            adv.acc = 0.0;
-            adv.ready = true;
-        }
-        let (emit_pos, emit_rot) = (self.st.emitted_pos, self.st.emitted_rot);
-        let max_steps = (self.lay.fps.ceil() as f64).max(1.0);
-        let mut acc = self.st.adv.acc + dt_seconds as f64 * self.lay.fps as f64;
-        if acc >= max_steps + 1.0 {
-            acc = max_steps + acc.fract();
-        }
-        let mut flags = StepFlags::NONE;
-        let mut stepped = false;
-        while acc >= 1.0 {
-            let mut tmp = std::mem::take(&mut self.st.adv.tmp);
-            let r = self.step_inner(&mut tmp);
-            let adv = &mut self.st.adv;
-            adv.tmp = tmp;
-            let f = match r {
-                Ok(f) => f,
+        crate::clock::check_dt(dt_seconds)?;
+        let mut tick = Tick::begin(self, dt_seconds);
+        while tick.due() {
+            let mut frame = std::mem::take(&mut self.st.adv.tmp);
+            let r = self.step_inner(&mut frame);
+            self.st.adv.tmp = frame;
+            match r {
+                Ok(f) => tick.stepped(self, f),
                 Err(e) => {
-                    (self.st.emitted_pos, self.st.emitted_rot) = (emit_pos, emit_rot);
-                    if !stepped {
-                        // Nothing was stepped: undo the set-up too (the state is as before).
-                        adv.ready = was_ready;
-                    }
+                    tick.fail(self);
                     return Err(e);
                 }
-            };
-            std::mem::swap(&mut adv.prev, &mut adv.cur);
-            std::mem::swap(&mut adv.cur, &mut adv.tmp);
-            flags |= f;
-            stepped = true;
-            acc -= 1.0;
-            adv.acc = acc;
+            }
         }
-        self.st.adv.acc = acc;
-        lerp_pose(&self.st.adv.prev, &self.st.adv.cur, acc as f32, out);
-        if !stepped {
-            flags = if self.is_in_transition() {
-                let c = if self.st.plan.active {
-                    self.st.plan.clamped
-                } else {
-                    self.st.tr.clamped
-                };
-                StepFlags::IN_TRANSITION
-                    | if c {
-                        StepFlags::CLAMPED
-                    } else {
-                        StepFlags::NONE
-                    }
-            } else {
-                StepFlags::HOLDING
-            };
-        }
-        self.st.emitted_pos = emit_pos;
-        self.st.emitted_rot = emit_rot;
-        self.emit(out);
-        Ok(flags)
+        Ok(tick.finish(self, out))
     }
 
     // --- history ---------------------------------------------------------------------------
@@ -859,7 +792,7 @@ impl Character {
     }
 
     /// Root motion from the last emitted pose to `pose`, which becomes the last emitted.
-    fn emit(&mut self, pose: &[f32]) {
+    pub(crate) fn emit(&mut self, pose: &[f32]) {
         let (p, r) = root_of(pose);
         let d = p - self.st.emitted_pos;
         let inv = quat_inv(self.st.emitted_rot);
@@ -1304,7 +1237,7 @@ impl Character {
         if !(acc.is_finite() && (0.0..1.0).contains(&acc)) {
             return Err(bad("bad advance time"));
         }
-        let adv = Advance {
+        let adv = Clock {
             ready,
             acc,
             prev: r.f32s(n)?,
@@ -1487,6 +1420,7 @@ mod tests {
     use super::*;
 
     use crate::model::test_fixture as model;
+    use crate::style::lerp_pose;
 
     #[test]
     fn a_new_character_holds_its_start_pose() {

@@ -5,7 +5,8 @@
 //!   [`nets`] (tract graphs, optimised once, shared) and dry-runs them.
 //! - [`style`]: a style clip encoded once by the `style` graph into immutable caches.
 //! - [`character`]: per-character state (history, transition, noise); `set_target` plans,
-//!   `step` runs the `step` graph and post-processes; [`batch`] steps many characters per run.
+//!   `step` runs the `step` graph and post-processes; [`batch`] steps many characters per run;
+//!   [`clock`] turns engine time into model steps and interpolated poses, for one or many.
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
 //!   (engine axes and units), [`retarget`] (model joints to a user rig and back).
@@ -18,6 +19,7 @@ pub mod batch;
 pub mod bundle;
 pub mod bvh;
 pub mod character;
+pub mod clock;
 pub mod convention;
 pub mod error;
 pub mod features;
