@@ -39,21 +39,27 @@
  *   keeps no per-thread state but the last-error message: any thread may end at any time.
  *   Moving a re-plan off the game thread: rsmt_set_target (game thread), then
  *   rsmt_prepare_target or rsmt_prepare_batch on a worker (the target and phase networks and
- *   the warm-up), then the next rsmt_step / rsmt_step_batch on the game thread costs a steady
- *   step; the worker's call must have returned before that step (else RSMT_STATUS_BUSY).
+ *   the warm-up), then the next rsmt_step / rsmt_step_batch (or rsmt_advance /
+ *   rsmt_advance_batch) on the game thread costs a steady step; the worker's call must have
+ *   returned before that step (else RSMT_STATUS_BUSY). Batch calls on different threads may
+ *   run at once when they share no character.
  *
  * DETERMINISM
  *   Bit-reproducible: the same calls with the same inputs and seeds give the same bits on
  *   every run on CPUs with the same features (AVX-512, AVX2 or neither), whatever the thread;
  *   rsmt_prepare_target before rsmt_step, or rsmt_prepare_batch before rsmt_step_batch of the
- *   same characters, gives the bits the step alone would have. Not bit-identical (within
- *   1e-5 of each other): a character stepped by rsmt_step and by rsmt_step_batch, or in
- *   batches of other compositions, since the networks' products sum in another order per
- *   batch size. For lockstep netcode, step the same characters in the same batches, in the
- *   same order, on every peer.
+ *   same characters, gives the bits the step alone would have; rsmt_advance_batch steps, in
+ *   each round, the bits rsmt_step_batch gives the characters due a frame in it. Not
+ *   bit-identical (within 1e-5 of each other): a character stepped by rsmt_step and by
+ *   rsmt_step_batch, or advanced by rsmt_advance and by rsmt_advance_batch, or in batches of
+ *   other compositions, since the networks' products sum in another order per batch size.
+ *   For lockstep netcode, step (or advance, with the same dt) the same characters in the same
+ *   batches, in the same order, on every peer.
  *
  * UNITS AND LAYOUTS
  *   Time: model frames at the model's fps (rsmt_model_info.fps); durations in seconds.
+ *   rsmt_step steps one model frame; rsmt_advance and rsmt_advance_batch take engine time in
+ *   seconds, step the frames it makes due and interpolate between the last two.
  *   Native convention: right-handed, +Y up, +Z the character's front, +X its left, metres.
  *   A pose is 10 + 4*J floats (rsmt_model_info.pose_floats): root position (3), root rotation
  *   quaternion (x, y, z, w), hips position relative to the root in the root's frame (3), then
@@ -87,13 +93,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 4
+#define RSMT_ABI_VERSION_MINOR 5
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65540
+#define RSMT_ABI_VERSION 65541
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -1037,6 +1043,49 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
                             size_t n_each,
                             uint32_t *flags_out,
                             rsmt_status *status_out);
+
+/**
+ * Advances `count` characters by `dt_seconds` of engine time (finite, >= 0), as `rsmt_advance`
+ * would one by one: each character's clock adds the time at its model's fps, the characters
+ * due a model frame step together as in `rsmt_step_batch` (one network run per group of one
+ * model and style key length; a character due k frames takes part in k such rounds), and
+ * each writes the pose interpolated between its last two model frames. At most one second of
+ * model frames per character and call; a longer gap is dropped. The arguments and results are
+ * `rsmt_step_batch`'s: character `i`'s pose goes to `poses_out + i * n_each` (its
+ * `pose_floats` floats, its own convention; `n_each` at least the largest `pose_floats`,
+ * floats past a character's pose left alone), its `RSMT_FLAG_*` bits to `flags_out[i]` (the
+ * union of the flags of its steps, or its current state when none was due) and its status to
+ * `status_out[i]` (`flags_out` and `status_out` may be NULL; each has `count` entries).
+ * `characters` may be NULL when `count` is 0. A character may appear only once. Each
+ * character has one clock, shared with `rsmt_advance`; `rsmt_step` does not update it.
+ * (ABI 1.5)
+ *
+ * Returns `RSMT_STATUS_OK` when every character advanced. When some fail (a stale handle, a
+ * character busy on another thread, `n_each` too small, a failed network run for its group)
+ * the others still advance: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's
+ * status when none advanced, and a failed character's `status_out` entry says why, its
+ * `flags_out` entry is 0 and its pose floats are unchanged; a failure in its first model
+ * frame of the call leaves it as it was, one in a later frame keeps the frames stepped before
+ * it. Argument errors of the call itself (`RSMT_STATUS_NOT_FINITE` or
+ * `RSMT_STATUS_INVALID_ARGUMENT` for `dt_seconds`, checked first; `RSMT_STATUS_NULL_ARGUMENT`
+ * for NULL `characters` or `poses_out`; `RSMT_STATUS_INVALID_ARGUMENT` for misaligned arrays
+ * or sizes that overflow) write nothing and advance nothing.
+ *
+ * Threading: concurrent batches on different threads are fine when they share no character.
+ * Determinism: each round's model frames are the bits `rsmt_step_batch` gives the characters
+ * due in it (in the order of `characters`); they are within 1e-5 of `rsmt_advance`'s one by
+ * one.
+ *
+ * # Safety
+ * As `rsmt_step_batch`.
+ */
+rsmt_status rsmt_advance_batch(const rsmt_character *characters,
+                               size_t count,
+                               float dt_seconds,
+                               float *poses_out,
+                               size_t n_each,
+                               uint32_t *flags_out,
+                               rsmt_status *status_out);
 
 /**
  * Fills `*options` with the defaults listed at each field of `rsmt_model_options`. Set

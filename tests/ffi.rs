@@ -1305,6 +1305,26 @@ fn a_steady_step_allocates_no_more_than_the_core() {
     println!(
         "allocations: rsmt_step {ffi_allocs} (core {core_allocs}), rsmt_step_batch(3) {ffi_batch} (core {core_batch})"
     );
+
+    // rsmt_advance_batch of holding characters (no network runs): none, once its buffers grew.
+    let still: Vec<_> = (0..3).map(|s| create_seeded(m, 10 + s, 0)).collect();
+    let advance = |outs: &mut [f32]| unsafe {
+        rsmt::ffi::clock::rsmt_advance_batch(
+            still.as_ptr(),
+            3,
+            0.05,
+            outs.as_mut_ptr(),
+            n,
+            null_mut(),
+            null_mut(),
+        )
+    };
+    for _ in 0..3 {
+        ok(advance(&mut outs));
+    }
+    let a0 = allocs();
+    ok(advance(&mut outs));
+    assert_eq!(allocs() - a0, 0, "a holding rsmt_advance_batch allocated");
     rsmt_destroy_all();
 }
 

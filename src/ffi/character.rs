@@ -22,6 +22,7 @@ use super::style::{
 use super::{RsmtCharacter, RsmtModel, RsmtRetarget, RsmtStyle};
 use crate::batch::{BatchScratch, prepare_batch, step_batch};
 use crate::character::{Character, Start, StepFlags};
+use crate::clock::ClockScratch;
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
 
@@ -968,11 +969,12 @@ pub unsafe extern "C" fn rsmt_restore_state(
 // ---------------------------------------------------------------------------------------------
 // batch
 
-/// Buffers of `rsmt_step_batch`, reused across calls so that a steady-state batch allocates
+/// Buffers of `rsmt_step_batch` and `rsmt_advance_batch`, reused across calls so that a steady-state batch allocates
 /// nothing here. `locks` and `refs` are always empty between calls.
 #[derive(Default)]
 struct BatchCtx {
     scratch: BatchScratch,
+    clocks: ClockScratch,
     arcs: Vec<Arc<Guarded<FfiCharacter>>>,
     /// Position in the caller's array of each entry of `arcs`, then of each locked character.
     at: Vec<usize>,
@@ -1127,21 +1129,62 @@ pub unsafe extern "C" fn rsmt_step_batch(
     status_out: *mut RsmtStatus,
 ) -> RsmtStatus {
     ffi_boundary!({
-        if count == 0 {
-            return Ok(());
+        unsafe {
+            batch_call(
+                characters,
+                count,
+                poses_out,
+                n_each,
+                flags_out,
+                status_out,
+                "stepped",
+                |b| step_batch(b.scratch, b.chars, b.outs, b.stride, b.flags),
+            )
         }
-        let hs = unsafe { ptr::in_slice(characters, count, "characters") }?;
-        let total = count.checked_mul(n_each).ok_or_else(|| {
-            Error::InvalidArgument(format!("count {count} * n_each {n_each} overflows"))
-        })?;
-        if poses_out.is_null() {
-            return Err(Error::NullArgument("poses_out".into()));
-        }
-        let outs = unsafe { ptr::out_slice(poses_out, total, "poses_out") }?;
-        let mut fl = unsafe { Failures::new(count, flags_out, status_out) }?;
-        with_batch_ctx(|ctx| batch_in(ctx, hs, outs, n_each, &mut fl));
-        fl.result(count, "stepped")
     })
+}
+
+/// A batch call's work on the characters it locked, with the context's scratch: native poses
+/// out at `stride`, one flag each.
+pub(super) struct BatchRun<'a, 'c> {
+    pub scratch: &'a mut BatchScratch,
+    pub clocks: &'a mut ClockScratch,
+    pub chars: &'a mut [&'c mut Character],
+    pub outs: &'a mut [f32],
+    pub stride: usize,
+    pub flags: &'a mut [StepFlags],
+}
+
+/// The body of `rsmt_step_batch` and `rsmt_advance_batch` (see them): checks the arguments,
+/// locks the characters and runs `run` on them.
+///
+/// # Safety
+/// As `rsmt_step_batch`.
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn batch_call(
+    characters: *const RsmtCharacter,
+    count: usize,
+    poses_out: *mut f32,
+    n_each: usize,
+    flags_out: *mut u32,
+    status_out: *mut RsmtStatus,
+    done: &str,
+    run: impl FnOnce(BatchRun<'_, '_>) -> Result<()>,
+) -> Result<()> {
+    if count == 0 {
+        return Ok(());
+    }
+    let hs = unsafe { ptr::in_slice(characters, count, "characters") }?;
+    let total = count.checked_mul(n_each).ok_or_else(|| {
+        Error::InvalidArgument(format!("count {count} * n_each {n_each} overflows"))
+    })?;
+    if poses_out.is_null() {
+        return Err(Error::NullArgument("poses_out".into()));
+    }
+    let outs = unsafe { ptr::out_slice(poses_out, total, "poses_out") }?;
+    let mut fl = unsafe { Failures::new(count, flags_out, status_out) }?;
+    with_batch_ctx(|ctx| batch_in(ctx, hs, outs, n_each, &mut fl, run));
+    fl.result(count, done)
 }
 
 /// Looks up and locks (without waiting) the characters of `hs` into `ctx.arcs` order: each
@@ -1251,9 +1294,11 @@ fn batch_in(
     outs: &mut [f32],
     n_each: usize,
     fl: &mut Failures<'_>,
+    run: impl FnOnce(BatchRun<'_, '_>) -> Result<()>,
 ) {
     let BatchCtx {
         scratch,
+        clocks,
         arcs,
         at,
         locked_at,
@@ -1274,7 +1319,14 @@ fn batch_in(
         flags.resize(k, StepFlags::NONE);
         let mut rf = reref(std::mem::take(refs));
         rf.extend(lk.iter_mut().map(|g| &mut g.ch));
-        let r = step_batch(scratch, &mut rf, &mut out[..k * stride], stride, flags);
+        let r = run(BatchRun {
+            scratch,
+            clocks,
+            chars: &mut rf,
+            outs: &mut out[..k * stride],
+            stride,
+            flags,
+        });
         *refs = reref(rf);
         let group_err = r.err().map(|e| match e {
             // Which group failed is in the flags; the inner status is in the message.

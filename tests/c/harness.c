@@ -1,7 +1,7 @@
 /* The C API from C: the whole lifecycle on a bundle (argv[1], tests/fixtures/tiny.rsmt), every
- * error path, batch against single steps, save/restore, the four conventions (converted here
- * from the formulas in DESIGN section 5, independently of the library), retargeting to a user
- * rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
+ * error path, batches against single steps and advances, save/restore, the four conventions
+ * (converted here from the formulas in DESIGN section 5, independently of the library),
+ * retargeting to a user rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
  * C11; includes only rsmt.h (and the C library). */
 #include <math.h>
 #include <stddef.h>
@@ -616,6 +616,109 @@ static void test_batch(void) {
     free(outs);
 }
 
+/* rsmt_advance_batch (ABI 1.5) against rsmt_advance one by one: four characters in the four
+ * conventions (one holding, one with its clock half a frame ahead, so that some calls step
+ * some and not others) on an uneven engine clock; then its failures and argument errors. */
+static void test_advance_batch(void) {
+    enum { K = 4 };
+    static const float dts[] = {1.0f / 60.0f, 1.0f / 144.0f, 0.0f, 0.1f, 1.0f / 30.0f, 0.05f};
+    rsmt_character single[K], batch[K], mixed[3];
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *one = (float *)calloc(N, sizeof(float));
+    float *outs = (float *)calloc(K * (N + 1), sizeof(float));
+    uint32_t flags[K], arrived = 0;
+    rsmt_status st[K];
+    float worst = 0.0f;
+    unsigned char *blobs[K];
+    size_t lens[K];
+    rsmt_character gone = make(78, 0);
+    OK(rsmt_destroy_character(gone));
+    for (int i = 0; i < K; i++) {
+        uint32_t conv = (uint32_t)i;
+        single[i] = make((uint64_t)i + 40, conv);
+        batch[i] = make((uint64_t)i + 40, conv);
+        OK(rsmt_get_pose(single[i], cur, N));
+        if (i == K - 1) continue; /* holds */
+        {
+            float native[512], moved[512];
+            rsmt_target_desc t;
+            pose_from_engine(conv, cur, native);
+            native[2] += 1.0f + 0.4f * (float)i;
+            pose_to_engine(conv, native, moved);
+            t = target_desc(moved, 0.6f + 0.3f * (float)i);
+            OK(rsmt_set_target(single[i], &t));
+            OK(rsmt_set_target(batch[i], &t));
+        }
+    }
+    OK(rsmt_advance(single[1], 0.45f / info.fps, one, N, NULL));
+    OK(rsmt_advance(batch[1], 0.45f / info.fps, one, N, NULL));
+    for (int frame = 0; frame < 100; frame++) {
+        float dt = dts[frame % 6];
+        OK(rsmt_advance_batch(batch, K, dt, outs, N + 1, flags, st));
+        for (int i = 0; i < K; i++) {
+            float a[512], b[512], d;
+            uint32_t f = 0;
+            OK(rsmt_advance(single[i], dt, one, N, &f));
+            CHECK(f == flags[i] && st[i] == RSMT_STATUS_OK);
+            if (f & RSMT_FLAG_ARRIVED) arrived++;
+            pose_from_engine((uint32_t)i, one, a);
+            pose_from_engine((uint32_t)i, outs + (size_t)i * (N + 1), b);
+            d = max_diff(a, b, N);
+            if (d > worst) worst = d;
+        }
+    }
+    printf("advance_batch vs advance, %d characters x 100 engine frames: max |difference| %.3g\n",
+           K, worst);
+    CHECK(worst <= 1e-5f);
+    CHECK(arrived == K - 1);
+
+    /* Argument errors write nothing and change nothing. */
+    for (int i = 0; i < K; i++) blobs[i] = save(batch[i], &lens[i]);
+    for (size_t i = 0; i < K * (N + 1); i++) outs[i] = -9.0f;
+    for (int i = 0; i < K; i++) {
+        flags[i] = 77;
+        st[i] = RSMT_STATUS_PANIC;
+    }
+    FAILS(rsmt_advance_batch(batch, K, NAN, outs, N + 1, flags, st), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_advance_batch(batch, K, INFINITY, outs, N + 1, flags, st), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_advance_batch(batch, K, -0.1f, outs, N + 1, flags, st),
+          RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_advance_batch(NULL, 2, 0.1f, outs, N, NULL, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_advance_batch(batch, 2, 0.1f, NULL, N, NULL, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    CHECK(all_equal_to(outs, K * (N + 1), -9.0f));
+    CHECK(flags[0] == 77 && st[0] == RSMT_STATUS_PANIC && flags[K - 1] == 77);
+    for (int i = 0; i < K; i++) {
+        size_t len = 0;
+        unsigned char *now = save(batch[i], &len);
+        CHECK(len == lens[i] && memcmp(now, blobs[i], len) == 0);
+        free(now);
+        free(blobs[i]);
+    }
+    OK(rsmt_advance_batch(NULL, 0, 0.1f, NULL, 0, NULL, NULL));
+
+    /* A stale and a duplicate entry fail alone; the other advances. */
+    mixed[0] = batch[0];
+    mixed[1] = gone;
+    mixed[2] = batch[0];
+    FAILS(rsmt_advance_batch(mixed, 3, 0.1f, outs, N + 1, flags, st), RSMT_STATUS_PARTIAL);
+    CHECK(st[0] == RSMT_STATUS_OK && st[1] == RSMT_STATUS_STALE_HANDLE &&
+          st[2] == RSMT_STATUS_INVALID_ARGUMENT);
+    CHECK(flags[0] != 0 && flags[1] == 0 && flags[2] == 0);
+    CHECK(all_finite(outs, N) && all_equal_to(outs + (N + 1), 2 * (N + 1), -9.0f));
+    CHECK(outs[N] == -9.0f); /* past the pose */
+    FAILS(rsmt_advance_batch(&gone, 1, 0.1f, outs, N, NULL, NULL), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_advance_batch(batch, 2, 0.1f, outs, N - 1, flags, st), RSMT_STATUS_WRONG_SIZE);
+    CHECK(st[0] == RSMT_STATUS_WRONG_SIZE && st[1] == RSMT_STATUS_WRONG_SIZE);
+
+    for (int i = 0; i < K; i++) {
+        OK(rsmt_destroy_character(single[i]));
+        OK(rsmt_destroy_character(batch[i]));
+    }
+    free(cur);
+    free(one);
+    free(outs);
+}
+
 static void test_save_restore(void) {
     rsmt_character a = make(21, RSMT_CONVENTION_UNREAL), b = make(22, RSMT_CONVENTION_UNREAL);
     float *cur = (float *)calloc(N, sizeof(float));
@@ -1163,6 +1266,7 @@ int main(int argc, char **argv) {
     test_styles();
     test_errors();
     test_batch();
+    test_advance_batch();
     test_save_restore();
     test_conventions();
     test_retarget();
