@@ -302,8 +302,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 4;
-        public const uint RSMT_ABI_VERSION = 65540;
+        public const uint RSMT_ABI_VERSION_MINOR = 5;
+        public const uint RSMT_ABI_VERSION = 65541;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -418,6 +418,8 @@ namespace Rsmt
         public static extern Status rsmt_restore_state(ulong character, void* buf, UIntPtr len);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_step_batch(ulong* characters, UIntPtr count, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_advance_batch(ulong* characters, UIntPtr count, float dt_seconds, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
 
         // Retargeting
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -1437,10 +1439,11 @@ namespace Rsmt
     }
 
     /// <summary>
-    /// Steps many characters one model frame each in one rsmt_step_batch call, into buffers it
-    /// owns and reuses. Step throws RsmtException with Status.Partial when some characters failed
-    /// (or the first failure's status when none stepped); the per-character results stay
-    /// readable: a failed one's GetStatus(i) says why, GetFlags(i) is None, its pose is unchanged.
+    /// Steps many characters one model frame each in one rsmt_step_batch call, or advances them
+    /// by engine time in one rsmt_advance_batch call (ABI 1.5), into buffers it owns and reuses.
+    /// Step and Advance throw RsmtException with Status.Partial when some characters failed (or
+    /// the first failure's status when none did); the per-character results stay readable: a
+    /// failed one's GetStatus(i) says why, GetFlags(i) is None, its pose is unchanged.
     /// </summary>
     public sealed unsafe class BatchStepper
     {
@@ -1455,13 +1458,29 @@ namespace Rsmt
         public int Count { get { return count; } }
         /// <summary>Floats between consecutive poses in Poses (the largest PoseFloats).</summary>
         public int Stride { get { return stride; } }
-        /// <summary>All poses of the last step; character i's at i * Stride.</summary>
+        /// <summary>All poses of the last call; character i's at i * Stride.</summary>
         public ReadOnlySpan<float> Poses { get { return new ReadOnlySpan<float>(poses, 0, count * stride); } }
         public ReadOnlySpan<float> GetPose(int i) { return new ReadOnlySpan<float>(poses, i * stride, sizes[i]); }
         public StepFlags GetFlags(int i) { return (StepFlags)flags[i]; }
         public Status GetStatus(int i) { return statuses[i]; }
 
+        /// <summary>Steps every character one model frame.</summary>
         public void Step(IReadOnlyList<Character> characters)
+        {
+            Run(characters, false, 0);
+        }
+
+        /// <summary>
+        /// Advances every character by `dtSeconds` of engine time, as Character.Advance would one
+        /// by one: the characters due a model frame step together, and each pose is interpolated
+        /// between that character's last two model frames.
+        /// </summary>
+        public void Advance(IReadOnlyList<Character> characters, float dtSeconds)
+        {
+            Run(characters, true, dtSeconds);
+        }
+
+        void Run(IReadOnlyList<Character> characters, bool advance, float dtSeconds)
         {
             int n = characters.Count;
             int nEach = 1;
@@ -1490,7 +1509,9 @@ namespace Rsmt
             fixed (uint* f = flags)
             fixed (Status* st = statuses)
             {
-                s = NativeMethods.rsmt_step_batch(h, (UIntPtr)n, p, (UIntPtr)nEach, f, st);
+                s = advance
+                    ? NativeMethods.rsmt_advance_batch(h, (UIntPtr)n, dtSeconds, p, (UIntPtr)nEach, f, st)
+                    : NativeMethods.rsmt_step_batch(h, (UIntPtr)n, p, (UIntPtr)nEach, f, st);
             }
             GC.KeepAlive(characters);
             Library.Check(s);

@@ -3,7 +3,8 @@
 // compiler's by tests/csharp_binding.rs), load, model queries, characters, built-in and clip
 // styles, targets, single, advance and batch steps (batch equal to single), arrival on the
 // planned frame, save/restore, Dispose / finalizer semantics, ABI 1.4 (GetPose, Place,
-// GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), and every error path: each comes
+// GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), ABI 1.5 (BatchStepper.Advance
+// against Character.Advance), and every error path: each comes
 // back as RsmtException with the library's status and message. Raw NativeMethods calls cover
 // the NULL-pointer paths the wrappers never take. Prints "N passed, M failed"; exit code 0 only
 // when nothing failed. C# 7.2 (mcs -unsafe -langversion:7.2).
@@ -348,6 +349,54 @@ static unsafe class BindingTest
         Check(stepper.GetStatus(0) == Status.Ok && stepper.GetStatus(1) == Status.InvalidArgument, "duplicate fails alone");
         Fails(Status.NullHandle, "batch with a null character", delegate { stepper.Step(new List<Character> { null }); });
         foreach (Character c in mixed) c.Dispose();
+        foreach (Character c in single) c.Dispose();
+        foreach (Character c in batch) c.Dispose();
+    }
+
+    // ABI 1.5: BatchStepper.Advance (rsmt_advance_batch) against Character.Advance one by one,
+    // on an uneven engine clock, and its failures.
+    static void TestAdvanceBatch(Model model)
+    {
+        const int K = 3;
+        var single = new List<Character>();
+        var batch = new List<Character>();
+        for (int i = 0; i < K; i++)
+        {
+            single.Add(model.CreateCharacter((ulong)i + 50, Convention.Unity));
+            batch.Add(model.CreateCharacter((ulong)i + 50, Convention.Unity));
+            if (i == K - 1) continue; // holds
+            float[] cur = single[i].GetPose();
+            cur[2] += 1.0f + 0.5f * i;
+            single[i].SetTarget(cur, 0.6f + 0.3f * i);
+            batch[i].SetTarget(cur, 0.6f + 0.3f * i);
+        }
+        float[] dts = { 1f / 60, 0.1f, 0f, 1f / 144, 0.05f };
+        var stepper = new BatchStepper();
+        float[] one = new float[N];
+        float worst = 0;
+        int arrived = 0;
+        for (int frame = 0; frame < 60; frame++)
+        {
+            float dt = dts[frame % dts.Length];
+            stepper.Advance(batch, dt);
+            for (int i = 0; i < K; i++)
+            {
+                StepFlags f = single[i].Advance(dt, one);
+                Check(f == stepper.GetFlags(i) && stepper.GetStatus(i) == Status.Ok, "advance batch flags");
+                worst = Math.Max(worst, MaxDiff(one, stepper.GetPose(i)));
+                if ((f & StepFlags.Arrived) != 0) arrived++;
+            }
+        }
+        Console.WriteLine("advance batch vs advance, {0} characters x 60 engine frames: max |difference| {1:G3}", K, worst);
+        Check(worst <= 1e-5f, "advance batch equals advance");
+        Check(arrived == K - 1, "both targets reached: " + arrived);
+        Fails(Status.NotFinite, "advance batch by NaN", delegate { stepper.Advance(batch, float.NaN); });
+        Fails(Status.InvalidArgument, "advance batch backwards", delegate { stepper.Advance(batch, -1f); });
+        Is(Status.Ok, NativeMethods.rsmt_destroy_character(batch[1].Id), "destroy behind its back");
+        Fails(Status.Partial, "advance batch with a stale character", delegate { stepper.Advance(batch, 0.1f); });
+        Check(stepper.GetStatus(0) == Status.Ok && stepper.GetStatus(1) == Status.StaleHandle
+            && stepper.GetFlags(1) == StepFlags.None && stepper.GetFlags(2) == StepFlags.Holding,
+            "advance batch per-character results");
         foreach (Character c in single) c.Dispose();
         foreach (Character c in batch) c.Dispose();
     }
@@ -1036,6 +1085,7 @@ static unsafe class BindingTest
             TestStyles(model);
             TestLifetimes(path);
             TestBatch(model);
+            TestAdvanceBatch(model);
             TestSaveRestore(model);
             TestErrors(model, path);
             TestRetarget(model);

@@ -1,8 +1,8 @@
 // The engine-free half of the Unity package (samples/unity/com.rsmt.transitions/Runtime/Core)
 // against the real librsmt (args[0]: tests/fixtures/tiny.rsmt), under mono: the math helpers,
-// the step clock, the root frame (identity by default, scaled characters), a CharacterSet of
-// retargeted characters stepped in batches, compared with characters stepped one by one, the
-// background model load and the skinned-mesh bone collection. Prints "N passed, M failed".
+// the root frame (identity by default, scaled characters), a CharacterSet of retargeted
+// characters advanced in batches by engine time, compared with characters advanced one by one,
+// the background model load and the skinned-mesh bone collection. Prints "N passed, M failed".
 
 using System;
 using System.Collections.Generic;
@@ -30,8 +30,6 @@ static class UnityCoreTest
         Check(Near((a * b).YawAngle, -0.7f, 1e-5f), "yaw composes");
         Vec3f v = Quatf.Yaw((float)Math.PI / 2).Rotate(new Vec3f(0, 0, 1));
         Check(Near(v.x, 1, 1e-6f) && Near(v.z, 0, 1e-6f), "+90 yaw turns +Z to +X");
-        Quatf h = Quatf.Slerp(Quatf.Identity, Quatf.Yaw(1.0f), 0.5f);
-        Check(Near(h.YawAngle, 0.5f, 1e-5f), "slerp halfway");
         Vec3f r = (a.Inverse * a).Rotate(new Vec3f(1, 2, 3));
         Check(Near(r.x, 1, 1e-5f) && Near(r.y, 2, 1e-5f) && Near(r.z, 3, 1e-5f), "inverse");
 
@@ -40,14 +38,6 @@ static class UnityCoreTest
         bool threw = false;
         try { RigPose.ParentFirstOrder(new[] { 1, 0 }); } catch (RsmtException) { threw = true; }
         Check(threw, "cycle throws");
-
-        var clock = new StepClock(30);
-        Check(clock.Tick(1f / 60) == 0 && clock.Tick(1f / 60) == 1, "two 60 Hz frames make a 30 Hz step");
-        Check(clock.Tick(10f) == clock.MaxStepsPerTick, "a stall is capped");
-        Check(clock.Tick(float.NaN) == 0 && clock.Tick(-1) == 0, "bad dt is ignored");
-        threw = false;
-        try { new StepClock(0); } catch (RsmtException) { threw = true; }
-        Check(threw, "fps 0 throws");
 
         RootFrame f = RootFrame.Align(new Vec3f(5, 1, -2), Quatf.Yaw(1.0f), new Vec3f(0.3f, 0, 0.1f), Quatf.Yaw(0.2f));
         Vec3f at = f.ToEngine(new Vec3f(0.3f, 0, 0.1f));
@@ -182,46 +172,48 @@ static class UnityCoreTest
         set.Add(batched[0]); // twice is once
         Check(set.Count == 3, "set count");
         float[] pose = batched[0].NewPose();
-        Check(!set.Latest(batched[0], pose) && !set.Sample(batched[0], 0.5f, pose), "nothing before the first step");
-        set.Step(1);
-        float[] p0 = single[0].NewPose();
-        for (int i = 0; i < 3; i++) single[i].Step(p0);
-        // a target for each, 1 m ahead in rsmt's world
+        Check(!set.Latest(batched[0], pose) && !set.Sample(batched[0], pose), "nothing before the first advance");
+        float[] a = batched[0].NewPose(), b = batched[0].NewPose(), prev = batched[0].NewPose();
+        set.Advance(1f / 60);
+        for (int i = 0; i < 3; i++) single[i].Advance(1f / 60, b);
+        // a target for each, 1 m ahead in rsmt's world, from the newest model frame
         for (int i = 0; i < 3; i++)
         {
             Check(set.Latest(batched[i], pose), "latest " + i);
             pose[2] += 1.0f + i;
-            batched[i].SetTarget(pose, 1.0f);
-            single[i].SetTarget(pose, 1.0f);
+            batched[i].SetTarget(pose, 2.0f);
+            single[i].SetTarget(pose, 2.0f);
         }
+        float[] dts = { 1f / 60, 1f / 144, 0.05f, 1f / 30 };
         float worst = 0;
-        float[] a = batched[0].NewPose(), b = batched[0].NewPose(), prev = batched[0].NewPose(), mid = batched[0].NewPose();
-        for (int f = 0; f < 20; f++)
+        for (int f = 0; f < 40; f++)
         {
-            set.Latest(batched[1], prev);
-            set.Step(1);
+            float dt = dts[f % dts.Length];
+            set.Advance(dt);
             for (int i = 0; i < 3; i++)
             {
-                single[i].Step(b);
-                set.Latest(batched[i], a);
+                single[i].Advance(dt, b);
+                Check(set.Sample(batched[i], a), "sample " + i);
                 for (int k = 0; k < a.Length; k++) worst = Math.Max(worst, Math.Abs(a[k] - b[k]));
             }
-            set.Sample(batched[1], 0.5f, mid);
-            set.Latest(batched[1], a);
-            float want = 0.5f * (prev[2] + a[2]);
-            Check(Near(mid[2], want, 1e-5f), "sample halfway " + f);
         }
-        Check(worst < 1e-4f, "batched set equals single steps: " + worst);
+        Check(worst < 1e-4f, "the batched set shows what single advances show: " + worst);
+        set.Sample(batched[0], a);
+        set.Advance(float.NaN);
+        set.Sample(batched[0], prev);
+        bool same = true;
+        for (int k = 0; k < a.Length; k++) same &= prev[k] == a[k];
+        Check(same, "a NaN dt advances nothing");
 
-        // a failing member is reported, the others step
+        // a failing member is reported, the others advance
         var failures = new List<Status>();
         set.OnFailure = (c, s) => failures.Add(s);
         batched[2].Dispose();
-        set.Latest(batched[0], prev);
-        set.Step(1);
-        set.Latest(batched[0], a);
+        set.Sample(batched[0], prev);
+        set.Advance(0.1f);
+        set.Sample(batched[0], a);
         Check(failures.Count == 1 && failures[0] == Status.NullHandle, "failure reported: " + (failures.Count > 0 ? failures[0].ToString() : "none"));
-        Check(a[2] != prev[2], "the others stepped");
+        Check(a[2] != prev[2], "the others advanced");
         set.Remove(batched[2]);
         Check(set.Count == 2, "removed");
 

@@ -1,8 +1,8 @@
 // RsmtCharacter: one character on the user's own rig. At Awake it reads the rig's rest pose
 // from the bones (an Animator's humanoid bones, or the bones of its skinned meshes), and once
 // the world's model has loaded it matches them to the model's joints (rsmt's retarget map).
-// Each frame, after the world has stepped (execution order), Update samples the pose
-// interpolated to the frame time and moves this transform with the root; LateUpdate, after the
+// Each frame, after the world has advanced (execution order), Update takes the pose interpolated
+// to the frame time and moves this transform with the root; LateUpdate, after the
 // Animator, writes the bones. Poses are in the Unity convention; lengths in rsmt are the rig's
 // own (this transform's local units), scaled by the root frame (RootFrame) alone.
 
@@ -19,7 +19,7 @@ namespace Rsmt.Unity
         [Tooltip("The bone of this rig it drives (a transform name, or a HumanBodyBones name).")] public string rigBone;
     }
 
-    // After RsmtWorld (-100) has stepped, before default-order scripts and every LateUpdate
+    // After RsmtWorld (-100) has advanced, before default-order scripts and every LateUpdate
     // (cameras following the character see where it is this frame).
     [DefaultExecutionOrder(-50)]
     [AddComponentMenu("rsmt/Rsmt Character")]
@@ -200,7 +200,7 @@ namespace Rsmt.Unity
         public void MoveTo(Vector3 worldPosition, float worldYawDegrees, float seconds)
         {
             if (!EnsureAligned() || !world.Characters.Latest(character, latest))
-                throw new InvalidOperationException("rsmt: the character has not stepped yet");
+                throw new InvalidOperationException("rsmt: the character has not advanced yet");
             Vec3f p = frame.FromEngine(Vec(worldPosition));
             p.y = RigPose.RootPosition(latest).y;
             Quatf q = frame.FromEngine(Quatf.Yaw(worldYawDegrees * Mathf.Deg2Rad));
@@ -224,7 +224,7 @@ namespace Rsmt.Unity
         public void PushCurrentBones()
         {
             if (!EnsureAligned())
-                throw new InvalidOperationException("rsmt: the character has not stepped yet");
+                throw new InvalidOperationException("rsmt: the character has not advanced yet");
             Quaternion rootRot = transform.rotation;
             for (int k = 0; k < bones.Length; k++)
             {
@@ -241,7 +241,7 @@ namespace Rsmt.Unity
 
         void Update()
         {
-            sampled = character != null && world.Characters.Sample(character, world.Alpha, pose) && EnsureAligned();
+            sampled = character != null && world.Characters.Sample(character, pose) && EnsureAligned();
             if (!sampled || !applyRootMotion) return;
             Vec3f p = frame.ToEngine(RigPose.RootPosition(pose));
             Quatf q = frame.ToEngine(RigPose.RootRotation(pose)).Normalized;

@@ -1,5 +1,6 @@
-// RsmtWorld: owns the rsmt model (loaded on a thread-pool thread; characters wait for it), steps
-// every RsmtCharacter once per model frame in one batch call, and survives domain reloads
+// RsmtWorld: owns the rsmt model (loaded on a thread-pool thread; characters wait for it),
+// advances every RsmtCharacter by the frame's time in one batch call (the library's clock: model
+// frames at the model's fps, poses interpolated between them), and survives domain reloads
 // (rsmt_destroy_all before scripts reload and when play mode starts without a reload).
 
 using System;
@@ -22,13 +23,9 @@ namespace Rsmt.Unity
                  "F32 is the reference.")]
         public Weights weights = Weights.F32;
 
-        [Tooltip("Model frames stepped at most per rendered frame; a longer stall is dropped.")]
-        public int maxStepsPerFrame = 4;
-
         static RsmtWorld instance;
         ModelLoad loading;
         Model loaded;
-        StepClock clock;
         readonly CharacterSet characters = new CharacterSet();
         readonly List<RsmtCharacter> members = new List<RsmtCharacter>();
         readonly List<RsmtCharacter> waiting = new List<RsmtCharacter>();
@@ -38,9 +35,6 @@ namespace Rsmt.Unity
 
         /// <summary>The loaded model (null until the load started in OnEnable has finished).</summary>
         public Model Model { get { return loaded; } }
-
-        /// <summary>Fraction of the way between the last two model frames, for interpolation.</summary>
-        public float Alpha { get { return clock == null ? 1f : clock.Alpha; } }
 
         internal CharacterSet Characters { get { return characters; } }
 
@@ -97,9 +91,7 @@ namespace Rsmt.Unity
                 return;
             }
             loaded = m;
-            clock = new StepClock(loaded.Info.Fps);
-            clock.MaxStepsPerTick = Math.Max(1, maxStepsPerFrame);
-            characters.OnFailure = (c, s) => Debug.LogWarning("rsmt: a character did not step: " + s, this);
+            characters.OnFailure = (c, s) => Debug.LogWarning("rsmt: a character did not advance: " + s, this);
             var ready = new List<RsmtCharacter>(waiting);
             waiting.Clear();
             foreach (RsmtCharacter c in ready)
@@ -123,7 +115,6 @@ namespace Rsmt.Unity
             members.Clear();
             if (loaded != null) loaded.Dispose();
             loaded = null;
-            clock = null;
             instance = null;
         }
 
@@ -143,9 +134,7 @@ namespace Rsmt.Unity
         void Update()
         {
             if (loading != null) FinishLoad();
-            if (clock == null) return;
-            int steps = clock.Tick(Time.deltaTime);
-            characters.Step(steps);
+            if (loaded != null) characters.Advance(Time.deltaTime);
         }
     }
 }

@@ -20,7 +20,6 @@ namespace Rsmt.Unity
         public static Vec3f operator -(Vec3f a, Vec3f b) { return new Vec3f(a.x - b.x, a.y - b.y, a.z - b.z); }
         public static Vec3f operator *(Vec3f a, float s) { return new Vec3f(a.x * s, a.y * s, a.z * s); }
         public float Length { get { return (float)Math.Sqrt(x * x + y * y + z * z); } }
-        public static Vec3f Lerp(Vec3f a, Vec3f b, float t) { return a + (b - a) * t; }
     }
 
     /// <summary>A rotation quaternion x, y, z, w (UnityEngine.Quaternion without the engine).</summary>
@@ -72,17 +71,6 @@ namespace Rsmt.Unity
                 return (float)Math.Atan2(f.x, f.z);
             }
         }
-
-        public static Quatf Slerp(Quatf a, Quatf b, float t)
-        {
-            float d = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
-            if (d < 0) { b = new Quatf(-b.x, -b.y, -b.z, -b.w); d = -d; }
-            if (d > 0.9995f)
-                return new Quatf(a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, a.z + (b.z - a.z) * t, a.w + (b.w - a.w) * t).Normalized;
-            float th = (float)Math.Acos(d), s = (float)Math.Sin(th);
-            float wa = (float)Math.Sin((1 - t) * th) / s, wb = (float)Math.Sin(t * th) / s;
-            return new Quatf(a.x * wa + b.x * wb, a.y * wa + b.y * wb, a.z * wa + b.z * wb, a.w * wa + b.w * wb);
-        }
     }
 
     /// <summary>Reads and writes the fields of a rig pose (10 + 4*K floats).</summary>
@@ -109,16 +97,6 @@ namespace Rsmt.Unity
         {
             int o = 10 + 4 * bone;
             p[o] = q.x; p[o + 1] = q.y; p[o + 2] = q.z; p[o + 3] = q.w;
-        }
-
-        /// <summary>out = a..b at t: positions lerp, rotations slerp (what rsmt_advance does).</summary>
-        public static void Interpolate(ReadOnlySpan<float> a, ReadOnlySpan<float> b, float t, Span<float> output)
-        {
-            Vec3f rp = Vec3f.Lerp(RootPosition(a), RootPosition(b), t);
-            SetRoot(output, rp, Quatf.Slerp(RootRotation(a), RootRotation(b), t));
-            SetHips(output, Vec3f.Lerp(HipsPosition(a), HipsPosition(b), t));
-            int bones = (a.Length - 10) / 4;
-            for (int k = 0; k < bones; k++) SetLocal(output, k, Quatf.Slerp(Local(a, k), Local(b, k), t));
         }
 
         /// <summary>
@@ -206,47 +184,20 @@ namespace Rsmt.Unity
     }
 
     /// <summary>
-    /// Turns engine frame times into model steps: Tick(dt) says how many model frames are due
-    /// (at most MaxStepsPerTick; a longer stall is dropped, not caught up), Alpha how far the
-    /// engine time is between the last two model frames.
-    /// </summary>
-    public sealed class StepClock
-    {
-        readonly float period;
-        float accumulated;
-        public int MaxStepsPerTick = 4;
-
-        public StepClock(float fps)
-        {
-            if (!(fps > 0)) throw new RsmtException(Status.InvalidArgument, "Rsmt.Unity: fps must be > 0");
-            period = 1.0f / fps;
-        }
-
-        public float Alpha { get { return Math.Min(1f, accumulated / period); } }
-
-        public int Tick(float dt)
-        {
-            if (!(dt >= 0) || float.IsInfinity(dt)) return 0;
-            accumulated += dt;
-            int steps = (int)(accumulated / period);
-            accumulated -= steps * period;
-            if (steps > MaxStepsPerTick) steps = MaxStepsPerTick;
-            return steps;
-        }
-    }
-
-    /// <summary>
-    /// Every character of a world, stepped together with one rsmt_step_batch per model frame,
-    /// keeping each one's last two poses for interpolation. Characters join and leave between
-    /// ticks; a character whose step fails is reported through OnFailure and keeps its pose.
+    /// Every character of a world, advanced together by engine time with one
+    /// rsmt_advance_batch call per frame: the library's clock steps each character's model
+    /// frames at its fps (at most one second of them per call; a longer stall is dropped) and
+    /// interpolates the pose shown between its last two model frames. Characters join and leave
+    /// between calls; a character whose advance fails is reported through OnFailure and keeps
+    /// its pose.
     /// </summary>
     public sealed class CharacterSet
     {
         sealed class Entry
         {
             public Character character;
-            public float[] previous, current;
-            public bool fresh;
+            public float[] shown;
+            public bool advanced;
         }
 
         readonly List<Entry> entries = new List<Entry>();
@@ -264,9 +215,7 @@ namespace Rsmt.Unity
             if (IndexOf(c) >= 0) return;
             var e = new Entry();
             e.character = c;
-            e.previous = c.NewPose();
-            e.current = c.NewPose();
-            e.fresh = true;
+            e.shown = c.NewPose();
             entries.Add(e);
         }
 
@@ -282,59 +231,49 @@ namespace Rsmt.Unity
             return -1;
         }
 
-        /// <summary>Steps every character `steps` model frames (one batch call each).</summary>
-        public void Step(int steps)
+        /// <summary>Advances every character by `dtSeconds` of engine time (a NaN, infinite or negative dt advances nothing).</summary>
+        public void Advance(float dtSeconds)
         {
-            if (entries.Count == 0) return;
+            if (entries.Count == 0 || !(dtSeconds >= 0) || float.IsInfinity(dtSeconds)) return;
             order.Clear();
             for (int i = 0; i < entries.Count; i++) order.Add(entries[i].character);
-            for (int s = 0; s < steps; s++)
+            try
             {
-                try
+                stepper.Advance(order, dtSeconds);
+            }
+            catch (RsmtException e)
+            {
+                if (e.Status != Status.Partial && OnFailure == null) throw;
+            }
+            for (int i = 0; i < entries.Count; i++)
+            {
+                Entry e = entries[i];
+                Status st = stepper.GetStatus(i);
+                if (st != Status.Ok)
                 {
-                    stepper.Step(order);
+                    if (OnFailure != null) OnFailure(e.character, st);
+                    continue;
                 }
-                catch (RsmtException e)
-                {
-                    if (e.Status != Status.Partial && OnFailure == null) throw;
-                }
-                for (int i = 0; i < entries.Count; i++)
-                {
-                    Entry e = entries[i];
-                    Status st = stepper.GetStatus(i);
-                    if (st != Status.Ok)
-                    {
-                        if (OnFailure != null) OnFailure(e.character, st);
-                        continue;
-                    }
-                    float[] t = e.previous;
-                    e.previous = e.current;
-                    e.current = t;
-                    stepper.GetPose(i).CopyTo(e.current);
-                    if (e.fresh)
-                    {
-                        Array.Copy(e.current, e.previous, e.current.Length);
-                        e.fresh = false;
-                    }
-                }
+                stepper.GetPose(i).CopyTo(e.shown);
+                e.advanced = true;
             }
         }
 
-        /// <summary>The last model frame of `c` (false before its first step).</summary>
+        /// <summary>The newest model frame of `c`, where a new target starts from (false before its first Advance).</summary>
         public bool Latest(Character c, Span<float> output)
         {
             int i = IndexOf(c);
-            if (i < 0 || entries[i].fresh) return false;
-            entries[i].current.AsSpan().CopyTo(output);
+            if (i < 0 || !entries[i].advanced) return false;
+            c.GetPose(output);
             return true;
         }
 
-        /// <summary>`c`'s pose `alpha` of the way from its previous to its last model frame.</summary>
-        public bool Sample(Character c, float alpha, Span<float> output)
+        /// <summary>The pose of `c` the last Advance showed, between its last two model frames (false before its first Advance).</summary>
+        public bool Sample(Character c, Span<float> output)
         {
             int i = IndexOf(c);
-            if (i < 0 || entries[i].fresh) return false;
-            RigPose.Interpolate(entries[i].previous, entries[i].current, alpha, output);
+            if (i < 0 || !entries[i].advanced) return false;
+            entries[i].shown.AsSpan().CopyTo(output);
             return true;
         }
     }
