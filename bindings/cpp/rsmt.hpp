@@ -1041,13 +1041,15 @@ class Model {
 // Batch stepping
 
 /// Steps many characters one model frame each in one rsmt_step_batch call (characters of one
-/// model run the networks together). Owns its output buffers and reuses them from call to
+/// model run the networks together), or advances them by engine time in one
+/// rsmt_advance_batch call (ABI 1.5). Owns its output buffers and reuses them from call to
 /// call, so a steady-state step allocates nothing once the batch size is stable.
 ///
-/// step() returns normally only when every character stepped. When some failed it throws (or
-/// returns) an Error with RSMT_STATUS_PARTIAL (or the first failure's status when none
-/// stepped); the per-character results below stay readable either way: a failed character's
-/// status(i) says why, its flags(i) is 0, its pose is unchanged, and it has not advanced.
+/// step() and advance() return normally only when every character stepped. When some failed
+/// they throw (or return) an Error with RSMT_STATUS_PARTIAL (or the first failure's status when
+/// none stepped); the per-character results below stay readable either way: a failed
+/// character's status(i) says why, its flags(i) is 0, its pose is unchanged, and it has not
+/// advanced (advance(): not past the model frames it stepped before failing).
 class BatchStepper {
   public:
     BatchStepper() = default;
@@ -1055,6 +1057,42 @@ class BatchStepper {
     /// Steps `characters` (each at most once; null ones fail alone with
     /// RSMT_STATUS_NULL_HANDLE).
     Ret<void> step(Span<const Character> characters) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_step_batch(handles_.data(), handles_.size(), poses_.data(), n_each_,
+                                        flags_.data(), status_.data()));
+        return detail::ok();
+    }
+
+    /// Advances `characters` by `dt_seconds` of engine time, as Character::advance would one by
+    /// one: the characters due a model frame step together, and pose(i) is character i's pose
+    /// interpolated between its last two model frames (within 1e-5 of its own advance()).
+    Ret<void> advance(Span<const Character> characters, float dt_seconds) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_advance_batch(handles_.data(), handles_.size(), dt_seconds,
+                                           poses_.data(), n_each_, flags_.data(), status_.data()));
+        return detail::ok();
+    }
+
+    /// Characters in the last step() or advance() call.
+    size_t size() const noexcept { return handles_.size(); }
+    /// Character i's pose of the last call (its pose_floats floats).
+    Span<const float> pose(size_t i) const noexcept {
+        return Span<const float>(poses_.data() + i * n_each_, sizes_[i]);
+    }
+    /// Character i's RSMT_FLAG_* bits of the last call (0 when it failed).
+    uint32_t flags(size_t i) const noexcept { return flags_[i]; }
+    /// Character i's status of the last call.
+    Status status(size_t i) const noexcept { return status_[i]; }
+    /// All poses, frame-major, pose i at i * stride().
+    Span<const float> poses() const noexcept {
+        return Span<const float>(poses_.data(), poses_.size());
+    }
+    /// Floats between consecutive poses in poses() (the largest pose_floats).
+    size_t stride() const noexcept { return n_each_; }
+
+  private:
+    /// Sizes the buffers for `characters`: flags 0 and statuses OK until the call.
+    void prepare(Span<const Character> characters) {
         const size_t count = characters.size();
         size_t n_each = 1;
         handles_.resize(count);
@@ -1070,29 +1108,8 @@ class BatchStepper {
         }
         flags_.assign(count, 0u);
         status_.assign(count, RSMT_STATUS_OK);
-        RSMT_HPP_CHECK_(rsmt_step_batch(handles_.data(), count, poses_.data(), n_each_,
-                                        flags_.data(), status_.data()));
-        return detail::ok();
     }
 
-    /// Characters in the last step() call.
-    size_t size() const noexcept { return handles_.size(); }
-    /// Character i's pose of the last step (its pose_floats floats).
-    Span<const float> pose(size_t i) const noexcept {
-        return Span<const float>(poses_.data() + i * n_each_, sizes_[i]);
-    }
-    /// Character i's RSMT_FLAG_* bits of the last step (0 when it failed).
-    uint32_t flags(size_t i) const noexcept { return flags_[i]; }
-    /// Character i's status of the last step.
-    Status status(size_t i) const noexcept { return status_[i]; }
-    /// All poses, frame-major, pose i at i * stride().
-    Span<const float> poses() const noexcept {
-        return Span<const float>(poses_.data(), poses_.size());
-    }
-    /// Floats between consecutive poses in poses() (the largest pose_floats).
-    size_t stride() const noexcept { return n_each_; }
-
-  private:
     std::vector<rsmt_character> handles_;
     std::vector<uint32_t> sizes_;
     std::vector<float> poses_;
@@ -1108,6 +1125,24 @@ inline std::vector<rsmt_character> handles(Span<const Character> characters) {
     for (size_t i = 0; i < characters.size(); i++) out[i] = characters[i].id();
     return out;
 }
+
+/// A batch call into caller buffers: `call(handles, count, poses, n_each, flags, statuses)`.
+template <class Call>
+inline Ret<void> batch_into(Span<const Character> characters, Span<float> poses_out, size_t n_each,
+                            Span<uint32_t> flags_out, Span<rsmt_status> status_out, Call call) {
+    const size_t count = characters.size();
+    RSMT_HPP_REQUIRE_(n_each == 0 || poses_out.size() / n_each >= count, RSMT_STATUS_WRONG_SIZE,
+                      "poses_out needs characters.size() * n_each floats");
+    RSMT_HPP_REQUIRE_(flags_out.empty() || flags_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
+                      "flags_out needs characters.size() entries");
+    RSMT_HPP_REQUIRE_(status_out.empty() || status_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
+                      "status_out needs characters.size() entries");
+    const std::vector<rsmt_character> ids = handles(characters);
+    RSMT_HPP_CHECK_(call(ids.data(), count, poses_out.data(), n_each,
+                         flags_out.empty() ? nullptr : flags_out.data(),
+                         status_out.empty() ? nullptr : status_out.data()));
+    return ok();
+}
 } // namespace detail
 
 /// One-shot batch step into caller buffers: character i's pose goes to
@@ -1117,18 +1152,25 @@ inline std::vector<rsmt_character> handles(Span<const Character> characters) {
 inline Ret<void> step_batch(Span<const Character> characters, Span<float> poses_out,
                             size_t n_each, Span<uint32_t> flags_out = Span<uint32_t>(),
                             Span<rsmt_status> status_out = Span<rsmt_status>()) {
-    const size_t count = characters.size();
-    RSMT_HPP_REQUIRE_(n_each == 0 || poses_out.size() / n_each >= count, RSMT_STATUS_WRONG_SIZE,
-                      "poses_out needs characters.size() * n_each floats");
-    RSMT_HPP_REQUIRE_(flags_out.empty() || flags_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
-                      "flags_out needs characters.size() entries");
-    RSMT_HPP_REQUIRE_(status_out.empty() || status_out.size() >= count, RSMT_STATUS_WRONG_SIZE,
-                      "status_out needs characters.size() entries");
-    const std::vector<rsmt_character> handles = detail::handles(characters);
-    RSMT_HPP_CHECK_(rsmt_step_batch(handles.data(), count, poses_out.data(), n_each,
-                                    flags_out.empty() ? nullptr : flags_out.data(),
-                                    status_out.empty() ? nullptr : status_out.data()));
-    return detail::ok();
+    return detail::batch_into(characters, poses_out, n_each, flags_out, status_out,
+                              [](const rsmt_character *h, size_t count, float *poses, size_t each,
+                                 uint32_t *flags, rsmt_status *status) {
+                                  return rsmt_step_batch(h, count, poses, each, flags, status);
+                              });
+}
+
+/// One-shot batch advance by `dt_seconds` of engine time into caller buffers (ABI 1.5): the
+/// buffers as step_batch, errors as BatchStepper::advance.
+inline Ret<void> advance_batch(Span<const Character> characters, float dt_seconds,
+                               Span<float> poses_out, size_t n_each,
+                               Span<uint32_t> flags_out = Span<uint32_t>(),
+                               Span<rsmt_status> status_out = Span<rsmt_status>()) {
+    return detail::batch_into(
+        characters, poses_out, n_each, flags_out, status_out,
+        [dt_seconds](const rsmt_character *h, size_t count, float *poses, size_t each,
+                     uint32_t *flags, rsmt_status *status) {
+            return rsmt_advance_batch(h, count, dt_seconds, poses, each, flags, status);
+        });
 }
 
 /// Character::prepare() for many characters in one rsmt_prepare_batch call (one run of each

@@ -3,7 +3,8 @@
 // (batch equal to single), retargeting to a user rig (rig poses map back onto the model
 // character's, rig clips, errors), arrival on the planned frame, save/restore, move semantics (moved-from
 // objects are null; destroying them does nothing), ABI 1.4 (pose, place, arrival residuals,
-// prepare and prepare_batch, joint offsets, convert_pose), and every error surfacing as rsmt::Error with
+// prepare and prepare_batch, joint offsets, convert_pose), ABI 1.5 (advance and advance_batch
+// of many), and every error surfacing as rsmt::Error with
 // the library's status and message. Builds as C++17 and C++20, with exceptions (the default) or
 // with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
 // "N passed, M failed"; exits 0 only when nothing failed.
@@ -415,6 +416,72 @@ void test_batch(const rsmt::Model &model) {
         rsmt::step_batch(batch, poses, N, rsmt::Span<uint32_t>(flags.data(), 1)),
         RSMT_STATUS_WRONG_SIZE);
     EXPECT_ERROR(rsmt::step_batch(batch, poses, N - 1), RSMT_STATUS_WRONG_SIZE);
+}
+
+// ABI 1.5: BatchStepper::advance and advance_batch (rsmt_advance_batch) against
+// Character::advance one by one, on an uneven engine clock.
+void test_advance_batch(const rsmt::Model &model) {
+    const int K = 3;
+    const float dts[] = {1.0f / 60, 0.1f, 0.0f, 1.0f / 144, 0.05f};
+    std::vector<rsmt::Character> single, batch;
+    for (int i = 0; i < K; i++) {
+        single.push_back(make(model, static_cast<uint64_t>(i) + 50, RSMT_CONVENTION_GODOT));
+        batch.push_back(make(model, static_cast<uint64_t>(i) + 50, RSMT_CONVENTION_GODOT));
+        if (i == K - 1) continue; // holds
+        std::vector<float> cur = V(single[i].pose());
+        cur[2] += 1.0f + 0.5f * static_cast<float>(i);
+        rsmt::Target t;
+        t.pose = cur;
+        t.seconds = 0.6f + 0.3f * static_cast<float>(i);
+        V(single[i].set_target(t));
+        V(batch[i].set_target(t));
+    }
+    rsmt::BatchStepper stepper;
+    std::vector<float> one(N);
+    float worst = 0.0f;
+    int arrived = 0;
+    for (int frame = 0; frame < 60; frame++) {
+        const float dt = dts[frame % 5];
+        V(stepper.advance(batch, dt));
+        for (int i = 0; i < K; i++) {
+            const uint32_t f = V(single[i].advance(dt, one));
+            CHECK(f == stepper.flags(i) && stepper.status(i) == RSMT_STATUS_OK);
+            const float d = max_diff(one.data(), stepper.pose(i).data(), N);
+            if (d > worst) worst = d;
+            if (f & RSMT_FLAG_ARRIVED) arrived++;
+        }
+    }
+    std::printf("advance batch vs advance, %d characters x 60 engine frames: max |difference| %.3g\n",
+                K, static_cast<double>(worst));
+    CHECK(worst <= 1e-5f);
+    CHECK(arrived == K - 1);
+    // One-shot into caller buffers: the stepper's bits for the same call on twins.
+    std::vector<rsmt::Character> a, b;
+    for (int i = 0; i < K; i++) {
+        a.push_back(make(model, static_cast<uint64_t>(i) + 60));
+        b.push_back(make(model, static_cast<uint64_t>(i) + 60));
+        std::vector<float> cur = V(a[i].pose());
+        cur[2] += 1.0f;
+        rsmt::Target t;
+        t.pose = cur;
+        V(a[i].set_target(t));
+        V(b[i].set_target(t));
+    }
+    std::vector<float> poses(K * (N + 1), -9.0f);
+    std::vector<uint32_t> flags(K, 77u);
+    for (int k = 0; k < 3; k++) {
+        V(rsmt::advance_batch(a, 0.05f, poses, N + 1, flags));
+        V(stepper.advance(b, 0.05f));
+    }
+    for (int i = 0; i < K; i++) {
+        CHECK(max_diff(poses.data() + i * (N + 1), stepper.pose(i).data(), N) == 0.0f);
+        CHECK(flags[i] == stepper.flags(i) && (flags[i] & RSMT_FLAG_IN_TRANSITION) != 0);
+    }
+    CHECK(poses[N] == -9.0f);
+    EXPECT_ERROR(stepper.advance(batch, NAN), RSMT_STATUS_NOT_FINITE);
+    EXPECT_ERROR(rsmt::advance_batch(batch, -1.0f, poses, N + 1), RSMT_STATUS_INVALID_ARGUMENT);
+    EXPECT_WRAPPER_ERROR(rsmt::advance_batch(batch, 0.1f, rsmt::Span<float>(poses.data(), N), N),
+                         RSMT_STATUS_WRONG_SIZE);
 }
 
 void test_save_restore(const rsmt::Model &model) {
@@ -1050,6 +1117,7 @@ int main(int argc, char **argv) {
         test_styles(model);
         test_move_semantics(path);
         test_batch(model);
+        test_advance_batch(model);
         test_save_restore(model);
         test_errors(model, path);
         test_retarget(model);

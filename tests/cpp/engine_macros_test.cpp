@@ -75,13 +75,10 @@ int main(int argc, char **argv) {
     rsmt::ue::CharacterSet set;
     set.add(a);
     set.add(b);
-    rsmt::ue::StepClock clock(30);
-    const int steps = clock.tick(0.1f);
-    CHECK(steps == 3);
-    CHECK(set.step(steps).empty());
+    CHECK(set.advance(0.1f).empty());
     std::vector<float> pose;
     CHECK(set.latest(a.id(), pose) && pose.size() == rt.pose_floats());
-    CHECK(set.sample(b.id(), clock.alpha(), pose));
+    CHECK(set.sample(b.id(), pose) && pose.size() == rt.pose_floats());
     // Result<T>::value(), whose helper was once named check().
     rsmt::Result<int> r(7);
     CHECK(r.value() == 7 && *r == 7);

@@ -1,7 +1,8 @@
 // The engine-free half of the Unreal plugin (samples/unreal/Rsmt/Source/Rsmt/Public/RsmtRigMath.h)
 // against the real librsmt (argv[1]: tests/fixtures/tiny.rsmt): quaternion helpers in Unreal's
-// axes, the step clock, the root frame, and a CharacterSet of retargeted characters stepped in
-// batches against the same characters stepped one by one. Prints "N passed, M failed".
+// axes, the root frame, and a CharacterSet of retargeted characters advanced in batches by an
+// uneven engine clock against the same characters advanced one by one. Prints "N passed, M
+// failed".
 #include "RsmtRigMath.h"
 #include "check.h"
 
@@ -21,15 +22,9 @@ void test_math() {
     const Vec3 left = rotate(yaw(static_cast<float>(M_PI) / 2), {1, 0, 0});
     CHECK(near(left.x, 0, 1e-6f) && near(left.y, 1, 1e-6f)); // +90° about +Z: front to +Y
     CHECK(near(yaw_angle(mul(yaw(0.5f), yaw(-1.2f))), -0.7f, 1e-5f));
-    CHECK(near(yaw_angle(slerp(Quat{}, yaw(1.0f), 0.5f)), 0.5f, 1e-5f));
     const std::vector<int32_t> order = parent_first_order({2, -1, 1, 0});
     CHECK(order.size() == 4 && order[0] == 1 && order[1] == 2 && order[2] == 0 && order[3] == 3);
     CHECK(parent_first_order({1, 0}).empty());
-    StepClock clock(30);
-    CHECK(clock.tick(1.0f / 60) == 0 && clock.tick(1.0f / 60) == 1);
-    CHECK(clock.tick(10.0f) == clock.max_steps);
-    CHECK(clock.tick(NAN) == 0 && clock.tick(-1) == 0);
-    CHECK(StepClock(0).tick(1.0f) == 0);
     const RootFrame f = RootFrame::align({500, 100, 0}, yaw(1.0f), {30, 10, 0}, yaw(0.2f));
     const Vec3 at = f.to_engine(Vec3{30, 10, 0});
     CHECK(near(at.x, 500, 1e-3f) && near(at.y, 100, 1e-3f) && near(at.z, 0, 1e-3f));
@@ -62,39 +57,41 @@ void test_character_set(const char *path) {
         set.add(batched.back());
     }
     CHECK(set.size() == 3);
-    std::vector<float> pose, a, b(rt.pose_floats()), prev, mid;
-    CHECK(!set.latest(batched[0].id(), pose) && !set.sample(batched[0].id(), 0.5f, pose));
-    CHECK(set.step(1).empty());
+    std::vector<float> pose, a, b(rt.pose_floats()), prev;
+    CHECK(!set.latest(batched[0].id(), pose) && !set.sample(batched[0].id(), pose));
+    CHECK(set.advance(1.0f / 60).empty());
     for (size_t i = 0; i < 3; i++) {
-        single[i].step(b);
+        single[i].advance(1.0f / 60, b);
         CHECK(set.latest(batched[i].id(), pose));
         pose[0] += 100.0f * static_cast<float>(i + 1); // forward, cm
         rsmt::Target t;
         t.pose = pose;
+        t.seconds = 2.0f;
         batched[i].set_target(t);
         single[i].set_target(t);
     }
+    const float dts[] = {1.0f / 60, 1.0f / 144, 0.05f, 1.0f / 30};
     float worst = 0;
-    for (int f = 0; f < 20; f++) {
-        set.latest(batched[1].id(), prev);
-        CHECK(set.step(1).empty());
+    for (int f = 0; f < 40; f++) {
+        const float dt = dts[f % 4];
+        CHECK(set.advance(dt).empty());
         for (size_t i = 0; i < 3; i++) {
-            single[i].step(b);
-            set.latest(batched[i].id(), a);
+            single[i].advance(dt, b);
+            CHECK(set.sample(batched[i].id(), a));
             for (size_t k = 0; k < a.size(); k++) worst = std::max(worst, std::fabs(a[k] - b[k]));
         }
-        set.sample(batched[1].id(), 0.5f, mid);
-        set.latest(batched[1].id(), a);
-        CHECK(near(mid[0], 0.5f * (prev[0] + a[0]), 1e-3f));
     }
     CHECK(worst < 1e-2f); // cm
-    // a destroyed member fails alone; the others step
+    set.sample(batched[0].id(), prev);
+    CHECK(set.advance(NAN).empty());
+    set.sample(batched[0].id(), a);
+    CHECK(a == prev); // a NaN dt advances nothing
+    // a destroyed member fails alone; the others advance
     const rsmt_character gone = batched[2].id();
     batched[2].reset();
-    set.latest(batched[0].id(), prev);
-    const std::vector<rsmt_character> failed_now = set.step(1);
+    const std::vector<rsmt_character> failed_now = set.advance(0.1f);
     CHECK(failed_now.size() == 1 && failed_now[0] == gone);
-    set.latest(batched[0].id(), a);
+    set.sample(batched[0].id(), a);
     CHECK(a[0] != prev[0]);
     set.remove(gone);
     CHECK(set.size() == 2);

@@ -128,7 +128,7 @@ void URsmtCharacterComponent::StartCharacter()
 void URsmtCharacterComponent::TickComponent(float DeltaTime, ELevelTick TickType, FActorComponentTickFunction* ThisTickFunction)
 {
 	Super::TickComponent(DeltaTime, TickType, ThisTickFunction);
-	if (!World || !Character || !World->GetCharacters().sample(Character.id(), World->GetAlpha(), Pose))
+	if (!World || !Character || !World->GetCharacters().sample(Character.id(), Pose))
 	{
 		return;
 	}

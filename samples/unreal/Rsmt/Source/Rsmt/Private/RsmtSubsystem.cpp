@@ -43,7 +43,6 @@ void URsmtSubsystem::Initialize(FSubsystemCollectionBase& Collection)
 	const URsmtSettings* Settings = GetDefault<URsmtSettings>();
 	const FString Path = Settings->ModelPath();
 	const uint32 Weights = static_cast<uint32>(Settings->Weights);
-	MaxStepsPerFrame = FMath::Max(1, Settings->MaxStepsPerFrame);
 	// Tens to hundreds of milliseconds: off the game thread.
 	Loading = Async(EAsyncExecution::ThreadPool, [Path, Weights]() { return LoadModel(Path, Weights); });
 }
@@ -62,9 +61,6 @@ void URsmtSubsystem::FinishLoad()
 		return;
 	}
 	Model = rsmt::Model::adopt(Loaded.Handle);
-	rsmt::Result<rsmt::ModelInfo> Info = Model.info();
-	Clock = MakeUnique<rsmt::ue::StepClock>(Info ? Info.value().fps : 30.0f);
-	Clock->max_steps = MaxStepsPerFrame;
 	for (URsmtCharacterComponent* Component : Ready)
 	{
 		if (IsValid(Component))
@@ -127,14 +123,14 @@ void URsmtSubsystem::Tick(float DeltaTime)
 	{
 		FinishLoad();
 	}
-	if (!Clock)
+	if (!Model.id())
 	{
 		return;
 	}
-	const std::vector<rsmt_character> Failed = Characters.step(Clock->tick(DeltaTime));
+	const std::vector<rsmt_character> Failed = Characters.advance(DeltaTime);
 	for (rsmt_character C : Failed)
 	{
-		UE_LOG(LogRsmtWorld, Warning, TEXT("rsmt: character %llx did not step"), static_cast<unsigned long long>(C));
+		UE_LOG(LogRsmtWorld, Warning, TEXT("rsmt: character %llx did not advance"), static_cast<unsigned long long>(C));
 	}
 }
 

@@ -47,19 +47,6 @@ inline float yaw_angle(const Quat &q) {
     const Vec3 f = rotate(q, {1, 0, 0});
     return std::atan2(f.y, f.x);
 }
-inline Quat slerp(Quat a, Quat b, float t) {
-    float d = a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w;
-    if (d < 0) {
-        b = {-b.x, -b.y, -b.z, -b.w};
-        d = -d;
-    }
-    if (d > 0.9995f)
-        return normalized({a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t, a.z + (b.z - a.z) * t, a.w + (b.w - a.w) * t});
-    const float th = std::acos(d), s = std::sin(th);
-    const float wa = std::sin((1 - t) * th) / s, wb = std::sin(t * th) / s;
-    return {a.x * wa + b.x * wb, a.y * wa + b.y * wb, a.z * wa + b.z * wb, a.w * wa + b.w * wb};
-}
-
 /// Fields of a rig pose (10 + 4*K floats).
 inline Vec3 root_position(const float *p) { return {p[0], p[1], p[2]}; }
 inline Quat root_rotation(const float *p) { return {p[3], p[4], p[5], p[6]}; }
@@ -71,18 +58,6 @@ inline Quat local(const float *p, size_t bone) {
 inline void set_root(float *p, const Vec3 &pos, const Quat &rot) {
     p[0] = pos.x, p[1] = pos.y, p[2] = pos.z;
     p[3] = rot.x, p[4] = rot.y, p[5] = rot.z, p[6] = rot.w;
-}
-
-/// out = a..b at t (positions lerp, rotations slerp), `n` floats.
-inline void interpolate(const float *a, const float *b, float t, float *out, size_t n) {
-    for (size_t i : {0u, 1u, 2u, 7u, 8u, 9u}) out[i] = a[i] + (b[i] - a[i]) * t;
-    const Quat r = slerp(root_rotation(a), root_rotation(b), t);
-    out[3] = r.x, out[4] = r.y, out[5] = r.z, out[6] = r.w;
-    for (size_t k = 0; 10 + 4 * k + 4 <= n; k++) {
-        const Quat q = slerp(local(a, k), local(b, k), t);
-        float *o = out + 10 + 4 * k;
-        o[0] = q.x, o[1] = q.y, o[2] = q.z, o[3] = q.w;
-    }
 }
 
 /// A parent-first order of bones with these parents (empty when they form a cycle).
@@ -122,35 +97,17 @@ struct RootFrame {
     Quat from_engine(const Quat &q) const { return mul(inverse(turn), q); }
 };
 
-/// Engine frame time into model steps (at most max_steps per tick; a longer stall is dropped).
-class StepClock {
-  public:
-    explicit StepClock(float fps) : period_(fps > 0 ? 1.0f / fps : 0.0f) {}
-    int max_steps = 4;
-    int tick(float dt) {
-        if (!(period_ > 0) || !(dt >= 0) || !std::isfinite(dt)) return 0;
-        accumulated_ += dt;
-        int steps = static_cast<int>(accumulated_ / period_);
-        accumulated_ -= static_cast<float>(steps) * period_;
-        return (std::min)(steps, max_steps);
-    }
-    float alpha() const { return period_ > 0 ? (std::min)(1.0f, accumulated_ / period_) : 1.0f; }
-
-  private:
-    float period_;
-    float accumulated_ = 0;
-};
-
-/// Characters stepped together, one rsmt_step_batch per model frame, keeping each one's last
-/// two poses for interpolation. Holds the characters by handle (they are owned elsewhere).
+/// Characters advanced together by engine time, one rsmt_advance_batch call per engine frame:
+/// the library's clock steps each character's model frames at its fps (at most one second of
+/// them per call; a longer stall is dropped) and interpolates the pose shown between its last
+/// two model frames. Holds the characters by handle (they are owned elsewhere).
 class CharacterSet {
   public:
     /// Adds a character (whose poses have `pose_floats` floats); returns its slot.
     size_t add(const Character &c) {
         Entry e;
         e.handle = c.id();
-        e.previous.assign(c.pose_floats(), 0.0f);
-        e.current.assign(c.pose_floats(), 0.0f);
+        e.shown.assign(c.pose_floats(), 0.0f);
         entries_.push_back(std::move(e));
         return entries_.size() - 1;
     }
@@ -161,60 +118,55 @@ class CharacterSet {
     }
     size_t size() const { return entries_.size(); }
 
-    /// Steps every character `steps` model frames; returns the characters that failed (their
-    /// poses stay as they were).
-    std::vector<rsmt_character> step(int steps) {
+    /// Advances every character by `dt_seconds` of engine time (a NaN, infinite or negative dt
+    /// advances nothing); returns the characters that failed (their poses stay as they were).
+    std::vector<rsmt_character> advance(float dt_seconds) {
         std::vector<rsmt_character> failed;
         const size_t n = entries_.size();
-        if (n == 0) return failed;
+        if (n == 0 || !(dt_seconds >= 0) || !std::isfinite(dt_seconds)) return failed;
         size_t stride = 1;
-        for (const Entry &e : entries_) stride = (std::max)(stride, e.current.size());
+        for (const Entry &e : entries_) stride = (std::max)(stride, e.shown.size());
         handles_.resize(n);
         for (size_t i = 0; i < n; i++) handles_[i] = entries_[i].handle;
         poses_.assign(n * stride, 0.0f);
-        flags_.assign(n, 0u);
-        status_.assign(n, RSMT_STATUS_OK);
-        for (int s = 0; s < steps; s++) {
-            rsmt_step_batch(handles_.data(), n, poses_.data(), stride, flags_.data(), status_.data());
-            for (size_t i = 0; i < n; i++) {
-                Entry &e = entries_[i];
-                if (status_[i] != RSMT_STATUS_OK) {
-                    if (std::find(failed.begin(), failed.end(), e.handle) == failed.end()) failed.push_back(e.handle);
-                    continue;
-                }
-                e.previous.swap(e.current);
-                std::copy(poses_.begin() + static_cast<std::ptrdiff_t>(i * stride),
-                          poses_.begin() + static_cast<std::ptrdiff_t>(i * stride + e.current.size()), e.current.begin());
-                if (e.fresh) {
-                    e.previous = e.current;
-                    e.fresh = false;
-                }
+        // The call writes every status unless it refuses its arguments; then all have failed.
+        status_.assign(n, RSMT_STATUS_INVALID_ARGUMENT);
+        rsmt_advance_batch(handles_.data(), n, dt_seconds, poses_.data(), stride, nullptr, status_.data());
+        for (size_t i = 0; i < n; i++) {
+            Entry &e = entries_[i];
+            if (status_[i] != RSMT_STATUS_OK) {
+                failed.push_back(e.handle);
+                continue;
             }
+            const auto from = poses_.begin() + static_cast<std::ptrdiff_t>(i * stride);
+            std::copy(from, from + static_cast<std::ptrdiff_t>(e.shown.size()), e.shown.begin());
+            e.advanced = true;
         }
         return failed;
     }
 
-    /// The last model frame of `handle` (false before its first step).
+    /// The newest model frame of `handle`, where a new target starts from (false before its
+    /// first advance).
     bool latest(rsmt_character handle, std::vector<float> &out) const {
         const Entry *e = find(handle);
-        if (!e || e->fresh) return false;
-        out = e->current;
-        return true;
+        if (!e || !e->advanced) return false;
+        out.resize(e->shown.size());
+        return rsmt_get_pose(handle, out.data(), out.size()) == RSMT_STATUS_OK;
     }
-    /// `handle`'s pose `alpha` of the way from its previous to its last model frame.
-    bool sample(rsmt_character handle, float alpha, std::vector<float> &out) const {
+    /// The pose of `handle` the last advance showed, between its last two model frames (false
+    /// before its first advance).
+    bool sample(rsmt_character handle, std::vector<float> &out) const {
         const Entry *e = find(handle);
-        if (!e || e->fresh) return false;
-        out.resize(e->current.size());
-        interpolate(e->previous.data(), e->current.data(), alpha, out.data(), out.size());
+        if (!e || !e->advanced) return false;
+        out = e->shown;
         return true;
     }
 
   private:
     struct Entry {
         rsmt_character handle = 0;
-        std::vector<float> previous, current;
-        bool fresh = true;
+        std::vector<float> shown;
+        bool advanced = false;
     };
     const Entry *find(rsmt_character h) const {
         for (const Entry &e : entries_)
@@ -224,7 +176,6 @@ class CharacterSet {
     std::vector<Entry> entries_;
     std::vector<rsmt_character> handles_;
     std::vector<float> poses_;
-    std::vector<uint32_t> flags_;
     std::vector<rsmt_status> status_;
 };
 

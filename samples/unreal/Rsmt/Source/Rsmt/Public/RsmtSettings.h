@@ -23,10 +23,6 @@ public:
 	UPROPERTY(Config, EditAnywhere, Category = "Model", meta = (ClampMin = 0, ClampMax = 2))
 	int32 Weights = 0;
 
-	/// Model frames stepped at most per engine frame; a longer stall is dropped.
-	UPROPERTY(Config, EditAnywhere, Category = "Stepping", meta = (ClampMin = 1))
-	int32 MaxStepsPerFrame = 4;
-
 	/// The settings' category: "Plugins" (a Config = Game class would otherwise appear under "Game").
 	virtual FName GetCategoryName() const override { return FName(TEXT("Plugins")); }
 

@@ -3,7 +3,6 @@
 #include "CoreMinimal.h"
 #include "Async/Future.h"
 #include "Subsystems/WorldSubsystem.h"
-#include "Templates/UniquePtr.h"
 #include "RsmtRigMath.h"
 #include "RsmtSubsystem.generated.h"
 
@@ -17,8 +16,9 @@ struct FRsmtLoadedModel
 	FString Error;
 };
 
-/// Owns the rsmt model for a game world and steps every URsmtCharacterComponent once per model
-/// frame in one rsmt_step_batch call (rsmt::ue::CharacterSet). The model loads on a thread-pool
+/// Owns the rsmt model for a game world and advances every URsmtCharacterComponent by each
+/// tick's time in one rsmt_advance_batch call (rsmt::ue::CharacterSet: the library's clock steps
+/// the model frames and interpolates between them). The model loads on a thread-pool
 /// task started in Initialize; components that begin play before it is ready wait for it.
 UCLASS()
 class RSMT_API URsmtSubsystem : public UTickableWorldSubsystem
@@ -35,8 +35,6 @@ public:
 	/// The loaded model (null while it loads and when loading failed; the log says why).
 	const rsmt::Model* GetModel() const { return Model.id() ? &Model : nullptr; }
 	const rsmt::ue::CharacterSet& GetCharacters() const { return Characters; }
-	/// Fraction of the way between the last two model frames.
-	float GetAlpha() const { return Clock ? Clock->alpha() : 1.0f; }
 
 	/// Calls Component->StartCharacter() once the model has loaded: now when it has, else from
 	/// the tick that finishes the load. Never when the load fails.
@@ -49,9 +47,7 @@ private:
 	void FinishLoad();
 
 	TFuture<FRsmtLoadedModel> Loading;
-	int32 MaxStepsPerFrame = 4;
 	rsmt::Model Model;
-	TUniquePtr<rsmt::ue::StepClock> Clock;
 	rsmt::ue::CharacterSet Characters;
 	UPROPERTY()
 	TArray<TObjectPtr<URsmtCharacterComponent>> Members;
