@@ -20,8 +20,9 @@ rotations and offsets) to the model's joints; a :class:`Character` created with
 Also: :meth:`Character.pose` (the current pose without stepping), :meth:`Character.place`
 (spawn or teleport), :meth:`Character.arrival` (how far the last arrival ended from its target),
 :meth:`Character.prepare` / :func:`prepare_batch` (a new target's re-plan on a worker thread,
-before the next step), :meth:`Model.joint_offsets` (the skeleton's rest offsets) and
-:func:`convert_pose` (a pose from one convention into another).
+before the next step), :meth:`Model.joint_offsets` (the skeleton's rest offsets),
+:func:`convert_pose` (a pose from one convention into another) and :func:`advance_batch`
+(:meth:`Character.advance` for many characters at once).
 
 Every failing call raises :class:`RsmtError` with the status number, its name and the
 library's detailed message. Objects own C handles: close them with ``close()`` or use them as
@@ -55,7 +56,8 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 __all__ = [
-    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "prepare_batch",
+    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "advance_batch",
+    "prepare_batch",
     "convert_pose", "library", "library_path",
     "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING", "FLAG_OUT_OF_RANGE",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
@@ -88,14 +90,16 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
-#: The structs and functions below are ABI 1.4's (``rsmt_get_pose``, ``rsmt_arrival``, ...).
-_ABI_MINOR = 4
+#: The structs and functions below are ABI 1.5's (``rsmt_advance_batch``; 1.4: ``rsmt_get_pose``,
+#: ``rsmt_arrival``, ...).
+_ABI_MINOR = 5
 
 
 class RsmtError(Exception):
     """A failing rsmt call. ``status`` is the ``rsmt_status`` number, ``name`` its name
     (``"WRONG_SIZE"``, ...), ``message`` the library's detailed message. A failing
-    :func:`step_batch` also carries ``statuses`` (one per character), ``poses`` and ``flags``."""
+    :func:`step_batch` or :func:`advance_batch` also carries ``statuses`` (one per character),
+    ``poses`` and ``flags``."""
 
     def __init__(self, status: int, message: str, call: str = ""):
         self.status = int(status)
@@ -262,6 +266,7 @@ def _declare(lib):
         "rsmt_save_state": ([h, c_void_p, sz, POINTER(sz)], st),
         "rsmt_restore_state": ([h, c_void_p, sz], st),
         "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
+        "rsmt_advance_batch": ([POINTER(h), sz, c_float, fpm, sz, POINTER(u32), POINTER(u32)], st),
         "rsmt_rig_desc_default": ([POINTER(_RigDesc)], st),
         "rsmt_create_retarget": ([h, POINTER(_RigDesc), POINTER(h)], st),
         "rsmt_destroy_retarget": ([h], st),
@@ -906,7 +911,19 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
     ``(poses (k, n), flags (k,))`` with ``n`` the largest ``pose_floats``. When some characters
     fail, raises :class:`RsmtError` (``PARTIAL``, or the failure's status when none stepped) whose
     ``statuses``, ``poses`` and ``flags`` hold the per-character results; the others stepped."""
-    chars = list(characters)
+    return _batch("rsmt_step_batch", list(characters), out)
+
+
+def advance_batch(characters: Iterable[Character], dt: float, out: Optional[np.ndarray] = None):
+    """Advances every character by ``dt`` seconds of engine time, as :meth:`Character.advance`
+    would one by one: the characters due a model frame step together, and each pose is
+    interpolated between that character's last two model frames. Returns and raises as
+    :func:`step_batch`."""
+    return _batch("rsmt_advance_batch", list(characters), out, c_float(dt))
+
+
+def _batch(fn: str, chars: Sequence[Character], out: Optional[np.ndarray], *args):
+    """One batch call ``fn(handles, k, *args, poses, n, flags, statuses)``."""
     k = len(chars)
     n = max((c.pose_floats for c in chars), default=0)
     hs = _handles(chars)
@@ -915,10 +932,10 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
         raise ValueError(f"out must be a C-contiguous float32 array of shape ({k}, {n})")
     flags = np.zeros(k, dtype=np.uint32)
     statuses = np.zeros(k, dtype=np.uint32)
-    s = library().rsmt_step_batch(hs, k, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
-                                  statuses.ctypes.data_as(POINTER(c_uint32)))
+    s = getattr(library(), fn)(hs, k, *args, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
+                               statuses.ctypes.data_as(POINTER(c_uint32)))
     if s != 0:
-        e = RsmtError(s, _last_error(), "rsmt_step_batch")
+        e = RsmtError(s, _last_error(), fn)
         e.statuses, e.poses, e.flags = statuses, poses, flags
         raise e
     return poses, flags

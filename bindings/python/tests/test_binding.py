@@ -116,6 +116,36 @@ def test_batch_equals_single(model):
         c.close()
 
 
+def test_advance_batch_equals_advance_one_by_one(model):
+    single = [model.character(seed=s, convention="unity") for s in range(3)]
+    batch = [model.character(seed=s, convention="unity") for s in range(3)]
+    for s in range(2):  # the third holds
+        t = single[s].pose()
+        t[2] += 1.0 + 0.5 * s
+        single[s].set_target(t, seconds=0.6 + 0.3 * s)
+        batch[s].set_target(t, seconds=0.6 + 0.3 * s)
+    dts = [1 / 60, 0.1, 0.0, 1 / 144, 0.05]
+    worst, arrived = 0.0, 0
+    for frame in range(60):
+        dt = dts[frame % len(dts)]
+        poses, flags = rsmt.advance_batch(batch, dt)
+        for s, ch in enumerate(single):
+            p, f = ch.advance(dt)
+            assert f == flags[s], (frame, s)
+            worst = max(worst, float(np.abs(p - poses[s]).max()))
+            arrived += bool(f & rsmt.FLAG_ARRIVED)
+    assert worst <= 1e-5, worst
+    assert arrived == 2
+    with pytest.raises(rsmt.RsmtError) as e:
+        rsmt.advance_batch(batch, float("nan"))
+    assert e.value.name == "NOT_FINITE"
+    with pytest.raises(rsmt.RsmtError) as e:
+        rsmt.advance_batch(batch, -1.0)
+    assert e.value.name == "INVALID_ARGUMENT"
+    for c in single + batch:
+        c.close()
+
+
 def test_errors_raise_with_the_library_message(model):
     with pytest.raises(rsmt.RsmtError) as e:
         model.builtin_style("no-such-style")
