@@ -63,8 +63,8 @@ impl Clock {
     }
 }
 
-/// Refuses a `dt` that is not finite and >= 0.
-pub(crate) fn check_dt(dt_seconds: f32) -> Result<()> {
+/// Refuses a `dt` that is not finite and >= 0 (every advance checks it first).
+pub fn check_dt(dt_seconds: f32) -> Result<()> {
     if dt_seconds.is_finite() && dt_seconds >= 0.0 {
         Ok(())
     } else {

@@ -1,13 +1,13 @@
 //! The characters of a scene, advanced together by engine time (engine-free; `RsmtWorld` is the
 //! Godot face of it).
 //!
-//! [`World::tick`] does for every character what [`Character::advance`] does for one: the
-//! model frames that `dt` makes due are stepped, and the pose shown is interpolated between the
-//! last two model frames (positions lerp, rotations slerp), one model frame behind the newest.
-//! The difference is batching: the due steps of all characters run through
-//! [`rsmt::batch::step_batch`], one tract run per model and style length, instead of one run per
-//! character. With 60 engine frames a second and a 30 fps model that is one batched run every
-//! other frame. The result equals per-character `advance` within 1e-5 (tested below).
+//! [`World::tick`] advances every character with [`rsmt::clock::advance_batch`], the clock of
+//! [`Character::advance`] and of the C API's `rsmt_advance_batch`: the model frames that `dt`
+//! makes due are stepped, and the pose shown is interpolated between the last two model frames
+//! (positions lerp, rotations slerp), one model frame behind the newest. The characters due a
+//! frame step together, one tract run per model and style length; with 60 engine frames a
+//! second and a 30 fps model that is one batched run every other frame. The result equals
+//! per-character `advance` within 1e-5 (tested below).
 //!
 //! Characters are addressed by [`CharacterId`], a generational index: an id stays invalid after
 //! its character is removed, even when the slot is reused.
@@ -18,12 +18,11 @@
 
 use std::sync::Arc;
 
-use glam::{Quat, Vec3};
-use rsmt::batch::{BatchScratch, step_batch};
+use rsmt::batch::BatchScratch;
 use rsmt::character::{Character, RootMotion, StepFlags};
+use rsmt::clock::{ClockScratch, advance_batch, check_dt};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
-use rsmt::style::lerp_pose;
 
 /// A character's id in a [`World`]: slot index and the slot's generation at insertion.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -47,17 +46,6 @@ impl CharacterId {
     }
 }
 
-/// The engine-time clock of one character: the last two model frames and the fraction of a
-/// model frame elapsed since the newest.
-#[derive(Debug)]
-struct Clock {
-    ready: bool,
-    /// Model frames elapsed since `cur`, in [0, 1) after a tick.
-    acc: f64,
-    prev: Vec<f32>,
-    cur: Vec<f32>,
-}
-
 #[derive(Debug)]
 struct Slot {
     generation: u32,
@@ -67,57 +55,24 @@ struct Slot {
 #[derive(Debug)]
 struct Entry {
     ch: Character,
-    clock: Clock,
     /// The pose shown after the last tick (native convention, metres).
     shown: Vec<f32>,
-    /// The root of the previous shown pose, for root motion.
-    shown_root: (Vec3, Quat),
-    motion: RootMotion,
+    /// Flags of the last tick.
     flags: StepFlags,
-    /// The duration of the transition in progress or planned was clamped.
-    clamped: bool,
-    /// Steps left to take in this tick.
-    due: u32,
-    /// This tick stepped it at least once / a batched run with it failed.
-    stepped: bool,
-    failed: bool,
 }
 
-/// Characters stepped together (see the module docs).
+/// Characters advanced together (see the module docs).
 #[derive(Debug, Default)]
 pub struct World {
     slots: Vec<Slot>,
     free: Vec<u32>,
     scratch: BatchScratch,
-    /// Per-tick buffers, reused: the batch's slot indices, poses and flags.
-    batch: Vec<u32>,
+    clocks: ClockScratch,
+    /// Per-tick buffers, reused: the poses and flags of the batch.
     outs: Vec<f32>,
     flags: Vec<StepFlags>,
     /// The model of characters that name none, loaded once for the whole world.
     default_model: Option<Arc<Model>>,
-}
-
-fn root_of(pose: &[f32]) -> (Vec3, Quat) {
-    let q = Quat::from_xyzw(pose[3], pose[4], pose[5], pose[6]);
-    (Vec3::new(pose[0], pose[1], pose[2]), q.normalize())
-}
-
-/// The root's motion from `a` to `b`, as [`RootMotion`] defines it.
-fn root_motion(a: (Vec3, Quat), b: (Vec3, Quat)) -> RootMotion {
-    let d = b.0 - a.0;
-    let local = a.1.inverse() * d;
-    let dq = a.1.inverse() * b.1;
-    let mut yaw = 2.0 * dq.y.atan2(dq.w);
-    if yaw > std::f32::consts::PI {
-        yaw -= std::f32::consts::TAU;
-    } else if yaw <= -std::f32::consts::PI {
-        yaw += std::f32::consts::TAU;
-    }
-    RootMotion {
-        delta_pos: d.to_array(),
-        delta_pos_local: local.to_array(),
-        delta_yaw: yaw,
-    }
 }
 
 impl World {
@@ -144,25 +99,11 @@ impl World {
         Ok(m)
     }
 
-    /// Adds a character; it shows its newest history pose until the first tick steps it.
+    /// Adds a character; it shows its newest history pose until the first tick.
     pub fn add(&mut self, ch: Character) -> CharacterId {
-        let n = ch.pose_floats();
-        let shown = ch.current_pose().to_vec();
         let entry = Entry {
-            clock: Clock {
-                ready: false,
-                acc: 0.0,
-                prev: vec![0.0; n],
-                cur: vec![0.0; n],
-            },
-            shown_root: root_of(&shown),
-            shown,
-            motion: RootMotion::default(),
+            shown: ch.current_pose().to_vec(),
             flags: ch.flags(),
-            clamped: false,
-            due: 0,
-            stepped: false,
-            failed: false,
             ch,
         };
         let index = match self.free.pop() {
@@ -225,11 +166,9 @@ impl World {
         root_velocity: Option<[f32; 3]>,
         seconds: f32,
     ) -> Result<StepFlags> {
-        let e = self.entry_mut(id)?;
-        let f =
-            e.ch.set_target(target, target_prev, root_velocity, seconds)?;
-        e.clamped = f.contains(StepFlags::CLAMPED);
-        Ok(f)
+        self.entry_mut(id)?
+            .ch
+            .set_target(target, target_prev, root_velocity, seconds)
     }
 
     /// Attaches a style (see [`Character::set_style`]).
@@ -247,12 +186,8 @@ impl World {
     pub fn push_frame(&mut self, id: CharacterId, pose: &[f32]) -> Result<()> {
         let e = self.entry_mut(id)?;
         e.ch.push_frame(pose)?;
-        e.clock.ready = false;
         e.shown.copy_from_slice(pose);
-        e.shown_root = root_of(pose);
-        e.motion = RootMotion::default();
         e.flags = StepFlags::HOLDING;
-        e.clamped = false;
         Ok(())
     }
 
@@ -267,128 +202,45 @@ impl World {
     }
     /// The root's motion between the poses shown after the last two ticks.
     pub fn root_motion(&self, id: CharacterId) -> Result<RootMotion> {
-        Ok(self.entry(id)?.motion)
+        Ok(self.entry(id)?.ch.root_motion())
     }
 
     /// Advances every character by `dt_seconds` of engine time (see the module docs). At most
-    /// one second of model frames is stepped per character; a longer gap is dropped, as in
-    /// [`Character::advance`]. When a batched run fails, the characters in it stay where they
-    /// were (their poses unchanged), the others advance, and the first error
-    /// is returned; their flags read [`StepFlags::NONE`] and their clocks keep the elapsed
-    /// time, so the next tick steps them again.
+    /// one second of model frames is stepped per character; a longer gap is dropped. A bad `dt`
+    /// is an error that changes nothing. When a batched run fails, the characters in it keep
+    /// the pose shown, their flags read [`StepFlags::NONE`], the others advance, and the error
+    /// is returned; a failure in a character's first model frame of the tick leaves it as it
+    /// was, one in a later frame keeps the frames stepped before it.
     pub fn tick(&mut self, dt_seconds: f32) -> Result<()> {
-        if !(dt_seconds.is_finite() && dt_seconds >= 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "dt = {dt_seconds} s must be finite and >= 0"
-            )));
-        }
-        let mut stride = 0;
-        let mut rounds = 0;
-        for e in self.slots.iter_mut().filter_map(|s| s.entry.as_mut()) {
-            let fps = e.ch.model().manifest().fps as f64;
-            let c = &mut e.clock;
-            if !c.ready {
-                c.prev.copy_from_slice(e.ch.current_pose());
-                c.cur.copy_from_slice(e.ch.current_pose());
-                c.acc = 0.0;
-                c.ready = true;
-            }
-            let max_steps = fps.ceil().max(1.0);
-            c.acc += dt_seconds as f64 * fps;
-            if c.acc >= max_steps + 1.0 {
-                c.acc = max_steps + c.acc.fract();
-            }
-            e.due = c.acc.floor() as u32;
-            e.stepped = false;
-            e.failed = false;
-            e.flags = StepFlags::NONE;
-            rounds = rounds.max(e.due);
-            stride = stride.max(e.ch.pose_floats());
-        }
-        let mut first_err = None;
-        for _ in 0..rounds {
-            if let Err(err) = self.step_round(stride) {
-                first_err.get_or_insert(err);
-            }
-        }
-        for e in self.slots.iter_mut().filter_map(|s| s.entry.as_mut()) {
-            if e.failed {
-                continue;
-            }
-            if !e.stepped {
-                e.flags = if e.ch.is_in_transition() {
-                    StepFlags::IN_TRANSITION
-                        | if e.clamped {
-                            StepFlags::CLAMPED
-                        } else {
-                            StepFlags::NONE
-                        }
-                } else {
-                    StepFlags::HOLDING
-                };
-            }
-            let c = &e.clock;
-            lerp_pose(&c.prev, &c.cur, c.acc as f32, &mut e.shown);
-            let root = root_of(&e.shown);
-            e.motion = root_motion(e.shown_root, root);
-            e.shown_root = root;
-        }
-        match first_err {
-            None => Ok(()),
-            Some(e) => Err(e),
-        }
-    }
-
-    /// One batched step of every character with a step still due this tick.
-    fn step_round(&mut self, stride: usize) -> Result<()> {
-        self.batch.clear();
-        for (i, s) in self.slots.iter().enumerate() {
-            if s.entry.as_ref().is_some_and(|e| e.due > 0) {
-                self.batch.push(i as u32);
-            }
-        }
-        let n = self.batch.len();
+        check_dt(dt_seconds)?;
+        let entries = || self.slots.iter().filter_map(|s| s.entry.as_ref());
+        let stride = entries().map(|e| e.ch.pose_floats()).max().unwrap_or(0);
+        let n = entries().count();
         self.outs.resize(n * stride, 0.0);
         self.flags.clear();
         self.flags.resize(n, StepFlags::NONE);
-        let r = {
-            let mut chars: Vec<&mut Character> = Vec::with_capacity(n);
-            let mut want = self.batch.iter().peekable();
-            for (i, s) in self.slots.iter_mut().enumerate() {
-                if want.peek().is_some_and(|&&w| w as usize == i) {
-                    want.next();
-                    chars.push(&mut s.entry.as_mut().expect("batched slot").ch);
-                }
+        let mut chars: Vec<&mut Character> = self
+            .slots
+            .iter_mut()
+            .filter_map(|s| s.entry.as_mut().map(|e| &mut e.ch))
+            .collect();
+        let r = advance_batch(
+            &mut self.scratch,
+            &mut self.clocks,
+            &mut chars,
+            dt_seconds,
+            &mut self.outs,
+            stride,
+            &mut self.flags,
+        );
+        drop(chars);
+        let entries = self.slots.iter_mut().filter_map(|s| s.entry.as_mut());
+        for (k, e) in entries.enumerate() {
+            e.flags = self.flags[k];
+            if e.flags != StepFlags::NONE {
+                let m = e.shown.len();
+                e.shown.copy_from_slice(&self.outs[k * stride..k * stride + m]);
             }
-            step_batch(
-                &mut self.scratch,
-                &mut chars,
-                &mut self.outs,
-                stride,
-                &mut self.flags,
-            )
-        };
-        for (k, &i) in self.batch.iter().enumerate() {
-            let e = self.slots[i as usize].entry.as_mut().expect("batched slot");
-            let f = self.flags[k];
-            if f == StepFlags::NONE {
-                // Not advanced: its group's run failed. It takes no more steps this tick and
-                // keeps its pose; the elapsed time stays on its clock for the next tick.
-                e.due = 0;
-                e.failed = true;
-                e.flags = StepFlags::NONE;
-                continue;
-            }
-            let n = e.ch.pose_floats();
-            let c = &mut e.clock;
-            std::mem::swap(&mut c.prev, &mut c.cur);
-            c.cur
-                .copy_from_slice(&self.outs[k * stride..k * stride + n]);
-            c.acc -= 1.0;
-            e.flags |= f;
-            e.clamped = f.contains(StepFlags::CLAMPED);
-            e.stepped = true;
-            e.due -= 1;
         }
         r
     }
@@ -442,12 +294,16 @@ pub fn require_main_thread(is_main: bool, what: impl FnOnce() -> String) -> Resu
 mod tests {
     use super::*;
     use crate::test_support::tiny;
+    use glam::{Quat, Vec3};
     use rsmt::character::Start;
 
     /// A target `metres` ahead of the character's newest pose, turned by `yaw`.
     fn target_ahead(ch: &Character, metres: f32, yaw: f32) -> Vec<f32> {
         let mut t = ch.current_pose().to_vec();
-        let (p, q) = root_of(&t);
+        let (p, q) = (
+            Vec3::from_slice(&t[0..3]),
+            Quat::from_slice(&t[3..7]).normalize(),
+        );
         let front = q * Vec3::Z;
         let p = p + front * metres;
         let q = Quat::from_rotation_y(yaw) * q;
