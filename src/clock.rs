@@ -1,7 +1,7 @@
 //! The fixed-step clock: engine time in (seconds), model frames inside.
 //!
 //! The model steps in whole frames of `1 / fps` seconds; an engine's frames last what they last.
-//! Each character keeps a [`Clock`], and every advance by `dt` seconds does this, defined here
+//! Each character keeps a `Clock`, and every advance by `dt` seconds does this, defined here
 //! once for [`Character::advance`] (one character on its own engine) and [`advance_batch`]
 //! (many, stepped together):
 //!
