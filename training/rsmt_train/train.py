@@ -28,6 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from . import augment
 from . import features as ft
 from . import geometry as g
 from .config import ModelConfig, get_config
@@ -87,8 +88,10 @@ def train_data(prep: Prepared) -> TrainData:
                      np.flatnonzero(split == "val"))
 
 
-def canonical_batch(data: TrainData, takes, starts, length: int, ref: int):
+def canonical_batch(data: TrainData, takes, starts, length: int, ref: int, turn=None):
     """Windows [start, start+length) of takes in each window's canonical frame (ref frame `ref`).
+    `turn` (B,) radians: each window's frames after `ref` turned by that much (augment.turn_warp,
+    about the planted feet).
 
     Returns p (B, T, 3Jp), r6 (B, T, 6J) as float32 numpy, cm.
     """
@@ -96,6 +99,8 @@ def canonical_batch(data: TrainData, takes, starts, length: int, ref: int):
     idx = (data.prep.take_start[takes] + starts)[:, None] + np.arange(length)[None]
     gp = data.gpos[idx].astype(np.float64)  # (B, T, J, 3)
     gr = data.grot[idx].astype(np.float64)
+    if turn is not None:
+        gp, gr = augment.turn_warp(gp, gr, turn, context=ref + 1, feet=skel.foot_joints)
     ref_pos = gp[:, ref]
     l, r = ref_pos[:, skel.facing[0]], ref_pos[:, skel.facing[1]]
     yaw = g.yaw_to_align(np.cross(r - l, ft.UP), np.array([1.0, 0.0, 0.0]))  # (B, 4)
@@ -574,8 +579,9 @@ def tta_tables(cfg: ModelConfig, max_tau: int):
 class SamplerBatches:
     """Batches of one style: windows of 10 + L frames, and style clips from other takes."""
 
-    def __init__(self, data: TrainData, takes, rng, cfg: ModelConfig, B: int, clip_frames=120):
+    def __init__(self, data: TrainData, takes, rng, cfg: ModelConfig, B: int, clip_frames=120, turn_prob=0.0):
         self.data, self.rng, self.cfg, self.B, self.clip_frames = data, rng, cfg, B, clip_frames
+        self.turn_prob = turn_prob  # share of windows turned (augment.turn_warp); 0 draws nothing
         styles = data.prep.take_style[takes]
         self.by_style = {int(s): takes[styles == s] for s in np.unique(styles)}
         # style clips may come from any take of the style, of any split the style's training uses
@@ -589,7 +595,8 @@ class SamplerBatches:
         L = min(L, longest - 10)
         L = max(L, 1)
         t, st = sample_windows(d, self.rng, takes, 10 + L, self.B)
-        p, r6 = canonical_batch(d, t, st, 10 + L, ref=9)
+        turn = augment.turn_angles(self.rng, self.B, L, FPS, self.turn_prob) if self.turn_prob > 0 else None
+        p, r6 = canonical_batch(d, t, st, 10 + L, ref=9, turn=turn)
         f = (d.prep.take_start[t] + st)[:, None] + np.arange(10 + L)[None]
         lab = {k: torch.from_numpy(v[f]) for k, v in d.labels.items()}
         ctx = np.stack([d.pae[f[:, 1 + k]] for k in range(9)], axis=1)
@@ -692,7 +699,7 @@ def stage_sampler(model, data, run, args):
     tables = tta_tables(cfg, cfg.max_frames + 10)
     if not run.ckpt("sampler").exists():
         set_style_stats(model, data)
-    train_b = SamplerBatches(data, data.train_takes, rng, cfg, B)
+    train_b = SamplerBatches(data, data.train_takes, rng, cfg, B, turn_prob=args.turn_prob)
     val_b = SamplerBatches(data, data.val_takes, np.random.default_rng(99), cfg, B)
     lo, hi = cfg.min_frames, cfg.max_frames
     ramp = max(1, steps // 10 if args.length_ramp is None else args.length_ramp)
@@ -885,6 +892,8 @@ def main(argv=None):
     ap.add_argument("--length-ramp", type=int, default=None,
                     help="sampler steps over which the transition-length bound grows to max_frames "
                     "(default a tenth of --steps; 1 = the full range from the start)")
+    ap.add_argument("--turn-prob", type=float, default=0.0,
+                    help="sampler: share of training windows bent into turns (rsmt_train.augment; 0: none)")
     ap.add_argument("--init-from", type=Path, help="start from the weights of a bundle")
     ap.add_argument("--phase-from", type=Path, help="take the phase autoencoder, its labels and the phase "
                     "estimator from another run on the same data (configs that share them, e.g. a size study)")

@@ -2,7 +2,8 @@
 # The default model's continued training (the long sampler campaign), resumable across sessions.
 # On a fresh machine it retrains the phase autoencoder and its labels (a bundle cannot give them
 # back, about 10 minutes) and starts the sampler from models/default.rsmt; afterwards every run
-# resumes RUNDIR/sampler.pt. A constant learning rate (no decay within a stretch); SIGTERM stops
+# resumes RUNDIR/sampler.pt. A constant learning rate (no decay within a stretch); 30% of the
+# windows bent into turns (rsmt_train.augment; TURN_PROB=0 for none); SIGTERM stops
 # it after the current step with a checkpoint.
 # Usage: training/scripts/campaign.sh [RUNDIR]   (THREADS=2 when the machine is otherwise idle)
 set -euo pipefail
@@ -16,4 +17,4 @@ INIT=${INIT_FROM:-models/default.rsmt}
 FROM=()
 [ -f "$RUN/sampler.pt" ] || FROM=(--init-from "$INIT")
 exec $PY -m rsmt_train.train sampler "${COMMON[@]}" "${FROM[@]}" --steps "${SAMPLER_STEPS:-1000000}" \
-  --lr "${LR:-3e-4}" --schedule campaign --length-ramp 1
+  --lr "${LR:-3e-4}" --schedule campaign --length-ramp 1 --turn-prob "${TURN_PROB:-0.3}"
