@@ -40,6 +40,9 @@ from .preprocess import Prepared, preprocess
 STAGES = ("phase", "label", "phase-estimator", "manifold", "sampler")
 POS_SCALE = 21.0  # reference §1.2: position losses divide by a mean bone length of 21 cm
 FPS = 30.0
+# Manifold training windows: the reference's 26 frames (24 predicted); longer windows make the
+# decoder's accumulated rotation drift part of the loss.
+MANIFOLD_FRAMES = 26
 
 
 # --- data ---------------------------------------------------------------------------------------
@@ -230,6 +233,22 @@ def init_from_bundle(model: Model, bundle_path: Path) -> int:
                             n += 1
     model.load_state_dict(state)
     return n
+
+
+def adopt_manifold(model: Model, ckpt: Path) -> int:
+    """Replace the manifold (VAE) weights with a checkpoint's (e.g. another run's manifold.pt, a
+    longer-trained decoder); the sampler then continues against the new decoder."""
+    src = torch.load(ckpt, map_location="cpu", weights_only=False)["model"]
+    state = model.state_dict()
+    keys = [k for k in src if k.startswith("manifold.")]
+    for k in keys:
+        if k not in state or state[k].shape != src[k].shape:
+            raise SystemExit(f"{ckpt}: {k} does not fit this config's manifold")
+        state[k].copy_(src[k])
+    if not keys:
+        raise SystemExit(f"{ckpt} holds no manifold weights")
+    model.load_state_dict(state)
+    return len(keys)
 
 
 def share_phase(model: Model, run: Run, other: Path) -> int:
@@ -497,9 +516,10 @@ class LossGeometry:
         return full_positions(p, r6, self.skel, self.offsets, self.pos_index)
 
 
-def manifold_batch(data, rng, takes, B, T=26):
+def manifold_batch(data, rng, takes, B, T=MANIFOLD_FRAMES, turn_prob=0.0):
     t, s = sample_windows(data, rng, takes, T, B)
-    p, r6 = canonical_batch(data, t, s, T, ref=1)
+    turn = augment.turn_angles(rng, B, T - 2, FPS, turn_prob) if turn_prob > 0 else None
+    p, r6 = canonical_batch(data, t, s, T, ref=1, turn=turn)
     f = (data.prep.take_start[t] + s)[:, None] + np.arange(T)[None]
     return torch.from_numpy(p), torch.from_numpy(r6), torch.from_numpy(data.labels["phase"][f])
 
@@ -551,18 +571,20 @@ def stage_manifold(model, data, run, args):
     rng = np.random.default_rng(args.seed + 2)
     B = args.batch or 32
     steps = args.steps or 20000
+    T = args.manifold_frames
+    lr = args.lr or 1e-3
 
     def step_fn(step):
-        return manifold_rollout(model, geo, *manifold_batch(data, rng, data.train_takes, B),
+        return manifold_rollout(model, geo, *manifold_batch(data, rng, data.train_takes, B, T, args.turn_prob),
                                 use_foot=step > steps // 20)
 
     def val_fn():
-        out = manifold_rollout(model, geo, *manifold_batch(data, rng, data.val_takes, B))
+        out = manifold_rollout(model, geo, *manifold_batch(data, rng, data.val_takes, B, T))
         return {k: v for k, v in out.items() if k != "kl"}
 
     params = list(model.manifold.parameters())
-    tr = Trainer(run, "manifold", model, params, steps, 1e-3, args,
-                 sched=linear_decay(1e-3, steps // 15, steps, 1e-5))
+    tr = Trainer(run, "manifold", model, params, steps, lr, args,
+                 sched=linear_decay(lr, steps // 15, steps, lr / 100))
     return tr.fit(step_fn, val_fn)
 
 
@@ -723,6 +745,10 @@ def stage_sampler(model, data, run, args):
     # within one stretch); `linear`: constant to half-way, then down to lr/10 at the last step.
     sched = None if args.schedule == "campaign" else linear_decay(lr, steps // 2, steps, lr / 10)
     tr = Trainer(run, "sampler", model, params, steps, lr, args, sched=sched)
+    if args.manifold_from:
+        n = adopt_manifold(model, args.manifold_from)
+        run.log({"stage": "sampler", "step": tr.step, "manifold_from": str(args.manifold_from), "tensors": n})
+        print(f"sampler: {n} manifold tensors from {args.manifold_from} at step {tr.step}")
     hist = tr.fit(step_fn, val_fn, log_every=25)
     for prm in model.manifold.parameters():
         prm.requires_grad_(True)
@@ -893,7 +919,11 @@ def main(argv=None):
                     help="sampler steps over which the transition-length bound grows to max_frames "
                     "(default a tenth of --steps; 1 = the full range from the start)")
     ap.add_argument("--turn-prob", type=float, default=0.0,
-                    help="sampler: share of training windows bent into turns (rsmt_train.augment; 0: none)")
+                    help="manifold, sampler: share of training windows bent into turns (rsmt_train.augment; 0: none)")
+    ap.add_argument("--manifold-frames", type=int, default=MANIFOLD_FRAMES,
+                    help="manifold: frames per training window (the first two give the start state)")
+    ap.add_argument("--manifold-from", type=Path,
+                    help="sampler: continue against the manifold weights of this checkpoint (a run's manifold.pt)")
     ap.add_argument("--init-from", type=Path, help="start from the weights of a bundle")
     ap.add_argument("--phase-from", type=Path, help="take the phase autoencoder, its labels and the phase "
                     "estimator from another run on the same data (configs that share them, e.g. a size study)")
