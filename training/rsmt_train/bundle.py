@@ -18,17 +18,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from safetensors.numpy import load, save
+
+from .constants import CACHE_NAMES, ROOT
+from .rot_stats import rot_stats_from_poses, training_rot_stats
+from .train_data import load_data
 
 FORMAT = 2  # the version write_bundle writes
 FORMATS = (1, 2)  # the versions validate reads
 GRAPHS_REQUIRED = ("style", "target", "step", "phase")
 GRAPHS_OPTIONAL = ("pae",)
-CACHE_NAMES = tuple(f"film{i}_{n}" for i in (1, 2) for n in ("gamma", "beta", "keys", "values"))
 NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_-]*$")
 DIGEST_RE = re.compile(r"^[0-9a-f]{64}$")
 ROT_STATS = ("rot_mean", "rot_range")  # optional in format 2, both or neither (docs/bundle.md §5.1)
 ROT_UNIT_TOL = 1e-3  # |‖rot_mean[j]‖ - 1| at most this
-ROOT = Path(__file__).resolve().parents[2]
 
 STEP_INPUTS = ("pos", "vel", "rot", "phase", "h", "c", "target_pos", "target_rot", "target_latent", "tta_enc",
                "tta_style", "noise") + CACHE_NAMES
@@ -80,7 +83,7 @@ def expected_sizes(dims: dict) -> dict:
 
 def graph_desc(onnx_bytes: bytes) -> dict:
     """Inputs and outputs of an ONNX model as the manifest lists them."""
-    import onnx
+    import onnx  # slow to import, and only writing a bundle needs it
 
     m = onnx.load_from_string(onnx_bytes)
     dt = {1: "f32", 10: "f16", 7: "i64", 6: "i32"}
@@ -105,8 +108,6 @@ def tensor_digest(raw) -> str:
 def serialize(tensors: dict, manifest: dict) -> bytes:
     """A format-2 file: `tensors` (name -> array, stored as they are, little-endian) with their
     digests, and `manifest`. Validates nothing; `write_bundle` and `upgrade` validate."""
-    from safetensors.numpy import save
-
     arrays = {}
     for k, v in tensors.items():
         v = np.ascontiguousarray(v)
@@ -227,8 +228,6 @@ def _check_digests(meta: dict, raw: dict):
 
 def validate(data: bytes) -> Bundle:
     """Check a bundle against docs/bundle.md; returns it parsed. Raises BundleError."""
-    from safetensors.numpy import load
-
     data = bytes(data)
     header, _ = _header(data)
     meta = header.get("__metadata__") or {}
@@ -413,8 +412,6 @@ def upgrade(data: bytes, rot_stats: dict | None = None, note: str = "") -> bytes
     """A bundle (format 1 or 2) rewritten as format 2: every tensor byte-identical, with digests;
     `rot_stats` ({"rot_mean", "rot_range"}) added or replaced. The manifest gains
     `provenance.upgraded` (what was done, `note`). Returns the new file's bytes, validated."""
-    from safetensors.numpy import load
-
     data = bytes(data)
     old = validate(data)
     header, _ = _header(data)
@@ -446,8 +443,6 @@ def _upgrade_main(args) -> int:
     b = validate(data)
     rs, note = None, ""
     if args.rot_from_starts:
-        from .rot_stats import rot_stats_from_poses
-
         if not b.starts:
             raise SystemExit(f"{args.input}: no start clips to take rotation ranges from")
         rs = rot_stats_from_poses(list(b.starts.values()), b.dims["joints"])
@@ -464,9 +459,6 @@ def _upgrade_main(args) -> int:
 
 def _rot_stats_from_data(b: Bundle, args):
     """Rotation ranges from the training split of the data the bundle was trained on."""
-    from .rot_stats import training_rot_stats
-    from .train import load_data
-
     prov = b.manifest.get("provenance") or {}
     dataset = args.dataset or prov.get("data")
     heldout = prov.get("heldout", "") if args.heldout is None else args.heldout

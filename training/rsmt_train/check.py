@@ -18,33 +18,19 @@ import numpy as np
 import torch
 
 from . import features as ft
-from .bundle import read_bundle
+from .bundle import GRAPH_IO, read_bundle
 from .config import ModelConfig
-from .export import IO_NAMES, WRAPPERS, example_inputs, random_model
+from .export import random_model
+from .goldens import write_goldens
+from .graphs import TorchRunner, example_inputs
 from .rollout import ModelInfo, OrtRunner, ReferenceCharacter, encode_style
+from .runs import load_run_model
 
 GRAPH_TOL = (1e-5, 1e-5)  # (rtol, atol)
 # The optional, offline `pae` graph normalises the phase-shift pair, which amplifies rounding where
 # the pair is short; it is held to 1e-4.
 GRAPH_TOL_OVERRIDE = {"pae": (1e-4, 1e-4)}
 ROLLOUT_TOL = (1e-4, 1e-4)
-
-
-class TorchRunner:
-    """The Runner interface of rollout.py over the PyTorch model (float32, like the graphs)."""
-
-    def __init__(self, model):
-        self.model = model.eval()
-        self.wrappers = {n: w(model).eval() for n, w in WRAPPERS.items()}
-
-    def run(self, graph: str, feeds: dict) -> dict:
-        ins, outs = IO_NAMES[graph]
-        args = [torch.from_numpy(np.ascontiguousarray(feeds[n], dtype=np.float32)) for n in ins]
-        with torch.no_grad():
-            res = self.wrappers[graph](*args)
-        if isinstance(res, torch.Tensor):
-            res = (res,)
-        return {n: r.numpy() for n, r in zip(outs, res)}
 
 
 def close(a, b, tol):
@@ -62,8 +48,6 @@ def rebuild_model(bundle, run: Path | None):
     prov = bundle.manifest["provenance"]
     f16 = bundle.manifest["precision"] == "f16"
     if run is not None:
-        from .train import load_run_model
-
         return load_run_model(run, f16=f16), (load_run_model(run, f16=False) if f16 else None)
     if prov.get("init") != "random":
         raise SystemExit("this bundle comes from a training run: pass --run RUNDIR")
@@ -108,7 +92,7 @@ def check(path: Path, run: Path | None = None, golden: Path | None = None, verbo
     for name in bundle.graphs:
         for batch in (1, 3):
             args = example_inputs(model, batch=batch)[name]
-            ins, outs = IO_NAMES[name]
+            ins, outs = GRAPH_IO[name]
             feeds = {n: a.numpy() for n, a in zip(ins, args)}
             a = ort_runner.run(name, feeds)
             b = torch_runner.run(name, feeds)
@@ -132,8 +116,6 @@ def check(path: Path, run: Path | None = None, golden: Path | None = None, verbo
         print(f"f16 drift against f32 over 40 frames: {drift:.3f} cm of joint position (max)")
         report("f16 drift < 1 cm", bool(drift < 1.0), float(drift))
     if golden is not None:
-        from .fixtures import write_goldens
-
         for p in write_goldens(bundle, path.name, golden, ort_runner):
             print(f"wrote {p}")
     print("check passed" if ok else "check FAILED")

@@ -1,12 +1,15 @@
-"""Model configurations (DESIGN §3) and their per-step cost. No torch needed.
+"""Model configurations and their per-step cost, and the training stages' hyperparameters. No torch.
 
-`paper` is the official RSMT size, `compact` the default that ships (<= 7 MFLOP per step),
-`tiny` the size of the committed test fixture. `small` and `large` bracket `compact` for the
-size study in training/RESULTS.md.
+`paper` is the official RSMT size, `compact` the default that ships (<= 7 MFLOP per step, the
+budget a game frame affords many characters), `tiny` the size of the committed test fixture.
+`small` and `large` bracket `compact` for the size study in training/RESULTS.md. A run keeps its
+model configuration in RUNDIR/config.json; the stages' hyperparameters (`STAGE_CONFIGS`) are
+not stored.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
+from fractions import Fraction
 
 
 @dataclass(frozen=True)
@@ -89,3 +92,65 @@ def get_config(name: str) -> ModelConfig:
     if name not in CONFIGS:
         raise SystemExit(f"unknown config {name!r}; choose one of {', '.join(CONFIGS)}")
     return CONFIGS[name]
+
+
+# --- training stages ------------------------------------------------------------------------------
+
+ADAM_BETAS = (0.5, 0.9)  # every stage: Adam with amsgrad
+GRAD_CLIP = 1.0  # gradient norm clipped to this before each step
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One stage's hyperparameters. `train --steps/--batch` override `steps`/`batch`; the sampler's
+    `--lr`, `--schedule campaign` and `--length-ramp` override `lr`, `decay_from` (None) and
+    `length_ramp`. A point in training is a Fraction of `steps` or a number of steps (`at`)."""
+
+    steps: int  # optimiser steps in all
+    batch: int  # windows per step
+    lr: float  # peak learning rate
+    seed: int  # the stage's data RNG is seeded with `--seed` plus this
+    weight_decay: float = 0.0
+    decay_from: Fraction | int | None = None  # the rate falls linearly from here to lr / lr_drop at the
+    lr_drop: float = 1.0  # last step (decay_from None: a constant rate)
+    log_every: int = 50  # steps per log record (training losses averaged, one validation batch)
+    losses: dict = field(default_factory=dict)  # loss term -> weight in the total, summed in this order
+    window: int = 0  # manifold: frames per training window (frame 0 gives only the velocity)
+    foot_from: Fraction | int = 0  # manifold: the foot-contact loss counts after this point
+    length_ramp: Fraction | int = 0  # sampler: the transition-length bound grows from 2·min_frames to
+    # max_frames over this many steps (reference §5.7)
+    est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label
+    val_frames: int = 0  # sampler: transition length of the validation batches
+    val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)
+
+    def at(self, point: Fraction | int) -> int:
+        """A point in training as a step number."""
+        return int(self.steps * point) if isinstance(point, Fraction) else int(point)
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of a step."""
+        if self.decay_from is None:
+            return self.lr
+        start, lr_end = self.at(self.decay_from), self.lr / self.lr_drop
+        if step < start:
+            return self.lr
+        t = min(1.0, (step - start) / max(1, self.steps - start))
+        return self.lr + (lr_end - self.lr) * t
+
+
+STAGE_CONFIGS = {
+    # phase autoencoder (DeepPhase): reconstruct displacement windows of ModelConfig.pae_window frames
+    "phase": StageConfig(steps=3000, batch=64, lr=1e-3, seed=0, weight_decay=1e-4),
+    # causal phase estimator: the labelled phase of the last context frame from 9 displacements
+    "phase-estimator": StageConfig(steps=3000, batch=256, lr=1e-3, seed=1),
+    # motion manifold (VAE): autoregressive reconstruction of short windows
+    "manifold": StageConfig(steps=20000, batch=32, lr=1e-3, seed=2, decay_from=Fraction(1, 15), lr_drop=100.0,
+                            losses={"pos": 1.0, "rot": 1.0, "kl": 0.001, "foot": 0.1}, window=26,
+                            foot_from=Fraction(1, 20)),
+    # motion sampler: whole transitions of min_frames..max_frames frames, one style per batch
+    "sampler": StageConfig(steps=20000, batch=32, lr=1e-3, seed=3, decay_from=Fraction(1, 2), lr_drop=10.0,
+                           log_every=25, losses={"pos": 1.0, "rot": 1.0, "last_pos": 1.0, "last_rot": 0.5,
+                                                 "phase_hat": 0.5, "amp": 0.5, "freq": 0.5, "phase": 0.5,
+                                                 "foot": 0.01},
+                           length_ramp=Fraction(1, 10), est_prob=0.5, val_frames=40, val_seed=99),
+}

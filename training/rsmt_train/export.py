@@ -1,242 +1,39 @@
-"""Export a model to a `.rsmt` bundle (docs/bundle.md).
+"""Export a model to a `.rsmt` bundle (docs/bundle.md): the graphs (graphs.py), a built-in style
+per training style, the start clips and the statistics, with the manifest.
 
     python -m rsmt_train.export --config tiny --init random --seed 0 --out tests/fixtures/tiny.rsmt
     python -m rsmt_train.export --config compact --run runs/compact --f16 --out models/default.rsmt
-
-Graphs are exported with the dynamo exporter at opset 18, one file each, with a symbolic batch
-named `batch` (and `frames` for the style clip). Measured in training-stack.md: opset 17 breaks
-the LSTMCell export, and `external_data=False` keeps each graph one self-contained blob.
 """
 from __future__ import annotations
 
 import argparse
-import io
-import logging
 import json
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from . import features as ft
-from .bundle import CACHE_NAMES, Bundle, write_bundle
-from .rot_stats import rot_stats_from_poses
+from .bundle import Bundle, write_bundle
 from .config import ModelConfig, get_config
+from .constants import (CACHE_NAMES, FPS, MODEL_PER_METRE, NOISE_STD, NOISE_T_PERIOD, NOISE_T_ZERO,
+                        STYLE_CLIP_FRAMES)
+from .datasets import CONFIGS as DATASETS
+from .graphs import export_all, round_weights_f16
 from .nets import Layout, Model, init_random
+from .official import official_state_dict
+from .rot_stats import rot_stats_from_poses, training_rot_stats
+from .runs import STAGES, load_run_model
 from .skeleton import Skeleton, xsens23
 from .synthetic import synthetic_walk
+from .train_data import TrainData, canonical_batch, load_data
 
-logging.getLogger("torch.onnx").setLevel(logging.ERROR)
-
-OPSET = 18
-MODEL_PER_METRE = 100.0
-FPS = 30.0
+STYLE_CLIPS_PER_CACHE = 1  # clips combined into one built-in style cache (each adds 111 attention frames, ~0.45 MB at compact size)
 
 
-# --- graph wrappers (the exact I/O of docs/bundle.md §4) --------------------------------------
-
-class StyleGraph(torch.nn.Module):
-    def __init__(self, model: Model):
-        super().__init__()
-        self.sampler = model.sampler
-
-    def forward(self, clip):
-        return self.sampler.encode_style(clip)
-
-
-class TargetGraph(torch.nn.Module):
-    def __init__(self, model: Model):
-        super().__init__()
-        self.sampler = model.sampler
-
-    def forward(self, target):
-        return self.sampler.encode_target(target)
-
-
-class StepGraph(torch.nn.Module):
-    def __init__(self, model: Model):
-        super().__init__()
-        self.sampler = model.sampler
-
-    def forward(self, pos, vel, rot, phase, h, c, target_pos, target_rot, target_latent, tta_enc, tta_style, noise,
-                film1_gamma, film1_beta, film1_keys, film1_values, film2_gamma, film2_beta, film2_keys,
-                film2_values):
-        out = self.sampler.step(pos, vel, rot, phase, h, c, target_pos, target_rot, target_latent, tta_enc,
-                                tta_style, noise, film1_gamma, film1_beta, film1_keys, film1_values, film2_gamma,
-                                film2_beta, film2_keys, film2_values)
-        return out[:6]
-
-
-class PhaseGraph(torch.nn.Module):
-    def __init__(self, model: Model):
-        super().__init__()
-        self.est = model.phase_estimator
-
-    def forward(self, context):
-        return self.est(context)
-
-
-class PaeGraph(torch.nn.Module):
-    def __init__(self, model: Model):
-        super().__init__()
-        self.pae = model.pae
-
-    def forward(self, window):
-        return self.pae.phase_vector(window)
-
-
-def example_inputs(model: Model, batch: int = 2, style_frames: int = 40):
-    """Random example inputs per graph, in docs/bundle.md order."""
-    L, c = model.layout, model.cfg
-    g = torch.Generator().manual_seed(1)
-
-    def r(*s):
-        return torch.randn(*s, generator=g)
-
-    with torch.no_grad():
-        clip = r(batch, L.style_channels, style_frames + 8)
-        caches = model.sampler.encode_style(clip)
-    step = (r(batch, 3 * L.pos_joints), r(batch, 3 * L.pos_joints), r(batch, 6 * L.joints), r(batch, 2 * c.phase),
-            r(batch, c.hidden), r(batch, c.hidden), r(batch, 3 * L.pos_joints), r(batch, 6 * L.joints),
-            r(batch, c.enc), r(batch, c.enc), r(batch, c.style), r(batch, 2 * c.enc)) + tuple(caches)
-    return {
-        "style": (clip,),
-        "target": (r(batch, L.state),),
-        "step": step,
-        "phase": (r(batch, 9, L.pae_channels),),
-        "pae": (r(batch, L.pae_channels, c.pae_window),),
-    }
-
-
-STEP_INPUT_NAMES = ["pos", "vel", "rot", "phase", "h", "c", "target_pos", "target_rot", "target_latent", "tta_enc",
-                    "tta_style", "noise"] + list(CACHE_NAMES)
-IO_NAMES = {
-    "style": (["clip"], list(CACHE_NAMES)),
-    "target": (["target"], ["target_latent"]),
-    "step": (STEP_INPUT_NAMES, ["pos_next", "vel_next", "rot_next", "phase_next", "h_next", "c_next"]),
-    "phase": (["context"], ["phase"]),
-    "pae": (["window"], ["phase", "amplitude", "frequency"]),
-}
-WRAPPERS = {"style": StyleGraph, "target": TargetGraph, "step": StepGraph, "phase": PhaseGraph, "pae": PaeGraph}
-
-
-def export_graph(model: Model, name: str) -> bytes:
-    """One graph as ONNX bytes (opset 18, symbolic batch)."""
-    from torch.export import Dim
-
-    wrapper = WRAPPERS[name](model).eval()
-    args = example_inputs(model)[name]
-    ins, outs = IO_NAMES[name]
-    batch = Dim("batch", min=1, max=4096)
-    dyn = {n: {0: batch} for n in ins}
-    if name == "style":
-        dyn["clip"] = {0: batch, 2: Dim("frames", min=9, max=4096)}
-    if name == "step":
-        sf = Dim("style_frames", min=1, max=4096)
-        for n in ("film1_keys", "film1_values", "film2_keys", "film2_values"):
-            dyn[n] = {0: batch, 1: sf}
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")
-        prog = torch.onnx.export(wrapper, args, dynamo=True, opset_version=OPSET, external_data=False,
-                                 input_names=ins, output_names=outs, dynamic_shapes={k: dyn[k] for k in ins},
-                                 verbose=False, report=False)
-    buf = io.BytesIO()
-    prog.save(buf)
-    return name_initializers(buf.getvalue(), model)
-
-
-TRANSPOSED = "__T"  # initializer-name suffix: the tensor is the named parameter transposed
-
-
-def name_initializers(onnx_bytes: bytes, model: Model) -> bytes:
-    """Give the initializers that dynamo renamed (transposed weights become `t_3`, reshaped buffers
-    `unsqueeze_1`) the name of the parameter they hold, with TRANSPOSED appended when transposed,
-    so that training can restore a model from a bundle (`train --init-from`; the manifold encoder is
-    training-only and in no graph, so it is the one part a bundle cannot restore). A tensor is named
-    only when exactly one parameter holds those values; the graph computes the same either way."""
-    import onnx
-    from onnx import numpy_helper
-
-    m = onnx.load_from_string(onnx_bytes)
-    g = m.graph
-    state, seen = {}, set()
-    for k, v in model.state_dict(keep_vars=True).items():  # a shared module's tensors once
-        if v.is_floating_point() and v.data_ptr() not in seen:
-            seen.add(v.data_ptr())
-            state[k] = v.detach().cpu().numpy()
-    taken = {i.name for i in g.initializer}
-    rename = {}
-    for init in g.initializer:
-        if init.name in state:
-            continue
-        arr = numpy_helper.to_array(init)
-        if arr.dtype != np.float32 or arr.size < 2:
-            continue
-        hits = []
-        for k, v in state.items():
-            if v.size != arr.size:
-                continue
-            if arr.shape == v.shape and np.array_equal(arr, v):
-                hits.append(k)
-            elif v.ndim == 2 and arr.shape == v.T.shape and np.array_equal(arr, v.T):
-                hits.append(k + TRANSPOSED)
-            elif v.ndim != 2 and arr.shape != v.shape and np.array_equal(arr.reshape(-1), v.reshape(-1)):
-                hits.append(k)  # a reshaped buffer (e.g. a per-channel mean unsqueezed to (1, C, 1))
-        if len(hits) == 1 and hits[0] not in taken:
-            rename[init.name] = hits[0]
-            taken.add(hits[0])
-    if not rename:
-        return onnx_bytes
-    for init in g.initializer:
-        init.name = rename.get(init.name, init.name)
-    for node in g.node:
-        for i, x in enumerate(node.input):
-            if x in rename:
-                node.input[i] = rename[x]
-    onnx.checker.check_model(m)
-    return m.SerializeToString()
-
-
-def to_f16_storage(onnx_bytes: bytes) -> bytes:
-    """f32 initializers -> f16 initializers each followed by a Cast to f32 (DESIGN §2)."""
-    import onnx
-    from onnx import helper, numpy_helper
-
-    m = onnx.load_from_string(onnx_bytes)
-    g = m.graph
-    new_inits, casts = [], []
-    for init in g.initializer:
-        if init.data_type == onnx.TensorProto.FLOAT and np.prod(init.dims) >= 16:
-            arr = numpy_helper.to_array(init).astype(np.float16)
-            half = numpy_helper.from_array(arr, init.name + "__f16")
-            new_inits.append(half)
-            casts.append(helper.make_node("Cast", [half.name], [init.name], to=onnx.TensorProto.FLOAT,
-                                          name=init.name + "__cast"))
-        else:
-            new_inits.append(init)
-    del g.initializer[:]
-    g.initializer.extend(new_inits)
-    nodes = list(g.node)
-    del g.node[:]
-    g.node.extend(casts + nodes)
-    onnx.checker.check_model(m)
-    return m.SerializeToString()
-
-
-F16_GRAPHS = ("style", "target", "step", "phase")  # the offline `pae` graph stays f32 (its DFT needs it)
-
-
-def round_weights_f16(model: Model):
-    """Round every weight the f16 export stores to f16 (the reference the f16 bundle is held to)."""
-    with torch.no_grad():
-        for name, p in list(model.named_parameters()) + list(model.named_buffers()):
-            if p.dtype == torch.float32 and p.numel() >= 16 and not name.startswith("pae."):
-                p.copy_(p.half().float())
-    return model
-
+# --- manifest and random bundles -------------------------------------------------------------------
 
 def git_commit() -> str:
     try:
@@ -257,7 +54,7 @@ def build_manifest(cfg: ModelConfig, skel: Skeleton, name: str, precision: str, 
             "enc": cfg.enc, "style": cfg.style, "hidden": cfg.hidden, "tta_max": cfg.tta_max,
         },
         "durations": {"min_frames": cfg.min_frames, "max_frames": cfg.max_frames},
-        "noise": {"std": 0.5, "t_zero": 5, "t_period": 30},
+        "noise": {"std": NOISE_STD, "t_zero": NOISE_T_ZERO, "t_period": NOISE_T_PERIOD},
         "style_clip": {"min_frames": 10, "max_frames": 2000},
         "graphs": {},
         "styles": [],
@@ -321,12 +118,121 @@ def random_bundle(cfg: ModelConfig, seed: int, f16: bool = False, skel: Skeleton
     return bundle, model
 
 
-def export_all(model: Model, f16: bool) -> dict:
-    graphs = {}
-    for name in ("style", "target", "step", "phase", "pae"):
-        data = export_graph(model, name)
-        graphs[name] = to_f16_storage(data) if f16 and name in F16_GRAPHS else data
-    return graphs
+
+# --- trained runs: built-in styles, starts, statistics ---------------------------------------------
+
+def combine_style_caches(caches: list) -> dict:
+    """One built-in style from several encoded clips: AdaIN parameters averaged, attention keys and
+    values concatenated along the style-frame axis (the attention then spans every clip's frames)."""
+    out = {}
+    for name in CACHE_NAMES:
+        arrs = [c[name] for c in caches]
+        if name.endswith(("keys", "values")):
+            out[name] = np.concatenate(arrs, axis=1)
+        else:
+            out[name] = np.mean(arrs, axis=0)
+    return out
+
+
+def builtin_styles(model: Model, data: TrainData) -> dict:
+    """A cache per training style from its longest training takes (STYLE_CLIPS_PER_CACHE clips)."""
+    styles = {}
+    for si, name in enumerate(data.prep.styles):
+        takes = [t for t in data.train_takes if data.prep.take_style[t] == si and not data.prep.take_augment[t]]
+        if not takes:
+            continue
+        takes.sort(key=lambda t: -int(data.prep.take_length[t]))
+        styles[name] = combine_style_caches([encode_take(model, data, t) for t in takes[:STYLE_CLIPS_PER_CACHE]])
+    return styles
+
+
+def encode_take(model: Model, data: TrainData, t: int) -> dict:
+    """The style caches of the middle STYLE_CLIP_FRAMES frames of take t (batch 1)."""
+    n = int(data.prep.take_length[t])
+    L = min(STYLE_CLIP_FRAMES, n)
+    a = (n - L) // 2
+    x = torch.from_numpy(data.style_feat[t][None, :, a:a + L - 1])
+    with torch.no_grad():
+        return {k: v.numpy() for k, v in zip(CACHE_NAMES, model.sampler.encode_style(x))}
+
+
+def builtin_starts(data: TrainData) -> dict:
+    """`stand`: the stillest 12 frames of any original `normal` walk take; `walk`: 30 frames from
+    the middle of the longest one. Poses in metres, native convention."""
+    normal = [i for i, s in enumerate(data.prep.styles) if s.startswith("normal")]
+    takes = [t for t in range(data.prep.num_takes) if data.prep.take_style[t] in normal
+             and not data.prep.take_augment[t] and data.prep.contents[data.prep.take_content[t]] == "walk"]
+    if not takes:
+        takes = [t for t in range(data.prep.num_takes) if not data.prep.take_augment[t]]
+    skel = data.skel
+
+    def poses(t, a, n):
+        f = int(data.prep.take_start[t]) + a + np.arange(n)
+        return ft.global_to_pose(data.gpos[f].astype(np.float64), data.grot[f].astype(np.float64), skel,
+                                MODEL_PER_METRE)
+
+    best = None
+    for t in takes:
+        a0, n = int(data.prep.take_start[t]), int(data.prep.take_length[t])
+        hip = data.gpos[a0:a0 + n, 0]
+        speed = np.linalg.norm(np.diff(hip[:, [0, 2]], axis=0), axis=-1)
+        for a in range(0, n - 12):
+            v = float(speed[a:a + 11].mean())
+            if best is None or v < best[0]:
+                best = (v, t, a)
+    longest = max(takes, key=lambda t: int(data.prep.take_length[t]))
+    n = int(data.prep.take_length[longest])
+    return {"stand": poses(best[1], best[2], 12), "walk": poses(longest, max(0, n // 2 - 15), min(30, n))}
+
+
+def l2p_stats(data: TrainData):
+    """Mean and std per pos joint and axis of canonical positions (ref frame 10) over the training
+    split's manifold windows (docs/bundle.md §5)."""
+    w = data.prep.windows("manifold", "train")
+    acc = []
+    for i in range(0, len(w), 256):
+        rows = w[i:i + 256]
+        rows = rows[rows[:, 2] >= 11]
+        if len(rows) == 0:
+            continue
+        L = int(rows[:, 2].min())
+        p, _ = canonical_batch(data, rows[:, 0], rows[:, 1], L, ref=10)
+        acc.append(p.reshape(-1, p.shape[-1]))
+    x = np.concatenate(acc).astype(np.float64)
+    Jp = data.skel.num_pos_joints
+    return x.mean(0).reshape(Jp, 3).astype(np.float32), np.maximum(x.std(0), 1e-3).reshape(Jp, 3).astype(np.float32)
+
+
+def bundle_from_run(run_dir: Path, cfg: ModelConfig | None, f16: bool = False):
+    """Export a trained run: every graph, a style per training style, start clips, statistics."""
+    run_dir = Path(run_dir)
+    meta = json.loads((run_dir / "config.json").read_text())
+    run_cfg = ModelConfig.from_dict(meta["config"])
+    if cfg is not None and cfg.name != run_cfg.name:
+        raise SystemExit(f"{run_dir} holds a {run_cfg.name!r} model, not {cfg.name!r}")
+    dmeta = json.loads((run_dir / "data.json").read_text())
+    data = load_data(dmeta["dataset"], Path(dmeta["data"]), run_dir.parent / ".cache",
+                     [s for s in dmeta.get("heldout", "").split(",") if s])
+    model = load_run_model(run_dir, f16=f16)
+    steps, losses = {}, {}
+    for s in STAGES:
+        ck = run_dir / f"{s}.pt"
+        if ck.exists():
+            st = torch.load(ck, map_location="cpu", weights_only=False)
+            steps[s] = st["step"]
+            if st["history"]:
+                losses[s] = {k: round(v, 5) for k, v in st["history"][-1].items() if k not in ("step", "time")}
+    provenance = {"init": "trained", "run": str(run_dir), "config": run_cfg.name, "config_values": run_cfg.to_dict(),
+                  "data": dmeta["dataset"], "files": dmeta["files"], "heldout": dmeta.get("heldout", ""),
+                  "data_fingerprint": dmeta.get("fingerprint", ""), "steps": steps, "losses": losses,
+                  "commit": git_commit()}
+    manifest = build_manifest(run_cfg, data.skel, f"{run_cfg.name}-{dmeta['dataset']}", "f16" if f16 else "f32",
+                              provenance, DATASETS[dmeta["dataset"]].licence)
+    mean, std = l2p_stats(data)
+    graphs = export_all(model, f16)
+    stats = {"pos_mean": mean, "pos_std": std, **training_rot_stats(data)}  # rotation ranges: docs/bundle.md §5.1
+    bundle = Bundle(manifest, graphs, stats, builtin_styles(model, data), builtin_starts(data))
+    return bundle, model
 
 
 def main(argv=None):
@@ -348,14 +254,10 @@ def main(argv=None):
     if args.init == "random":
         bundle, model = random_bundle(cfg, args.seed, args.f16)
     else:
-        from .train import bundle_from_run
-
         bundle, model = bundle_from_run(args.run, cfg, args.f16)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     data = write_bundle(args.out, bundle, f16_styles=args.f16_styles)
     if args.official_state_dict:
-        from .official import official_state_dict
-
         torch.save(official_state_dict(model), args.official_state_dict)
     print(f"wrote {args.out} ({len(data) / 1e6:.2f} MB): {json.dumps(bundle.manifest['name'])}, "
           f"graphs {', '.join(bundle.graphs)}, styles {bundle.manifest['styles']}, starts {bundle.manifest['starts']}")

@@ -11,9 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from .constants import UP
 from .skeleton import Skeleton
-
-UP = np.array([0.0, 1.0, 0.0])
 
 
 def pose_size(num_joints: int) -> int:

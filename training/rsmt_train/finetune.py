@@ -23,16 +23,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .batches import SamplerBatches
 from .bundle import read_bundle, write_bundle
 from .bvh import read_bvh
+from .constants import CACHE_NAMES, CONTEXT, MODEL_PER_METRE
 from .datasets import CONFIGS as DATASETS
 from .datasets import convert_bvh, resample_fps
+from .export import combine_style_caches, encode_take
 from .geometry import quat_unroll
-from .nets import CACHE_NAMES
+from .losses import LossGeometry, sampler_rollout, tta_tables
 from .preprocess import prepare_motions
+from .runs import init_from_bundle, load_run_model
 from .skeleton import Motion, Skeleton
-from .train import (LossGeometry, SamplerBatches, combine_style_caches, compute_labels, encode_take,
-                    init_from_bundle, load_run_model, sampler_rollout, train_data, tta_tables)
+from .stages import compute_labels
+from .train_data import train_data
 
 STYLE_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789-_")
 
@@ -78,7 +82,7 @@ def load_clips(files, dataset: str, skel: Skeleton, style: str, min_frames: int)
 
 
 def encode_clips(model, data) -> dict:
-    """The clips encoded and combined as every built-in style is (train.combine_style_caches)."""
+    """The clips encoded and combined as every built-in style is (export.combine_style_caches)."""
     return combine_style_caches([encode_take(model, data, t) for t in range(data.prep.num_takes)])
 
 
@@ -148,8 +152,8 @@ def main(argv=None):
     n = init_from_bundle(model, args.bundle)
     if n == 0:
         raise SystemExit(f"{args.bundle}: no weights fit the networks of {args.run}")
-    skel = Skeleton.from_manifest(bundle.manifest["skeleton"], 100.0)
-    need = 10 + model.cfg.min_frames
+    skel = Skeleton.from_manifest(bundle.manifest["skeleton"], MODEL_PER_METRE)
+    need = CONTEXT + model.cfg.min_frames
     data = load_clips(bvh_files(args.clips), args.dataset, skel, name, need)
     data.labels = compute_labels(model, data)
     init = encode_clips(model, data)
@@ -157,7 +161,7 @@ def main(argv=None):
 
     geo = LossGeometry(skel)
     tables = tta_tables(model.cfg, model.cfg.max_frames + 10)
-    gap = min(40, int(data.prep.take_length.max()) - 10)
+    gap = min(40, int(data.prep.take_length.max()) - CONTEXT)
     report = {"style": name, "clips": [str(s) for s in data.prep.take_source], "steps": args.steps, "lr": args.lr,
               "batch": args.batch,
               "train_loss_encoded": score(model, geo, tables, data, init, 4, gap),
@@ -165,7 +169,7 @@ def main(argv=None):
     print(f"finetune: loss on the clips {report['train_loss_encoded']:.4f} encoded -> "
           f"{report['train_loss_finetuned']:.4f} fine-tuned")
     if args.val_clips:
-        val = load_clips(bvh_files(args.val_clips), args.dataset, skel, name, 10 + 40)
+        val = load_clips(bvh_files(args.val_clips), args.dataset, skel, name, CONTEXT + 40)
         val.labels = compute_labels(model, val)
         report["val_clips"] = [str(s) for s in val.prep.take_source]
         report["val_loss_encoded"] = score(model, geo, tables, val, init, 8, 40)

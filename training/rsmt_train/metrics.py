@@ -1,4 +1,4 @@
-"""Evaluation metrics (numpy and scipy only; no torch). Used by `rsmt_train.evaluate`.
+"""Evaluation metrics (numpy and scipy only; no torch). Used by the evaluator (`rsmt_train.evaluation`).
 
 Conventions: positions in cm, +Y up, quaternions x, y, z, w; batched arrays are
 (B windows, T frames, ...). Each metric has a per-window form (`*_terms`) so that the evaluator
@@ -8,11 +8,13 @@ docs/evaluation.md gives the definitions and where they differ from the referenc
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from . import geometry as g
+from .constants import UP
 
-UP = np.array([0.0, 1.0, 0.0])
 FOOT_HEIGHT_CM = 2.5  # H of the foot-skate weight (reference §9)
 
 
@@ -199,7 +201,7 @@ def diversity(samples, groups=None):
 def frechet_distance(a, b, eps=1e-6):
     """Fréchet distance between Gaussians fitted to embeddings a (N, D) and b (M, D)
     (N, M >= 2): |mu_a - mu_b|² + tr(S_a + S_b - 2 (S_a S_b)^½), scipy.linalg.sqrtm."""
-    from scipy import linalg
+    from scipy import linalg  # scipy is slow to import and only FMD needs it
 
     a = np.asarray(a, np.float64)
     b = np.asarray(b, np.float64)
@@ -208,8 +210,6 @@ def frechet_distance(a, b, eps=1e-6):
     mu1, mu2 = a.mean(0), b.mean(0)
     s1 = np.atleast_2d(np.cov(a, rowvar=False))
     s2 = np.atleast_2d(np.cov(b, rowvar=False))
-    import warnings
-
     with warnings.catch_warnings():  # fewer samples than dimensions: singular, as expected
         warnings.simplefilter("ignore")
         covmean = linalg.sqrtm(s1 @ s2)

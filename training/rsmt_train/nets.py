@@ -12,11 +12,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .config import ModelConfig
+from .constants import EPS32
 from .layout import Layout
-
-EPS32 = 1.1920929e-07
-FILM_NAMES = ("gamma", "beta", "keys", "values")
-CACHE_NAMES = tuple(f"film{i}_{n}" for i in (1, 2) for n in FILM_NAMES)
 
 
 def layer_norm(x):
@@ -112,7 +109,7 @@ class FiLM(nn.Module):
 # --- manifold ------------------------------------------------------------------------------------
 
 class MoELinear(nn.Module):
-    """All experts in one GEMM, then the gate-weighted sum of their outputs (DESIGN §2).
+    """All experts in one GEMM, then the gate-weighted sum of their outputs.
 
     Equal to blending the expert weights per sample (reference §4), and far cheaper batched.
     """

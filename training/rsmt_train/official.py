@@ -19,8 +19,10 @@ import warnings
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
+import numpy as np
 import torch
 
+from . import features as ft
 from .nets import Model
 
 TRANSITION = "TransitionNet_phase"
@@ -178,10 +180,6 @@ def _constant(x: torch.Tensor) -> bool:
 
 def _tta_table(rows: int, dim: int) -> torch.Tensor:
     """The sinusoid table our runtime feeds (features.tta_embedding), rows 0..rows-1."""
-    from . import features as ft
-
-    import numpy as np
-
     return torch.from_numpy(np.stack([ft.tta_embedding(t, dim, rows) for t in range(rows)])).float()
 
 

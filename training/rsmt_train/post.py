@@ -8,9 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import geometry as g
+from .constants import EPS32
 from .skeleton import Skeleton
-
-EPS32 = 1.1920929e-07
 
 
 def secondary_axis(o):

@@ -1,7 +1,7 @@
 """The reference roll-out (reference §6): one character driven through the bundle's graphs.
 
 `ReferenceCharacter` is the behaviour the Rust `Character` is held to by the golden files.
-Graphs run through a `Runner`: `OrtRunner` (onnxruntime, no torch) or `check.TorchRunner`.
+Graphs run through a `Runner`: `OrtRunner` (onnxruntime, no torch) or `graphs.TorchRunner`.
 Everything here is numpy in float64 between graph calls; graph inputs are cast to float32.
 
 Behaviour (the runtime's contract, docs/bundle.md §6):
@@ -20,10 +20,9 @@ import numpy as np
 
 from . import features as ft
 from .bundle import Bundle
+from .constants import CONTEXT
 from .post import postprocess
 from .skeleton import Skeleton
-
-CONTEXT = 10
 
 FLAG_IN_TRANSITION = 1
 FLAG_ARRIVED = 2
@@ -35,7 +34,7 @@ class OrtRunner:
     """Runs bundle graphs in onnxruntime, one thread."""
 
     def __init__(self, bundle: Bundle):
-        import onnxruntime as ort
+        import onnxruntime as ort  # slow to import; the reference loop also runs over torch (TorchRunner)
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1

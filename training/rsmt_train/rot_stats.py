@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .constants import MODEL_PER_METRE
+from .features import global_to_pose
+
 
 def rotation_angle(q, m):
     """Angle in radians between unit quaternions q (..., 4) and m (..., 4): 2·acos(|q·m|)."""
@@ -60,11 +63,9 @@ def rot_stats_from_poses(clips, num_joints: int) -> dict:
 
 
 def training_rot_stats(data) -> dict:
-    """Rotation ranges over every frame of the training split of a `train.TrainData` (or a
+    """Rotation ranges over every frame of the training split of a `train_data.TrainData` (or a
     `preprocess.Prepared`): all its training takes, the augmented copies included (the networks
     were trained on them)."""
-    from .features import global_to_pose
-
     prep = getattr(data, "prep", data)
     skel = prep.skeleton
     split = prep.take_split
@@ -79,6 +80,6 @@ def training_rot_stats(data) -> dict:
         else:
             hip, rot = prep.take_frames(int(t))
             p, q = skel.fk(hip.astype(np.float64), rot.astype(np.float64))
-        poses = global_to_pose(p, q, skel, 100.0)
+        poses = global_to_pose(p, q, skel, MODEL_PER_METRE)
         local.append(pose_local_rotations(poses, skel.num_joints).astype(np.float32))
     return rot_stats_from_local(np.concatenate(local))

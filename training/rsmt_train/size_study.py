@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import torch
 
-from .train import (LossGeometry, SamplerBatches, load_data, load_labels, load_run_model, manifold_batch,
-                    manifold_rollout, sampler_rollout, tta_tables)
+from .batches import SamplerBatches, manifold_batch
+from .config import STAGE_CONFIGS
+from .datasets import default_data_dir
+from .losses import LossGeometry, manifold_rollout, sampler_rollout, tta_tables
+from .runs import load_run_model
+from .train_data import load_data, load_labels
 
 
 def score_run(run_dir: Path, data, batches: int) -> dict:
@@ -36,7 +38,8 @@ def score_run(run_dir: Path, data, batches: int) -> dict:
             s = sampler_rollout(model, geo, tables, val.sample(40), est_prob=1.0, noise=False)
             for k in ("loss", "pos", "last_pos", "phase", "foot"):
                 acc.setdefault(f"sampler_{k}", []).append(float(s[k]))
-            m = manifold_rollout(model, geo, *manifold_batch(data, rng, data.val_takes, 32))
+            m = manifold_rollout(model, geo, *manifold_batch(data, rng, data.val_takes, 32,
+                                                             STAGE_CONFIGS["manifold"].window))
             for k in ("pos", "rot"):
                 acc.setdefault(f"manifold_{k}", []).append(float(m[k]))
     log = [json.loads(line) for line in (run_dir / "log.jsonl").read_text().splitlines()]
@@ -55,8 +58,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", type=Path, nargs="+")
     ap.add_argument("--dataset", default="bandai")
-    ap.add_argument("--data", type=Path, default=Path(os.environ.get(
-        "RSMT_DATA_DIR", Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap")))
+    ap.add_argument("--data", type=Path, default=default_data_dir())
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--batches", type=int, default=8)
     ap.add_argument("--out", type=Path, required=True)
@@ -66,7 +68,7 @@ def main(argv=None):
     data = load_data(args.dataset, args.data, cache)
     rows = []
     for r in args.runs:
-        load_labels(data, SimpleNamespace(path=r))  # all runs share the same labels
+        load_labels(data, r)  # all runs share the same labels
         rows.append(score_run(r, data, args.batches))
         print(json.dumps(rows[-1]), flush=True)
     args.out.write_text(json.dumps(rows, indent=1))

@@ -14,12 +14,14 @@ import json
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import torch
 
-from .train import LossGeometry, SamplerBatches, load_data, load_labels, load_run_model, sampler_rollout, tta_tables
+from .batches import SamplerBatches
+from .losses import LossGeometry, sampler_rollout, tta_tables
+from .runs import load_run_model
+from .train_data import load_data, load_labels
 
 
 def time_sampler(model, data, B: int, steps: int, L: int = 40) -> float:
@@ -50,7 +52,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     meta = json.loads((args.run / "data.json").read_text())
     data = load_data(meta["dataset"], Path(meta["data"]), args.run.parent / ".cache")
-    load_labels(data, SimpleNamespace(path=args.run))
+    load_labels(data, args.run)
     rows = []
     for th in map(int, args.threads.split(",")):
         torch.set_num_threads(th)

@@ -17,14 +17,20 @@ Files: `<out>.onnx` (dynamo exporter, opset 18, one self-contained file; input `
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import logging
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from . import features as ft
+from .constants import ROOT
+from .datasets import default_data_dir
+from .evaluation.data import load_eval_data
 from .skeleton import Skeleton
 
 DEFAULT_ONNX = Path(__file__).resolve().parent / "data" / "style_classifier.onnx"
@@ -76,7 +82,7 @@ class StyleClassifier:
     """The exported classifier in onnxruntime, with its JSON."""
 
     def __init__(self, onnx_path=DEFAULT_ONNX):
-        import onnxruntime as ort
+        import onnxruntime as ort  # slow to import, and only a run of the classifier needs it
 
         self.path = Path(onnx_path)
         self.meta = json.loads(self.path.with_suffix(".json").read_text())
@@ -126,7 +132,7 @@ class StyleClassifier:
 # --- training (torch) ------------------------------------------------------------------------------
 
 def build_net(channels: int, classes: int, width: int = 96, emb: int = 32, dropout: float = 0.2):
-    import torch
+    import torch  # training needs torch; running the classifier (StyleClassifier) does not
     from torch import nn
 
     class Net(nn.Module):
@@ -172,11 +178,7 @@ def clips_of(feats: dict, labels: dict, stride: int, width: int):
 
 
 def export_onnx(net, channels: int, width: int, path: Path) -> bytes:
-    import io
-    import logging
-    import warnings
-
-    import torch
+    import torch  # training needs torch; running the classifier (StyleClassifier) does not
     from torch.export import Dim
 
     logging.getLogger("torch.onnx").setLevel(logging.ERROR)
@@ -198,8 +200,9 @@ def export_onnx(net, channels: int, width: int, path: Path) -> bytes:
 
 def train_classifier(data, out: Path, steps: int = 3000, batch: int = 128, seed: int = 0, lr: float = 2e-3,
                      command: str = "", log=print, val_stride: int = 20, kind: str = "dynamic") -> dict:
-    """Train on the training split of `data` (an evaluate.EvalData), export, write the JSON."""
-    import torch
+    """Train on the training split of `data` (an evaluation.data.EvalData), export, write the JSON."""
+    import onnxruntime as ort  # slow to import; like torch, only training needs it here
+    import torch  # training needs torch; running the classifier (StyleClassifier) does not
     import torch.nn.functional as F
 
     prep = data.prep
@@ -278,8 +281,6 @@ def train_classifier(data, out: Path, steps: int = 3000, batch: int = 128, seed:
     out = Path(out)
     onnx_bytes = export_onnx(net, C, W, out)
     # the exported graph must agree with torch
-    import onnxruntime as ort
-
     sess = ort.InferenceSession(onnx_bytes, providers=["CPUExecutionProvider"])
     probe = xv[:64] if xv is not None else torch.randn(4, C, W)
     with torch.no_grad():
@@ -333,10 +334,7 @@ def main(argv=None) -> int:
     ap.add_argument("--features", choices=sorted(FEATURES), default="dynamic",
                     help="dynamic: motion only (default); full: the style-encoder columns as they are")
     a = ap.parse_args(argv)
-    import torch
-
-    from .datasets import default_data_dir
-    from .evaluate import ROOT, load_eval_data
+    import torch  # training needs torch; running the classifier (StyleClassifier) does not
 
     torch.set_num_threads(a.threads)
     data_dir = a.data or default_data_dir()

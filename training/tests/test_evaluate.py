@@ -7,10 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rsmt_train import evaluate as ev
 from rsmt_train import features as ft
 from rsmt_train import geometry as g
+from rsmt_train import metrics as mt
 from rsmt_train.bvh import write_motion_bvh
+from rsmt_train.evaluation import data as ed
+from rsmt_train.evaluation import methods as em
+from rsmt_train.evaluation import protocol as ep
+from rsmt_train.evaluation import scoring as es
+from rsmt_train.evaluation.suite import EvalConfig, evaluate
 from rsmt_train.preprocess import prepare_motions
 from rsmt_train.skeleton import Motion, xsens23
 from rsmt_train.synthetic import synthetic_walk
@@ -58,7 +63,7 @@ def linear_take(skel, T, seed, style):
 
 def eval_data_from_motions(motions, skel):
     prep = prepare_motions(motions, augment=False, val_fraction=0.5)
-    return ev.EvalData(prep, skel, 100.0)
+    return ed.EvalData(prep, skel, 100.0)
 
 
 def fake_classifier(path: Path, skel, classes=("neutral", "other"), emb=6, seed=0):
@@ -101,50 +106,50 @@ def fake_classifier(path: Path, skel, classes=("neutral", "other"), emb=6, seed=
 # --- conditions and windows ------------------------------------------------------------------------------
 
 def test_conditions_and_their_frame_counts():
-    names = [c.name for c in ev.CONDITIONS]
+    names = [c.name for c in ep.CONDITIONS]
     assert names == ["gap10", "gap20", "gap40", "gap40_dt0.5", "gap40_dt2", "gap40_d2", "gap40_d-1"]
-    by = ev.CONDITION_BY_NAME
+    by = ep.CONDITION_BY_NAME
     # L generated frames, the last on the target (reference §9: target index 10 + L - 1)
     assert by["gap10"].frames() == 10 and by["gap40"].frames() == 40 and by["gap40"].window_frames == 50
     assert by["gap40_dt0.5"].frames(10, 80) == 20
     assert by["gap40_dt2"].frames(10, 80) == 80
     assert not by["gap40_dt2"].has_gt and not by["gap40_d-1"].has_gt and by["gap20"].has_gt
-    assert ev.metric_set(by["gap40_d2"], "rsmt") == ("l2p_last", "hip_last_cm", "foot_skate")
-    assert ev.metric_set(by["gap40_dt2"], "gt") == ()
-    assert "diversity" in ev.metric_set(by["gap10"], "rsmt") and "fmd" not in ev.metric_set(by["gap10"], "rsmt")
-    assert {"fmd", "style_acc"} <= set(ev.metric_set(by["gap40"], "interp"))
-    assert set(ev.METRICS) >= {m for c in ev.CONDITIONS for meth in ev.METHODS for m in ev.metric_set(c, meth)}
+    assert ep.metric_set(by["gap40_d2"], "rsmt") == ("l2p_last", "hip_last_cm", "foot_skate")
+    assert ep.metric_set(by["gap40_dt2"], "gt") == ()
+    assert "diversity" in ep.metric_set(by["gap10"], "rsmt") and "fmd" not in ep.metric_set(by["gap10"], "rsmt")
+    assert {"fmd", "style_acc"} <= set(ep.metric_set(by["gap40"], "interp"))
+    assert set(ep.METRICS) >= {m for c in ep.CONDITIONS for meth in ep.METHODS for m in ep.metric_set(c, meth)}
 
 
 def test_interp_on_linear_motion_has_zero_error():
     skel = xsens23()
     data = eval_data_from_motions([linear_take(skel, 70, s, "neutral") for s in range(4)], skel)
     std = np.full((skel.num_pos_joints, 3), 5.0)
-    for cond in (ev.CONDITION_BY_NAME["gap10"], ev.CONDITION_BY_NAME["gap40"]):
-        w = ev.make_windows(data, cond.gap, "val")
+    for cond in (ep.CONDITION_BY_NAME["gap10"], ep.CONDITION_BY_NAME["gap40"]):
+        w = ed.make_windows(data, cond.gap, "val")
         assert len(w) >= 1
-        clips = ev.assign_style_clips(data, w, ev.style_clip_pool(data), "val")
-        cd = ev.build_condition(data, cond, w, clips, cond.frames())
-        gp, gr = ev.interp_method(cd, skel)
+        clips = ed.assign_style_clips(data, w, ed.style_clip_pool(data), "val")
+        cd = ed.build_condition(data, cond, w, clips, cond.frames())
+        gp, gr = em.interp_method(cd, skel)
         assert gp.shape == cd.gt_gpos.shape
-        t = ev.Measure(cd, skel, std)(gp, gr)
+        t = es.Measure(cd, skel, std)(gp, gr)
         # zero up to the float32 storage of the prepared takes (1e-4 here is 5e-4 cm)
         assert np.max(t["l2p_frames"]) < 1e-4
         assert np.max(t["last"]) < 1e-4 and np.max(t["hip_last"]) < 1e-3
-        assert ev.mt.npss_reduce(t["npss_emd"], t["npss_w"]) < 1e-6
+        assert mt.npss_reduce(t["npss_emd"], t["npss_w"]) < 1e-6
         # and hold is not: the motion moves
-        hp, hr = ev.hold_method(cd, skel)
-        assert np.mean(ev.Measure(cd, skel, std)(hp, hr)["l2p_frames"]) > 0.5
+        hp, hr = em.hold_method(cd, skel)
+        assert np.mean(es.Measure(cd, skel, std)(hp, hr)["l2p_frames"]) > 0.5
 
 
 def test_the_spatial_control_moves_the_target_and_its_previous_frame():
     skel = xsens23()
     data = eval_data_from_motions([linear_take(skel, 70, s, "neutral") for s in range(4)], skel)
-    w = ev.make_windows(data, 40, "val")
-    clips = ev.assign_style_clips(data, w, ev.style_clip_pool(data), "val")
-    base = ev.build_condition(data, ev.CONDITION_BY_NAME["gap40"], w, clips, 40)
+    w = ed.make_windows(data, 40, "val")
+    clips = ed.assign_style_clips(data, w, ed.style_clip_pool(data), "val")
+    base = ed.build_condition(data, ep.CONDITION_BY_NAME["gap40"], w, clips, 40)
     for name, d in (("gap40_d2", 2.0), ("gap40_d-1", -1.0)):
-        cd = ev.build_condition(data, ev.CONDITION_BY_NAME[name], w, clips, 41)
+        cd = ed.build_condition(data, ep.CONDITION_BY_NAME[name], w, clips, 41)
         a = data.take(w.take[0])
         s = int(w.start[0])
         h10, hT = a.hip[s + 10], a.hip[s + 49]
@@ -163,10 +168,10 @@ def test_style_clips_come_from_other_takes_of_the_same_style_and_are_reproducibl
     skel = xsens23()
     motions = [linear_take(skel, 70, s, st) for s, st in enumerate(["neutral"] * 4 + ["angry"] * 4)]
     data = eval_data_from_motions(motions, skel)
-    w = ev.make_windows(data, 10, "val")
-    pool = ev.style_clip_pool(data)
-    a = ev.assign_style_clips(data, w, pool, "val", seed=0)
-    assert a == ev.assign_style_clips(data, w, pool, "val", seed=0)
+    w = ed.make_windows(data, 10, "val")
+    pool = ed.style_clip_pool(data)
+    a = ed.assign_style_clips(data, w, pool, "val", seed=0)
+    assert a == ed.assign_style_clips(data, w, pool, "val", seed=0)
     for (t, s0, n), wt, st in zip(a, w.take, w.style):
         assert data.style_of(t) == st
         assert data.prep.take_origin[t] != data.prep.take_origin[wt]
@@ -180,14 +185,14 @@ def test_a_corrupt_bvh_is_skipped_with_a_warning_naming_it_and_nothing_else_is_l
                           corrupt="Neutral/Neutral_ID.bvh")
     cache = tmp_path / "cache"
     with pytest.warns(UserWarning, match="Neutral_ID.bvh"):
-        data = ev.load_eval_data("100style", d, cache)
+        data = ed.load_eval_data("100style", d, cache)
     orig = data.prep.take_augment == ""
     assert int(orig.sum()) == 6
     assert sorted(set(data.prep.take_source[orig])) == sorted(
         f"100STYLE/{s}/{s}_{c}.bvh" for s in ("Neutral", "Angry") for c in ("FW", "FR", "BW"))
     assert data.skipped == ["100STYLE/Neutral/Neutral_ID.bvh"]
     with pytest.warns(UserWarning, match="Neutral_ID.bvh"):  # also when the cache answers
-        again = ev.load_eval_data("100style", d, cache)
+        again = ed.load_eval_data("100style", d, cache)
     assert again.prep.num_takes == data.prep.num_takes
 
 
@@ -199,7 +204,7 @@ def test_a_data_skeleton_other_than_the_bundles_is_refused(tmp_path):
     other = Skeleton(tuple(n + "_x" for n in sk.names), sk.parents, sk.offsets, sk.pos_joints, sk.foot_joints,
                      sk.mirror, sk.facing, sk.ik_joints)
     with pytest.raises(SystemExit, match="skeleton"):
-        ev.load_eval_data("100style", d, tmp_path / "cache", other)
+        ed.load_eval_data("100style", d, tmp_path / "cache", other)
 
 
 # --- the shipped classifier ----------------------------------------------------------------------------------
@@ -227,14 +232,14 @@ def test_the_shipped_style_classifier_file():
 
 def _check_report(r, out):
     assert set(r) >= {"conditions", "by_group", "windows", "data", "seen_styles", "unseen_styles"}
-    assert set(r["conditions"]) == {c.name for c in ev.CONDITIONS}
+    assert set(r["conditions"]) == {c.name for c in ep.CONDITIONS}
     assert set(r["by_group"]) == {"seen", "unseen"}
     for tab in (r["conditions"], r["by_group"]["seen"]["conditions"], r["by_group"]["unseen"]["conditions"]):
         for cond, methods in tab.items():
-            assert cond in ev.CONDITION_BY_NAME
-            assert set(methods) <= set(ev.METHODS)
+            assert cond in ep.CONDITION_BY_NAME
+            assert set(methods) <= set(ep.METHODS)
             for m, vals in methods.items():
-                assert set(vals) <= set(ev.metric_set(ev.CONDITION_BY_NAME[cond], m)), (cond, m, vals)
+                assert set(vals) <= set(ep.metric_set(ep.CONDITION_BY_NAME[cond], m)), (cond, m, vals)
     g40 = r["conditions"]["gap40"]
     assert {"rsmt", "rsmt_gtphase", "interp", "hold", "gt"} == set(g40)
     assert {"l2p", "l2p_last", "hip_last_cm", "npss", "foot_skate", "diversity"} <= set(g40["rsmt"])
@@ -266,8 +271,8 @@ def synthetic_data(tmp_path_factory):
 def test_end_to_end_with_the_reference_loop(synthetic_data, tmp_path):
     data_dir, cache = synthetic_data
     clf = fake_classifier(tmp_path / "clf.onnx", xsens23())
-    r = ev.evaluate(TINY, data_dir, "100style", tmp_path / "out", cache, backend="reference", diversity_seeds=2,
-                    max_windows=3, classifier=str(clf), progress=False)
+    r = evaluate(EvalConfig(TINY, data_dir, "100style", tmp_path / "out", cache, backend="reference",
+                            diversity_seeds=2, max_windows=3, classifier=str(clf), progress=False))
     _check_report(r, tmp_path / "out")
     g40 = r["conditions"]["gap40"]
     # the classifier knows neutral, not angry: style_acc over neutral only, fmd for both
@@ -278,17 +283,18 @@ def test_end_to_end_with_the_reference_loop(synthetic_data, tmp_path):
 
 
 def test_end_to_end_on_the_rust_runtime(synthetic_data, tmp_path):
-    ok, why = ev.binding_available()
+    ok, why = em.binding_available()
     if not ok:
         pytest.skip(f"the rsmt Python binding / library is not available yet: {why}")
     data_dir, cache = synthetic_data
-    r = ev.evaluate(TINY, data_dir, "100style", tmp_path / "out", cache, backend="rsmt", diversity_seeds=3,
-                    max_windows=3, classifier="none", progress=False)
+    r = evaluate(EvalConfig(TINY, data_dir, "100style", tmp_path / "out", cache, backend="rsmt", diversity_seeds=3,
+                            max_windows=3, classifier="none", progress=False))
     _check_report(r, tmp_path / "out")
     assert r["backend"] == "rsmt"
     # noise-free transitions: the runtime equals the Python reference loop
-    ref = ev.evaluate(TINY, data_dir, "100style", tmp_path / "ref", cache, backend="reference", diversity_seeds=0,
-                      max_windows=3, classifier="none", conditions=["gap40", "gap40_d2"], progress=False)
+    ref = evaluate(EvalConfig(TINY, data_dir, "100style", tmp_path / "ref", cache, backend="reference",
+                              diversity_seeds=0, max_windows=3, classifier="none", conditions=("gap40", "gap40_d2"),
+                              progress=False))
     for cond in ("gap40", "gap40_d2"):
         for m in ("rsmt", "rsmt_gtphase"):
             for k, v in ref["conditions"][cond][m].items():
@@ -299,14 +305,14 @@ def test_end_to_end_on_the_rust_runtime(synthetic_data, tmp_path):
 
 
 def _jobs(b):
-    from rsmt_train.fixtures import moved
+    from rsmt_train.goldens import moved
 
     start = b.starts["walk"]
     P2 = 2 * b.manifest["dims"]["phase"]
-    jobs = [ev.Job(start[-10:], moved(start[-1], 0.2 * k, 1.5, 10 * k), moved(start[-2], 0.2 * k, 1.5, 10 * k),
+    jobs = [em.Job(start[-10:], moved(start[-1], 0.2 * k, 1.5, 10 * k), moved(start[-2], 0.2 * k, 1.5, 10 * k),
                    frames=f, style="walk") for k, f in enumerate((11, 41, 41, 80))]
-    jobs.append(ev.Job(start[-10:], jobs[1].target, jobs[1].target_prev, 41, "walk", phase=np.linspace(-3, 3, P2)))
-    jobs.append(ev.Job(start[-10:], jobs[1].target, jobs[1].target_prev, 41, "walk", seed=5, noise_scale=1.0))
+    jobs.append(em.Job(start[-10:], jobs[1].target, jobs[1].target_prev, 41, "walk", phase=np.linspace(-3, 3, P2)))
+    jobs.append(em.Job(start[-10:], jobs[1].target, jobs[1].target_prev, 41, "walk", seed=5, noise_scale=1.0))
     return jobs, {"walk": start}
 
 
@@ -318,7 +324,7 @@ def test_the_batched_reference_loop_equals_the_reference_character():
     info = ModelInfo(b.manifest)
     runner = OrtRunner(b)
     jobs, clips = _jobs(b)
-    got = ev.run_rsmt(TINY, jobs, clips, info.fps, batch=2, backend="reference", progress=False)
+    got = em.run_rsmt(TINY, jobs, clips, info.fps, batch=2, backend="reference", progress=False)
     style = encode_style(runner, info, clips["walk"])
     for j, a in zip(jobs, got):
         ch = ReferenceCharacter(runner, info, j.history, style)
@@ -333,7 +339,7 @@ def test_the_batched_reference_loop_equals_the_reference_character():
 
 
 def test_run_rsmt_matches_the_reference_transition_by_transition():
-    ok, why = ev.binding_available()
+    ok, why = em.binding_available()
     if not ok:
         pytest.skip(f"the rsmt Python binding / library is not available yet: {why}")
     from rsmt_train.bundle import read_bundle
@@ -341,8 +347,8 @@ def test_run_rsmt_matches_the_reference_transition_by_transition():
     b = read_bundle(TINY)
     jobs, clips = _jobs(b)
     jobs = jobs[:-1]  # noise-free: the runtime's RNG is its own
-    got = ev.run_rsmt(TINY, jobs, clips, 30.0, batch=2, backend="rsmt", progress=False)
-    want = ev.run_rsmt(TINY, jobs, clips, 30.0, backend="reference", progress=False)
+    got = em.run_rsmt(TINY, jobs, clips, 30.0, batch=2, backend="rsmt", progress=False)
+    want = em.run_rsmt(TINY, jobs, clips, 30.0, backend="reference", progress=False)
     for a, w in zip(got, want):
         assert a.shape == w.shape
         assert np.max(np.abs(a - w)) < 2e-4  # f32 tract against f32 onnxruntime over up to 80 frames
@@ -357,7 +363,7 @@ def test_the_style_classifier_trains_exports_and_runs_in_onnxruntime(tmp_path):
 
     torch.set_num_threads(1)
     d = make_style100_dir(tmp_path / "data", contents=("FW", "FR", "BW", "SW", "TR1"), frames=200)
-    data = ev.load_eval_data("100style", d, tmp_path / "cache")
+    data = ed.load_eval_data("100style", d, tmp_path / "cache")
     out = tmp_path / "clf" / "style_classifier.onnx"
     meta = train_classifier(data, out, steps=150, batch=32, seed=0, command="python -m rsmt_train.style_classifier",
                             log=lambda *a: None, val_stride=10)
@@ -374,8 +380,8 @@ def test_the_style_classifier_trains_exports_and_runs_in_onnxruntime(tmp_path):
 
 
 def test_diversity_runs_on_a_fixed_subset_of_windows():
-    assert list(ev.diversity_subset(5, 200)) == [0, 1, 2, 3, 4]
-    assert list(ev.diversity_subset(5, 0)) == [0, 1, 2, 3, 4]
-    a = ev.diversity_subset(1000, 200, seed=0)
+    assert list(es.diversity_subset(5, 200)) == [0, 1, 2, 3, 4]
+    assert list(es.diversity_subset(5, 0)) == [0, 1, 2, 3, 4]
+    a = es.diversity_subset(1000, 200, seed=0)
     assert len(a) == 200 and len(set(a)) == 200 and list(a) == sorted(a)
-    assert list(a) == list(ev.diversity_subset(1000, 200, seed=0))
+    assert list(a) == list(es.diversity_subset(1000, 200, seed=0))

@@ -77,6 +77,41 @@ def test_every_stage_lowers_its_loss_and_exports(trained_run, trained_bundle, sy
     assert check(trained_bundle, run=run)
 
 
+def test_the_run_directory_keeps_its_format(trained_run):
+    """What a run on disk holds, key by key: a run trained before must resume with this code."""
+    run, _ = trained_run
+    meta = json.loads((run / "config.json").read_text())
+    assert set(meta) == {"config", "layout"} and meta["config"]["name"] == "tiny" and len(meta["layout"]) == 2
+    assert set(json.loads((run / "data.json").read_text())) == {
+        "dataset", "data", "files", "heldout", "fingerprint", "skeleton", "styles"}
+    for stage in ("phase", "phase-estimator", "manifold", "sampler"):
+        ck = torch.load(run / f"{stage}.pt", map_location="cpu", weights_only=False)
+        assert set(ck) == {"model", "opt", "step", "history", "done", "config"}, stage
+        assert ck["done"] and ck["config"] == meta["config"] and ck["history"][-1]["step"] == ck["step"]
+        assert set(ck["opt"]) == {"state", "param_groups"}
+    with np.load(run / "labels.npz") as z:
+        assert set(z.files) == {"phase", "amp", "freq"}
+    rec = json.loads((run / "log.jsonl").read_text().splitlines()[-1])
+    assert rec["stage"] == "sampler" and {"step", "time", "loss", "val_loss"} <= set(rec)
+
+
+def test_the_command_line_overrides_the_stage_hyperparameters():
+    from fractions import Fraction
+
+    from rsmt_train.config import STAGE_CONFIGS
+    from rsmt_train.train import stage_config
+
+    hp = stage_config("manifold", 0, 0, 5e-4, "campaign", 1)  # --lr, --schedule, --length-ramp: the sampler's
+    assert hp == STAGE_CONFIGS["manifold"]
+    assert hp.lr_at(0) == 1e-3 and hp.lr_at(hp.steps // 15) == 1e-3 and hp.lr_at(hp.steps) == pytest.approx(1e-5)
+    hp = stage_config("sampler", 100, 8, 0.0, "linear", None)
+    assert (hp.steps, hp.batch, hp.lr, hp.at(hp.length_ramp)) == (100, 8, 1e-3, 10)
+    assert hp.lr_at(49) == 1e-3 and hp.lr_at(75) == pytest.approx(5.5e-4) and hp.lr_at(100) == pytest.approx(1e-4)
+    hp = stage_config("sampler", 0, 0, 3e-4, "campaign", 1)  # training/scripts/campaign.sh
+    assert hp.steps == 20000 and hp.decay_from is None and hp.lr_at(19999) == 3e-4 and hp.at(hp.length_ramp) == 1
+    assert STAGE_CONFIGS["sampler"].length_ramp == Fraction(1, 10)
+
+
 def test_a_stage_resumes_from_its_checkpoint(synthetic_data, tmp_path):
     torch.set_num_threads(1)
     run = tmp_path / "run"
@@ -87,7 +122,7 @@ def test_a_stage_resumes_from_its_checkpoint(synthetic_data, tmp_path):
 
 def test_init_from_bundle_restores_the_sampler_but_never_the_phase_autoencoder(trained_run, trained_bundle):
     """The exported PAE convolutions have their batch norms folded in under the same names."""
-    from rsmt_train.train import init_from_bundle, load_run_model
+    from rsmt_train.runs import init_from_bundle, load_run_model
 
     run, _ = trained_run
     trained = load_run_model(run).state_dict()
@@ -106,8 +141,8 @@ def test_init_from_bundle_restores_the_sampler_but_never_the_phase_autoencoder(t
 
 def test_finetune_fits_only_the_new_style(trained_run, trained_bundle, synthetic_data, tmp_path):
     from rsmt_train.bundle import read_bundle
+    from rsmt_train.constants import CACHE_NAMES
     from rsmt_train.finetune import main as finetune_main
-    from rsmt_train.nets import CACHE_NAMES
 
     run, _ = trained_run
     clips = sorted((synthetic_data / "100STYLE" / "Turny").glob("*.bvh"))
@@ -154,9 +189,10 @@ def test_compact_stays_within_the_flop_budget():
 
 
 def test_random_init_rollout_is_not_degenerate(tmp_path):
-    from rsmt_train.check import TorchRunner, rollout_poses
+    from rsmt_train.check import rollout_poses
     from rsmt_train.config import COMPACT
     from rsmt_train.export import random_bundle
+    from rsmt_train.graphs import TorchRunner
 
     bundle, model = random_bundle(COMPACT, seed=5)
     info, poses = rollout_poses(TorchRunner(model), bundle)
