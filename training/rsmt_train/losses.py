@@ -124,7 +124,7 @@ def sampler_rollout(model, geo, tables, batch, est_prob=SAMPLER.est_prob, noise=
     batch's style clips."""
     p, r6, lab, ctx, clip, L, _ = batch
     S = model.sampler
-    cfg, Jp, P = model.cfg, model.layout.pos_joints, model.cfg.phase
+    cfg, Jp = model.cfg, model.layout.pos_joints
     B = p.shape[0]
     enc_t, sty_t, lam_t = tables
     if caches is None:

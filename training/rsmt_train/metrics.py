@@ -23,7 +23,7 @@ FOOT_HEIGHT_CM = 2.5  # H of the foot-skate weight (reference §9)
 def window_frame(ref_gpos, facing):
     """Yaw (B, 4) and XZ centre (B, 3) of each window's canonical frame from its reference frame
     `ref_gpos` (B, J, 3): the backward vector (right - left) x up maps onto +X, the centre is the
-    reference frame's hip XZ. The same transform `train.l2p_stats` uses for the bundle statistics."""
+    reference frame's hip XZ. The same transform `export.l2p_stats` uses for the bundle statistics."""
     ref_gpos = np.asarray(ref_gpos, dtype=np.float64)
     l, r = ref_gpos[:, facing[0]], ref_gpos[:, facing[1]]
     yaw = g.yaw_to_align(np.cross(r - l, UP), np.array([1.0, 0.0, 0.0]))

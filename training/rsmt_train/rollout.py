@@ -34,7 +34,7 @@ class OrtRunner:
     """Runs bundle graphs in onnxruntime, one thread."""
 
     def __init__(self, bundle: Bundle):
-        import onnxruntime as ort  # slow to import; the reference loop also runs over torch (TorchRunner)
+        import onnxruntime as ort  # slow to import, and only this runner needs it
 
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
