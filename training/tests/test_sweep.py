@@ -1,18 +1,18 @@
-"""The gameplay sweep (rsmt_train.sweep): placement math, the plan, the broken-pose count, and a run
+"""The gameplay sweep (rsmt_train.evaluation.sweep): placement math, the plan, the broken-pose count, and a run
 on the tiny fixture through the runtime."""
 import math
 
 import numpy as np
 import pytest
 
-from rsmt_train import evaluate as ev
-from rsmt_train import sweep as sw
+from rsmt_train.evaluation import methods as ev
+from rsmt_train.evaluation import sweep as sw
 from rsmt_train.bundle import read_bundle
 from rsmt_train.rollout import ModelInfo
 
-from conftest import FIXTURES
+from rsmt_train.constants import ROOT
 
-TINY = FIXTURES / "tiny.rsmt"
+TINY = ROOT / "tests" / "fixtures" / "tiny.rsmt"
 
 
 def test_heading_of_a_yaw_is_its_angle():

@@ -35,9 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import features as ft
-from . import metrics as mt
-from .rot_stats import rotation_angle
+from .. import features as ft
+from .. import metrics as mt
+from ..bundle import read_bundle
+from ..constants import ROOT
+from ..datasets import default_data_dir
+from ..rollout import ModelInfo
+from ..rot_stats import rotation_angle
+from .data import load_eval_data
+from .methods import _import_binding
 
 # Grid (the sweep issue's ranges): distance 0.5-4 m, every direction, every final facing, 0.7-2.5 s.
 DISTANCES_M = (0.5, 1.0, 2.0, 3.0, 4.0)
@@ -405,15 +411,10 @@ def add_data_inputs(inp: SweepInputs, data, styles, split: str = "val", context:
 
 
 def sweep(bundle_path, out_dir=None, data=None, per_start: int = CASES_PER_START, seed: int = 0,
-          noise_scale: float = 1.0, styles=None, rsmt=None) -> dict:
+          noise_scale: float = 1.0, styles=None, rsmt=None, split: str = "val") -> dict:
     """Runs the sweep on a bundle; `data` (an evaluate.EvalData) adds data targets and starts.
     Writes sweep.json and sweep.md into `out_dir` when given. Returns the report."""
-    from .bundle import read_bundle
-    from .rollout import ModelInfo
-
     if rsmt is None:
-        from .evaluate import _import_binding
-
         rsmt = _import_binding()
     b = read_bundle(Path(bundle_path))
     info = ModelInfo(b.manifest)
@@ -430,7 +431,7 @@ def sweep(bundle_path, out_dir=None, data=None, per_start: int = CASES_PER_START
         start_clips = {k: np.asarray(v) for k, v in b.starts.items()}
         inp = inputs_from_bundle(model, start_clips, info.fps)
         if data is not None:
-            add_data_inputs(inp, data, set(styles), seed=seed)
+            add_data_inputs(inp, data, set(styles), split=split, seed=seed)
         foot = list(info.skel.foot_joints)
         gpos = np.concatenate([ft.pose_to_global(p, info.skel, info.scale)[0][:, foot, 1] for p in inp.ground_frames])
         ground = mt.contact_heights(gpos)
@@ -457,7 +458,7 @@ def sweep(bundle_path, out_dir=None, data=None, per_start: int = CASES_PER_START
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m rsmt_train.sweep", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m rsmt_train.evaluation.sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("--bundle", required=True, help=".rsmt bundle")
     ap.add_argument("--out", help="directory for sweep.json, sweep.md and sweep_cases.jsonl")
     ap.add_argument("--data-dir", help="mocap data (adds data targets and starts); default: $RSMT_DATA_DIR")
@@ -470,13 +471,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     data = None
     if not a.no_data:
-        import os
-
-        from .evaluate import ROOT, load_eval_data
-        from .rollout import ModelInfo
-        from .bundle import read_bundle
-
-        d = Path(a.data_dir or os.environ.get("RSMT_DATA_DIR", ROOT.parent / "shared" / "data" / "mocap"))
+        d = Path(a.data_dir) if a.data_dir else default_data_dir()
         if d.exists():
             info = ModelInfo(read_bundle(Path(a.bundle)).manifest)
             data = load_eval_data(a.dataset, d, a.cache or ROOT / "training" / ".cache", info.skel, info.scale)
