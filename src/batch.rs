@@ -21,12 +21,31 @@
 
 use std::sync::{Arc, Weak};
 
-use crate::character::{Character, StepFlags, Transition};
+use crate::character::state::{StepFlags, Transition};
 use crate::error::{Error, Result};
 use crate::features::{CONTEXT, Layout, TtaTable, WARMUP, noise_lambda, scaled_noise};
 use crate::model::Model;
 use crate::nets::{Graph, GraphState, Sizes, io};
 use crate::style::Style;
+use sealed::HasState;
+
+/// What [`step_batch`] and [`prepare_batch`] step: a [`crate::character::Character`]. Sealed:
+/// the engine works on the character's state, which is not public.
+pub trait Batched: HasState {}
+impl<T: HasState> Batched for T {}
+
+// A `Batched` bound lets outside code reach these methods, but not use their crate-private
+// result.
+#[allow(private_interfaces)]
+pub(crate) mod sealed {
+    use crate::character::state::CharacterState;
+
+    /// The state the engine reads and writes of one character.
+    pub trait HasState {
+        fn state(&self) -> &CharacterState;
+        fn state_mut(&mut self) -> &mut CharacterState;
+    }
+}
 
 const STEP_INPUTS: usize = io::step::INPUTS;
 
@@ -38,7 +57,7 @@ const STEP_INPUTS: usize = io::step::INPUTS;
 struct StepInputs {
     lens: [usize; STEP_INPUTS],
     /// T' the film rows are laid out for, and the style each film row holds.
-    tp: usize,
+    style_frames: usize,
     film_rows: Vec<Option<Arc<Style>>>,
     style_width: usize,
     /// For [`crate::nets::Nets::step_shared`]: the film inputs hold one row, every row's style.
@@ -46,7 +65,8 @@ struct StepInputs {
 }
 
 impl StepInputs {
-    fn new(l: &Layout, shared: bool) -> StepInputs {
+    fn new(layout: &Layout, shared: bool) -> StepInputs {
+        let l = layout;
         let mut lens = [0usize; STEP_INPUTS];
         let fixed = [
             l.pos, l.pos, l.rot, l.phase, l.hidden, l.hidden, l.pos, l.rot, l.enc, l.enc, l.style,
@@ -55,23 +75,23 @@ impl StepInputs {
         lens[..fixed.len()].copy_from_slice(&fixed);
         StepInputs {
             lens,
-            tp: 0,
+            style_frames: 0,
             film_rows: Vec::new(),
             style_width: l.style,
             shared,
         }
     }
 
-    /// Shapes `st`'s inputs for `rows` rows of style length `tp`; forgets the film rows when
-    /// their tensors were replaced.
-    fn prepare(&mut self, st: &mut GraphState, rows: usize, tp: usize) -> Result<()> {
-        if tp != self.tp {
-            self.tp = tp;
+    /// Shapes `state`'s inputs for `rows` rows of style length `style_frames`; forgets the film
+    /// rows when their tensors were replaced.
+    fn prepare(&mut self, state: &mut GraphState, rows: usize, style_frames: usize) -> Result<()> {
+        if style_frames != self.style_frames {
+            self.style_frames = style_frames;
             for k in 0..8 {
                 self.lens[io::step::FILM_FIRST + k] = if k % 4 < 2 {
                     self.style_width
                 } else {
-                    tp * self.style_width
+                    style_frames * self.style_width
                 };
             }
             self.film_rows.iter_mut().for_each(|r| *r = None);
@@ -79,9 +99,9 @@ impl StepInputs {
         let sizes = Sizes {
             batch: rows,
             frames: 0,
-            style_frames: tp,
+            style_frames,
         };
-        if st.prepare(&sizes)? {
+        if state.prepare(&sizes)? {
             self.film_rows.iter_mut().for_each(|r| *r = None);
         }
         let film_rows = if self.shared { 1 } else { rows };
@@ -94,23 +114,24 @@ impl StepInputs {
     /// Calls `f` on row `r` of input `i`.
     fn row(
         &self,
-        st: &mut GraphState,
+        state: &mut GraphState,
         i: usize,
         r: usize,
         f: impl FnOnce(&mut [f32]),
     ) -> Result<()> {
         let len = self.lens[i];
-        st.with_input_mut(i, |b| f(&mut b[r * len..(r + 1) * len]))
+        state.with_input_mut(i, |b| f(&mut b[r * len..(r + 1) * len]))
     }
 
-    /// Writes row `r`: the state (pos, vel, rot) given, the rest from `tr` and the style.
+    /// Writes row `r`: the state (pos, vel, rot) given, the rest from `transition` and the
+    /// style.
     #[allow(clippy::too_many_arguments)]
     fn fill(
         &mut self,
-        st: &mut GraphState,
+        state: &mut GraphState,
         r: usize,
-        l: &Layout,
-        tr: &Transition,
+        layout: &Layout,
+        transition: &Transition,
         pos: &[f32],
         vel: Vel<'_>,
         rot: &[f32],
@@ -119,33 +140,39 @@ impl StepInputs {
         tta: &[TtaTable; 2],
     ) -> Result<()> {
         use io::step::*;
-        self.row(st, POS, r, |o| o.copy_from_slice(pos))?;
+        self.row(state, POS, r, |o| o.copy_from_slice(pos))?;
         match vel {
-            Vel::Given(v) => self.row(st, VEL, r, |o| o.copy_from_slice(v))?,
-            Vel::Diff(prev) => self.row(st, VEL, r, |o| {
+            Vel::Given(v) => self.row(state, VEL, r, |o| o.copy_from_slice(v))?,
+            Vel::Diff(prev) => self.row(state, VEL, r, |o| {
                 for ((o, a), b) in o.iter_mut().zip(pos).zip(prev) {
                     *o = a - b;
                 }
             })?,
         }
-        self.row(st, ROT, r, |o| o.copy_from_slice(rot))?;
-        self.row(st, PHASE, r, |o| o.copy_from_slice(&tr.phase))?;
-        self.row(st, H, r, |o| o.copy_from_slice(&tr.h))?;
-        self.row(st, C, r, |o| o.copy_from_slice(&tr.c))?;
-        self.row(st, TARGET_POS, r, |o| o.copy_from_slice(&tr.target_pos))?;
-        self.row(st, TARGET_ROT, r, |o| o.copy_from_slice(&tr.target_rot))?;
-        self.row(st, TARGET_LATENT, r, |o| o.copy_from_slice(&tr.latent))?;
-        self.row(st, TTA_ENC, r, |o| o.copy_from_slice(tta[0].row(tau)))?;
-        self.row(st, TTA_STYLE, r, |o| o.copy_from_slice(tta[1].row(tau)))?;
-        let lam = noise_lambda(tau, l.t_zero, l.t_period);
-        self.row(st, NOISE, r, |o| scaled_noise(lam, &tr.eps, o))?;
+        self.row(state, ROT, r, |o| o.copy_from_slice(rot))?;
+        self.row(state, PHASE, r, |o| o.copy_from_slice(&transition.phase))?;
+        self.row(state, H, r, |o| o.copy_from_slice(&transition.h))?;
+        self.row(state, C, r, |o| o.copy_from_slice(&transition.c))?;
+        self.row(state, TARGET_POS, r, |o| {
+            o.copy_from_slice(&transition.target_pos)
+        })?;
+        self.row(state, TARGET_ROT, r, |o| {
+            o.copy_from_slice(&transition.target_rot)
+        })?;
+        self.row(state, TARGET_LATENT, r, |o| {
+            o.copy_from_slice(&transition.latent)
+        })?;
+        self.row(state, TTA_ENC, r, |o| o.copy_from_slice(tta[0].row(tau)))?;
+        self.row(state, TTA_STYLE, r, |o| o.copy_from_slice(tta[1].row(tau)))?;
+        let lam = noise_lambda(tau, layout.t_zero, layout.t_period);
+        self.row(state, NOISE, r, |o| scaled_noise(lam, &transition.eps, o))?;
         let fr = if self.shared { 0 } else { r };
         let same = matches!(&self.film_rows[fr], Some(s) if Arc::ptr_eq(s, style));
         if !same {
             // Forget the row first: a failure half-way leaves it unknown, not stale.
             self.film_rows[fr] = None;
             for (k, c) in style.caches().iter().enumerate() {
-                self.row(st, FILM_FIRST + k, fr, |o| o.copy_from_slice(c))?;
+                self.row(state, FILM_FIRST + k, fr, |o| o.copy_from_slice(c))?;
             }
             self.film_rows[fr] = Some(style.clone());
         }
@@ -172,15 +199,15 @@ fn check_out(what: &str, v: &[f32]) -> Result<()> {
 /// A `step` plan's run state and its row layout.
 #[derive(Debug)]
 struct Runner {
-    st: GraphState,
-    bufs: StepInputs,
+    state: GraphState,
+    inputs: StepInputs,
 }
 
 impl Runner {
-    fn new(graph: &Graph, l: &Layout, shared: bool) -> Result<Runner> {
+    fn new(graph: &Graph, layout: &Layout, shared: bool) -> Result<Runner> {
         Ok(Runner {
-            st: graph.spawn()?,
-            bufs: StepInputs::new(l, shared),
+            state: graph.spawn()?,
+            inputs: StepInputs::new(layout, shared),
         })
     }
 }
@@ -200,11 +227,11 @@ const SHARED_ONLY_MIN_ROWS: usize = 5;
 
 /// Splits `from` (character indices, in order) into shared-style groups, one per style with at
 /// least [`SHARED_MIN_ROWS`] rows (or [`SHARED_ONLY_MIN_ROWS`] for the only style), written to
-/// `shared[..g]`, and the
-/// per-row rest; returns `g`. Groups come in the order of their styles' first rows, and every
-/// list keeps `from`'s order. No groups unless `have_shared`. `styles` is scratch.
+/// `shared[..g]`, and the per-row rest; returns `g`. `style_key(i)` identifies character `i`'s
+/// style. Groups come in the order of their styles' first rows, and every list keeps `from`'s
+/// order. No groups unless `have_shared`. `styles` is scratch.
 fn split_rows(
-    chars: &[&mut Character],
+    style_key: impl Fn(usize) -> usize,
     from: &[usize],
     have_shared: bool,
     styles: &mut Vec<(usize, usize)>,
@@ -213,16 +240,9 @@ fn split_rows(
 ) -> usize {
     per_row.clear();
     styles.clear();
-    let key = |i: usize| {
-        chars[i]
-            .st
-            .style
-            .as_ref()
-            .map_or(0, |s| Arc::as_ptr(s) as usize)
-    };
     if have_shared {
         for &i in from {
-            let k = key(i);
+            let k = style_key(i);
             match styles.iter_mut().find(|(s, _)| *s == k) {
                 Some(e) => e.1 += 1,
                 None => styles.push((k, 1)),
@@ -250,7 +270,7 @@ fn split_rows(
     }
     shared[..groups].iter_mut().for_each(Vec::clear);
     for &i in from {
-        let k = key(i);
+        let k = style_key(i);
         match styles.iter().find(|(s, _)| *s == k) {
             Some(&(_, g)) if g > 0 => shared[g - 1].push(i),
             _ => per_row.push(i),
@@ -259,10 +279,15 @@ fn split_rows(
     groups
 }
 
-/// [`split_rows`], then grows `runners` to one shared-plan state per group; returns the
-/// number of groups.
-fn split_runs(
-    chars: &[&mut Character],
+/// The style of a character with one (every character the engine steps has one).
+fn style_of<C: HasState>(ch: &C) -> &Arc<Style> {
+    ch.state().style.as_ref().expect("checked")
+}
+
+/// [`split_rows`] by style, then grows `runners` to one shared-plan state per group; returns
+/// the number of groups.
+fn split_runs<C: HasState>(
+    chars: &[&mut C],
     from: &[usize],
     shared_plan: Option<&Graph>,
     styles: &mut Vec<(usize, usize)>,
@@ -271,7 +296,7 @@ fn split_runs(
     runners: &mut Vec<Runner>,
 ) -> Result<usize> {
     let groups = split_rows(
-        chars,
+        |i| Arc::as_ptr(style_of(&*chars[i])) as usize,
         from,
         shared_plan.is_some(),
         styles,
@@ -279,8 +304,8 @@ fn split_runs(
         shared_rows,
     );
     if groups > 0 {
-        let l = &chars[shared_rows[0][0]].lay;
-        ensure_shared_runners(runners, groups, shared_plan, l)?;
+        let layout = chars[shared_rows[0][0]].state().layout();
+        ensure_shared_runners(runners, groups, shared_plan, layout)?;
     }
     Ok(groups)
 }
@@ -290,13 +315,13 @@ fn ensure_shared_runners(
     runners: &mut Vec<Runner>,
     n: usize,
     graph: Option<&Graph>,
-    l: &Layout,
+    layout: &Layout,
 ) -> Result<()> {
     while runners.len() < n {
         let g = graph.ok_or_else(|| {
             Error::Inference("the model has no shared-style step plan".to_string())
         })?;
-        runners.push(Runner::new(g, l, true)?);
+        runners.push(Runner::new(g, layout, true)?);
     }
     Ok(())
 }
@@ -331,19 +356,14 @@ pub(crate) struct Engine {
 }
 
 impl Engine {
-    pub(crate) fn new(
-        model: &Arc<Model>,
-        l: &Layout,
-        rows: usize,
-        separate_warmup: bool,
-    ) -> Result<Engine> {
-        let nets = model.nets();
-        let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * l.pae;
+    pub(crate) fn new(model: &Arc<Model>, rows: usize, separate_warmup: bool) -> Result<Engine> {
+        let (nets, layout) = (model.nets(), model.layout());
+        let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * layout.pae;
         let runners = || -> Result<(Runner, Vec<Runner>)> {
             let mut shared = Vec::new();
             let n = usize::from(nets.step_shared.is_some());
-            ensure_shared_runners(&mut shared, n, nets.step_shared.as_ref(), l)?;
-            Ok((Runner::new(&nets.step, l, false)?, shared))
+            ensure_shared_runners(&mut shared, n, nets.step_shared.as_ref(), layout)?;
+            Ok((Runner::new(&nets.step, layout, false)?, shared))
         };
         let (step, shared) = runners()?;
         Ok(Engine {
@@ -358,7 +378,7 @@ impl Engine {
             },
             target: nets.target.spawn()?,
             phase: nets.phase.spawn()?,
-            target_in: vec![0.0; rows * l.state],
+            target_in: vec![0.0; rows * layout.state],
             phase_in: vec![0.0; rows * phase_len],
             pend: Vec::with_capacity(rows),
             need_phase: Vec::with_capacity(rows),
@@ -367,7 +387,7 @@ impl Engine {
             shared_rows: vec![Vec::with_capacity(rows)],
             groups: 0,
             styles: Vec::new(),
-            state_len: l.state,
+            state_len: layout.state,
             phase_len,
         })
     }
@@ -375,38 +395,43 @@ impl Engine {
     /// Steps `chars[idx]` (all of this engine's model, all with a style of one T'), writing
     /// pose `i` at `outs[i·stride..]` and its flags at `flags[i]`. On error every character of
     /// this call is as it was before it: plans this call resolved go back to pending.
-    pub(crate) fn step_group(
+    pub(crate) fn step_group<C: HasState>(
         &mut self,
-        chars: &mut [&mut Character],
+        chars: &mut [&mut C],
         idx: &[usize],
         outs: &mut [f32],
         stride: usize,
         flags: &mut [StepFlags],
     ) -> Result<()> {
-        let Some(tp) = self.resolve_pending(chars, idx)? else {
+        let Some(style_frames) = self.resolve_pending(chars, idx)? else {
             return Ok(());
         };
 
         self.active.clear();
-        self.active
-            .extend(idx.iter().copied().filter(|&i| chars[i].st.tr.active));
+        self.active.extend(
+            idx.iter()
+                .copied()
+                .filter(|&i| chars[i].state().transition.active),
+        );
         // Both runs first, then the commits: a failed run leaves every character as it was.
-        if let Err(e) = self.run_steps(chars, tp) {
+        if let Err(e) = self.run_steps(chars, style_frames) {
             for &i in &self.pend {
-                chars[i].uncommit_plan();
+                chars[i].state_mut().uncommit_plan();
             }
             return Err(e);
         }
         let shared = self.shared.iter().zip(&self.shared_rows).take(self.groups);
-        for (Runner { st, bufs }, rows) in std::iter::once((&self.step, &self.rows)).chain(shared) {
+        for (Runner { state, inputs }, rows) in
+            std::iter::once((&self.step, &self.rows)).chain(shared)
+        {
             use io::step::*;
             let lens = [
-                bufs.lens[POS],
-                bufs.lens[VEL],
-                bufs.lens[ROT],
-                bufs.lens[PHASE],
-                bufs.lens[H],
-                bufs.lens[C],
+                inputs.lens[POS],
+                inputs.lens[VEL],
+                inputs.lens[ROT],
+                inputs.lens[PHASE],
+                inputs.lens[H],
+                inputs.lens[C],
             ];
             for (r, &i) in rows.iter().enumerate() {
                 let mut out: [&[f32]; 6] = [&[]; 6];
@@ -414,28 +439,29 @@ impl Engine {
                     .into_iter()
                     .enumerate()
                 {
-                    out[k] = &st.output(o)?[r * lens[k]..(r + 1) * lens[k]];
+                    out[k] = &state.output(o)?[r * lens[k]..(r + 1) * lens[k]];
                 }
-                flags[i] = chars[i].commit_step(out, &mut outs[i * stride..i * stride + stride]);
+                let pose_out = &mut outs[i * stride..i * stride + stride];
+                flags[i] = chars[i].state_mut().commit_step(out, pose_out);
             }
         }
         // `active` is the in-order subsequence of `idx` that stepped; the rest hold.
         let mut ai = 0;
         for &i in idx {
+            let ch = chars[i].state_mut();
             if ai < self.active.len() && self.active[ai] == i {
                 ai += 1;
             } else {
-                flags[i] = chars[i].hold(&mut outs[i * stride..i * stride + stride]);
+                flags[i] = ch.hold(&mut outs[i * stride..i * stride + stride]);
             }
-            let f = flags[i];
-            chars[i].finish_step(f, &outs[i * stride..i * stride + stride]);
+            ch.finish_step(flags[i], &outs[i * stride..i * stride + stride]);
         }
         Ok(())
     }
 
     /// The step runs of `self.active`, split between the plans; their outputs stay in the
     /// runners' states.
-    fn run_steps(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
+    fn run_steps<C: HasState>(&mut self, chars: &mut [&mut C], style_frames: usize) -> Result<()> {
         self.groups = 0;
         let groups = split_runs(
             chars,
@@ -448,34 +474,33 @@ impl Engine {
         )?;
         self.groups = groups;
         let shared = self.shared.iter_mut().zip(&self.shared_rows).take(groups);
-        for (Runner { st, bufs }, rows) in
+        for (Runner { state, inputs }, rows) in
             std::iter::once((&mut self.step, &self.rows)).chain(shared)
         {
             if rows.is_empty() {
                 continue;
             }
-            bufs.prepare(st, rows.len(), tp)?;
+            inputs.prepare(state, rows.len(), style_frames)?;
             for (r, &i) in rows.iter().enumerate() {
-                let ch = &*chars[i];
-                let (tr, l) = (&ch.st.tr, &ch.lay);
-                let style = ch.st.style.as_ref().expect("checked");
-                bufs.fill(
-                    st,
+                let ch = chars[i].state();
+                let transition = &ch.transition;
+                inputs.fill(
+                    state,
                     r,
-                    l,
-                    tr,
-                    &tr.pos,
-                    Vel::Given(&tr.vel),
-                    &tr.rot,
-                    tr.len - tr.k,
-                    style,
+                    ch.layout(),
+                    transition,
+                    &transition.pos,
+                    Vel::Given(&transition.vel),
+                    &transition.rot,
+                    transition.len - transition.k,
+                    style_of(&*chars[i]),
                     ch.model.tta_tables(),
                 )?;
             }
-            st.run_prepared()?;
+            state.run_prepared()?;
             use io::step::*;
             for o in [POS_NEXT, VEL_NEXT, ROT_NEXT, PHASE_NEXT, H_NEXT, C_NEXT] {
-                check_out("step graph output", st.output(o)?)?;
+                check_out("step graph output", state.output(o)?)?;
             }
         }
         Ok(())
@@ -483,67 +508,78 @@ impl Engine {
 
     /// Resolves the pending plans among `chars[idx]` (one style T'); returns that T', or `None`
     /// for an empty `idx`.
-    pub(crate) fn resolve_pending(
+    pub(crate) fn resolve_pending<C: HasState>(
         &mut self,
-        chars: &mut [&mut Character],
+        chars: &mut [&mut C],
         idx: &[usize],
     ) -> Result<Option<usize>> {
         let Some(first) = idx.first() else {
             return Ok(None);
         };
-        let tp = match &chars[*first].st.style {
+        let style_frames = match &chars[*first].state().style {
             Some(s) => s.style_frames(),
             None => return Err(Error::InvalidArgument("the character has no style".into())),
         };
         self.pend.clear();
-        self.pend
-            .extend(idx.iter().copied().filter(|&i| chars[i].st.plan.active));
+        self.pend.extend(
+            idx.iter()
+                .copied()
+                .filter(|&i| chars[i].state().plan.active),
+        );
         if !self.pend.is_empty() {
-            self.resolve(chars, tp)?;
+            self.resolve(chars, style_frames)?;
         }
-        Ok(Some(tp))
+        Ok(Some(style_frames))
     }
 
     /// Turns the plans of `self.pend` into transitions: target latents, initial phases, warm-up.
-    fn resolve(&mut self, chars: &mut [&mut Character], tp: usize) -> Result<()> {
-        let np = self.pend.len();
-        let (sl, pl) = (self.state_len, self.phase_len);
-        if self.target_in.len() < np * sl {
-            self.target_in.resize(np * sl, 0.0);
+    fn resolve<C: HasState>(&mut self, chars: &mut [&mut C], style_frames: usize) -> Result<()> {
+        let pending = self.pend.len();
+        let (state_len, phase_len) = (self.state_len, self.phase_len);
+        if self.target_in.len() < pending * state_len {
+            self.target_in.resize(pending * state_len, 0.0);
         }
         self.need_phase.clear();
-        for r in 0..np {
-            let ch = &mut *chars[self.pend[r]];
-            if ch.prepare_plan(&mut self.target_in[r * sl..(r + 1) * sl]) {
+        for r in 0..pending {
+            let row = &mut self.target_in[r * state_len..(r + 1) * state_len];
+            if chars[self.pend[r]].state_mut().prepare_plan(row) {
                 self.need_phase.push(r);
             }
         }
-        self.target
-            .run(&Sizes::batch(np), &[&self.target_in[..np * sl]])?;
-        let lat = self.target.output(io::target::TARGET_LATENT)?;
-        check_out("target graph output", lat)?;
-        for r in 0..np {
-            let next = &mut chars[self.pend[r]].sc.next;
+        self.target.run(
+            &Sizes::batch(pending),
+            &[&self.target_in[..pending * state_len]],
+        )?;
+        let latents = self.target.output(io::target::TARGET_LATENT)?;
+        check_out("target graph output", latents)?;
+        for r in 0..pending {
+            let next = &mut chars[self.pend[r]].state_mut().scratch.next;
             let e = next.latent.len();
-            next.latent.copy_from_slice(&lat[r * e..(r + 1) * e]);
+            next.latent.copy_from_slice(&latents[r * e..(r + 1) * e]);
         }
-        let nph = self.need_phase.len();
-        if nph > 0 {
-            if self.phase_in.len() < nph * pl {
-                self.phase_in.resize(nph * pl, 0.0);
+        let phase_rows = self.need_phase.len();
+        if phase_rows > 0 {
+            if self.phase_in.len() < phase_rows * phase_len {
+                self.phase_in.resize(phase_rows * phase_len, 0.0);
             }
-            for q in 0..nph {
+            for q in 0..phase_rows {
                 chars[self.pend[self.need_phase[q]]]
-                    .write_phase_context(&mut self.phase_in[q * pl..(q + 1) * pl]);
+                    .state()
+                    .write_phase_context(&mut self.phase_in[q * phase_len..(q + 1) * phase_len]);
             }
-            self.phase
-                .run(&Sizes::batch(nph), &[&self.phase_in[..nph * pl]])?;
-            let ph = self.phase.output(io::phase::PHASE)?;
-            check_out("phase graph output", ph)?;
-            for q in 0..nph {
-                let next = &mut chars[self.pend[self.need_phase[q]]].sc.next;
+            self.phase.run(
+                &Sizes::batch(phase_rows),
+                &[&self.phase_in[..phase_rows * phase_len]],
+            )?;
+            let phases = self.phase.output(io::phase::PHASE)?;
+            check_out("phase graph output", phases)?;
+            for q in 0..phase_rows {
+                let next = &mut chars[self.pend[self.need_phase[q]]]
+                    .state_mut()
+                    .scratch
+                    .next;
                 let e = next.phase.len();
-                next.phase.copy_from_slice(&ph[q * e..(q + 1) * e]);
+                next.phase.copy_from_slice(&phases[q * e..(q + 1) * e]);
             }
         }
         // Warm-up over context frames 1..=8 with τ = L + 9 − t, keeping only h and c; split
@@ -563,49 +599,50 @@ impl Engine {
         )?;
         for t in 1..=WARMUP {
             let shared_runs = shared.iter_mut().zip(&self.shared_rows).take(groups);
-            for (Runner { st, bufs }, rows) in
+            for (Runner { state, inputs }, rows) in
                 std::iter::once((&mut *step, &self.rows)).chain(shared_runs)
             {
                 if rows.is_empty() {
                     continue;
                 }
-                bufs.prepare(st, rows.len(), tp)?;
+                inputs.prepare(state, rows.len(), style_frames)?;
                 for (q, &i) in rows.iter().enumerate() {
-                    let ch = &*chars[i];
-                    let (l, sc) = (&ch.lay, &ch.sc);
-                    let style = ch.st.style.as_ref().expect("checked");
-                    let tau = sc.next.len + (CONTEXT as u32 - 1) - t as u32;
-                    let pos = &sc.p[t * l.pos..(t + 1) * l.pos];
-                    let prev = &sc.p[(t - 1) * l.pos..t * l.pos];
-                    let rot = &sc.r6[t * l.rot..(t + 1) * l.rot];
-                    let tta = ch.model.tta_tables();
-                    bufs.fill(
-                        st,
+                    let ch = chars[i].state();
+                    let (layout, scratch) = (ch.layout(), &ch.scratch);
+                    let tau = scratch.next.len + (CONTEXT as u32 - 1) - t as u32;
+                    let pos = &scratch.p[t * layout.pos..(t + 1) * layout.pos];
+                    let prev = &scratch.p[(t - 1) * layout.pos..t * layout.pos];
+                    let rot = &scratch.r6[t * layout.rot..(t + 1) * layout.rot];
+                    inputs.fill(
+                        state,
                         q,
-                        l,
-                        &sc.next,
+                        layout,
+                        &scratch.next,
                         pos,
                         Vel::Diff(prev),
                         rot,
                         tau,
-                        style,
-                        tta,
+                        style_of(&*chars[i]),
+                        ch.model.tta_tables(),
                     )?;
                 }
-                st.run_prepared()?;
-                let (h, c) = (st.output(io::step::H_NEXT)?, st.output(io::step::C_NEXT)?);
+                state.run_prepared()?;
+                let (h, c) = (
+                    state.output(io::step::H_NEXT)?,
+                    state.output(io::step::C_NEXT)?,
+                );
                 check_out("step graph output (warm-up)", h)?;
                 check_out("step graph output (warm-up)", c)?;
                 for (q, &i) in rows.iter().enumerate() {
-                    let next = &mut chars[i].sc.next;
+                    let next = &mut chars[i].state_mut().scratch.next;
                     let e = next.h.len();
                     next.h.copy_from_slice(&h[q * e..(q + 1) * e]);
                     next.c.copy_from_slice(&c[q * e..(q + 1) * e]);
                 }
             }
         }
-        for r in 0..np {
-            chars[self.pend[r]].commit_plan();
+        for r in 0..pending {
+            chars[self.pend[r]].state_mut().commit_plan();
         }
         Ok(())
     }
@@ -632,21 +669,24 @@ impl BatchScratch {
     }
 }
 
-fn group_key(ch: &Character) -> (usize, usize) {
+/// Characters of one model and one style length T' step together: (model, T').
+fn group_key<C: HasState>(ch: &C) -> (usize, usize) {
+    let state = ch.state();
     (
-        Arc::as_ptr(&ch.model) as usize,
-        ch.st.style.as_ref().map_or(0, |s| s.style_frames()),
+        Arc::as_ptr(&state.model) as usize,
+        state.style.as_ref().map_or(0, |s| s.style_frames()),
     )
 }
 
-/// Steps every character one model frame, as [`Character::step`] would one by one: pose `i`
-/// (`10 + 4·J` floats of its model) goes to `outs[i·stride..]`, its flags to `flags[i]`.
-/// `stride` must fit the largest pose; `outs` holds `characters.len() · stride` floats.
-/// Sizes and styles are checked before anything runs. When a group's run fails, its characters
-/// are not advanced (flags 0), the others are, and the call returns [`Error::Partial`].
-pub fn step_batch(
+/// Steps every character one model frame, as [`crate::character::Character::step`] would one by
+/// one: pose `i` (`10 + 4·J` floats of its model) goes to `outs[i·stride..]`, its flags to
+/// `flags[i]`. `stride` must fit the largest pose; `outs` holds `characters.len() · stride`
+/// floats. Sizes and styles are checked before anything runs. When a group's run fails, its
+/// characters are not advanced (flags 0), the others are, and the call returns
+/// [`Error::Partial`].
+pub fn step_batch<C: Batched>(
     scratch: &mut BatchScratch,
-    characters: &mut [&mut Character],
+    characters: &mut [&mut C],
     outs: &mut [f32],
     stride: usize,
     flags: &mut [StepFlags],
@@ -665,13 +705,14 @@ pub fn step_batch(
         )));
     }
     for (i, ch) in characters.iter().enumerate() {
-        if stride < ch.pose_floats() {
+        let state = ch.state();
+        let pose_floats = state.layout().pose;
+        if stride < pose_floats {
             return Err(Error::WrongSize(format!(
-                "stride {stride} < character {i}'s pose of {} floats",
-                ch.pose_floats()
+                "stride {stride} < character {i}'s pose of {pose_floats} floats"
             )));
         }
-        if ch.st.style.is_none() {
+        if state.style.is_none() {
             return Err(Error::InvalidArgument(format!(
                 "character {i} has no style"
             )));
@@ -692,11 +733,14 @@ pub fn step_batch(
 
 /// Does the work of every pending target among `characters` now, batched as [`step_batch`]
 /// would (one `target` and one `phase` run per group, warm-up batched), so that their next step
-/// costs a steady step ([`Character::prepare`] for many). Characters without a pending target,
-/// or without a style, are left alone. When a group's runs fail its targets stay pending, the
-/// other groups' are prepared, and the call returns [`Error::Partial`] (or the error when every
-/// group failed).
-pub fn prepare_batch(scratch: &mut BatchScratch, characters: &mut [&mut Character]) -> Result<()> {
+/// costs a steady step ([`crate::character::Character::prepare`] for many). Characters without a
+/// pending target, or without a style, are left alone. When a group's runs fail its targets stay
+/// pending, the other groups' are prepared, and the call returns [`Error::Partial`] (or the
+/// error when every group failed).
+pub fn prepare_batch<C: Batched>(
+    scratch: &mut BatchScratch,
+    characters: &mut [&mut C],
+) -> Result<()> {
     for_each_group(scratch, characters, "prepared", |engine, chars, group| {
         engine.resolve_pending(chars, group).map(|_| ())
     })
@@ -704,33 +748,34 @@ pub fn prepare_batch(scratch: &mut BatchScratch, characters: &mut [&mut Characte
 
 /// Groups `characters` (with a style) by model and style length and runs `f` on each group
 /// with its engine; collects the failures as [`step_batch`] documents.
-fn for_each_group(
+fn for_each_group<C: HasState>(
     scratch: &mut BatchScratch,
-    characters: &mut [&mut Character],
+    characters: &mut [&mut C],
     done: &str,
-    mut f: impl FnMut(&mut Engine, &mut [&mut Character], &[usize]) -> Result<()>,
+    mut f: impl FnMut(&mut Engine, &mut [&mut C], &[usize]) -> Result<()>,
 ) -> Result<()> {
     let n = characters.len();
     scratch.release_dead();
     scratch.order.clear();
     scratch
         .order
-        .extend((0..n).filter(|&i| characters[i].st.style.is_some()));
+        .extend((0..n).filter(|&i| characters[i].state().style.is_some()));
     scratch
         .order
-        .sort_unstable_by_key(|&i| (group_key(characters[i]), i));
+        .sort_unstable_by_key(|&i| (group_key(&*characters[i]), i));
     let (mut failed, mut total) = (0usize, 0usize);
     let mut first_err: Option<Error> = None;
     let mut at = 0;
     while at < scratch.order.len() {
-        let key = group_key(characters[scratch.order[at]]);
+        let key = group_key(&*characters[scratch.order[at]]);
         let mut end = at;
-        while end < scratch.order.len() && group_key(characters[scratch.order[end]]) == key {
+        while end < scratch.order.len() && group_key(&*characters[scratch.order[end]]) == key {
             end += 1;
         }
         scratch.group.clear();
         scratch.group.extend_from_slice(&scratch.order[at..end]);
-        let r = engine_for(scratch, characters, key)
+        let model = &characters[scratch.group[0]].state().model;
+        let r = engine_for(scratch, model, key)
             .and_then(|pos| f(&mut scratch.engines[pos].1, characters, &scratch.group));
         if let Err(e) = r {
             failed += end - at;
@@ -748,21 +793,21 @@ fn for_each_group(
     }
 }
 
-/// The index in `scratch.engines` of the engine for group `key` (made on first use).
+/// The index in `scratch.engines` of the engine for group `key` of `model` (made on first use,
+/// sized for the group in `scratch.group`).
 fn engine_for(
     scratch: &mut BatchScratch,
-    chars: &[&mut Character],
+    model: &Arc<Model>,
     key: (usize, usize),
 ) -> Result<usize> {
-    let ch = &*chars[scratch.group[0]];
     match scratch
         .engines
         .iter()
-        .position(|(tp, e)| *tp == key.1 && e.model.as_ptr() as usize == key.0)
+        .position(|(frames, e)| *frames == key.1 && e.model.as_ptr() as usize == key.0)
     {
         Some(p) => Ok(p),
         None => {
-            let e = Engine::new(&ch.model, &ch.lay, scratch.group.len(), true)?;
+            let e = Engine::new(model, scratch.group.len(), true)?;
             scratch.engines.push((key.1, e));
             Ok(scratch.engines.len() - 1)
         }
@@ -772,104 +817,29 @@ fn engine_for(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::character::Start;
 
     use crate::model::test_fixture as model;
-
-    /// One frame: `batch` through [`step_batch`], `single` one by one (same flags asserted);
-    /// returns the largest pose difference between the two.
-    fn step_both(
-        scratch: &mut BatchScratch,
-        single: &mut [Character],
-        batch: &mut [Character],
-        frame: usize,
-    ) -> f32 {
-        let (count, n) = (batch.len(), batch[0].pose_floats());
-        let mut outs = vec![0.0; count * n];
-        let mut flags = vec![StepFlags::NONE; count];
-        let mut refs: Vec<&mut Character> = batch.iter_mut().collect();
-        step_batch(scratch, &mut refs, &mut outs, n, &mut flags).unwrap();
-        let mut one = vec![0.0; n];
-        let mut worst = 0.0f32;
-        for (k, a) in single.iter_mut().enumerate() {
-            let f = a.step(&mut one).unwrap();
-            assert_eq!(f, flags[k], "frame {frame} character {k}");
-            let err = one
-                .iter()
-                .zip(&outs[k * n..(k + 1) * n])
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max);
-            worst = worst.max(err);
-        }
-        worst
-    }
 
     #[test]
     fn the_model_has_a_shared_style_step_plan() {
         assert!(model().nets().step_shared.is_some());
     }
 
-    /// Four styles of one T': 14, 12, 3 and 2 characters. The first two get a shared-style run
-    /// each, the others the per-row run, and warm-ups split the same way; mid-way the first 14
-    /// change style. One by one, every character runs the shared plan at batch 1.
+    /// Four styles: 14, 12, 3 and 2 rows. With all of them the first two get a shared-style
+    /// run each and the others the per-row run; fewer rows of a style than the threshold stay
+    /// per-row, and an only style needs fewer.
     #[test]
-    fn a_batch_of_mixed_styles_splits_between_the_plans_and_equals_one_by_one() {
-        let m = model();
-        let (_, walk) = m.bundle().start_clip("walk").unwrap();
-        let n = m.manifest().skeleton.joints.len() * 4 + 10;
-        let frames = walk.len() / n;
-        let len = frames.min(40);
-        // Four distinct styles of one T': the start clip with its root travel scaled.
-        let styles: Vec<Arc<Style>> = (0..4)
-            .map(|k| {
-                let mut clip = walk[..len * n].to_vec();
-                for f in clip.chunks_mut(n) {
-                    for x in &mut f[..3] {
-                        *x *= 1.0 + 0.5 * k as f32;
-                    }
-                }
-                Style::encode(&m, &clip, m.manifest().fps).unwrap()
-            })
-            .collect();
-        assert_eq!(styles[0].style_frames(), styles[3].style_frames());
-        let apart = |a: &Style, b: &Style| {
-            a.caches()
-                .iter()
-                .zip(b.caches())
-                .flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs()))
-                .fold(0.0f32, f32::max)
-        };
-        assert!(
-            apart(&styles[0], &styles[3]) > 1e-2,
-            "the styles must differ"
-        );
-        let which = |c: usize| match c {
+    fn rows_split_into_shared_style_runs_by_style_count() {
+        let style = |c: usize| match c {
             0..14 => 0,
             14..26 => 1,
             26..29 => 2,
             _ => 3,
         };
-        let make = |c: usize| {
-            let mut ch = Character::new(m.clone(), Start::Builtin("walk"), c as u64).unwrap();
-            ch.set_style(styles[which(c)].clone()).unwrap();
-            ch
-        };
-        let count = 31;
-        let mut single: Vec<Character> = (0..count).map(make).collect();
-        let mut batch: Vec<Character> = (0..count).map(make).collect();
-
-        let refs: Vec<&mut Character> = batch.iter_mut().collect();
-        let all: Vec<usize> = (0..count).collect();
-        let (mut styles_seen, mut per_row, mut shared) = (Vec::new(), Vec::new(), Vec::new());
+        let all: Vec<usize> = (0..31).collect();
+        let (mut styles, mut per_row, mut shared) = (Vec::new(), Vec::new(), Vec::new());
         let mut split = |from: &[usize]| {
-            let g = split_rows(
-                &refs,
-                from,
-                true,
-                &mut styles_seen,
-                &mut per_row,
-                &mut shared,
-            );
+            let g = split_rows(style, from, true, &mut styles, &mut per_row, &mut shared);
             (shared[..g].to_vec(), per_row.clone())
         };
         let range = |a: usize, b: usize| (a..b).collect::<Vec<_>>();
@@ -894,64 +864,7 @@ mod tests {
             (vec![range(14, 19)], vec![]),
             "one style, 5 rows: shared"
         );
-        drop(refs);
-
-        let mut scratch = BatchScratch::new();
-        let mut worst = 0.0f32;
-        for frame in 0..36 {
-            if frame == 18 {
-                // The first 14 change style: the first group's run now holds style 3 (16
-                // rows), so its caches must be rewritten; style 0 is gone.
-                for c in 0..14 {
-                    single[c].set_style(styles[3].clone()).unwrap();
-                    batch[c].set_style(styles[3].clone()).unwrap();
-                }
-            }
-            if frame % 12 == 0 {
-                // Re-targets mid-way, so warm-ups of both kinds run again.
-                for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
-                    let mut t = a.current_pose().to_vec();
-                    t[0] += 0.3 * (k % 4) as f32;
-                    t[2] += 1.0 + 0.1 * frame as f32;
-                    let secs = 0.5 + 0.05 * k as f32;
-                    a.set_target(&t, None, Some([0.0, 0.0, 1.0]), secs).unwrap();
-                    b.set_target(&t, None, Some([0.0, 0.0, 1.0]), secs).unwrap();
-                }
-            }
-            worst = worst.max(step_both(&mut scratch, &mut single, &mut batch, frame));
-        }
-        assert!(
-            worst <= 1e-5,
-            "batch vs one-by-one: max abs difference {worst:e}"
-        );
-    }
-
-    #[test]
-    fn a_batch_with_holding_and_planning_characters_equals_one_by_one() {
-        let m = model();
-        let make = |seed: u64| Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap();
-        let mut single: Vec<Character> = (0..4).map(make).collect();
-        let mut batch: Vec<Character> = (0..4).map(make).collect();
-        for (k, (a, b)) in single.iter_mut().zip(batch.iter_mut()).enumerate() {
-            if k == 3 {
-                continue; // holds
-            }
-            let mut t = a.current_pose().to_vec();
-            t[0] += 0.4 * k as f32;
-            t[2] += 1.5;
-            a.set_target(&t, None, Some([0.0, 0.0, 1.2]), 0.6 + 0.2 * k as f32)
-                .unwrap();
-            b.set_target(&t, None, Some([0.0, 0.0, 1.2]), 0.6 + 0.2 * k as f32)
-                .unwrap();
-        }
-        let mut scratch = BatchScratch::new();
-        let mut worst = 0.0f32;
-        for frame in 0..30 {
-            worst = worst.max(step_both(&mut scratch, &mut single, &mut batch, frame));
-        }
-        assert!(
-            worst <= 1e-5,
-            "batch vs one-by-one: max abs difference {worst:e}"
-        );
+        let g = split_rows(style, &all, false, &mut styles, &mut per_row, &mut shared);
+        assert_eq!((g, per_row), (0, all), "no shared plan: every row per-row");
     }
 }

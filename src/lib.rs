@@ -4,8 +4,9 @@
 //! - [`bundle`]: a `.rsmt` file (docs/bundle.md) parsed and validated; [`model`] builds its
 //!   [`nets`] (tract graphs, optimised once, shared) and dry-runs them.
 //! - [`style`]: a style clip encoded once by the `style` graph into immutable caches.
-//! - [`character`]: per-character state (history, transition, noise); `set_target` plans,
-//!   `step` runs the `step` graph and post-processes; [`batch`] steps many characters per run.
+//! - [`character`]: one character (`set_target` plans, `step` steps) over its state (history,
+//!   transition, noise); [`batch`] runs the networks on the states of one or many characters
+//!   and calls back into the state to post-process.
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
 //!   (engine axes and units), [`retarget`] (model joints to a user rig and back).

@@ -9,6 +9,8 @@ use crate::error::{Error, Result};
 use crate::features::{Layout, TtaTable};
 use crate::nets::{Nets, WeightFormat};
 use crate::pose_range::PoseRange;
+use crate::post::Post;
+use crate::skeleton::Skeleton;
 
 /// How a model is loaded. `Default` is the golden path: f32 weights.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -25,6 +27,10 @@ pub struct Model {
     bundle: Bundle,
     options: ModelOptions,
     nets: Arc<Nets>,
+    /// The manifest's sizes and skeleton (model units), validated once at load.
+    layout: Layout,
+    /// The skeleton's post-processing constants.
+    post: Post,
     /// Time-to-arrival embeddings of the step's `tta_enc` and `tta_style` inputs, per τ.
     tta: [TtaTable; 2],
     /// The training range of the joint rotations, when the bundle has it.
@@ -42,7 +48,7 @@ impl Model {
     pub fn from_bundle_with(bundle: Bundle, options: ModelOptions) -> Result<Model> {
         let nets = Nets::from_bundle(&bundle, options.weights)?;
         nets.dry_run(bundle.manifest())?;
-        let l = Layout::new(bundle.manifest())?;
+        let layout = Layout::new(bundle.manifest())?;
         let pose_range = match bundle.rot_stats() {
             Some(r) => Some(PoseRange::new(&r.mean, &r.range)?),
             None => None,
@@ -51,10 +57,12 @@ impl Model {
             bundle,
             options,
             nets: Arc::new(nets),
+            post: Post::new(&layout.skel),
             tta: [
-                TtaTable::new(l.enc, l.tta_max),
-                TtaTable::new(l.style, l.tta_max),
+                TtaTable::new(layout.enc, layout.tta_max),
+                TtaTable::new(layout.style, layout.tta_max),
             ],
+            layout,
             pose_range,
         })
     }
@@ -116,6 +124,21 @@ impl Model {
 
     pub fn nets(&self) -> &Arc<Nets> {
         &self.nets
+    }
+
+    /// The manifest's sizes, durations and skeleton, validated at load.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// The model's skeleton (offsets in model units, cm).
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.layout.skel
+    }
+
+    /// The post-processing constants of the skeleton.
+    pub fn post(&self) -> &Post {
+        &self.post
     }
 
     /// The joint rotation ranges of the training data, for [`crate::character::StepFlags::OUT_OF_RANGE`]

@@ -67,8 +67,8 @@ impl Style {
     /// resampled to the model's (lerp of positions, slerp of rotations). After resampling it must
     /// have between the manifest's `style_clip.min_frames` (at least 10) and `max_frames` poses.
     pub fn encode(model: &Arc<Model>, clip: &[f32], fps: f32) -> Result<Arc<Style>> {
-        let lay = Layout::new(model.manifest())?;
-        let n = lay.pose;
+        let layout = model.layout();
+        let n = layout.pose;
         if clip.is_empty() || !clip.len().is_multiple_of(n) {
             return Err(Error::WrongSize(format!(
                 "style clip: {} floats is not a whole number of {n}-float poses",
@@ -82,45 +82,46 @@ impl Style {
             )));
         }
         let frames_in = clip.len() / n;
-        let frames = clip_length(&lay, frames_in, fps)?;
+        let frames = clip_length(layout, frames_in, fps)?;
         let resampled;
-        let poses = if frames == frames_in && (fps - lay.fps).abs() <= 1e-6 * lay.fps {
+        let poses = if frames == frames_in && (fps - layout.fps).abs() <= 1e-6 * layout.fps {
             clip
         } else {
-            resampled = resample_poses(clip, n, fps, lay.fps, frames);
+            resampled = resample_poses(clip, n, fps, layout.fps, frames);
             &resampled[..]
         };
-        let j = lay.joints;
+        let j = layout.joints;
         let mut gpos = vec![Vec3::ZERO; frames * j];
         let mut grot = vec![Quat::IDENTITY; frames * j];
         for (f, pose) in poses.chunks_exact(n).enumerate() {
             pose_to_global(
-                &lay.skel,
+                &layout.skel,
                 pose,
                 &mut gpos[f * j..(f + 1) * j],
                 &mut grot[f * j..(f + 1) * j],
             );
         }
         let cols = frames - 1;
-        let mut x = vec![0.0f32; lay.style_channels * cols];
-        style_features(&lay.skel, &gpos, &grot, &mut x);
+        let mut x = vec![0.0f32; layout.style_channels * cols];
+        style_features(&layout.skel, &gpos, &grot, &mut x);
         let graph = &model.nets().style;
-        let mut st = graph.spawn()?;
+        let mut state = graph.spawn()?;
         let sizes = Sizes {
             batch: 1,
             frames: cols,
             style_frames: 0,
         };
-        st.run(&sizes, &[&x])
+        state
+            .run(&sizes, &[&x])
             .map_err(|e| e.context("encoding a style"))?;
-        let style_frames = st
+        let style_frames = state
             .output_shape(crate::nets::io::style::FILM1_KEYS)?
             .get(1)
             .copied()
             .unwrap_or(0);
         let mut caches: [Vec<f32>; 8] = Default::default();
         for (i, c) in caches.iter_mut().enumerate() {
-            let v = st.output(i)?;
+            let v = state.output(i)?;
             check_finite(STYLE_OUTPUTS[i], v)
                 .map_err(|e| Error::Inference(format!("style graph output: {e}")))?;
             *c = v.to_vec();
@@ -186,13 +187,13 @@ impl Style {
 /// The poses a clip of `frames_in` poses at `fps` has at the model's rate, or the error when
 /// that is outside the model's range of style-clip lengths. It reads no pose, so a caller can
 /// refuse an over-long clip before touching its buffer.
-pub fn clip_length(lay: &Layout, frames_in: usize, fps: f32) -> Result<usize> {
-    let frames = resampled_frames(frames_in, fps, lay.fps);
-    if frames < lay.style_min_frames || frames > lay.style_max_frames {
+pub fn clip_length(layout: &Layout, frames_in: usize, fps: f32) -> Result<usize> {
+    let frames = resampled_frames(frames_in, fps, layout.fps);
+    if frames < layout.style_min_frames || frames > layout.style_max_frames {
         return Err(Error::InvalidArgument(format!(
             "style clip: {frames_in} poses at {fps} fps give {frames} poses at the model's {} fps; \
              between {} and {} are accepted",
-            lay.fps, lay.style_min_frames, lay.style_max_frames
+            layout.fps, layout.style_min_frames, layout.style_max_frames
         )));
     }
     Ok(frames)

@@ -84,7 +84,7 @@ fn compact_weights_halve_the_weight_bytes() {
 #[test]
 fn compact_weights_drift_under_a_centimetre_over_forty_frames() {
     let reference = load(WeightFormat::F32);
-    let lay = Layout::new(reference.manifest()).unwrap();
+    let lay = reference.layout();
     let styles: Vec<String> = reference
         .bundle()
         .styles()

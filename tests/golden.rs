@@ -244,7 +244,7 @@ fn golden_case(case: &str) {
         );
     }
     // Informational: joint world positions by FK, metres.
-    let lay = rsmt::features::Layout::new(m.manifest()).unwrap();
+    let lay = m.layout();
     let j = lay.joints;
     let (mut ga, mut ra) = (vec![glam::Vec3::ZERO; j], vec![glam::Quat::IDENTITY; j]);
     let (mut gb, mut rb) = (ga.clone(), ra.clone());

@@ -12,7 +12,7 @@ use std::ptr::null;
 
 use glam::{Quat, Vec3};
 use rsmt::convention::Convention;
-use rsmt::features::{Layout, pose_to_global};
+use rsmt::features::pose_to_global;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::*;
@@ -30,7 +30,7 @@ use alloc_count::allocs;
 use ffi_helpers::{fails, load_fixture as load, ok, serial, target_desc};
 
 fn skeleton(m: RsmtModel) -> Skeleton {
-    Layout::new(get_model(m).unwrap().manifest()).unwrap().skel
+    get_model(m).unwrap().skeleton().clone()
 }
 
 const SCALE: f32 = 1.3;

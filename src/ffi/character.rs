@@ -552,7 +552,7 @@ pub unsafe extern "C" fn rsmt_set_phase(
             return Err(Error::NullArgument("phase".into()));
         }
         with_character(character, |c| {
-            let want = c.ch.lay.phase;
+            let want = c.ch.model().layout().phase;
             if n != want {
                 return Err(Error::WrongSize(format!(
                     "phase: {n} floats, this model's phase has {want}"

@@ -13,7 +13,7 @@ use super::style::{convention, read_struct, write_default};
 use super::{RsmtModel, RsmtRetarget};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
-use crate::features::{Layout, check_pose_values};
+use crate::features::check_pose_values;
 use crate::model::Model;
 use crate::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
 
@@ -361,14 +361,14 @@ pub unsafe extern "C" fn rsmt_create_retarget(
                 )));
             }
         };
-        let skel = Layout::new(m.manifest())?.skel;
+        let skel = m.skeleton();
         let opts = RetargetOptions {
             scale,
             pairs,
             reference,
             ..RetargetOptions::for_bundle(m.bundle())
         };
-        let map = RetargetMap::new(&skel, rig, &opts)?;
+        let map = RetargetMap::new(skel, rig, &opts)?;
         let h = RETARGETS.insert(FfiRetarget { map, model: m })?;
         unsafe { out.write(h) };
         Ok(())

@@ -12,7 +12,6 @@ use super::status::RsmtStatus;
 use super::{RsmtModel, RsmtRetarget, RsmtStyle};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
-use crate::features::Layout;
 use crate::model::Model;
 use crate::style::{Style, clip_length};
 
@@ -199,7 +198,7 @@ pub(crate) unsafe fn clip_in(
     // A clip too long (or too short) for the model is refused before its poses are read: a huge
     // `frames` never makes the library walk off the end of the caller's buffer.
     if !c.poses.is_null() && c.pose_floats as usize == io.pose_floats(pose_floats) {
-        clip_length(&Layout::new(model.manifest())?, c.frames as usize, c.fps)?;
+        clip_length(model.layout(), c.frames as usize, c.fps)?;
     }
     let raw = unsafe {
         poses_in(

@@ -17,7 +17,7 @@
 use glam::{Affine3A, Quat, Vec3};
 use rsmt::convention::Convention;
 use rsmt::error::{Error, Result};
-use rsmt::features::{Layout, global_to_pose, pose_to_global};
+use rsmt::features::{global_to_pose, pose_to_global};
 use rsmt::model::Model;
 use rsmt::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
 use rsmt::skeleton::Skeleton;
@@ -53,14 +53,13 @@ impl SkeletonDesc {
         scale: Option<f32>,
         reference: Reference,
     ) -> Result<RetargetMap> {
-        let skel = Layout::new(model.manifest())?.skel;
         let opts = RetargetOptions {
             scale,
             pairs,
             reference,
             ..RetargetOptions::for_bundle(model.bundle())
         };
-        RetargetMap::new(&skel, self.rig()?, &opts)
+        RetargetMap::new(model.skeleton(), self.rig()?, &opts)
     }
 }
 
@@ -298,10 +297,6 @@ mod tests {
     use rsmt::character::{Character, Start};
     use rsmt::model::Model;
 
-    fn model_skeleton(model: &Model) -> Skeleton {
-        rsmt::features::Layout::new(model.manifest()).unwrap().skel
-    }
-
     /// Global joint positions of a model pose (native, metres), rest rotations identity.
     fn model_fk(model: &Model, pose: &[f32]) -> Vec<Vec3> {
         let s = &model.manifest().skeleton;
@@ -407,7 +402,7 @@ mod tests {
     #[test]
     fn bones_read_back_give_the_same_pose() {
         let model = tiny();
-        let model_skel = model_skeleton(&model);
+        let model_skel = model.skeleton();
         let demo = crate::sample_files::demo_skeleton();
         for (skel, scale) in [(rotated_rig(&model, 1.7), Some(1.7)), (demo, None)] {
             let map = skel
@@ -441,7 +436,7 @@ mod tests {
                     model_pose_from_bones(
                         &map,
                         &skel,
-                        &model_skel,
+                        model_skel,
                         &local,
                         mode,
                         root,

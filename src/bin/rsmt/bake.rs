@@ -312,7 +312,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         }
     }
     let model = loaded.model.clone();
-    let lay = Layout::new(model.manifest()).map_err(lib_err("model layout"))?;
+    let lay = model.layout();
     let n = lay.pose;
 
     let seconds = a.seconds.unwrap_or(DEFAULT_FRAMES / lay.fps);

@@ -295,9 +295,9 @@ fn retarget(ch: &mut Character, target: &mut [f32], m: &Manifest) -> Result<(), 
 /// 40-frame transition 2 m ahead in each of the first three built-in styles (DESIGN §4 holds
 /// compact weights to 1 cm).
 fn drift_cm(reference: &Arc<Model>, compact: &Arc<Model>) -> Result<f64, CliError> {
-    use rsmt::features::{Layout, pose_to_global};
+    use rsmt::features::pose_to_global;
     let m = reference.manifest();
-    let lay = Layout::new(m).map_err(fail("layout"))?;
+    let lay = reference.layout();
     let start = m
         .starts
         .first()

@@ -10,7 +10,6 @@ use rsmt::character::{Character, StepFlags};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
 use rsmt::retarget::{Reference, RetargetMap, RetargetScratch};
-use rsmt::skeleton::Skeleton;
 use rsmt::style::Style;
 
 use super::{RsmtModel, RsmtWorld, affine_in, affine_out, quat_out, rotation_in, vec_in, vec_out};
@@ -100,7 +99,6 @@ struct Live {
     model: Arc<Model>,
     skel: SkeletonDesc,
     map: RetargetMap,
-    model_skel: Skeleton,
     scratch: RetargetScratch,
     /// Model frames of engine time since the last frame recorded while following.
     follow_acc: f64,
@@ -482,7 +480,6 @@ impl RsmtCharacter {
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
         let scale = (self.rig_scale > 0.0).then_some(self.rig_scale);
-        let model_skel = model_skeleton(&model)?;
         let reference = match self.rest_reference {
             0 => Reference::Auto,
             1 => Reference::Upright,
@@ -515,7 +512,6 @@ impl RsmtCharacter {
             model,
             skel,
             map,
-            model_skel,
             follow_acc: 0.0,
             pose,
             flags,
@@ -621,7 +617,7 @@ fn record(
     let r = rig::model_pose_from_bones(
         &live.map,
         &live.skel,
-        &live.model_skel,
+        live.model.skeleton(),
         &local,
         mode,
         root,
@@ -652,10 +648,6 @@ fn describe(skeleton: &Gd<Skeleton3D>) -> SkeletonDesc {
         d.rest_rotations.push(rotation_in(rest.basis));
     }
     d
-}
-
-fn model_skeleton(model: &Model) -> Result<rsmt::skeleton::Skeleton> {
-    Ok(rsmt::features::Layout::new(model.manifest())?.skel)
 }
 
 fn style_of(model: &Arc<Model>, name: &GString) -> Result<Arc<Style>> {
