@@ -34,6 +34,12 @@ pub struct PoseLengthError {
     pub pose_size: usize,
 }
 
+impl From<PoseLengthError> for crate::error::Error {
+    fn from(e: PoseLengthError) -> Self {
+        crate::error::Error::WrongSize(e.to_string())
+    }
+}
+
 /// Floats in one pose of `num_joints` joints: `10 + 4·J`.
 #[inline]
 pub const fn pose_size(num_joints: usize) -> usize {

@@ -9,7 +9,8 @@
 //!   and calls back into the state to post-process.
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
-//!   (engine axes and units), [`retarget`] (model joints to a user rig and back).
+//!   (engine axes and units), [`retarget`] (model joints to a user rig and back), [`pose_io`]
+//!   (a caller's poses in and out through both).
 //! - Around it: [`ffi`] (the C API, the only unsafe layer), [`bvh`] and [`preview`] (for the CLI),
 //!   [`error`].
 //!
@@ -26,6 +27,7 @@ pub mod ffi;
 pub mod geometry;
 pub mod model;
 pub mod nets;
+pub mod pose_io;
 pub mod pose_range;
 pub mod post;
 pub mod preview;

@@ -1,29 +1,31 @@
 //! The character part of the C API: create, drive (style, target, phase, pushed frames), step
 //! one or many, root motion, save and restore, destroy.
 //!
-//! Every pose in and out is in the character's coordinate convention (`src/convention.rs`);
-//! the core works in native. Inputs are checked (size, finiteness) on the caller's values
-//! before they are converted into per-character buffers, so a steady-state step, push or
-//! target allocates nothing here.
+//! Every pose in and out is in the character's coordinate convention and layout, converted by
+//! the core (`src/pose_io.rs`); the core works in native. Arguments are checked (NULL, size,
+//! finiteness) on the caller's values first, so a steady-state step, push or target allocates
+//! nothing here.
 
 use std::ffi::{c_char, c_void};
 use std::sync::Arc;
 
 use glam::{Quat, Vec3};
 
+use super::abi::{convention, pose_arg, pose_out_arg, poses_in};
 use super::handles::{Guarded, GuardedLock, HandleKind, Registry};
+use super::model::get_model;
 use super::panic::ffi_boundary;
-use super::ptr;
-use super::retarget::{PoseIo, retarget_for};
+use super::pool::{BatchCtx, recycle, release_batch_engines, with_batch_ctx};
+use super::ptr::{self, opt_out, read_struct, write_default};
+use super::retarget::retarget_for;
 use super::status::RsmtStatus;
-use super::style::{
-    RsmtClipView, clip_in, convention, get_style, poses_in, read_struct, write_default,
-};
+use super::style::{RsmtClipView, clip_in, get_style};
 use super::{RsmtCharacter, RsmtModel, RsmtRetarget, RsmtStyle};
-use crate::batch::{BatchScratch, prepare_batch, step_batch};
+use crate::batch::{prepare_batch, step_batch};
 use crate::character::{Character, Start, StepFlags};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
+use crate::pose_io::{CharacterIo, PoseIo};
 
 /// Step flag: the frame is part of a transition that has not reached its last frame.
 pub const RSMT_FLAG_IN_TRANSITION: u32 = 1;
@@ -173,106 +175,18 @@ impl Default for RsmtTargetDesc {
 const CHARACTER_DESC_V1_SIZE: usize = std::mem::offset_of!(RsmtCharacterDesc, retarget);
 const TARGET_DESC_V1_SIZE: usize = std::mem::size_of::<RsmtTargetDesc>();
 
-/// A character behind a handle: the core character, the conversion of its poses (convention,
-/// retarget map), and three model-pose buffers for converting inputs to native and outputs
-/// from it.
-#[derive(Debug)]
-pub struct FfiCharacter {
-    pub ch: Character,
-    pub io: PoseIo,
-    a: Vec<f32>,
-    b: Vec<f32>,
-    native_out: Vec<f32>,
-}
-
-impl FfiCharacter {
-    fn new(ch: Character, io: PoseIo) -> FfiCharacter {
-        let n = ch.pose_floats();
-        FfiCharacter {
-            ch,
-            io,
-            a: vec![0.0; n],
-            b: vec![0.0; n],
-            native_out: vec![0.0; n],
-        }
-    }
-
-    /// Floats of this character's poses in and out (the rig's when retargeted).
-    pub fn pose_floats(&self) -> usize {
-        self.io.pose_floats(self.ch.pose_floats())
-    }
-
-    /// Rig lengths per model length (1 without a retarget map).
-    fn scale(&self) -> f32 {
-        self.io.rt.as_ref().map_or(1.0, |r| r.map.scale())
-    }
-}
-
 /// Every live character.
-pub static CHARACTERS: Registry<Guarded<FfiCharacter>> = Registry::new(HandleKind::Character);
+pub static CHARACTERS: Registry<Guarded<CharacterIo>> = Registry::new(HandleKind::Character);
 
 /// Runs `f` on the character behind `h`, locked without waiting (`RSMT_STATUS_BUSY` if another
 /// thread is using it).
 pub fn with_character<R>(
     h: RsmtCharacter,
-    f: impl FnOnce(&mut FfiCharacter) -> Result<R>,
+    f: impl FnOnce(&mut CharacterIo) -> Result<R>,
 ) -> Result<R> {
     let g = CHARACTERS.get(h)?;
     let mut lock = g.try_lock()?;
     f(&mut lock)
-}
-
-/// One pose argument: non-NULL, `n == want`, aligned, finite.
-///
-/// # Safety
-/// A non-NULL `p` must point to `n` readable floats.
-unsafe fn pose_arg<'a>(
-    p: *const f32,
-    n: usize,
-    want: usize,
-    what: &'static str,
-) -> Result<&'a [f32]> {
-    if p.is_null() {
-        return Err(Error::NullArgument(what.into()));
-    }
-    if n != want {
-        return Err(Error::WrongSize(format!(
-            "{what}: {n} floats, this character's poses have {want}"
-        )));
-    }
-    let s = unsafe { ptr::in_slice(p, n, what) }?;
-    check_finite(what, s)?;
-    Ok(s)
-}
-
-/// A pose output argument: non-NULL, `n == want`, aligned.
-///
-/// # Safety
-/// A non-NULL `p` must point to `n` writable floats.
-unsafe fn pose_out_arg<'a>(
-    p: *mut f32,
-    n: usize,
-    want: usize,
-    what: &'static str,
-) -> Result<&'a mut [f32]> {
-    if p.is_null() {
-        return Err(Error::NullArgument(what.into()));
-    }
-    if n != want {
-        return Err(Error::WrongSize(format!(
-            "{what}: {n} floats, this character's poses have {want}"
-        )));
-    }
-    unsafe { ptr::out_slice(p, n, what) }
-}
-
-/// An optional out-pointer: NULL gives `None`; misaligned is an error.
-fn opt_out<T>(p: *mut T, what: &'static str) -> Result<Option<*mut T>> {
-    if p.is_null() {
-        Ok(None)
-    } else {
-        ptr::out_ptr(p, what).map(Some)
-    }
 }
 
 /// Fills `*desc` with the defaults listed at each field of `rsmt_character_desc`. Set
@@ -328,7 +242,7 @@ pub unsafe extern "C" fn rsmt_create_character(
                 d.noise_scale
             )));
         }
-        let m = super::model::get_model(model)?;
+        let m = get_model(model)?;
         let rt = retarget_for(d.retarget, &m, "desc->retarget")?;
         let mut io = PoseIo::new(conv, rt);
         let style = match d.style {
@@ -373,11 +287,10 @@ pub unsafe extern "C" fn rsmt_create_character(
                         frames,
                         d.pose_floats as usize,
                         io.pose_floats(n),
-                        Convention::Native,
                         "desc->history",
                     )
                 }?;
-                history = io.many_to_model(&raw, frames, n);
+                history = io.many_to_model(&raw, frames, n)?;
                 Start::History(&history)
             }
             (true, true) => {
@@ -398,7 +311,7 @@ pub unsafe extern "C" fn rsmt_create_character(
         if let Some(s) = style {
             ch.set_style(s)?;
         }
-        let h = CHARACTERS.insert(Guarded::new("character", FfiCharacter::new(ch, io)))?;
+        let h = CHARACTERS.insert(Guarded::new("character", CharacterIo::new(ch, io)))?;
         unsafe { out.write(h) };
         Ok(())
     })
@@ -430,7 +343,7 @@ pub extern "C" fn rsmt_destroy_character(character: RsmtCharacter) -> RsmtStatus
 pub extern "C" fn rsmt_set_style(character: RsmtCharacter, style: RsmtStyle) -> RsmtStatus {
     ffi_boundary!({
         let s = get_style(style)?;
-        with_character(character, |c| c.ch.set_style(s))
+        with_character(character, |c| c.character_mut().set_style(s))
     })
 }
 
@@ -447,8 +360,8 @@ pub unsafe extern "C" fn rsmt_set_style_clip(
 ) -> RsmtStatus {
     ffi_boundary!({
         with_character(character, |c| {
-            let (poses, fps) = unsafe { clip_in(clip, c.ch.model()) }?;
-            c.ch.set_style_clip(&poses, fps).map(drop)
+            let (poses, fps) = unsafe { clip_in(clip, c.character().model()) }?;
+            c.character_mut().set_style_clip(&poses, fps).map(drop)
         })
     })
 }
@@ -501,8 +414,6 @@ pub unsafe extern "C" fn rsmt_set_target(
         }
         with_character(character, |c| {
             let n = c.pose_floats();
-            let scale = c.scale();
-            let FfiCharacter { ch, io, a, b, .. } = c;
             let pf = d.pose_floats as usize;
             let target = unsafe { pose_arg(d.target, pf, n, "desc->target") }?;
             let prev = if d.target_prev.is_null() {
@@ -517,18 +428,11 @@ pub unsafe extern "C" fn rsmt_set_target(
                     ));
                 }
                 check_finite("desc->root_velocity", &d.root_velocity)?;
-                Some(
-                    (io.conv.pos_from_engine(Vec3::from_array(d.root_velocity)) / scale).to_array(),
-                )
+                Some(Vec3::from_array(d.root_velocity))
             } else {
                 None
             };
-            io.to_model(target, a);
-            if let Some(p) = prev {
-                io.to_model(p, b);
-            }
-            ch.set_target(a, prev.map(|_| &b[..]), vel, d.seconds)
-                .map(drop)
+            c.set_target(target, prev, vel, d.seconds).map(drop)
         })
     })
 }
@@ -552,14 +456,14 @@ pub unsafe extern "C" fn rsmt_set_phase(
             return Err(Error::NullArgument("phase".into()));
         }
         with_character(character, |c| {
-            let want = c.ch.model().layout().phase;
+            let want = c.character().model().layout().phase;
             if n != want {
                 return Err(Error::WrongSize(format!(
                     "phase: {n} floats, this model's phase has {want}"
                 )));
             }
             let p = unsafe { ptr::in_slice(phase, n, "phase") }?;
-            c.ch.set_phase(p)
+            c.character_mut().set_phase(p)
         })
     })
 }
@@ -583,11 +487,8 @@ pub unsafe extern "C" fn rsmt_push_frame(
             return Err(Error::NullArgument("pose".into()));
         }
         with_character(character, |c| {
-            let want = c.pose_floats();
-            let FfiCharacter { ch, io, a, .. } = c;
-            let p = unsafe { pose_arg(pose, n, want, "pose") }?;
-            io.to_model(p, a);
-            ch.push_frame(a)
+            let p = unsafe { pose_arg(pose, n, c.pose_floats(), "pose") }?;
+            c.push_frame(p)
         })
     })
 }
@@ -650,8 +551,8 @@ pub unsafe extern "C" fn rsmt_advance(
     })
 }
 
-/// The shared body of `rsmt_step` and `rsmt_advance`: checks the outputs, runs `run` into the
-/// character's native buffer, converts the pose into the caller's layout and writes the flags.
+/// The shared body of `rsmt_step` and `rsmt_advance`: checks the outputs, runs `run` (through
+/// the character's conversion into the caller's layout) and writes the flags.
 ///
 /// # Safety
 /// As `rsmt_step`.
@@ -668,8 +569,7 @@ unsafe fn step_into(
     let flags = opt_out(flags, "flags")?;
     with_character(character, |c| {
         let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
-        let f = run(&mut c.ch, &mut c.native_out)?;
-        c.io.from_model(&c.native_out, out);
+        let f = c.step_with(out, run)?;
         if let Some(p) = flags {
             unsafe { p.write(f.bits()) };
         }
@@ -695,14 +595,7 @@ pub unsafe extern "C" fn rsmt_get_root_motion(
     ffi_boundary!({
         let dp = opt_out(delta_pos, "delta_pos")?;
         let dr = opt_out(delta_rot, "delta_rot")?;
-        let (p, q) = with_character(character, |c| {
-            let m = c.ch.root_motion();
-            let p =
-                c.io.conv
-                    .pos_to_engine(Vec3::from_array(m.delta_pos) * c.scale());
-            let q = c.io.conv.quat_to_engine(Quat::from_rotation_y(m.delta_yaw));
-            Ok((p, q))
-        })?;
+        let (p, q) = with_character(character, |c| Ok(c.root_motion()))?;
         if let Some(dp) = dp {
             unsafe { std::ptr::copy_nonoverlapping(p.to_array().as_ptr(), dp, 3) };
         }
@@ -726,7 +619,7 @@ pub unsafe extern "C" fn rsmt_get_frames_left(
 ) -> RsmtStatus {
     ffi_boundary!({
         let out = ptr::out_ptr(frames, "frames")?;
-        let v = with_character(character, |c| Ok(c.ch.frames_left()))?;
+        let v = with_character(character, |c| Ok(c.character().frames_left()))?;
         unsafe { out.write(v) };
         Ok(())
     })
@@ -749,9 +642,7 @@ pub unsafe extern "C" fn rsmt_get_pose(
     ffi_boundary!({
         with_character(character, |c| {
             let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
-            let FfiCharacter { ch, io, .. } = c;
-            io.from_model(ch.current_pose(), out);
-            Ok(())
+            c.current_pose(out)
         })
     })
 }
@@ -792,11 +683,7 @@ pub unsafe extern "C" fn rsmt_place_character(
             )));
         }
         with_character(character, |c| {
-            let conv = c.io.conv;
-            let pos = conv.pos_from_engine(Vec3::from_slice(p)) / c.scale();
-            let rot = conv.quat_from_engine(Quat::from_slice(r).normalize());
-            let front = rot * Vec3::Z;
-            c.ch.place(pos.to_array(), front.x.atan2(front.z))
+            c.place(Vec3::from_slice(p), Quat::from_slice(r))
         })
     })
 }
@@ -839,14 +726,14 @@ pub unsafe extern "C" fn rsmt_get_arrival(
 ) -> RsmtStatus {
     ffi_boundary!({
         let out = ptr::out_ptr(arrival, "arrival")?;
-        let size = unsafe { out.cast::<u32>().read() } as usize;
+        let size = unsafe { ptr::struct_size(out) };
         let want = std::mem::size_of::<RsmtArrival>();
         if size < want {
             return Err(Error::WrongSize(format!(
                 "arrival->struct_size = {size}; sizeof(rsmt_arrival) is {want}"
             )));
         }
-        let a = with_character(character, |c| Ok(c.ch.arrival()))?;
+        let a = with_character(character, |c| Ok(c.character().arrival()))?;
         let v = match a {
             Some(a) => RsmtArrival {
                 struct_size: size as u32,
@@ -876,7 +763,7 @@ pub unsafe extern "C" fn rsmt_get_arrival(
 /// error the target stays pending.
 #[unsafe(no_mangle)]
 pub extern "C" fn rsmt_prepare_target(character: RsmtCharacter) -> RsmtStatus {
-    ffi_boundary!({ with_character(character, |c| c.ch.prepare().map(|_| ())) })
+    ffi_boundary!({ with_character(character, |c| c.character_mut().prepare().map(|_| ())) })
 }
 
 /// `rsmt_prepare_target` for `count` characters at once, batched as `rsmt_step_batch` batches
@@ -927,7 +814,7 @@ pub unsafe extern "C" fn rsmt_save_state(
         if buf.is_null() && len > 0 {
             return Err(Error::NullArgument("buf".into()));
         }
-        let blob = with_character(character, |c| Ok(c.ch.save_state()))?;
+        let blob = with_character(character, |c| Ok(c.character().save_state()))?;
         if let Some(p) = needed {
             unsafe { p.write(blob.len()) };
         }
@@ -961,77 +848,12 @@ pub unsafe extern "C" fn rsmt_restore_state(
             return Err(Error::NullArgument("buf".into()));
         }
         let blob = unsafe { ptr::in_slice(buf.cast::<u8>(), len, "buf") }?;
-        with_character(character, |c| c.ch.restore_state(blob))
+        with_character(character, |c| c.character_mut().restore_state(blob))
     })
 }
 
 // ---------------------------------------------------------------------------------------------
 // batch
-
-/// Buffers of `rsmt_step_batch`, reused across calls so that a steady-state batch allocates
-/// nothing here. `locks` and `refs` are always empty between calls.
-#[derive(Default)]
-struct BatchCtx {
-    scratch: BatchScratch,
-    arcs: Vec<Arc<Guarded<FfiCharacter>>>,
-    /// Position in the caller's array of each entry of `arcs`, then of each locked character.
-    at: Vec<usize>,
-    locked_at: Vec<usize>,
-    out: Vec<f32>,
-    flags: Vec<StepFlags>,
-    locks: Vec<GuardedLock<'static, FfiCharacter>>,
-    refs: Vec<&'static mut Character>,
-}
-
-// SAFETY: a context is only sent between threads while it sits in `BATCH_POOL`, and then
-// `locks` and `refs` (the fields that are not `Send`: lock guards and references of a call)
-// are empty, and `arcs` too; only their allocations move. Everything else is `Send`.
-unsafe impl Send for BatchCtx {}
-
-/// Idle batch contexts: a call takes one (or makes one) and puts it back, so concurrent batches
-/// on different threads each have their own. The contexts hold tract states; they live here
-/// rather than in thread-locals because tract states must not be dropped while a thread's
-/// locals are being destroyed (tract touches its own thread-locals on drop), and so that
-/// destroying a model frees its engines at once ([`release_batch_engines`]).
-static BATCH_POOL: parking_lot::Mutex<Vec<BatchCtx>> = parking_lot::Mutex::new(Vec::new());
-
-/// Frees the pooled batch engines of models that are gone (every engine with `all`): called
-/// after anything that may drop a model's last reference, and by `rsmt_destroy_all`. Engines
-/// in use by a batch on another thread are freed when it returns them.
-pub fn release_batch_engines(all: bool) {
-    let dropped: Vec<BatchCtx> = {
-        let mut pool = BATCH_POOL.lock();
-        if all {
-            std::mem::take(&mut *pool)
-        } else {
-            pool.iter_mut().for_each(|c| c.scratch.release_dead());
-            Vec::new()
-        }
-    };
-    drop(dropped); // outside the lock
-}
-
-fn with_batch_ctx<R>(f: impl FnOnce(&mut BatchCtx) -> R) -> R {
-    let mut ctx = BATCH_POOL.lock().pop().unwrap_or_default();
-    let r = f(&mut ctx);
-    ctx.scratch.release_dead();
-    BATCH_POOL.lock().push(ctx);
-    r
-}
-
-/// An empty vector of lock guards with another lifetime (the allocation is kept).
-fn relock<'b>(mut v: Vec<GuardedLock<'_, FfiCharacter>>) -> Vec<GuardedLock<'b, FfiCharacter>> {
-    v.clear();
-    // SAFETY: the vector is empty and the two types differ only in a lifetime (same layout).
-    unsafe { std::mem::transmute(v) }
-}
-
-/// An empty vector of references with another lifetime (the allocation is kept).
-fn reref<'b>(mut v: Vec<&mut Character>) -> Vec<&'b mut Character> {
-    v.clear();
-    // SAFETY: as `relock`.
-    unsafe { std::mem::transmute(v) }
-}
 
 struct Failures<'s> {
     status_out: Option<&'s mut [RsmtStatus]>,
@@ -1148,14 +970,14 @@ pub unsafe extern "C" fn rsmt_step_batch(
 /// one that fails (stale, busy, a duplicate, no style, a pose larger than `n_each` when given)
 /// is recorded in `fl`. Returns the locks; `ctx.locked_at[j]` is lock `j`'s index in `hs`.
 fn lock_batch<'a>(
-    arcs: &'a mut Vec<Arc<Guarded<FfiCharacter>>>,
+    arcs: &'a mut Vec<Arc<Guarded<CharacterIo>>>,
     at: &mut Vec<usize>,
     locked_at: &mut Vec<usize>,
-    locks: &mut Vec<GuardedLock<'static, FfiCharacter>>,
+    locks: &mut Vec<GuardedLock<'static, CharacterIo>>,
     hs: &[RsmtCharacter],
     n_each: Option<usize>,
     fl: &mut Failures<'_>,
-) -> Vec<GuardedLock<'a, FfiCharacter>> {
+) -> Vec<GuardedLock<'a, CharacterIo>> {
     arcs.clear();
     at.clear();
     locked_at.clear();
@@ -1169,7 +991,7 @@ fn lock_batch<'a>(
         }
     }
     let arcs: &'a Vec<_> = arcs;
-    let mut lk = relock(std::mem::take(locks));
+    let mut lk = recycle(std::mem::take(locks));
     for (k, a) in arcs.iter().enumerate() {
         let i = at[k];
         let g = match a.try_lock() {
@@ -1199,7 +1021,7 @@ fn lock_batch<'a>(
             );
             continue;
         }
-        if g.ch.style().is_none() {
+        if g.character().style().is_none() {
             fl.fail(
                 i,
                 Error::InvalidArgument(format!("characters[{i}] has no style")),
@@ -1224,10 +1046,10 @@ fn prepare_in(ctx: &mut BatchCtx, hs: &[RsmtCharacter], fl: &mut Failures<'_>) {
     } = ctx;
     let mut lk = lock_batch(arcs, at, locked_at, locks, hs, None, fl);
     if !lk.is_empty() {
-        let mut rf = reref(std::mem::take(refs));
-        rf.extend(lk.iter_mut().map(|g| &mut g.ch));
+        let mut rf = recycle(std::mem::take(refs));
+        rf.extend(lk.iter_mut().map(|g| g.character_mut()));
         let r = prepare_batch(scratch, &mut rf);
-        *refs = reref(rf);
+        *refs = recycle(rf);
         if let Err(e) = r {
             // A failed group's targets are still pending: those are the failures.
             let e = match e {
@@ -1235,13 +1057,13 @@ fn prepare_in(ctx: &mut BatchCtx, hs: &[RsmtCharacter], fl: &mut Failures<'_>) {
                 e => e,
             };
             for (j, g) in lk.iter().enumerate() {
-                if g.ch.has_pending_target() {
+                if g.character().has_pending_target() {
                     fl.fail(locked_at[j], e.clone());
                 }
             }
         }
     }
-    *locks = relock(lk);
+    *locks = recycle(lk);
     arcs.clear();
 }
 
@@ -1266,16 +1088,20 @@ fn batch_in(
     let k = lk.len();
     if k > 0 {
         // Native model poses first (a rig pose may be shorter than its model's).
-        let stride = lk.iter().map(|g| g.ch.pose_floats()).max().unwrap_or(0);
+        let stride = lk
+            .iter()
+            .map(|g| g.character().pose_floats())
+            .max()
+            .unwrap_or(0);
         if out.len() < k * stride {
             out.resize(k * stride, 0.0);
         }
         flags.clear();
         flags.resize(k, StepFlags::NONE);
-        let mut rf = reref(std::mem::take(refs));
-        rf.extend(lk.iter_mut().map(|g| &mut g.ch));
+        let mut rf = recycle(std::mem::take(refs));
+        rf.extend(lk.iter_mut().map(|g| g.character_mut()));
         let r = step_batch(scratch, &mut rf, &mut out[..k * stride], stride, flags);
-        *refs = reref(rf);
+        *refs = recycle(rf);
         let group_err = r.err().map(|e| match e {
             // Which group failed is in the flags; the inner status is in the message.
             Error::Partial(m) => Error::Inference(m),
@@ -1290,14 +1116,17 @@ fn batch_in(
                 fl.fail(i, e);
                 continue;
             }
-            let (n, m) = (g.pose_floats(), g.ch.pose_floats());
+            let (n, m) = (g.pose_floats(), g.character().pose_floats());
             let dst = &mut outs[i * n_each..i * n_each + n];
-            g.io.from_model(&out[j * stride..j * stride + m], dst);
+            if let Err(e) = g.pose_from_model(&out[j * stride..j * stride + m], dst) {
+                fl.fail(i, e);
+                continue;
+            }
             if let Some(f) = fl.flags_out.as_deref_mut() {
                 f[i] = flags[j].bits();
             }
         }
     }
-    *locks = relock(lk);
+    *locks = recycle(lk);
     arcs.clear();
 }

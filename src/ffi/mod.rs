@@ -11,10 +11,12 @@
 
 use std::ffi::c_char;
 
+pub mod abi;
 pub mod character;
 pub mod handles;
 pub mod model;
 pub mod panic;
+pub mod pool;
 pub mod ptr;
 pub mod retarget;
 pub mod status;
@@ -87,5 +89,5 @@ pub fn destroy_all() {
     drop(retarget::RETARGETS.clear());
     drop(style::STYLES.clear());
     drop(model::MODELS.clear());
-    character::release_batch_engines(true);
+    pool::release_batch_engines(true);
 }

@@ -3,9 +3,11 @@
 use std::ffi::c_char;
 
 use super::RsmtModel;
+use super::abi;
 use super::handles::{HandleKind, Registry};
 use super::panic::ffi_boundary;
-use super::ptr;
+use super::pool::release_batch_engines;
+use super::ptr::{self, read_struct, write_default};
 use super::status::RsmtStatus;
 use crate::error::{Error, Result};
 use crate::model::{Model, ModelOptions};
@@ -121,7 +123,7 @@ const MODEL_OPTIONS_V1_SIZE: usize = std::mem::size_of::<RsmtModelOptions>();
 /// # Safety
 /// `options` is NULL or points to a readable `rsmt_model_options`.
 unsafe fn read_options(options: *const RsmtModelOptions) -> Result<ModelOptions> {
-    let o = unsafe { super::style::read_struct(options, MODEL_OPTIONS_V1_SIZE, "options") }?;
+    let o = unsafe { read_struct(options, MODEL_OPTIONS_V1_SIZE, "options") }?;
     let weights = WEIGHTS
         .iter()
         .find(|(c, _)| *c == o.weights)
@@ -146,7 +148,7 @@ unsafe fn read_options(options: *const RsmtModelOptions) -> Result<ModelOptions>
 pub unsafe extern "C" fn rsmt_model_options_default(options: *mut RsmtModelOptions) -> RsmtStatus {
     ffi_boundary!({
         unsafe {
-            super::style::write_default(
+            write_default(
                 options,
                 MODEL_OPTIONS_V1_SIZE,
                 RsmtModelOptions::default(),
@@ -307,7 +309,7 @@ pub extern "C" fn rsmt_destroy_model(model: RsmtModel) -> RsmtStatus {
         }
         drop(MODELS.remove(model)?);
         // The model's last reference may have gone with it: free its batch engines too.
-        super::character::release_batch_engines(false);
+        release_batch_engines(false);
         Ok(())
     })
 }
@@ -323,7 +325,7 @@ pub unsafe extern "C" fn rsmt_get_model_info(
 ) -> RsmtStatus {
     ffi_boundary!({
         let info = ptr::out_ptr(info, "info")?;
-        let size = unsafe { info.cast::<u32>().read() } as usize;
+        let size = unsafe { ptr::struct_size(info) };
         if size < MODEL_INFO_V1_SIZE {
             return Err(Error::WrongSize(format!(
                 "info->struct_size = {size}: the smallest rsmt_model_info (ABI 1.0) is \
@@ -353,15 +355,7 @@ pub unsafe extern "C" fn rsmt_get_model_info(
             verified: m.bundle().verified() as u32,
             has_pose_range: m.pose_range().is_some() as u32,
         };
-        let n = size.min(std::mem::size_of::<RsmtModelInfo>());
-        // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.
-        unsafe {
-            std::ptr::copy_nonoverlapping(
-                (&v as *const RsmtModelInfo).cast::<u8>(),
-                info.cast::<u8>(),
-                n,
-            )
-        };
+        unsafe { ptr::write_prefix(info, &v, size) };
         Ok(())
     })
 }
@@ -518,7 +512,7 @@ pub unsafe extern "C" fn rsmt_model_joint_offsets(
     needed: *mut usize,
 ) -> RsmtStatus {
     ffi_boundary!({
-        let conv = super::style::convention(convention, "convention")?;
+        let conv = abi::convention(convention, "convention")?;
         let m = get_model(model)?;
         let src = &m.manifest().skeleton.offsets;
         let want = 3 * src.len();

@@ -1,4 +1,5 @@
-//! Checked conversions from C pointers. The only place raw pointers become references.
+//! Checked conversions from C pointers. The only place raw pointers become references, and
+//! where caller structs that start with `uint32_t struct_size` are read and written.
 //!
 //! Unsafety: every function trusts that a non-NULL, aligned pointer really points at `len`
 //! valid elements (C cannot tell us otherwise); everything that *can* be checked is checked:
@@ -46,6 +47,15 @@ pub fn out_ptr<T>(p: *mut T, name: &'static str) -> Result<*mut T> {
     }
     check_aligned(p as *const T, name)?;
     Ok(p)
+}
+
+/// An optional out-pointer: NULL gives `None`; misaligned is an error.
+pub fn opt_out<T>(p: *mut T, name: &'static str) -> Result<Option<*mut T>> {
+    if p.is_null() {
+        Ok(None)
+    } else {
+        out_ptr(p, name).map(Some)
+    }
 }
 
 /// A slice of `len` elements. NULL is accepted only when `len == 0`.
@@ -142,4 +152,79 @@ pub unsafe fn write_string(
     } else {
         Err(Error::BufferTooSmall { needed: need })
     }
+}
+
+/// Reads a caller struct that starts with `uint32_t struct_size`: checks NULL and alignment,
+/// requires `v1 <= struct_size <= sizeof(T)`, and copies `struct_size` bytes over `T::default()`
+/// (so a caller built against an older, shorter version keeps working).
+///
+/// # Safety
+/// A non-NULL, aligned `p` must point to at least `struct_size` readable bytes.
+pub unsafe fn read_struct<T: Copy + Default>(
+    p: *const T,
+    v1: usize,
+    name: &'static str,
+) -> Result<T> {
+    let r = unsafe { in_ref(p, name) }?;
+    let size = unsafe { (r as *const T).cast::<u32>().read() } as usize;
+    let max = std::mem::size_of::<T>();
+    if size < v1 || size > max {
+        return Err(Error::WrongSize(format!(
+            "{name}->struct_size = {size}, expected sizeof = {max}"
+        )));
+    }
+    let mut v = T::default();
+    // SAFETY: the caller promised `size` readable bytes at `p`; `size <= sizeof(T)`.
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            (r as *const T).cast::<u8>(),
+            (&mut v as *mut T).cast::<u8>(),
+            size,
+        )
+    };
+    Ok(v)
+}
+
+/// Writes the defaults `v` over a caller struct that starts with `struct_size`, which the caller
+/// set: at most `struct_size` bytes, and `struct_size` itself is kept.
+///
+/// # Safety
+/// A non-NULL, aligned `p` must point to at least `struct_size` writable bytes.
+pub unsafe fn write_default<T: Copy>(p: *mut T, v1: usize, v: T, name: &'static str) -> Result<()> {
+    let p = out_ptr(p, name)?;
+    let size = unsafe { struct_size(p) };
+    let max = std::mem::size_of::<T>();
+    if size < v1 || size > max {
+        return Err(Error::WrongSize(format!(
+            "{name}->struct_size = {size}: set it to sizeof = {max} before the call"
+        )));
+    }
+    // SAFETY: `size` bytes at `p` are writable; skip the first 4 (struct_size stays).
+    unsafe {
+        std::ptr::copy_nonoverlapping(
+            (&v as *const T).cast::<u8>().add(4),
+            p.cast::<u8>().add(4),
+            size - 4,
+        )
+    };
+    Ok(())
+}
+
+/// The `struct_size` a caller set at the start of its struct.
+///
+/// # Safety
+/// `p` must be a checked out-pointer ([`out_ptr`]) to a struct that starts with a `uint32_t`.
+pub unsafe fn struct_size<T>(p: *mut T) -> usize {
+    unsafe { p.cast::<u32>().read() as usize }
+}
+
+/// Writes `v` over the caller struct at `p`, at most `size` bytes of it (the caller's
+/// `struct_size`: a caller built against an older, shorter version gets the fields it has).
+///
+/// # Safety
+/// `p` must be a checked out-pointer ([`out_ptr`]) to at least `size` writable bytes.
+pub unsafe fn write_prefix<T: Copy>(p: *mut T, v: &T, size: usize) {
+    let n = size.min(std::mem::size_of::<T>());
+    // SAFETY: the caller promised `size` writable bytes at `p`; we write `n <= size`.
+    unsafe { std::ptr::copy_nonoverlapping((v as *const T).cast::<u8>(), p.cast::<u8>(), n) };
 }

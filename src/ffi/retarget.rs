@@ -1,21 +1,25 @@
 //! The retargeting part of the C API: describe a user rig, match it to a model's joints once
 //! (`rsmt_create_retarget`), then attach it to characters (`rsmt_character_desc.retarget`) or
-//! convert poses with it directly. The method is in `src/retarget.rs`.
+//! convert poses with it directly. The method is in `src/retarget.rs`, the conversion of poses
+//! in `src/pose_io.rs`.
 
 use std::ffi::c_char;
 use std::sync::Arc;
 
+use super::abi::{convention, strings};
 use super::handles::{HandleKind, Registry};
+use super::model::get_model;
 use super::panic::ffi_boundary;
-use super::ptr;
+use super::pool::release_batch_engines;
+use super::ptr::{self, read_struct, write_default};
 use super::status::RsmtStatus;
-use super::style::{convention, read_struct, write_default};
 use super::{RsmtModel, RsmtRetarget};
 use crate::convention::Convention;
 use crate::error::{Error, Result, check_finite};
 use crate::features::check_pose_values;
 use crate::model::Model;
-use crate::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
+use crate::pose_io::PoseIo;
+use crate::retarget::{Reference, RetargetMap, RetargetOptions, Rig};
 
 /// A user rig to retarget a model's motion onto (`rsmt_create_retarget`). Set `struct_size`,
 /// call `rsmt_rig_desc_default`, then fill in the bones. Nothing in it is kept after the call.
@@ -127,7 +131,7 @@ const RETARGET_INFO_V1_SIZE: usize = std::mem::offset_of!(RsmtRetargetInfo, refe
 /// A retarget map behind a handle, with the model it was made for.
 #[derive(Debug)]
 pub struct FfiRetarget {
-    pub map: RetargetMap,
+    pub map: Arc<RetargetMap>,
     pub model: Arc<Model>,
 }
 
@@ -144,7 +148,7 @@ pub(crate) fn retarget_for(
     h: RsmtRetarget,
     model: &Arc<Model>,
     what: &str,
-) -> Result<Option<Arc<FfiRetarget>>> {
+) -> Result<Option<Arc<RetargetMap>>> {
     if h == 0 {
         return Ok(None);
     }
@@ -154,91 +158,7 @@ pub(crate) fn retarget_for(
             "{what} was made for another model"
         )));
     }
-    Ok(Some(r))
-}
-
-/// Converts poses between a character's layout (rig or model joints, its convention) and the
-/// model's native layout, with its own buffers: what a character or a clip needs.
-#[derive(Debug)]
-pub struct PoseIo {
-    pub conv: Convention,
-    pub rt: Option<Arc<FfiRetarget>>,
-    scratch: RetargetScratch,
-    /// One outside pose (rig layout when retargeted).
-    outer: Vec<f32>,
-}
-
-impl PoseIo {
-    pub fn new(conv: Convention, rt: Option<Arc<FfiRetarget>>) -> PoseIo {
-        let (scratch, outer) = match &rt {
-            Some(r) => (r.map.scratch(), vec![0.0; r.map.rig_pose_floats()]),
-            None => (RetargetScratch::default(), Vec::new()),
-        };
-        PoseIo {
-            conv,
-            rt,
-            scratch,
-            outer,
-        }
-    }
-
-    /// Floats of an outside pose, given the model's.
-    pub fn pose_floats(&self, model_pose_floats: usize) -> usize {
-        self.rt
-            .as_ref()
-            .map_or(model_pose_floats, |r| r.map.rig_pose_floats())
-    }
-
-    /// An outside pose (checked size and finiteness) into `dst`, a native model pose.
-    pub fn to_model(&mut self, src: &[f32], dst: &mut [f32]) {
-        match &self.rt {
-            None => {
-                dst.copy_from_slice(src);
-                if self.conv != Convention::Native {
-                    self.conv
-                        .pose_from_engine(dst)
-                        .expect("pose sizes are checked");
-                }
-            }
-            Some(r) => {
-                self.outer.copy_from_slice(src);
-                if self.conv != Convention::Native {
-                    self.conv
-                        .pose_from_engine(&mut self.outer)
-                        .expect("pose sizes are checked");
-                }
-                r.map
-                    .from_rig(&self.outer, dst, &mut self.scratch)
-                    .expect("pose sizes are checked");
-            }
-        }
-    }
-
-    /// A native model pose into `dst`, an outside pose.
-    pub fn from_model(&mut self, src: &[f32], dst: &mut [f32]) {
-        match &self.rt {
-            None => dst.copy_from_slice(src),
-            Some(r) => r
-                .map
-                .to_rig(src, dst, &mut self.scratch)
-                .expect("pose sizes are checked"),
-        }
-        if self.conv != Convention::Native {
-            self.conv
-                .pose_to_engine(dst)
-                .expect("pose sizes are checked");
-        }
-    }
-
-    /// `count` outside poses into one vector of native model poses.
-    pub fn many_to_model(&mut self, src: &[f32], count: usize, model_floats: usize) -> Vec<f32> {
-        let n = self.pose_floats(model_floats);
-        let mut v = vec![0.0; count * model_floats];
-        for (s, d) in src.chunks_exact(n).zip(v.chunks_exact_mut(model_floats)) {
-            self.to_model(s, d);
-        }
-        v
-    }
+    Ok(Some(r.map.clone()))
 }
 
 /// Fills `*desc` with the defaults listed at each field of `rsmt_rig_desc`. Set
@@ -252,27 +172,6 @@ pub unsafe extern "C" fn rsmt_rig_desc_default(desc: *mut RsmtRigDesc) -> RsmtSt
     ffi_boundary!({
         unsafe { write_default(desc, RIG_DESC_V1_SIZE, RsmtRigDesc::default(), "desc") }
     })
-}
-
-/// `n` strings at `p`.
-///
-/// # Safety
-/// A non-NULL `p` must point to `n` readable pointers to NUL-terminated strings.
-unsafe fn strings<'a>(
-    p: *const *const c_char,
-    n: usize,
-    what: &'static str,
-) -> Result<Vec<&'a str>> {
-    let ps = unsafe { ptr::in_slice(p, n, what) }?;
-    ps.iter()
-        .enumerate()
-        .map(|(i, &s)| {
-            if s.is_null() {
-                return Err(Error::NullArgument(format!("{what}[{i}]").into()));
-            }
-            unsafe { ptr::in_str(s, what) }.map_err(|e| e.context(format!("{what}[{i}]")))
-        })
-        .collect()
 }
 
 /// Matches the rig `desc` to `model`'s joints (see `rsmt_rig_desc`) and returns a new retarget
@@ -301,7 +200,7 @@ pub unsafe extern "C" fn rsmt_create_retarget(
         let out = ptr::out_ptr(out, "out")?;
         let d = unsafe { read_struct(desc, RIG_DESC_V1_SIZE, "desc") }?;
         let conv = convention(d.convention, "desc->convention")?;
-        let m = super::model::get_model(model)?;
+        let m = get_model(model)?;
         let k = d.bone_count as usize;
         if k == 0 {
             return Err(Error::InvalidArgument("desc->bone_count is 0".into()));
@@ -369,7 +268,10 @@ pub unsafe extern "C" fn rsmt_create_retarget(
             ..RetargetOptions::for_bundle(m.bundle())
         };
         let map = RetargetMap::new(skel, rig, &opts)?;
-        let h = RETARGETS.insert(FfiRetarget { map, model: m })?;
+        let h = RETARGETS.insert(FfiRetarget {
+            map: Arc::new(map),
+            model: m,
+        })?;
         unsafe { out.write(h) };
         Ok(())
     })
@@ -385,7 +287,7 @@ pub extern "C" fn rsmt_destroy_retarget(retarget: RsmtRetarget) -> RsmtStatus {
         }
         drop(RETARGETS.remove(retarget)?);
         // The model's last reference may have gone with it: free its batch engines too.
-        super::character::release_batch_engines(false);
+        release_batch_engines(false);
         Ok(())
     })
 }
@@ -403,7 +305,7 @@ pub unsafe extern "C" fn rsmt_get_retarget_info(
 ) -> RsmtStatus {
     ffi_boundary!({
         let info = ptr::out_ptr(info, "info")?;
-        let size = unsafe { info.cast::<u32>().read() } as usize;
+        let size = unsafe { ptr::struct_size(info) };
         if size < RETARGET_INFO_V1_SIZE {
             return Err(Error::WrongSize(format!(
                 "info->struct_size = {size}, expected sizeof(rsmt_retarget_info) = {RETARGET_INFO_V1_SIZE}"
@@ -422,15 +324,7 @@ pub unsafe extern "C" fn rsmt_get_retarget_info(
                 _ => RSMT_REFERENCE_MODEL_REST,
             },
         };
-        let n = size.min(std::mem::size_of::<RsmtRetargetInfo>());
-        // SAFETY: the caller promised `size` writable bytes at `info`; we write `n <= size`.
-        unsafe {
-            std::ptr::copy_nonoverlapping(
-                (&v as *const RsmtRetargetInfo).cast::<u8>(),
-                info.cast::<u8>(),
-                n,
-            )
-        };
+        unsafe { ptr::write_prefix(info, &v, size) };
         Ok(())
     })
 }
@@ -497,25 +391,24 @@ unsafe fn convert(
     let s = unsafe { ptr::in_slice(src, n_src, "pose") }?;
     check_finite("pose", s)?;
     let d = unsafe { ptr::out_slice(dst, n_dst, "pose_out") }?;
-    let mut io = PoseIo::new(conv, Some(r.clone()));
+    let mut io = PoseIo::new(conv, Some(r.map.clone()));
     let mut native = vec![0.0; ms];
     if to_rig {
         native.copy_from_slice(s);
         if conv != Convention::Native {
-            conv.pose_from_engine(&mut native)
-                .expect("sizes are checked");
+            conv.pose_from_engine(&mut native)?;
         }
         check_pose_values("pose", &native, ms)?;
-        io.from_model(&native, d);
+        io.from_model(&native, d)
     } else {
-        io.to_model(s, &mut native);
+        io.to_model(s, &mut native)?;
         check_pose_values("pose", &native, ms)?;
         if conv != Convention::Native {
-            conv.pose_to_engine(&mut native).expect("sizes are checked");
+            conv.pose_to_engine(&mut native)?;
         }
         d.copy_from_slice(&native);
+        Ok(())
     }
-    Ok(())
 }
 
 /// Converts one model pose (`n` floats: the model's `pose_floats`) into a rig pose (`m` floats:
@@ -594,8 +487,8 @@ pub unsafe extern "C" fn rsmt_convert_pose(
         }
         let mut p = unsafe { ptr::in_slice(pose, n, "pose") }?.to_vec();
         check_finite("pose", &p)?;
-        from.pose_from_engine(&mut p).expect("the size is checked");
-        to.pose_to_engine(&mut p).expect("the size is checked");
+        from.pose_from_engine(&mut p)?;
+        to.pose_to_engine(&mut p)?;
         let out = unsafe { ptr::out_slice(pose_out, n, "pose_out") }?;
         out.copy_from_slice(&p);
         Ok(())

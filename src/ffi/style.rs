@@ -4,15 +4,18 @@
 use std::ffi::c_char;
 use std::sync::Arc;
 
+use super::abi::{convention, poses_in};
 use super::handles::{HandleKind, Registry};
+use super::model::get_model;
 use super::panic::ffi_boundary;
-use super::ptr;
-use super::retarget::{PoseIo, retarget_for};
+use super::pool::release_batch_engines;
+use super::ptr::{self, read_struct};
+use super::retarget::retarget_for;
 use super::status::RsmtStatus;
 use super::{RsmtModel, RsmtRetarget, RsmtStyle};
-use crate::convention::Convention;
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result};
 use crate::model::Model;
+use crate::pose_io::PoseIo;
 use crate::style::{Style, clip_length};
 
 /// Every live style handle. A character using a style holds its own `Arc`, so destroying the
@@ -63,111 +66,6 @@ impl Default for RsmtClipView {
     }
 }
 
-/// Reads a caller struct that starts with `uint32_t struct_size`: checks NULL and alignment,
-/// requires `v1 <= struct_size <= sizeof(T)`, and copies `struct_size` bytes over `T::default()`
-/// (so a caller built against an older, shorter version keeps working).
-///
-/// # Safety
-/// A non-NULL, aligned `p` must point to at least `struct_size` readable bytes.
-pub(crate) unsafe fn read_struct<T: Copy + Default>(
-    p: *const T,
-    v1: usize,
-    name: &'static str,
-) -> Result<T> {
-    let r = unsafe { ptr::in_ref(p, name) }?;
-    let size = unsafe { (r as *const T).cast::<u32>().read() } as usize;
-    let max = std::mem::size_of::<T>();
-    if size < v1 || size > max {
-        return Err(Error::WrongSize(format!(
-            "{name}->struct_size = {size}, expected sizeof = {max}"
-        )));
-    }
-    let mut v = T::default();
-    // SAFETY: the caller promised `size` readable bytes at `p`; `size <= sizeof(T)`.
-    unsafe {
-        std::ptr::copy_nonoverlapping(
-            (r as *const T).cast::<u8>(),
-            (&mut v as *mut T).cast::<u8>(),
-            size,
-        )
-    };
-    Ok(v)
-}
-
-/// Writes the defaults `v` over a caller struct that starts with `struct_size`, which the caller
-/// set: at most `struct_size` bytes, and `struct_size` itself is kept.
-///
-/// # Safety
-/// A non-NULL, aligned `p` must point to at least `struct_size` writable bytes.
-pub(crate) unsafe fn write_default<T: Copy>(
-    p: *mut T,
-    v1: usize,
-    v: T,
-    name: &'static str,
-) -> Result<()> {
-    let p = ptr::out_ptr(p, name)?;
-    let size = unsafe { p.cast::<u32>().read() } as usize;
-    let max = std::mem::size_of::<T>();
-    if size < v1 || size > max {
-        return Err(Error::WrongSize(format!(
-            "{name}->struct_size = {size}: set it to sizeof = {max} before the call"
-        )));
-    }
-    // SAFETY: `size` bytes at `p` are writable; skip the first 4 (struct_size stays).
-    unsafe {
-        std::ptr::copy_nonoverlapping(
-            (&v as *const T).cast::<u8>().add(4),
-            p.cast::<u8>().add(4),
-            size - 4,
-        )
-    };
-    Ok(())
-}
-
-/// The convention of a `uint32_t` field.
-pub(crate) fn convention(v: u32, name: &str) -> Result<Convention> {
-    Convention::from_u32(v).ok_or_else(|| {
-        Error::InvalidArgument(format!(
-            "{name} = {v} is not an RSMT_CONVENTION_* value (0 native, 1 unity, 2 unreal, 3 godot)"
-        ))
-    })
-}
-
-/// `count` poses of `pose_floats` floats at `p`, checked for size and finiteness, converted to
-/// native. `what` names the argument in messages.
-///
-/// # Safety
-/// A non-NULL `p` must point to `count * pose_floats` readable floats.
-pub(crate) unsafe fn poses_in(
-    p: *const f32,
-    count: usize,
-    pose_floats: usize,
-    want_pose_floats: usize,
-    conv: Convention,
-    what: &'static str,
-) -> Result<Vec<f32>> {
-    if p.is_null() {
-        return Err(Error::NullArgument(what.into()));
-    }
-    if pose_floats != want_pose_floats {
-        return Err(Error::WrongSize(format!(
-            "{what}: {pose_floats} floats per pose, this model's poses have {want_pose_floats}"
-        )));
-    }
-    let total = count
-        .checked_mul(pose_floats)
-        .ok_or_else(|| Error::InvalidArgument(format!("{what}: {count} poses is too many")))?;
-    let raw = unsafe { ptr::in_slice(p, total, what) }?;
-    check_finite(what, raw)?;
-    let mut v = raw.to_vec();
-    if conv != Convention::Native && pose_floats > 0 {
-        let j = (pose_floats - 10) / 4;
-        conv.poses_from_engine(&mut v, j)
-            .map_err(|e| Error::WrongSize(format!("{what}: {e}")))?;
-    }
-    Ok(v)
-}
-
 /// `rsmt_clip_view` of ABI 1.0 ended before `retarget`.
 const CLIP_VIEW_V1_SIZE: usize = std::mem::offset_of!(RsmtClipView, retarget);
 
@@ -206,12 +104,11 @@ pub(crate) unsafe fn clip_in(
             c.frames as usize,
             c.pose_floats as usize,
             io.pose_floats(pose_floats),
-            Convention::Native,
             "clip->poses",
         )
     }?;
     Ok((
-        io.many_to_model(&raw, c.frames as usize, pose_floats),
+        io.many_to_model(&raw, c.frames as usize, pose_floats)?,
         c.fps,
     ))
 }
@@ -240,7 +137,7 @@ pub unsafe extern "C" fn rsmt_create_style(
 ) -> RsmtStatus {
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
-        let m = super::model::get_model(model)?;
+        let m = get_model(model)?;
         let (poses, fps) = unsafe { clip_in(clip, &m) }?;
         let s = Style::encode(&m, &poses, fps)?;
         let h = STYLES.insert_arc(s)?;
@@ -268,7 +165,7 @@ pub unsafe extern "C" fn rsmt_get_builtin_style(
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
         let name = unsafe { ptr::in_str(name, "name") }?;
-        let m = super::model::get_model(model)?;
+        let m = get_model(model)?;
         let s = Style::builtin(&m, name)?;
         let h = STYLES.insert_arc(s)?;
         unsafe { out.write(h) };
@@ -288,7 +185,7 @@ pub extern "C" fn rsmt_destroy_style(style: RsmtStyle) -> RsmtStatus {
         }
         drop(STYLES.remove(style)?);
         // The model's last reference may have gone with it: free its batch engines too.
-        super::character::release_batch_engines(false);
+        release_batch_engines(false);
         Ok(())
     })
 }

@@ -5,7 +5,9 @@
 //!   transforms), turned into the core's [`Rig`] and [`RetargetMap`]: the bone-name matching
 //!   (Mixamo, UE Mannequin, Unity Humanoid / Godot `SkeletonProfileHumanoid` names, ...) and the
 //!   rest-pose compensation live in the core, shared with every other engine binding.
-//! - [`bone_poses`]: a rig pose (what [`RetargetMap::to_rig`] writes) to the local bone poses
+//! - [`pose_io`]: the core's conversion between model poses and the skeleton's rig poses, the
+//!   one C callers' characters use.
+//! - [`bone_poses`]: a rig pose (what [`PoseIo::from_model`] writes) to the local bone poses
 //!   `Skeleton3D::set_bone_pose_rotation/position` take.
 //! - [`Placement`]: where the model's space lies in the scene, to turn a target given as a
 //!   global `Transform3D` into a model pose, and to carry a node along with the root motion.
@@ -14,12 +16,15 @@
 //! and its unit is the metre; rig poses are in rig lengths (the model's metres times the map's
 //! scale).
 
+use std::sync::Arc;
+
 use glam::{Affine3A, Quat, Vec3};
 use rsmt::convention::Convention;
 use rsmt::error::{Error, Result};
 use rsmt::features::{global_to_pose, pose_to_global};
 use rsmt::model::Model;
-use rsmt::retarget::{Reference, RetargetMap, RetargetOptions, RetargetScratch, Rig};
+use rsmt::pose_io::PoseIo;
+use rsmt::retarget::{Reference, RetargetMap, RetargetOptions, Rig};
 use rsmt::skeleton::Skeleton;
 
 /// A `Skeleton3D`'s bones: `get_bone_name`, `get_bone_parent` and `get_bone_rest` per bone.
@@ -63,6 +68,12 @@ impl SkeletonDesc {
     }
 }
 
+/// The conversion between model poses and the rig poses of `map`'s skeleton (Godot's
+/// convention, rig lengths).
+pub fn pose_io(map: &Arc<RetargetMap>) -> PoseIo {
+    PoseIo::new(Convention::Godot, Some(Arc::clone(map)))
+}
+
 /// Where the root's motion goes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum RootMode {
@@ -84,7 +95,7 @@ pub struct BonePose {
     pub rotation: Quat,
 }
 
-/// The local bone poses of `rig_pose` (`10 + 4·K` floats, [`RetargetMap::to_rig`]'s layout)
+/// The local bone poses of `rig_pose` (`10 + 4·K` floats, [`PoseIo::from_model`]'s layout)
 /// for the bones of `skel`, one per bone in bone order, into `out` (cleared first).
 pub fn bone_poses(
     skel: &SkeletonDesc,
@@ -132,30 +143,31 @@ pub fn bone_poses(
 /// give them, for instance an animation's). `root` is the shown root (model space), needed
 /// for [`RootMode::OnNode`], where the bones are relative to it. The root of the result is
 /// derived from the body as the runtime does for every pose (the hips on the ground, the
-/// facing joints' yaw), so it need not come from the bones. `rig_pose` is scratch of
-/// [`RetargetMap::rig_pose_floats`] floats.
+/// facing joints' yaw), so it need not come from the bones. `io` is the skeleton's
+/// [`pose_io`]; `rig_pose` is scratch of [`RetargetMap::rig_pose_floats`] floats.
 #[allow(clippy::too_many_arguments)]
 pub fn model_pose_from_bones(
-    map: &RetargetMap,
+    io: &mut PoseIo,
     skel: &SkeletonDesc,
     model: &Skeleton,
     local: &[(Vec3, Quat)],
     mode: RootMode,
     root: (Vec3, Quat),
-    scratch: &mut RetargetScratch,
     rig_pose: &mut [f32],
     out: &mut [f32],
 ) -> Result<()> {
+    let map = io
+        .map()
+        .ok_or_else(|| Error::InvalidArgument("bone poses need a retarget map".into()))?;
+    let (s, hips, rig_floats) = (map.scale(), map.rig_hips(), map.rig_pose_floats());
     let k_n = skel.names.len();
-    if local.len() != k_n || rig_pose.len() != map.rig_pose_floats() {
+    if local.len() != k_n || rig_pose.len() != rig_floats {
         return Err(Error::WrongSize(format!(
             "{} bone poses for {k_n} bones, rig pose of {} floats",
             local.len(),
             rig_pose.len()
         )));
     }
-    let s = map.scale();
-    let hips = map.rig_hips();
     let mut top = hips;
     while skel.parents[top] >= 0 {
         top = skel.parents[top] as usize;
@@ -182,7 +194,7 @@ pub fn model_pose_from_bones(
     rig_pose[0..3].copy_from_slice(&xt.to_array());
     rig_pose[3..7].copy_from_slice(&xr.to_array());
     rig_pose[7..10].copy_from_slice(&local[hips].0.to_array());
-    map.from_rig(rig_pose, out, scratch)?;
+    io.to_model(rig_pose, out)?;
     // Re-derive the root from the body.
     let j = model.num_joints();
     let (mut gp, mut gr) = (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]);
@@ -290,7 +302,6 @@ pub fn carried_node(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::Arc;
 
     use crate::test_support::{godot_fk, tiny};
 
@@ -358,12 +369,13 @@ mod tests {
         let model = tiny();
         let scale = 1.7;
         let skel = rotated_rig(&model, scale);
-        let map = skel
-            .retarget_map(&model, Vec::new(), Some(scale), Reference::Auto)
-            .unwrap();
+        let map = Arc::new(
+            skel.retarget_map(&model, Vec::new(), Some(scale), Reference::Auto)
+                .unwrap(),
+        );
         assert_eq!(map.matched_bones(), skel.names.len());
         let hips = map.rig_hips();
-        let mut scratch = map.scratch();
+        let mut io = pose_io(&map);
         let mut ch = Character::new(Arc::clone(&model), Start::Builtin("walk"), 3).unwrap();
         let mut target = ch.current_pose().to_vec();
         target[2] += 1.5;
@@ -374,7 +386,7 @@ mod tests {
         let mut worst = 0.0f32;
         for _ in 0..35 {
             ch.step(&mut pose).unwrap();
-            map.to_rig(&pose, &mut rig_pose, &mut scratch).unwrap();
+            io.from_model(&pose, &mut rig_pose).unwrap();
             let want: Vec<Vec3> = model_fk(&model, &pose).iter().map(|p| *p * scale).collect();
             bone_poses(&skel, hips, &rig_pose, RootMode::InBones, &mut poses).unwrap();
             for (a, b) in godot_fk(&skel, &poses).iter().zip(&want) {
@@ -405,10 +417,11 @@ mod tests {
         let model_skel = model.skeleton();
         let demo = crate::sample_files::demo_skeleton();
         for (skel, scale) in [(rotated_rig(&model, 1.7), Some(1.7)), (demo, None)] {
-            let map = skel
-                .retarget_map(&model, Vec::new(), scale, Reference::Auto)
-                .unwrap();
-            let mut scratch = map.scratch();
+            let map = Arc::new(
+                skel.retarget_map(&model, Vec::new(), scale, Reference::Auto)
+                    .unwrap(),
+            );
+            let mut io = pose_io(&map);
             let mut ch = Character::new(Arc::clone(&model), Start::Builtin("walk"), 5).unwrap();
             let mut target = ch.current_pose().to_vec();
             target[0] += 1.0;
@@ -422,7 +435,7 @@ mod tests {
                 ch.step(&mut pose).unwrap();
                 let root = (Vec3::from_slice(&pose[0..3]), Quat::from_slice(&pose[3..7]));
                 for mode in [RootMode::InBones, RootMode::OnNode] {
-                    map.to_rig(&pose, &mut rig_pose, &mut scratch).unwrap();
+                    io.from_model(&pose, &mut rig_pose).unwrap();
                     bone_poses(&skel, map.rig_hips(), &rig_pose, mode, &mut poses).unwrap();
                     let local: Vec<(Vec3, Quat)> = poses
                         .iter()
@@ -434,19 +447,18 @@ mod tests {
                         })
                         .collect();
                     model_pose_from_bones(
-                        &map,
+                        &mut io,
                         &skel,
                         model_skel,
                         &local,
                         mode,
                         root,
-                        &mut scratch,
                         &mut rig_pose,
                         &mut back,
                     )
                     .unwrap();
                     let back_root = (Vec3::from_slice(&back[0..3]), Quat::from_slice(&back[3..7]));
-                    map.to_rig(&back, &mut rig_pose, &mut scratch).unwrap();
+                    io.from_model(&back, &mut rig_pose).unwrap();
                     bone_poses(&skel, map.rig_hips(), &rig_pose, mode, &mut again).unwrap();
                     let (a, b) = (godot_fk(&skel, &poses), godot_fk(&skel, &again));
                     // On a node the bones are relative to each pose's own root.

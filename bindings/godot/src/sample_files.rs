@@ -132,9 +132,10 @@ fn demo_rig_retargets_from(path: &str, level_feet: bool) {
     let bone = |n: &str| skel.names.iter().position(|b| b == n).unwrap();
     {
         let model = Arc::new(Model::from_file(repo(path)).unwrap());
-        let map = skel
-            .retarget_map(&model, Vec::new(), None, rsmt::retarget::Reference::Auto)
-            .unwrap();
+        let map = Arc::new(
+            skel.retarget_map(&model, Vec::new(), None, rsmt::retarget::Reference::Auto)
+                .unwrap(),
+        );
         for name in rsmt::retarget::NameFamily::UnityHumanoid.slot_names() {
             assert!(
                 map.source_joint(bone(name)).is_some(),
@@ -154,7 +155,8 @@ fn demo_rig_retargets_from(path: &str, level_feet: bool) {
         rig::rebase_history(&mut h, n);
         let ch = Character::new(Arc::clone(&model), Start::History(&h), 1).unwrap();
         let mut rig_pose = vec![0.0; map.rig_pose_floats()];
-        map.to_rig(ch.current_pose(), &mut rig_pose, &mut map.scratch())
+        rig::pose_io(&map)
+            .from_model(ch.current_pose(), &mut rig_pose)
             .unwrap();
         let mut poses = Vec::new();
         rig::bone_poses(

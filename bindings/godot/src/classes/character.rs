@@ -9,7 +9,8 @@ use godot::prelude::*;
 use rsmt::character::{Character, StepFlags};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
-use rsmt::retarget::{Reference, RetargetMap, RetargetScratch};
+use rsmt::pose_io::PoseIo;
+use rsmt::retarget::{Reference, RetargetMap};
 use rsmt::style::Style;
 
 use super::{RsmtModel, RsmtWorld, affine_in, affine_out, quat_out, rotation_in, vec_in, vec_out};
@@ -98,8 +99,9 @@ struct Live {
     id: CharacterId,
     model: Arc<Model>,
     skel: SkeletonDesc,
-    map: RetargetMap,
-    scratch: RetargetScratch,
+    map: Arc<RetargetMap>,
+    /// The core's conversion of model poses to the skeleton's rig poses and back.
+    io: PoseIo,
     /// Model frames of engine time since the last frame recorded while following.
     follow_acc: f64,
     rig_pose: Vec<f32>,
@@ -378,8 +380,8 @@ impl RsmtCharacter {
             return;
         }
         if live
-            .map
-            .to_rig(&live.pose, &mut live.rig_pose, &mut live.scratch)
+            .io
+            .from_model(&live.pose, &mut live.rig_pose)
             .is_err()
             || rig::bone_poses(
                 &live.skel,
@@ -490,7 +492,7 @@ impl RsmtCharacter {
                 )));
             }
         };
-        let map = skel.retarget_map(&model, pairs, scale, reference)?;
+        let map = Arc::new(skel.retarget_map(&model, pairs, scale, reference)?);
         let history = start_history(&model, &self.start.to_string())?;
         let mut ch = Character::new(
             Arc::clone(&model),
@@ -506,7 +508,7 @@ impl RsmtCharacter {
         let id = world.bind_mut().core.add(ch);
         Ok(Live {
             id,
-            scratch: map.scratch(),
+            io: rig::pose_io(&map),
             rig_pose: vec![0.0; map.rig_pose_floats()],
             bones: Vec::with_capacity(skel.names.len()),
             model,
@@ -615,13 +617,12 @@ fn record(
     let root = live.root();
     let mut pose = std::mem::take(&mut live.pose);
     let r = rig::model_pose_from_bones(
-        &live.map,
+        &mut live.io,
         &live.skel,
         live.model.skeleton(),
         &local,
         mode,
         root,
-        &mut live.scratch,
         &mut live.rig_pose,
         &mut pose,
     )
