@@ -525,7 +525,7 @@ impl Bundle {
                 bytes.len() - 8
             )));
         }
-        let st = SafeTensors::deserialize(bytes)
+        let file = SafeTensors::deserialize(bytes)
             .map_err(|e| format_err(format!("not a valid safetensors file: {e}")))?;
         // deserialize() does not hand back the metadata; read_metadata is cheap (header only).
         let (_, meta) = SafeTensors::read_metadata(bytes)
@@ -535,10 +535,10 @@ impl Bundle {
         // Integrity first: a damaged tensor is reported as damage, not as whatever rule its
         // garbage happens to break.
         if let Some(digests) = &digests {
-            check_digests(&st, digests)?;
+            check_digests(&file, digests)?;
         }
         validate_manifest(&manifest)?;
-        let c = Self::collect(&manifest, &st, format_version)?;
+        let c = Self::collect(&manifest, &file, format_version)?;
         Ok(Bundle {
             manifest,
             graphs: c.graphs,
@@ -550,15 +550,15 @@ impl Bundle {
         })
     }
 
-    fn collect(m: &Manifest, st: &SafeTensors<'_>, version: u32) -> Result<Contents> {
-        let present: BTreeSet<String> = st.names().into_iter().map(str::to_string).collect();
+    fn collect(m: &Manifest, file: &SafeTensors<'_>, version: u32) -> Result<Contents> {
+        let present: BTreeSet<String> = file.names().into_iter().map(str::to_string).collect();
         let mut expected: BTreeSet<String> = BTreeSet::new();
 
         // Graphs: exactly those the manifest lists.
         let mut graphs = BTreeMap::new();
         for name in m.graphs.keys() {
             let key = format!("graph.{name}");
-            let v = st.tensor(&key).map_err(|_| {
+            let v = file.tensor(&key).map_err(|_| {
                 contract(format!(
                     "manifest lists graph `{name}` but tensor `{key}` is missing"
                 ))
@@ -587,8 +587,8 @@ impl Bundle {
 
         // Statistics (read_f32 has rejected NaN/Inf already).
         let jp = m.pos_joint_count();
-        let pos_mean = read_f32(st, "stats.pos_mean", &[jp, 3], false)?;
-        let pos_std = read_f32(st, "stats.pos_std", &[jp, 3], false)?;
+        let pos_mean = read_f32(file, "stats.pos_mean", &[jp, 3], false)?;
+        let pos_std = read_f32(file, "stats.pos_std", &[jp, 3], false)?;
         if let Some((i, v)) = pos_std.iter().enumerate().find(|(_, v)| **v < 0.999e-3) {
             return Err(contract(format!(
                 "stats.pos_std[{i}] = {v}: the standard deviation is floored at 1e-3"
@@ -596,7 +596,7 @@ impl Bundle {
         }
         expected.insert("stats.pos_mean".into());
         expected.insert("stats.pos_std".into());
-        let rot_stats = read_rot_stats(st, &present, m.joint_count(), version)?;
+        let rot_stats = read_rot_stats(file, &present, m.joint_count(), version)?;
         if rot_stats.is_some() {
             expected.extend(ROT_STATS_TENSORS.iter().map(|k| k.to_string()));
         }
@@ -619,7 +619,7 @@ impl Bundle {
                     .ok_or_else(|| {
                         contract(format!("the style graph declares no output `{out}`"))
                     })?;
-                let v = st.tensor(&key).map_err(|_| {
+                let v = file.tensor(&key).map_err(|_| {
                     contract(format!(
                         "manifest lists style `{name}` but tensor `{key}` is missing"
                     ))
@@ -660,7 +660,7 @@ impl Bundle {
                     });
                 }
                 // Format 2 may store style caches as F16 (widened to f32 here).
-                tensors[i] = read_f32(st, &key, &want, version >= 2)?;
+                tensors[i] = read_f32(file, &key, &want, version >= 2)?;
                 expected.insert(key);
             }
             let style_frames = style_frames.ok_or_else(|| {
@@ -677,7 +677,7 @@ impl Bundle {
         let mut starts = Vec::with_capacity(m.starts.len());
         for name in &m.starts {
             let key = format!("start.{name}");
-            let v = st.tensor(&key).map_err(|_| {
+            let v = file.tensor(&key).map_err(|_| {
                 contract(format!(
                     "manifest lists start `{name}` but tensor `{key}` is missing"
                 ))
@@ -694,7 +694,7 @@ impl Bundle {
                     "`{key}` has {t} poses, expected {MIN_CONTEXT_FRAMES}..={MAX_FRAMES}"
                 )));
             }
-            let poses = read_f32(st, &key, &[t, pf], false)?;
+            let poses = read_f32(file, &key, &[t, pf], false)?;
             starts.push(StartClip { frames: t, poses });
             expected.insert(key);
         }
@@ -801,7 +801,7 @@ const ROT_STATS_TENSORS: [&str; 2] = ["stats.rot_mean", "stats.rot_range"];
 /// `stats.rot_mean` (J, 4) unit quaternions and `stats.rot_range` (J,) in [0, π], both or
 /// neither, format 2 only (docs/bundle.md §5.1).
 fn read_rot_stats(
-    st: &SafeTensors<'_>,
+    file: &SafeTensors<'_>,
     present: &BTreeSet<String>,
     j: usize,
     version: u32,
@@ -826,8 +826,8 @@ fn read_rot_stats(
             "`{mean_key}` and `{range_key}` need bundle format 2 (this bundle is format {version})"
         )));
     }
-    let mean = read_f32(st, mean_key, &[j, 4], false)?;
-    let range = read_f32(st, range_key, &[j], false)?;
+    let mean = read_f32(file, mean_key, &[j, 4], false)?;
+    let range = read_f32(file, range_key, &[j], false)?;
     for (i, q) in mean.chunks_exact(4).enumerate() {
         let n = q.iter().map(|x| x * x).sum::<f32>().sqrt();
         if (n - 1.0).abs() > ROT_UNIT_TOLERANCE {
@@ -850,8 +850,8 @@ fn read_rot_stats(
 
 /// Format 2: every tensor has an `rsmt.digests` entry, every entry names a tensor, and each
 /// tensor's bytes hash to it. Every failure is [`Error::BundleFormat`] naming the tensor.
-fn check_digests(st: &SafeTensors<'_>, digests: &BTreeMap<String, String>) -> Result<()> {
-    let mut names = st.names();
+fn check_digests(file: &SafeTensors<'_>, digests: &BTreeMap<String, String>) -> Result<()> {
+    let mut names = file.names();
     names.sort();
     for name in &names {
         if !digests.contains_key(*name) {
@@ -862,7 +862,7 @@ fn check_digests(st: &SafeTensors<'_>, digests: &BTreeMap<String, String>) -> Re
         }
     }
     for (name, hex) in digests {
-        let Ok(v) = st.tensor(name) else {
+        let Ok(v) = file.tensor(name) else {
             return Err(format_err(format!(
                 "rsmt.digests names tensor `{}`, which the bundle does not have",
                 short(name)
@@ -887,8 +887,13 @@ fn check_digests(st: &SafeTensors<'_>, digests: &BTreeMap<String, String>) -> Re
 
 /// Copies an F32 tensor of exactly `shape` out of the file (or, with `allow_f16`, an F16 one,
 /// widened), checking every value is finite.
-fn read_f32(st: &SafeTensors<'_>, key: &str, shape: &[usize], allow_f16: bool) -> Result<Vec<f32>> {
-    let v = st
+fn read_f32(
+    file: &SafeTensors<'_>,
+    key: &str,
+    shape: &[usize],
+    allow_f16: bool,
+) -> Result<Vec<f32>> {
+    let v = file
         .tensor(key)
         .map_err(|_| contract(format!("tensor `{key}` is missing")))?;
     let width = match v.dtype() {
@@ -1166,14 +1171,14 @@ pub fn validate_manifest(m: &Manifest) -> Result<()> {
             m.noise.t_period, m.noise.t_zero
         )));
     }
-    let sc = &m.style_clip;
-    if (sc.min_frames as usize) < MIN_CONTEXT_FRAMES
-        || sc.min_frames > sc.max_frames
-        || sc.max_frames as u64 > MAX_FRAMES
+    let clip = &m.style_clip;
+    if (clip.min_frames as usize) < MIN_CONTEXT_FRAMES
+        || clip.min_frames > clip.max_frames
+        || clip.max_frames as u64 > MAX_FRAMES
     {
         return Err(contract(format!(
             "style_clip {}..{} frames: need {MIN_CONTEXT_FRAMES} <= min_frames <= max_frames <= {MAX_FRAMES}",
-            sc.min_frames, sc.max_frames
+            clip.min_frames, clip.max_frames
         )));
     }
 

@@ -112,6 +112,17 @@ pub fn check_finite(what: &str, values: &[f32]) -> Result<()> {
     }
 }
 
+/// The message of a caught panic payload (a `&str` or a `String`, as `panic!` makes them).
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "non-string panic payload".to_string()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -15,7 +15,7 @@ use std::sync::Arc;
 use tract_onnx::prelude::*;
 
 use crate::bundle::{Bundle, Dim, GraphDesc, Manifest, STYLE_OUTPUTS, shape_string};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, panic_message};
 
 mod compact;
 mod ops;
@@ -146,16 +146,6 @@ pub struct Graph {
 
 fn tract_err(graph: &str, stage: &str, e: impl std::fmt::Display) -> Error {
     Error::BundleFormat(format!("graph `{graph}`: {stage}: {e:#}"))
-}
-
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = p.downcast_ref::<&str>() {
-        (*s).to_string()
-    } else if let Some(s) = p.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "unknown panic".to_string()
-    }
 }
 
 impl Graph {
@@ -388,9 +378,9 @@ fn desc_len(d: Option<&crate::bundle::TensorDesc>, sizes: &Sizes, side: &str) ->
 /// fixed dimension; a dimension the manifest calls symbolic must not be fixed in the model.
 fn check_onnx_io(graph: &str, model: &TypedModel, declared: &GraphDesc) -> Result<()> {
     let bad = |m: String| Error::BundleContract(format!("graph `{graph}`: {m}"));
-    let tr = |e: TractError| tract_err(graph, "reading I/O", e);
-    let ins = model.input_outlets().map_err(tr)?;
-    let outs = model.output_outlets().map_err(tr)?;
+    let io_err = |e: TractError| tract_err(graph, "reading I/O", e);
+    let ins = model.input_outlets().map_err(io_err)?;
+    let outs = model.output_outlets().map_err(io_err)?;
     for (side, outlets, descs) in [
         ("input", ins, &declared.inputs),
         ("output", outs, &declared.outputs),
@@ -411,7 +401,7 @@ fn check_onnx_io(graph: &str, model: &TypedModel, declared: &GraphDesc) -> Resul
                     desc.name
                 )));
             }
-            let fact = model.outlet_fact(*outlet).map_err(tr)?;
+            let fact = model.outlet_fact(*outlet).map_err(io_err)?;
             if fact.datum_type != f32::datum_type() {
                 return Err(bad(format!(
                     "{side} `{got_name}` is {:?}, expected f32",
@@ -638,8 +628,8 @@ impl GraphState {
             }
             Err(p) => {
                 // Start afresh after a panic.
-                if let Ok(st) = g.plan.spawn() {
-                    self.state = st;
+                if let Ok(fresh) = g.plan.spawn() {
+                    self.state = fresh;
                 }
                 return Err(Error::Inference(format!(
                     "graph `{name}`: tract panicked: {}",
@@ -826,10 +816,10 @@ impl Nets {
     /// Runs each graph once at batch 1 on zeros (the step graph on the style graph's own
     /// caches) and checks that every output has the expected shape and is finite.
     pub fn dry_run(&self, m: &Manifest) -> Result<()> {
-        let check = |st: &GraphState, sizes: &Sizes| -> Result<()> {
-            let g = st.graph();
+        let check = |state: &GraphState, sizes: &Sizes| -> Result<()> {
+            let g = state.graph();
             for (i, d) in g.outputs().iter().enumerate() {
-                let shape = st.output_shape(i)?;
+                let shape = state.output_shape(i)?;
                 let want: Vec<usize> = d
                     .shape
                     .iter()
@@ -842,7 +832,7 @@ impl Nets {
                         d.name
                     )));
                 }
-                let v = st.output(i)?;
+                let v = state.output(i)?;
                 if let Some(k) = v.iter().position(|x| !x.is_finite()) {
                     return Err(Error::BundleContract(format!(
                         "dry run: graph `{}` output `{}`[{k}] = {} on zero input",
@@ -860,16 +850,16 @@ impl Nets {
                 .collect()
         };
         let run = |g: &Graph, sizes: Sizes| -> Result<GraphState> {
-            let mut st = g.spawn()?;
+            let mut state = g.spawn()?;
             let data = zeros(g, &sizes)?;
             let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
-            st.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
-            Ok(st)
+            state.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
+            Ok(state)
         };
 
         // style: a clip of the shortest accepted length.
         let frames = (m.style_clip.min_frames as usize).saturating_sub(1).max(1);
-        let st = run(
+        let style = run(
             &self.style,
             Sizes {
                 batch: 1,
@@ -877,12 +867,12 @@ impl Nets {
                 style_frames: 0,
             },
         )?;
-        let sf = st
+        let style_frames = style
             .output_shape(io::style::FILM1_KEYS)?
             .get(1)
             .copied()
             .unwrap_or(0);
-        if sf == 0 {
+        if style_frames == 0 {
             return Err(Error::BundleContract(format!(
                 "dry run: the style graph gives no key frames for a {frames}-column clip"
             )));
@@ -890,43 +880,45 @@ impl Nets {
         let style_sizes = Sizes {
             batch: 1,
             frames,
-            style_frames: sf,
+            style_frames,
         };
-        check(&st, &style_sizes)?;
+        check(&style, &style_sizes)?;
         let caches: Vec<Vec<f32>> = (0..STYLE_OUTPUTS.len())
-            .map(|i| st.output(i).map(<[f32]>::to_vec))
+            .map(|i| style.output(i).map(<[f32]>::to_vec))
             .collect::<Result<_>>()?;
 
         for g in [&self.target, &self.phase]
             .into_iter()
             .chain(self.pae.as_ref())
         {
-            let st = run(g, Sizes::batch(1))?;
-            check(&st, &Sizes::batch(1))?;
+            let state = run(g, Sizes::batch(1))?;
+            check(&state, &Sizes::batch(1))?;
         }
 
         // step: zeros, with the style caches above.
         let sizes = Sizes {
             batch: 1,
             frames: 0,
-            style_frames: sf,
+            style_frames,
         };
         let mut data = zeros(&self.step, &sizes)?;
         for (k, c) in caches.into_iter().enumerate() {
             data[io::step::FILM_FIRST + k] = c;
         }
-        let mut st = self.step.spawn()?;
+        let mut state = self.step.spawn()?;
         let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
-        st.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
-        check(&st, &sizes)?;
+        state.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
+        check(&state, &sizes)?;
         // The shared-style plan must give what the per-row one does (at batch 1 the inputs
         // are the same tensors).
         if let Some(g) = &self.step_shared {
-            let mut sh = g.spawn()?;
-            sh.run(&sizes, &refs).map_err(|e| e.context("dry run"))?;
-            check(&sh, &sizes)?;
+            let mut shared = g.spawn()?;
+            shared
+                .run(&sizes, &refs)
+                .map_err(|e| e.context("dry run"))?;
+            check(&shared, &sizes)?;
             for (i, d) in g.outputs().iter().enumerate() {
-                let (a, b) = (st.output(i)?, sh.output(i)?);
+                let (a, b) = (state.output(i)?, shared.output(i)?);
                 let worst = a
                     .iter()
                     .zip(b)

@@ -68,7 +68,8 @@ pub unsafe fn pose_arg<'a>(
     Ok(s)
 }
 
-/// A pose output argument: non-NULL, `n == want`, aligned.
+/// A pose output argument the caller checked is not NULL (before the checks that come after
+/// that one): `n == want`, aligned.
 ///
 /// # Safety
 /// A non-NULL `p` must point to `n` writable floats.
@@ -78,9 +79,6 @@ pub unsafe fn pose_out_arg<'a>(
     want: usize,
     what: &'static str,
 ) -> Result<&'a mut [f32]> {
-    if p.is_null() {
-        return Err(Error::NullArgument(what.into()));
-    }
     if n != want {
         return Err(Error::WrongSize(format!(
             "{what}: {n} floats, this character's poses have {want}"

@@ -512,7 +512,12 @@ pub unsafe extern "C" fn rsmt_step(
     n: usize,
     flags: *mut u32,
 ) -> RsmtStatus {
-    ffi_boundary!({ unsafe { step_into(character, pose_out, n, flags, |ch, out| ch.step(out)) } })
+    ffi_boundary!({
+        if pose_out.is_null() {
+            return Err(Error::NullArgument("pose_out".into()));
+        }
+        unsafe { step_into(character, pose_out, n, flags, |ch, out| ch.step(out)) }
+    })
 }
 
 /// Advances by `dt_seconds` of engine time (finite, >= 0): steps the model as many frames as
@@ -551,8 +556,9 @@ pub unsafe extern "C" fn rsmt_advance(
     })
 }
 
-/// The shared body of `rsmt_step` and `rsmt_advance`: checks the outputs, runs `run` (through
-/// the character's conversion into the caller's layout) and writes the flags.
+/// The shared body of `rsmt_step` and `rsmt_advance`, after their checks that come first
+/// (`pose_out` not NULL): checks the other outputs, runs `run` (through the character's
+/// conversion into the caller's layout) and writes the flags.
 ///
 /// # Safety
 /// As `rsmt_step`.
@@ -563,9 +569,6 @@ unsafe fn step_into(
     flags: *mut u32,
     run: impl FnOnce(&mut Character, &mut [f32]) -> Result<StepFlags>,
 ) -> Result<()> {
-    if pose_out.is_null() {
-        return Err(Error::NullArgument("pose_out".into()));
-    }
     let flags = opt_out(flags, "flags")?;
     with_character(character, |c| {
         let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
@@ -641,6 +644,9 @@ pub unsafe extern "C" fn rsmt_get_pose(
 ) -> RsmtStatus {
     ffi_boundary!({
         with_character(character, |c| {
+            if pose_out.is_null() {
+                return Err(Error::NullArgument("pose_out".into()));
+            }
             let out = unsafe { pose_out_arg(pose_out, n, c.pose_floats(), "pose_out") }?;
             c.current_pose(out)
         })

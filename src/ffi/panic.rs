@@ -1,17 +1,6 @@
 //! The one panic boundary every exported function goes through.
 
-use crate::error::Error;
-
-/// Turns a caught panic payload into its message.
-pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
-    if let Some(s) = p.downcast_ref::<&str>() {
-        (*s).to_string()
-    } else if let Some(s) = p.downcast_ref::<String>() {
-        s.clone()
-    } else {
-        "non-string panic payload".to_string()
-    }
-}
+use crate::error::{Error, panic_message};
 
 /// Records a caught panic as the last error and gives the error.
 pub fn panic_error(p: &(dyn std::any::Any + Send)) -> Error {
