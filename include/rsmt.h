@@ -69,6 +69,12 @@
  * VERSIONING
  *   RSMT_ABI_VERSION is the header's (major << 16) | minor; rsmt_abi_version() the library's.
  *   Structs that start with struct_size must have it set to sizeof(the struct) by the caller.
+ *   ABI 1.5 renamed the getters that had no verb after the other getters' rsmt_get_<object>_*
+ *   pattern: rsmt_model_joint_name -> rsmt_get_model_joint_name, likewise the model's
+ *   style_name, start_name, name, licence, joint_parents and joint_offsets, and
+ *   rsmt_retarget_bone_joint -> rsmt_get_retarget_bone_joint. The old names stay, deprecated
+ *   (RSMT_DEPRECATED, a compiler warning where the compiler has one; define
+ *   RSMT_DEPRECATED(note) as nothing before including this header to silence it), until ABI 2.
  */
 
 #ifndef RSMT_H
@@ -78,6 +84,15 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#ifndef RSMT_DEPRECATED
+#if defined(__GNUC__) || defined(__clang__)
+#define RSMT_DEPRECATED(note) __attribute__((deprecated(note)))
+#elif defined(_MSC_VER)
+#define RSMT_DEPRECATED(note) __declspec(deprecated(note))
+#else
+#define RSMT_DEPRECATED(note)
+#endif
+#endif
 
 /**
  * ABI major version: bumped on any incompatible change to this header.
@@ -87,13 +102,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 4
+#define RSMT_ABI_VERSION_MINOR 5
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65540
+#define RSMT_ABI_VERSION 65541
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -319,7 +334,7 @@ typedef struct rsmt_character_desc {
      */
     uint32_t convention;
     /**
-     * Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_model_start_name`
+     * Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_get_model_start_name`
      * lists them), or NULL. At most one of `start_name` and `history` may be set; with
      * neither, the character starts on the model's first built-in start clip. Default NULL.
      */
@@ -512,7 +527,7 @@ typedef struct rsmt_model_info {
      */
     uint32_t struct_size;
     /**
-     * Joints J, in bundle order (see `rsmt_model_joint_name`); joint 0 is the hips.
+     * Joints J, in bundle order (see `rsmt_get_model_joint_name`); joint 0 is the hips.
      */
     uint32_t joint_count;
     /**
@@ -540,11 +555,11 @@ typedef struct rsmt_model_info {
     uint32_t min_style_clip_frames;
     uint32_t max_style_clip_frames;
     /**
-     * Built-in styles (`rsmt_model_style_name`).
+     * Built-in styles (`rsmt_get_model_style_name`).
      */
     uint32_t style_count;
     /**
-     * Built-in start clips (`rsmt_model_start_name`).
+     * Built-in start clips (`rsmt_get_model_start_name`).
      */
     uint32_t start_count;
     /**
@@ -631,7 +646,7 @@ typedef struct rsmt_rig_desc {
     const float *rest_offsets;
     /**
      * `2 * pair_count` NUL-terminated names, alternating model joint name
-     * (`rsmt_model_joint_name`) and rig bone name: matched before any automatic match.
+     * (`rsmt_get_model_joint_name`) and rig bone name: matched before any automatic match.
      * May be NULL when `pair_count` is 0. Default NULL.
      */
     const char *const *pairs;
@@ -1142,60 +1157,60 @@ rsmt_status rsmt_get_model_info(rsmt_model model,
  * # Safety
  * `buf` must point to `len` writable bytes; `needed`, if not NULL, to a writable `size_t`.
  */
-rsmt_status rsmt_model_joint_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_joint_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
  * Copies the name of built-in style `index` (display order, 0 <= index < style_count); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_style_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_style_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
  * Copies the name of built-in start clip `index` (0 <= index < start_count); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_start_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_start_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
- * Copies the model's short name (manifest `name`); as `rsmt_model_joint_name`.
+ * Copies the model's short name (manifest `name`); as `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_name(rsmt_model model,
-                            char *buf,
-                            size_t len,
-                            size_t *needed);
+rsmt_status rsmt_get_model_name(rsmt_model model,
+                                char *buf,
+                                size_t len,
+                                size_t *needed);
 
 /**
  * Copies the model's licence text (what its weights, styles and clips may be used for); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_licence(rsmt_model model,
-                               char *buf,
-                               size_t len,
-                               size_t *needed);
+rsmt_status rsmt_get_model_licence(rsmt_model model,
+                                   char *buf,
+                                   size_t len,
+                                   size_t *needed);
 
 /**
  * Copies the parent index of every joint into `parents` (`count` >= joint_count entries;
@@ -1205,15 +1220,15 @@ rsmt_status rsmt_model_licence(rsmt_model model,
  * # Safety
  * `parents` must point to `count` writable `int32_t`; `needed`, if not NULL, to a `size_t`.
  */
-rsmt_status rsmt_model_joint_parents(rsmt_model model,
-                                     int32_t *parents,
-                                     size_t count,
-                                     size_t *needed);
+rsmt_status rsmt_get_model_joint_parents(rsmt_model model,
+                                         int32_t *parents,
+                                         size_t count,
+                                         size_t *needed);
 
 /**
  * Copies every joint's rest offset from its parent into `offsets` (`count` >= 3 * joint_count
  * floats, x y z per joint, bundle order) in `convention`'s axes and units: with
- * `rsmt_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
+ * `rsmt_get_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
  * IK or debug drawing. Offset 0 is the hips' rest position above the root. With a smaller
  * `count` returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing (a size query with
  * `offsets` NULL and `count` 0 returns `RSMT_STATUS_OK`); `*needed` (may be NULL) gets
@@ -1222,6 +1237,94 @@ rsmt_status rsmt_model_joint_parents(rsmt_model model,
  * # Safety
  * `offsets` must point to `count` writable floats; `needed`, if not NULL, to a `size_t`.
  */
+rsmt_status rsmt_get_model_joint_offsets(rsmt_model model,
+                                         uint32_t convention,
+                                         float *offsets,
+                                         size_t count,
+                                         size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_name in ABI 1.5")
+rsmt_status rsmt_model_joint_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_style_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_style_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_style_name in ABI 1.5")
+rsmt_status rsmt_model_style_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_start_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_start_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_start_name in ABI 1.5")
+rsmt_status rsmt_model_start_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_name in ABI 1.5")
+rsmt_status rsmt_model_name(rsmt_model model,
+                            char *buf,
+                            size_t len,
+                            size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_licence`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_licence`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_licence in ABI 1.5")
+rsmt_status rsmt_model_licence(rsmt_model model,
+                               char *buf,
+                               size_t len,
+                               size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_parents`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_parents`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_parents in ABI 1.5")
+rsmt_status rsmt_model_joint_parents(rsmt_model model,
+                                     int32_t *parents,
+                                     size_t count,
+                                     size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_offsets`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_offsets`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_offsets in ABI 1.5")
 rsmt_status rsmt_model_joint_offsets(rsmt_model model,
                                      uint32_t convention,
                                      float *offsets,
@@ -1279,12 +1382,23 @@ rsmt_status rsmt_get_retarget_info(rsmt_retarget retarget,
 
 /**
  * Writes into `*joint` the model joint that drives rig bone `bone` (an index into the model's
- * joints, `rsmt_model_joint_name`), or -1 when the bone keeps its rest pose.
+ * joints, `rsmt_get_model_joint_name`), or -1 when the bone keeps its rest pose.
  * `RSMT_STATUS_INVALID_ARGUMENT` for a bone out of range; `*joint` is unchanged on error.
  *
  * # Safety
  * `joint` must point to a writable `int32_t`.
  */
+rsmt_status rsmt_get_retarget_bone_joint(rsmt_retarget retarget,
+                                         uint32_t bone,
+                                         int32_t *joint);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_retarget_bone_joint`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_retarget_bone_joint`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_retarget_bone_joint in ABI 1.5")
 rsmt_status rsmt_retarget_bone_joint(rsmt_retarget retarget,
                                      uint32_t bone,
                                      int32_t *joint);
@@ -1390,7 +1504,7 @@ rsmt_status rsmt_create_style(rsmt_model model,
 
 /**
  * Returns in `*out` a new handle to the built-in style `name` of `model` (the names are listed
- * by `rsmt_model_style_name`). Every call gives a new handle to the same shared, immutable
+ * by `rsmt_get_model_style_name`). Every call gives a new handle to the same shared, immutable
  * style; destroy each with `rsmt_destroy_style`.
  *
  * `name`: NUL-terminated UTF-8, never NULL. An unknown name returns

@@ -1473,23 +1473,23 @@ mod c_api {
 
         for j in 0..ia.joint_count {
             assert_eq!(
-                name_of(rsmt_model_joint_name, a, j).unwrap(),
+                name_of(rsmt_get_model_joint_name, a, j).unwrap(),
                 man.skeleton.joints[j as usize]
             );
         }
         assert_eq!(
-            name_of(rsmt_model_joint_name, a, ia.joint_count).unwrap_err(),
+            name_of(rsmt_get_model_joint_name, a, ia.joint_count).unwrap_err(),
             S::InvalidArgument
         );
         for s in 0..ia.style_count {
             assert_eq!(
-                name_of(rsmt_model_style_name, a, s).unwrap(),
+                name_of(rsmt_get_model_style_name, a, s).unwrap(),
                 man.styles[s as usize]
             );
         }
         for s in 0..ia.start_count {
             assert_eq!(
-                name_of(rsmt_model_start_name, a, s).unwrap(),
+                name_of(rsmt_get_model_start_name, a, s).unwrap(),
                 man.starts[s as usize]
             );
         }
@@ -1497,7 +1497,7 @@ mod c_api {
         let mut buf = [0x55u8; 3];
         let mut needed = 0usize;
         let s =
-            unsafe { rsmt_model_joint_name(a, 0, buf.as_mut_ptr() as *mut c_char, 3, &mut needed) };
+            unsafe { rsmt_get_model_joint_name(a, 0, buf.as_mut_ptr() as *mut c_char, 3, &mut needed) };
         assert_eq!(s, S::BufferTooSmall);
         assert_eq!(needed, man.skeleton.joints[0].len() + 1);
         assert_eq!(
@@ -1511,24 +1511,24 @@ mod c_api {
         let mut needed = 0usize;
         let mut nbuf = [0u8; 256];
         assert_eq!(
-            unsafe { rsmt_model_licence(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed) },
+            unsafe { rsmt_get_model_licence(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed) },
             S::Ok
         );
         assert_eq!(&nbuf[..needed - 1], man.licence.as_bytes());
         assert_eq!(
-            unsafe { rsmt_model_name(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed) },
+            unsafe { rsmt_get_model_name(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed) },
             S::Ok
         );
         assert_eq!(&nbuf[..needed - 1], man.name.as_bytes());
         let mut parents = vec![0i32; man.joint_count()];
         assert_eq!(
-            unsafe { rsmt_model_joint_parents(a, parents.as_mut_ptr(), 1, &mut needed) },
+            unsafe { rsmt_get_model_joint_parents(a, parents.as_mut_ptr(), 1, &mut needed) },
             S::BufferTooSmall
         );
         assert_eq!(needed, man.joint_count());
         assert_eq!(
             unsafe {
-                rsmt_model_joint_parents(a, parents.as_mut_ptr(), parents.len(), &mut needed)
+                rsmt_get_model_joint_parents(a, parents.as_mut_ptr(), parents.len(), &mut needed)
             },
             S::Ok
         );

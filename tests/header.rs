@@ -74,7 +74,7 @@ int rsmt_header_uses(void) {
     char buf[8];
     info.struct_size = (uint32_t)sizeof info;
     s = rsmt_get_model_info(model, &info);
-    s = rsmt_model_joint_name(model, 0, buf, sizeof buf, &needed);
+    s = rsmt_get_model_joint_name(model, 0, buf, sizeof buf, &needed);
     s = rsmt_last_error(buf, sizeof buf, &needed);
     return (int)s + (int)RSMT_STATUS_OK + (int)(RSMT_ABI_VERSION >> 16) + (rsmt_status_string(s) != NULL);
 }
@@ -160,7 +160,7 @@ int main(void) {{
         CHECK(rsmt_get_model_info(m, &info) == RSMT_STATUS_OK);
         CHECK(info.pose_floats == 10 + 4 * info.joint_count && info.fps > 0.0f);
         CHECK(info.struct_size == sizeof info);
-        CHECK(rsmt_model_joint_name(m, 0, buf, sizeof buf, &needed) == RSMT_STATUS_OK);
+        CHECK(rsmt_get_model_joint_name(m, 0, buf, sizeof buf, &needed) == RSMT_STATUS_OK);
         CHECK(needed == strlen(buf) + 1);
         CHECK(rsmt_destroy_model(m) == RSMT_STATUS_OK);
         CHECK(rsmt_get_model_info(m, &info) == RSMT_STATUS_STALE_HANDLE);

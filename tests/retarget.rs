@@ -247,7 +247,7 @@ fn a_rig_in_other_rest_frames_and_scale_moves_as_the_model_within_a_millimetre()
     assert!((ri.scale - SCALE).abs() < 1e-4, "{}", ri.scale);
     for (bone, want) in [(0u32, -1), (1, 0), (ri.bone_count - 1, -1), (5, 4)] {
         let mut j = 99;
-        ok(unsafe { rsmt_retarget_bone_joint(rt, bone, &mut j) });
+        ok(unsafe { rsmt_get_retarget_bone_joint(rt, bone, &mut j) });
         assert_eq!(j, want, "bone {bone}");
     }
 
@@ -476,11 +476,11 @@ fn retarget_errors_leave_nothing_behind() {
     fails(unsafe { rsmt_get_retarget_info(rt, &mut i) }, S::WrongSize);
     let mut j = 5;
     fails(
-        unsafe { rsmt_retarget_bone_joint(rt, nr as u32, &mut j) },
+        unsafe { rsmt_get_retarget_bone_joint(rt, nr as u32, &mut j) },
         S::InvalidArgument,
     );
     fails(
-        unsafe { rsmt_retarget_bone_joint(rt, 0, std::ptr::null_mut()) },
+        unsafe { rsmt_get_retarget_bone_joint(rt, 0, std::ptr::null_mut()) },
         S::NullArgument,
     );
     assert_eq!(j, 5);

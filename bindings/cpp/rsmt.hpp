@@ -495,7 +495,7 @@ class Retarget {
     /// The model joint driving rig bone `bone`, or -1 when it keeps its rest pose.
     Ret<int32_t> bone_joint(uint32_t bone) const {
         int32_t j = -1;
-        RSMT_HPP_CHECK_(rsmt_retarget_bone_joint(id_, bone, &j));
+        RSMT_HPP_CHECK_(rsmt_get_retarget_bone_joint(id_, bone, &j));
         return j;
     }
     /// A model pose into a rig pose, both in `convention`.
@@ -887,21 +887,27 @@ class Model {
         return info;
     }
 
-    Ret<std::string> name() const { return text(rsmt_model_name); }
-    Ret<std::string> licence() const { return text(rsmt_model_licence); }
+    Ret<std::string> name() const { return text(rsmt_get_model_name); }
+    Ret<std::string> licence() const { return text(rsmt_get_model_licence); }
     /// Name of joint `index` (bundle order).
-    Ret<std::string> joint_name(uint32_t index) const { return text(rsmt_model_joint_name, index); }
+    Ret<std::string> joint_name(uint32_t index) const {
+        return text(rsmt_get_model_joint_name, index);
+    }
     /// Name of built-in style `index`.
-    Ret<std::string> style_name(uint32_t index) const { return text(rsmt_model_style_name, index); }
+    Ret<std::string> style_name(uint32_t index) const {
+        return text(rsmt_get_model_style_name, index);
+    }
     /// Name of built-in start clip `index`.
-    Ret<std::string> start_name(uint32_t index) const { return text(rsmt_model_start_name, index); }
+    Ret<std::string> start_name(uint32_t index) const {
+        return text(rsmt_get_model_start_name, index);
+    }
     /// Parent index of every joint (-1 for joint 0).
     Ret<std::vector<int32_t>> joint_parents() const {
         size_t needed = 0;
-        const Status probe = rsmt_model_joint_parents(id_, nullptr, 0, &needed);
+        const Status probe = rsmt_get_model_joint_parents(id_, nullptr, 0, &needed);
         if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
         std::vector<int32_t> parents(needed);
-        RSMT_HPP_CHECK_(rsmt_model_joint_parents(id_, parents.data(), parents.size(), &needed));
+        RSMT_HPP_CHECK_(rsmt_get_model_joint_parents(id_, parents.data(), parents.size(), &needed));
         return parents;
     }
     /// Every joint's rest offset from its parent, x y z per joint (3 * joint_count floats,
@@ -909,11 +915,11 @@ class Model {
     /// hips' rest position above the root. With joint_parents(), the model's skeleton.
     Ret<std::vector<float>> joint_offsets(uint32_t convention = RSMT_CONVENTION_NATIVE) const {
         size_t needed = 0;
-        const Status probe = rsmt_model_joint_offsets(id_, convention, nullptr, 0, &needed);
+        const Status probe = rsmt_get_model_joint_offsets(id_, convention, nullptr, 0, &needed);
         if (probe != RSMT_STATUS_BUFFER_TOO_SMALL) RSMT_HPP_CHECK_(probe);
         std::vector<float> offsets(needed);
         RSMT_HPP_CHECK_(
-            rsmt_model_joint_offsets(id_, convention, offsets.data(), offsets.size(), &needed));
+            rsmt_get_model_joint_offsets(id_, convention, offsets.data(), offsets.size(), &needed));
         return offsets;
     }
 

@@ -302,8 +302,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 4;
-        public const uint RSMT_ABI_VERSION = 65540;
+        public const uint RSMT_ABI_VERSION_MINOR = 5;
+        public const uint RSMT_ABI_VERSION = 65541;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -353,19 +353,19 @@ namespace Rsmt
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_get_model_info(ulong model, ModelInfo* info);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_joint_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        public static extern Status rsmt_get_model_joint_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_style_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        public static extern Status rsmt_get_model_style_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_start_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
+        public static extern Status rsmt_get_model_start_name(ulong model, uint index, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_name(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
+        public static extern Status rsmt_get_model_name(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_licence(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
+        public static extern Status rsmt_get_model_licence(ulong model, byte* buf, UIntPtr len, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_joint_parents(ulong model, int* parents, UIntPtr count, UIntPtr* needed);
+        public static extern Status rsmt_get_model_joint_parents(ulong model, int* parents, UIntPtr count, UIntPtr* needed);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_model_joint_offsets(ulong model, uint convention, float* offsets, UIntPtr count, UIntPtr* needed);
+        public static extern Status rsmt_get_model_joint_offsets(ulong model, uint convention, float* offsets, UIntPtr count, UIntPtr* needed);
 
         // Styles
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -429,7 +429,7 @@ namespace Rsmt
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_get_retarget_info(ulong retarget, RetargetInfo* info);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
-        public static extern Status rsmt_retarget_bone_joint(ulong retarget, uint bone, int* joint);
+        public static extern Status rsmt_get_retarget_bone_joint(ulong retarget, uint bone, int* joint);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_retarget_to_rig(ulong retarget, uint convention, float* model_pose, UIntPtr n, float* rig_pose_out, UIntPtr m);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -739,11 +739,11 @@ namespace Rsmt
 
         public int PoseFloats { get { return (int)Info.PoseFloats; } }
 
-        public string Name { get { return Str((b, l, n) => NativeMethods.rsmt_model_name(Id, b, l, n)); } }
-        public string Licence { get { return Str((b, l, n) => NativeMethods.rsmt_model_licence(Id, b, l, n)); } }
-        public string JointName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_joint_name(Id, (uint)index, b, l, n)); }
-        public string StyleName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_style_name(Id, (uint)index, b, l, n)); }
-        public string StartName(int index) { return Str((b, l, n) => NativeMethods.rsmt_model_start_name(Id, (uint)index, b, l, n)); }
+        public string Name { get { return Str((b, l, n) => NativeMethods.rsmt_get_model_name(Id, b, l, n)); } }
+        public string Licence { get { return Str((b, l, n) => NativeMethods.rsmt_get_model_licence(Id, b, l, n)); } }
+        public string JointName(int index) { return Str((b, l, n) => NativeMethods.rsmt_get_model_joint_name(Id, (uint)index, b, l, n)); }
+        public string StyleName(int index) { return Str((b, l, n) => NativeMethods.rsmt_get_model_style_name(Id, (uint)index, b, l, n)); }
+        public string StartName(int index) { return Str((b, l, n) => NativeMethods.rsmt_get_model_start_name(Id, (uint)index, b, l, n)); }
 
         string Str(Library.TextCall call)
         {
@@ -756,12 +756,12 @@ namespace Rsmt
         public int[] JointParents()
         {
             UIntPtr needed = UIntPtr.Zero;
-            Status probe = NativeMethods.rsmt_model_joint_parents(Id, null, UIntPtr.Zero, &needed);
+            Status probe = NativeMethods.rsmt_get_model_joint_parents(Id, null, UIntPtr.Zero, &needed);
             if (probe != Status.BufferTooSmall) Library.Check(probe);
             int[] parents = new int[(int)needed.ToUInt64()];
             fixed (int* p = parents)
             {
-                Library.Check(NativeMethods.rsmt_model_joint_parents(Id, p, (UIntPtr)parents.Length, &needed));
+                Library.Check(NativeMethods.rsmt_get_model_joint_parents(Id, p, (UIntPtr)parents.Length, &needed));
             }
             GC.KeepAlive(this);
             return parents;
@@ -775,12 +775,12 @@ namespace Rsmt
         public float[] JointOffsets(Convention convention = Convention.Native)
         {
             UIntPtr needed = UIntPtr.Zero;
-            Status probe = NativeMethods.rsmt_model_joint_offsets(Id, (uint)convention, null, UIntPtr.Zero, &needed);
+            Status probe = NativeMethods.rsmt_get_model_joint_offsets(Id, (uint)convention, null, UIntPtr.Zero, &needed);
             if (probe != Status.BufferTooSmall) Library.Check(probe);
             float[] offsets = new float[(int)needed.ToUInt64()];
             fixed (float* p = offsets)
             {
-                Library.Check(NativeMethods.rsmt_model_joint_offsets(Id, (uint)convention, p, (UIntPtr)offsets.Length, &needed));
+                Library.Check(NativeMethods.rsmt_get_model_joint_offsets(Id, (uint)convention, p, (UIntPtr)offsets.Length, &needed));
             }
             GC.KeepAlive(this);
             return offsets;
@@ -1403,7 +1403,7 @@ namespace Rsmt
         {
             Library.Require(bone >= 0, Status.InvalidArgument, "bone is negative");
             int j = 0;
-            Status s = NativeMethods.rsmt_retarget_bone_joint(Id, (uint)bone, &j);
+            Status s = NativeMethods.rsmt_get_retarget_bone_joint(Id, (uint)bone, &j);
             GC.KeepAlive(this);
             Library.Check(s);
             return j;

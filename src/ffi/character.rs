@@ -82,7 +82,7 @@ pub struct RsmtCharacterDesc {
     /// Convention of every pose in and out of this character (`history` here, and every later
     /// call): one of `RSMT_CONVENTION_*`. Default: `RSMT_CONVENTION_NATIVE`.
     pub convention: u32,
-    /// Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_model_start_name`
+    /// Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_get_model_start_name`
     /// lists them), or NULL. At most one of `start_name` and `history` may be set; with
     /// neither, the character starts on the model's first built-in start clip. Default NULL.
     pub start_name: *const c_char,

@@ -37,10 +37,10 @@ pub type RsmtRetarget = u64;
 /// ABI major version: bumped on any incompatible change to this header.
 pub const RSMT_ABI_VERSION_MAJOR: u32 = 1;
 /// ABI minor version: bumped when functions or struct fields are added compatibly.
-pub const RSMT_ABI_VERSION_MINOR: u32 = 4;
+pub const RSMT_ABI_VERSION_MINOR: u32 = 5;
 /// `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
 /// majors must be equal and the library's minor at least the header's.
-pub const RSMT_ABI_VERSION: u32 = 0x0001_0004;
+pub const RSMT_ABI_VERSION: u32 = 0x0001_0005;
 
 const _: () = assert!(RSMT_ABI_VERSION == (RSMT_ABI_VERSION_MAJOR << 16) | RSMT_ABI_VERSION_MINOR);
 

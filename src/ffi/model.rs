@@ -30,7 +30,7 @@ pub fn get_model(model: RsmtModel) -> Result<std::sync::Arc<Model>> {
 pub struct RsmtModelInfo {
     /// In: `sizeof(rsmt_model_info)`. Unchanged by the call.
     pub struct_size: u32,
-    /// Joints J, in bundle order (see `rsmt_model_joint_name`); joint 0 is the hips.
+    /// Joints J, in bundle order (see `rsmt_get_model_joint_name`); joint 0 is the hips.
     pub joint_count: u32,
     /// Joints whose positions the networks predict (Jp).
     pub pos_joint_count: u32,
@@ -46,9 +46,9 @@ pub struct RsmtModelInfo {
     /// Poses a style clip may have.
     pub min_style_clip_frames: u32,
     pub max_style_clip_frames: u32,
-    /// Built-in styles (`rsmt_model_style_name`).
+    /// Built-in styles (`rsmt_get_model_style_name`).
     pub style_count: u32,
-    /// Built-in start clips (`rsmt_model_start_name`).
+    /// Built-in start clips (`rsmt_get_model_start_name`).
     pub start_count: u32,
     /// Minimum poses in a start history (the context length).
     pub min_start_frames: u32,
@@ -376,7 +376,7 @@ fn indexed_name<'a>(list: &'a [String], index: u32, what: &str) -> Result<&'a st
 /// # Safety
 /// `buf` must point to `len` writable bytes; `needed`, if not NULL, to a writable `size_t`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_joint_name(
+pub unsafe extern "C" fn rsmt_get_model_joint_name(
     model: RsmtModel,
     index: u32,
     buf: *mut c_char,
@@ -391,12 +391,12 @@ pub unsafe extern "C" fn rsmt_model_joint_name(
 }
 
 /// Copies the name of built-in style `index` (display order, 0 <= index < style_count); as
-/// `rsmt_model_joint_name`.
+/// `rsmt_get_model_joint_name`.
 ///
 /// # Safety
-/// As `rsmt_model_joint_name`.
+/// As `rsmt_get_model_joint_name`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_style_name(
+pub unsafe extern "C" fn rsmt_get_model_style_name(
     model: RsmtModel,
     index: u32,
     buf: *mut c_char,
@@ -411,12 +411,12 @@ pub unsafe extern "C" fn rsmt_model_style_name(
 }
 
 /// Copies the name of built-in start clip `index` (0 <= index < start_count); as
-/// `rsmt_model_joint_name`.
+/// `rsmt_get_model_joint_name`.
 ///
 /// # Safety
-/// As `rsmt_model_joint_name`.
+/// As `rsmt_get_model_joint_name`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_start_name(
+pub unsafe extern "C" fn rsmt_get_model_start_name(
     model: RsmtModel,
     index: u32,
     buf: *mut c_char,
@@ -430,12 +430,12 @@ pub unsafe extern "C" fn rsmt_model_start_name(
     })
 }
 
-/// Copies the model's short name (manifest `name`); as `rsmt_model_joint_name`.
+/// Copies the model's short name (manifest `name`); as `rsmt_get_model_joint_name`.
 ///
 /// # Safety
-/// As `rsmt_model_joint_name`.
+/// As `rsmt_get_model_joint_name`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_name(
+pub unsafe extern "C" fn rsmt_get_model_name(
     model: RsmtModel,
     buf: *mut c_char,
     len: usize,
@@ -448,12 +448,12 @@ pub unsafe extern "C" fn rsmt_model_name(
 }
 
 /// Copies the model's licence text (what its weights, styles and clips may be used for); as
-/// `rsmt_model_joint_name`.
+/// `rsmt_get_model_joint_name`.
 ///
 /// # Safety
-/// As `rsmt_model_joint_name`.
+/// As `rsmt_get_model_joint_name`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_licence(
+pub unsafe extern "C" fn rsmt_get_model_licence(
     model: RsmtModel,
     buf: *mut c_char,
     len: usize,
@@ -472,7 +472,7 @@ pub unsafe extern "C" fn rsmt_model_licence(
 /// # Safety
 /// `parents` must point to `count` writable `int32_t`; `needed`, if not NULL, to a `size_t`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_joint_parents(
+pub unsafe extern "C" fn rsmt_get_model_joint_parents(
     model: RsmtModel,
     parents: *mut i32,
     count: usize,
@@ -495,7 +495,7 @@ pub unsafe extern "C" fn rsmt_model_joint_parents(
 
 /// Copies every joint's rest offset from its parent into `offsets` (`count` >= 3 * joint_count
 /// floats, x y z per joint, bundle order) in `convention`'s axes and units: with
-/// `rsmt_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
+/// `rsmt_get_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
 /// IK or debug drawing. Offset 0 is the hips' rest position above the root. With a smaller
 /// `count` returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing (a size query with
 /// `offsets` NULL and `count` 0 returns `RSMT_STATUS_OK`); `*needed` (may be NULL) gets
@@ -504,7 +504,7 @@ pub unsafe extern "C" fn rsmt_model_joint_parents(
 /// # Safety
 /// `offsets` must point to `count` writable floats; `needed`, if not NULL, to a `size_t`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_model_joint_offsets(
+pub unsafe extern "C" fn rsmt_get_model_joint_offsets(
     model: RsmtModel,
     convention: u32,
     offsets: *mut f32,
@@ -533,4 +533,116 @@ pub unsafe extern "C" fn rsmt_model_joint_offsets(
         }
         Ok(())
     })
+}
+
+// The ABI 1.0 names of the getters above (renamed in ABI 1.5 after the header's
+// `rsmt_get_<object>_...` getters): deprecated aliases, kept until ABI 2.
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_name`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_joint_name`.
+#[deprecated(note = "renamed rsmt_get_model_joint_name in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_joint_name(model, index, buf, len, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_style_name`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_style_name`.
+#[deprecated(note = "renamed rsmt_get_model_style_name in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_style_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_style_name(model, index, buf, len, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_start_name`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_start_name`.
+#[deprecated(note = "renamed rsmt_get_model_start_name in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_start_name(
+    model: RsmtModel,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_start_name(model, index, buf, len, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_name`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_name`.
+#[deprecated(note = "renamed rsmt_get_model_name in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_name(
+    model: RsmtModel,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_name(model, buf, len, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_licence`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_licence`.
+#[deprecated(note = "renamed rsmt_get_model_licence in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_licence(
+    model: RsmtModel,
+    buf: *mut c_char,
+    len: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_licence(model, buf, len, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_parents`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_joint_parents`.
+#[deprecated(note = "renamed rsmt_get_model_joint_parents in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_parents(
+    model: RsmtModel,
+    parents: *mut i32,
+    count: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_joint_parents(model, parents, count, needed) }
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_offsets`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_model_joint_offsets`.
+#[deprecated(note = "renamed rsmt_get_model_joint_offsets in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_model_joint_offsets(
+    model: RsmtModel,
+    convention: u32,
+    offsets: *mut f32,
+    count: usize,
+    needed: *mut usize,
+) -> RsmtStatus {
+    unsafe { rsmt_get_model_joint_offsets(model, convention, offsets, count, needed) }
 }

@@ -56,7 +56,7 @@ pub struct RsmtRigDesc {
     /// `3 * bone_count` floats: each bone's rest local position, engine units.
     pub rest_offsets: *const f32,
     /// `2 * pair_count` NUL-terminated names, alternating model joint name
-    /// (`rsmt_model_joint_name`) and rig bone name: matched before any automatic match.
+    /// (`rsmt_get_model_joint_name`) and rig bone name: matched before any automatic match.
     /// May be NULL when `pair_count` is 0. Default NULL.
     pub pairs: *const *const c_char,
     /// Rig lengths per model length (after the convention's unit change: 1 for a rig the
@@ -330,13 +330,13 @@ pub unsafe extern "C" fn rsmt_get_retarget_info(
 }
 
 /// Writes into `*joint` the model joint that drives rig bone `bone` (an index into the model's
-/// joints, `rsmt_model_joint_name`), or -1 when the bone keeps its rest pose.
+/// joints, `rsmt_get_model_joint_name`), or -1 when the bone keeps its rest pose.
 /// `RSMT_STATUS_INVALID_ARGUMENT` for a bone out of range; `*joint` is unchanged on error.
 ///
 /// # Safety
 /// `joint` must point to a writable `int32_t`.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn rsmt_retarget_bone_joint(
+pub unsafe extern "C" fn rsmt_get_retarget_bone_joint(
     retarget: RsmtRetarget,
     bone: u32,
     joint: *mut i32,
@@ -354,6 +354,20 @@ pub unsafe extern "C" fn rsmt_retarget_bone_joint(
         unsafe { out.write(j) };
         Ok(())
     })
+}
+
+/// Deprecated (ABI 1.5): the old name of `rsmt_get_retarget_bone_joint`, kept until ABI 2.
+///
+/// # Safety
+/// As `rsmt_get_retarget_bone_joint`.
+#[deprecated(note = "renamed rsmt_get_retarget_bone_joint in ABI 1.5")]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn rsmt_retarget_bone_joint(
+    retarget: RsmtRetarget,
+    bone: u32,
+    joint: *mut i32,
+) -> RsmtStatus {
+    unsafe { rsmt_get_retarget_bone_joint(retarget, bone, joint) }
 }
 
 /// One checked pose in and one out, for the direct conversions.

@@ -147,7 +147,7 @@ pub unsafe extern "C" fn rsmt_create_style(
 }
 
 /// Returns in `*out` a new handle to the built-in style `name` of `model` (the names are listed
-/// by `rsmt_model_style_name`). Every call gives a new handle to the same shared, immutable
+/// by `rsmt_get_model_style_name`). Every call gives a new handle to the same shared, immutable
 /// style; destroy each with `rsmt_destroy_style`.
 ///
 /// `name`: NUL-terminated UTF-8, never NULL. An unknown name returns

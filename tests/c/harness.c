@@ -160,15 +160,15 @@ static void test_model_queries(void) {
     CHECK(info.joint_count > 0 && info.pose_floats == 10 + 4 * info.joint_count);
     CHECK(info.fps > 0.0f && info.min_duration_frames <= info.max_duration_frames);
     CHECK(info.style_count >= 1 && info.start_count >= 1);
-    OK(rsmt_model_style_name(model, 0, buf, sizeof buf, &needed));
+    OK(rsmt_get_model_style_name(model, 0, buf, sizeof buf, &needed));
     CHECK(strcmp(buf, "neutral") == 0);
-    OK(rsmt_model_start_name(model, 0, buf, sizeof buf, &needed));
+    OK(rsmt_get_model_start_name(model, 0, buf, sizeof buf, &needed));
     CHECK(strcmp(buf, "walk") == 0);
-    OK(rsmt_model_joint_name(model, 0, buf, sizeof buf, &needed));
+    OK(rsmt_get_model_joint_name(model, 0, buf, sizeof buf, &needed));
     CHECK(needed == strlen(buf) + 1);
-    OK(rsmt_model_joint_parents(model, parents, 256, &needed));
+    OK(rsmt_get_model_joint_parents(model, parents, 256, &needed));
     CHECK(needed == info.joint_count && parents[0] == -1);
-    OK(rsmt_model_licence(model, buf, sizeof buf, &needed));
+    OK(rsmt_get_model_licence(model, buf, sizeof buf, &needed));
     CHECK(rsmt_abi_version() == RSMT_ABI_VERSION);
 }
 
@@ -719,6 +719,66 @@ static void test_conventions(void) {
     free(t_conv);
 }
 
+/* ABI 1.5 renamed the getters without a verb (rsmt_model_joint_name -> rsmt_get_model_joint_name,
+ * ...); their ABI 1.0 names stay, deprecated, until ABI 2, and answer as the new names do. */
+#if defined(__GNUC__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
+#endif
+static void check_old_retarget_name(rsmt_retarget rt, uint32_t bones) {
+    int32_t a = 7, b = 7;
+    for (uint32_t k = 0; k < bones; k++) {
+        OK(rsmt_get_retarget_bone_joint(rt, k, &a));
+        OK(rsmt_retarget_bone_joint(rt, k, &b));
+        CHECK(a == b);
+    }
+    FAILS(rsmt_retarget_bone_joint(rt, bones, &b), RSMT_STATUS_INVALID_ARGUMENT);
+}
+
+static void test_api_1_5(void) {
+    typedef rsmt_status (*indexed)(rsmt_model, uint32_t, char *, size_t, size_t *);
+    typedef rsmt_status (*whole)(rsmt_model, char *, size_t, size_t *);
+    const indexed new_indexed[3] = {rsmt_get_model_joint_name, rsmt_get_model_style_name,
+                                    rsmt_get_model_start_name};
+    const indexed old_indexed[3] = {rsmt_model_joint_name, rsmt_model_style_name,
+                                    rsmt_model_start_name};
+    const uint32_t counts[3] = {info.joint_count, info.style_count, info.start_count};
+    const whole new_whole[2] = {rsmt_get_model_name, rsmt_get_model_licence};
+    const whole old_whole[2] = {rsmt_model_name, rsmt_model_licence};
+    char a[256], b[256];
+    size_t na = 0, nb = 0;
+    int32_t pa[256], pb[256];
+    float *oa = (float *)calloc(3 * info.joint_count, sizeof(float));
+    float *ob = (float *)calloc(3 * info.joint_count, sizeof(float));
+    CHECK(RSMT_ABI_VERSION_MINOR >= 5 && (rsmt_abi_version() & 0xFFFFu) >= RSMT_ABI_VERSION_MINOR);
+    for (int f = 0; f < 3; f++) {
+        for (uint32_t i = 0; i < counts[f]; i++) {
+            OK(new_indexed[f](model, i, a, sizeof a, &na));
+            OK(old_indexed[f](model, i, b, sizeof b, &nb));
+            CHECK(na == nb && strcmp(a, b) == 0);
+        }
+        FAILS(old_indexed[f](model, counts[f], b, sizeof b, &nb), RSMT_STATUS_INVALID_ARGUMENT);
+    }
+    for (int f = 0; f < 2; f++) {
+        OK(new_whole[f](model, a, sizeof a, &na));
+        OK(old_whole[f](model, b, sizeof b, &nb));
+        CHECK(na == nb && strcmp(a, b) == 0);
+        FAILS(old_whole[f](model, b, 2, &nb), RSMT_STATUS_BUFFER_TOO_SMALL);
+    }
+    OK(rsmt_get_model_joint_parents(model, pa, 256, &na));
+    OK(rsmt_model_joint_parents(model, pb, 256, &nb));
+    CHECK(na == nb && memcmp(pa, pb, na * sizeof pa[0]) == 0);
+    OK(rsmt_get_model_joint_offsets(model, RSMT_CONVENTION_UNREAL, oa, 3 * info.joint_count, &na));
+    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_UNREAL, ob, 3 * info.joint_count, &nb));
+    CHECK(na == nb && memcmp(oa, ob, na * sizeof oa[0]) == 0);
+    FAILS(rsmt_model_joint_offsets(model, 9, ob, na, NULL), RSMT_STATUS_INVALID_ARGUMENT);
+    free(oa);
+    free(ob);
+}
+#if defined(__GNUC__)
+#pragma GCC diagnostic pop
+#endif
+
 /* Retargeting: a rig of the model's joints under a "root" bone (all bones pointing +Y, so
  * nothing lines up with the model's rest pose) plus a finger; its characters' poses map back
  * onto a plain character's. Then the error paths. */
@@ -743,11 +803,11 @@ static void test_retarget(void) {
         CHECK(!"the harness handles rigs of at most 130 bones");
         return;
     }
-    OK(rsmt_model_joint_parents(model, mparents, J, &needed));
+    OK(rsmt_get_model_joint_parents(model, mparents, J, &needed));
     strcpy(names[0], "root");
     parents[0] = -1;
     for (uint32_t j = 0; j < J; j++) {
-        OK(rsmt_model_joint_name(model, j, names[j + 1], sizeof names[0], &needed));
+        OK(rsmt_get_model_joint_name(model, j, names[j + 1], sizeof names[0], &needed));
         parents[j + 1] = mparents[j] + 1;
     }
     strcpy(names[K - 1], "finger");
@@ -803,9 +863,9 @@ static void test_retarget(void) {
         rd.reference = RSMT_REFERENCE_AUTO;
         OK(rsmt_get_retarget_info(rt, &ri));
     }
-    OK(rsmt_retarget_bone_joint(rt, 0, &joint));
+    OK(rsmt_get_retarget_bone_joint(rt, 0, &joint));
     CHECK(joint == -1);
-    OK(rsmt_retarget_bone_joint(rt, 1, &joint));
+    OK(rsmt_get_retarget_bone_joint(rt, 1, &joint));
     CHECK(joint == 0);
     r = (float *)calloc(ri.pose_floats, sizeof(float));
     tr = (float *)calloc(ri.pose_floats, sizeof(float));
@@ -842,7 +902,7 @@ static void test_retarget(void) {
     FAILS(rsmt_retarget_to_rig(rt, RSMT_CONVENTION_NATIVE, p, N, tr, N), RSMT_STATUS_WRONG_SIZE);
     FAILS(rsmt_retarget_to_rig(rt, 77, p, N, tr, ri.pose_floats), RSMT_STATUS_INVALID_ARGUMENT);
     FAILS(rsmt_retarget_from_rig(rt, 0, NULL, ri.pose_floats, back, N), RSMT_STATUS_NULL_ARGUMENT);
-    FAILS(rsmt_retarget_bone_joint(rt, K, &joint), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_get_retarget_bone_joint(rt, K, &joint), RSMT_STATUS_INVALID_ARGUMENT);
     FAILS(rsmt_create_retarget(model, NULL, &bad), RSMT_STATUS_NULL_ARGUMENT);
     rd.rest_offsets = NULL;
     FAILS(rsmt_create_retarget(model, &rd, &bad), RSMT_STATUS_NULL_ARGUMENT);
@@ -861,8 +921,9 @@ static void test_retarget(void) {
     FAILS(rsmt_get_retarget_info(rt, &ri), RSMT_STATUS_WRONG_SIZE);
     ri.struct_size = (uint32_t)sizeof ri;
     FAILS(rsmt_get_retarget_info(plain, &ri), RSMT_STATUS_WRONG_HANDLE_KIND);
+    check_old_retarget_name(rt, K);
     OK(rsmt_destroy_retarget(rt));
-    FAILS(rsmt_retarget_bone_joint(rt, 0, &joint), RSMT_STATUS_STALE_HANDLE);
+    FAILS(rsmt_get_retarget_bone_joint(rt, 0, &joint), RSMT_STATUS_STALE_HANDLE);
     OK(rsmt_destroy_retarget(0));
     OK(rsmt_destroy_character(plain));
     OK(rsmt_destroy_character(rigged));
@@ -909,17 +970,17 @@ static void test_api_1_4(void) {
     FAILS(rsmt_place_character(c, NULL, yaw90), RSMT_STATUS_NULL_ARGUMENT);
 
     /* Skeleton: offsets in any convention. */
-    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, NULL, 0, &needed));
+    OK(rsmt_get_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, NULL, 0, &needed));
     CHECK(needed == 3 * (size_t)info.joint_count);
-    FAILS(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, 2, NULL),
+    FAILS(rsmt_get_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, 2, NULL),
           RSMT_STATUS_BUFFER_TOO_SMALL);
-    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, needed, NULL));
-    OK(rsmt_model_joint_offsets(model, RSMT_CONVENTION_UNITY, unity, needed, NULL));
+    OK(rsmt_get_model_joint_offsets(model, RSMT_CONVENTION_NATIVE, offsets, needed, NULL));
+    OK(rsmt_get_model_joint_offsets(model, RSMT_CONVENTION_UNITY, unity, needed, NULL));
     for (uint32_t j = 0; j < info.joint_count; j++)
         CHECK(unity[3 * j] == -offsets[3 * j] && unity[3 * j + 1] == offsets[3 * j + 1]);
-    OK(rsmt_model_joint_parents(model, parents, 128, NULL));
+    OK(rsmt_get_model_joint_parents(model, parents, 128, NULL));
     CHECK(parents[0] == -1);
-    FAILS(rsmt_model_joint_offsets(model, 9, offsets, needed, NULL), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_get_model_joint_offsets(model, 9, offsets, needed, NULL), RSMT_STATUS_INVALID_ARGUMENT);
 
     /* rsmt_convert_pose against the harness's own formulas, and back. */
     OK(rsmt_convert_pose(RSMT_CONVENTION_UNREAL, RSMT_CONVENTION_NATIVE, pose, back, N));
@@ -1168,6 +1229,7 @@ int main(int argc, char **argv) {
     test_retarget();
     test_compact_weights(path);
     test_api_1_4();
+    test_api_1_5();
     test_teardown(path);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;

@@ -956,7 +956,7 @@ static unsafe class BindingTest
         Check(offsets[1] > 0, "hips above the root");
         Fails(Status.InvalidArgument, "JointOffsets unknown convention", delegate { model.JointOffsets((Convention)9); });
         UIntPtr needed = UIntPtr.Zero;
-        Is(Status.Ok, NativeMethods.rsmt_model_joint_offsets(model.Id, 0, null, UIntPtr.Zero, &needed), "offsets size query");
+        Is(Status.Ok, NativeMethods.rsmt_get_model_joint_offsets(model.Id, 0, null, UIntPtr.Zero, &needed), "offsets size query");
         Check(needed.ToUInt64() == 3 * info.JointCount, "offsets needed");
 
         // ConvertPose: an Unreal character's pose is its native twin's, converted; and back.

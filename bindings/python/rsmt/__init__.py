@@ -88,8 +88,8 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
-#: The structs and functions below are ABI 1.4's (``rsmt_get_pose``, ``rsmt_arrival``, ...).
-_ABI_MINOR = 4
+#: The structs and functions below are ABI 1.5's (the ``rsmt_get_model_*`` getters, ...).
+_ABI_MINOR = 5
 
 
 class RsmtError(Exception):
@@ -230,13 +230,13 @@ def _declare(lib):
         "rsmt_destroy_model": ([h], st),
         "rsmt_destroy_all": ([], st),
         "rsmt_get_model_info": ([h, POINTER(_ModelInfo)], st),
-        "rsmt_model_joint_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_style_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_start_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
-        "rsmt_model_joint_offsets": ([h, u32, fpm, sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_style_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_start_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_offsets": ([h, u32, fpm, sz, POINTER(sz)], st),
         "rsmt_convert_pose": ([u32, u32, fp, fpm, sz], st),
         "rsmt_create_style": ([h, POINTER(_ClipView), POINTER(h)], st),
         "rsmt_get_builtin_style": ([h, c_char_p, POINTER(h)], st),
@@ -266,7 +266,7 @@ def _declare(lib):
         "rsmt_create_retarget": ([h, POINTER(_RigDesc), POINTER(h)], st),
         "rsmt_destroy_retarget": ([h], st),
         "rsmt_get_retarget_info": ([h, POINTER(_RetargetInfo)], st),
-        "rsmt_retarget_bone_joint": ([h, u32, POINTER(c_int32)], st),
+        "rsmt_get_retarget_bone_joint": ([h, u32, POINTER(c_int32)], st),
         "rsmt_retarget_to_rig": ([h, u32, fp, sz, fpm, sz], st),
         "rsmt_retarget_from_rig": ([h, u32, fp, sz, fpm, sz], st),
     }
@@ -503,24 +503,25 @@ class Model(_Handle):
 
     @property
     def name(self) -> str:
-        return _string(library().rsmt_model_name, self._live())
+        return _string(library().rsmt_get_model_name, self._live())
 
     @property
     def licence(self) -> str:
         """What the weights, styles and clips may be used for."""
-        return _string(library().rsmt_model_licence, self._live())
+        return _string(library().rsmt_get_model_licence, self._live())
 
     @property
     def joint_names(self) -> list:
         lib = library()
-        return [_string(lib.rsmt_model_joint_name, self._live(), i) for i in range(self.info.joint_count)]
+        return [_string(lib.rsmt_get_model_joint_name, self._live(), i) for i in range(self.info.joint_count)]
 
     @property
     def parents(self) -> np.ndarray:
         """Parent index of every joint (``-1`` for joint 0)."""
         out = np.zeros(self.info.joint_count, dtype=np.int32)
         needed = c_size_t(0)
-        _call("rsmt_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out), byref(needed))
+        _call("rsmt_get_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out),
+              byref(needed))
         return out
 
     def joint_offsets(self, convention: Union[str, int] = "native") -> np.ndarray:
@@ -529,20 +530,20 @@ class Model(_Handle):
         :attr:`parents` and :attr:`joint_names`, the model's skeleton."""
         out = np.zeros((self.info.joint_count, 3), dtype=np.float32)
         needed = c_size_t(0)
-        _call("rsmt_model_joint_offsets", self._live(), _convention(convention), _ptr(out), out.size, byref(needed))
+        _call("rsmt_get_model_joint_offsets", self._live(), _convention(convention), _ptr(out), out.size, byref(needed))
         return out
 
     @property
     def styles(self) -> list:
         """Built-in style names."""
         lib = library()
-        return [_string(lib.rsmt_model_style_name, self._live(), i) for i in range(self.info.style_count)]
+        return [_string(lib.rsmt_get_model_style_name, self._live(), i) for i in range(self.info.style_count)]
 
     @property
     def starts(self) -> list:
         """Built-in start clip names."""
         lib = library()
-        return [_string(lib.rsmt_model_start_name, self._live(), i) for i in range(self.info.start_count)]
+        return [_string(lib.rsmt_get_model_start_name, self._live(), i) for i in range(self.info.start_count)]
 
     def builtin_style(self, name: str) -> "Style":
         """A built-in style by name (unknown names raise with the list of names)."""
@@ -873,7 +874,7 @@ class Retarget(_Handle):
         out = np.zeros(self.bone_count, dtype=np.int32)
         v = c_int32(0)
         for b in range(self.bone_count):
-            _call("rsmt_retarget_bone_joint", self._live(), b, byref(v))
+            _call("rsmt_get_retarget_bone_joint", self._live(), b, byref(v))
             out[b] = v.value
         return out
 
