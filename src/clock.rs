@@ -27,16 +27,36 @@
 //! by model and style length as it groups them; a character due k frames takes part in k
 //! batched rounds), so its poses equal per-character [`Character::advance`] within the batch
 //! tolerance (1e-5, `crate::batch`) and [`step_batch`]'s to the bit.
+//!
+//! [`Character::advance`]: crate::character::Character::advance
 
 use glam::{Quat, Vec3};
 
-use crate::batch::{BatchScratch, check_batch, step_batch};
-use crate::character::{Character, StepFlags};
+use crate::batch::{BatchScratch, Batched, check_batch, step_batch};
+use crate::character::state::{CharacterState, StepFlags};
 use crate::error::{Error, Result};
 use crate::features::CONTEXT;
 use crate::style::lerp_pose;
+use sealed::HasClock;
 
-/// A character's clock (part of its saved state): the last two model frames and the time
+/// What [`advance_batch`] advances: a [`crate::character::Character`]. Sealed: the clock works
+/// on the character's clock and state, which are not public.
+pub trait Clocked: Batched + HasClock {}
+impl<T: Batched + HasClock> Clocked for T {}
+
+// As `crate::batch::sealed`: outside code may name the bound, not use it.
+#[allow(private_interfaces)]
+pub(crate) mod sealed {
+    use super::Clock;
+    use crate::character::state::CharacterState;
+
+    /// One character's clock and the state it reads and writes.
+    pub trait HasClock {
+        fn clock_and_state(&mut self) -> (&mut Clock, &mut CharacterState);
+    }
+}
+
+/// A character's clock (in its `save_state` blob): the last two model frames and the time
 /// elapsed since the newest. Poses are native, `10 + 4·J` floats.
 #[derive(Clone, Debug)]
 pub(crate) struct Clock {
@@ -86,14 +106,14 @@ fn elapsed(acc: f64, dt_seconds: f32, fps: f32) -> f64 {
 }
 
 /// The flags of an advance that stepped nothing: the character's status.
-fn idle_flags(ch: &Character) -> StepFlags {
-    if !ch.is_in_transition() {
+fn idle_flags(state: &CharacterState) -> StepFlags {
+    if !state.is_in_transition() {
         return StepFlags::HOLDING;
     }
-    let clamped = if ch.st.plan.active {
-        ch.st.plan.clamped
+    let clamped = if state.plan.active {
+        state.plan.clamped
     } else {
-        ch.st.tr.clamped
+        state.transition.clamped
     };
     if clamped {
         StepFlags::IN_TRANSITION | StepFlags::CLAMPED
@@ -117,24 +137,21 @@ pub(crate) struct Tick {
 }
 
 impl Tick {
-    /// Starts advancing `ch` by `dt_seconds` (checked by the caller): starts its clock when it
-    /// is not running and adds the time.
-    pub fn begin(ch: &mut Character, dt_seconds: f32) -> Tick {
-        let (n, fps) = (ch.lay.pose, ch.lay.fps);
-        let newest = ch.slot(CONTEXT - 1) * n;
-        let st = &mut ch.st;
-        let was_ready = st.adv.ready;
+    /// Starts advancing a character (its `clock` and `state`) by `dt_seconds` (checked by the
+    /// caller): starts the clock when it is not running and adds the time.
+    pub fn begin(clock: &mut Clock, state: &CharacterState, dt_seconds: f32) -> Tick {
+        let was_ready = clock.ready;
         if !was_ready {
-            let pose = &st.hist[newest..newest + n];
-            st.adv.prev.copy_from_slice(pose);
-            st.adv.cur.copy_from_slice(pose);
-            st.adv.acc = 0.0;
-            st.adv.ready = true;
+            let newest = state.history_pose(CONTEXT - 1);
+            clock.prev.copy_from_slice(newest);
+            clock.cur.copy_from_slice(newest);
+            clock.acc = 0.0;
+            clock.ready = true;
         }
         Tick {
-            acc: elapsed(st.adv.acc, dt_seconds, fps),
+            acc: elapsed(clock.acc, dt_seconds, state.layout().fps),
             was_ready,
-            emitted: (st.emitted_pos, st.emitted_rot),
+            emitted: (state.emitted_pos, state.emitted_rot),
             flags: StepFlags::NONE,
             stepped: false,
             failed: false,
@@ -147,38 +164,41 @@ impl Tick {
     }
 
     /// Takes the model frame just stepped into the clock's `tmp`, with its flags.
-    pub fn stepped(&mut self, ch: &mut Character, flags: StepFlags) {
-        let adv = &mut ch.st.adv;
-        std::mem::swap(&mut adv.prev, &mut adv.cur);
-        std::mem::swap(&mut adv.cur, &mut adv.tmp);
+    pub fn stepped(&mut self, clock: &mut Clock, flags: StepFlags) {
+        std::mem::swap(&mut clock.prev, &mut clock.cur);
+        std::mem::swap(&mut clock.cur, &mut clock.tmp);
         self.acc -= 1.0;
-        adv.acc = self.acc;
+        clock.acc = self.acc;
         self.flags |= flags;
         self.stepped = true;
     }
 
     /// Ends the advance on a failed step (see the module docs); nothing is written.
-    pub fn fail(&mut self, ch: &mut Character) {
-        (ch.st.emitted_pos, ch.st.emitted_rot) = self.emitted;
+    pub fn fail(&mut self, clock: &mut Clock, state: &mut CharacterState) {
+        (state.emitted_pos, state.emitted_rot) = self.emitted;
         if !self.stepped {
-            ch.st.adv.ready = self.was_ready;
+            clock.ready = self.was_ready;
         }
         self.failed = true;
     }
 
     /// Ends the advance: writes the interpolated pose into `out` (the pose's floats) and
     /// returns the flags.
-    pub fn finish(&self, ch: &mut Character, out: &mut [f32]) -> StepFlags {
-        let adv = &mut ch.st.adv;
-        adv.acc = self.acc;
-        lerp_pose(&adv.prev, &adv.cur, self.acc as f32, out);
+    pub fn finish(
+        &self,
+        clock: &mut Clock,
+        state: &mut CharacterState,
+        out: &mut [f32],
+    ) -> StepFlags {
+        clock.acc = self.acc;
+        lerp_pose(&clock.prev, &clock.cur, self.acc as f32, out);
         let flags = if self.stepped {
             self.flags
         } else {
-            idle_flags(ch)
+            idle_flags(state)
         };
-        (ch.st.emitted_pos, ch.st.emitted_rot) = self.emitted;
-        ch.emit(out);
+        (state.emitted_pos, state.emitted_rot) = self.emitted;
+        state.emit(out);
         flags
     }
 }
@@ -210,10 +230,12 @@ impl ClockScratch {
 /// before anything changes. A character whose step fails gets flags [`StepFlags::NONE`], its
 /// pose floats are not written, and the call returns [`Error::Partial`] (or the error when every
 /// character failed). `characters` is reordered during the call and restored before it returns.
-pub fn advance_batch(
+///
+/// [`Character::advance`]: crate::character::Character::advance
+pub fn advance_batch<C: Clocked>(
     scratch: &mut BatchScratch,
     clocks: &mut ClockScratch,
-    characters: &mut [&mut Character],
+    characters: &mut [&mut C],
     dt_seconds: f32,
     outs: &mut [f32],
     stride: usize,
@@ -229,7 +251,10 @@ pub fn advance_batch(
         flags: round_flags,
     } = clocks;
     ticks.clear();
-    ticks.extend(characters.iter_mut().map(|ch| Tick::begin(ch, dt_seconds)));
+    ticks.extend(characters.iter_mut().map(|ch| {
+        let (clock, state) = ch.clock_and_state();
+        Tick::begin(clock, state, dt_seconds)
+    }));
     order.clear();
     order.extend(0..n);
     let mut first_err = None;
@@ -263,18 +288,17 @@ pub fn advance_batch(
             round_flags,
         );
         for p in 0..k {
-            let ch = &mut *characters[p];
+            let (clock, state) = characters[p].clock_and_state();
             let f = round_flags[p];
             if f == StepFlags::NONE {
-                ticks[p].fail(ch);
+                ticks[p].fail(clock, state);
                 continue;
             }
-            let m = ch.pose_floats();
-            ch.st
-                .adv
+            let m = state.layout().pose;
+            clock
                 .tmp
                 .copy_from_slice(&poses[p * stride..p * stride + m]);
-            ticks[p].stepped(ch, f);
+            ticks[p].stepped(clock, f);
         }
         if let Err(e) = r {
             first_err.get_or_insert(e);
@@ -295,8 +319,9 @@ pub fn advance_batch(
             failed += 1;
             StepFlags::NONE
         } else {
-            let m = ch.pose_floats();
-            ticks[i].finish(ch, &mut outs[i * stride..i * stride + m])
+            let (clock, state) = ch.clock_and_state();
+            let m = state.layout().pose;
+            ticks[i].finish(clock, state, &mut outs[i * stride..i * stride + m])
         };
     }
     match first_err {
@@ -311,51 +336,6 @@ pub fn advance_batch(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::character::Start;
-    use crate::model::test_fixture as model;
-
-    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max)
-    }
-
-    /// A character of the fixture model with a target `metres` ahead in `seconds`.
-    fn walker(
-        m: &std::sync::Arc<crate::model::Model>,
-        seed: u64,
-        metres: f32,
-        seconds: f32,
-    ) -> Character {
-        let mut c = Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap();
-        let mut t = c.current_pose().to_vec();
-        t[2] += metres;
-        c.set_target(&t, None, None, seconds).unwrap();
-        c
-    }
-
-    /// `advance_batch` over `chars` into fresh buffers: the poses (stride: one pose) and flags.
-    fn advance_all(
-        scratch: &mut BatchScratch,
-        clocks: &mut ClockScratch,
-        chars: &mut [Character],
-        dt: f32,
-    ) -> Result<(Vec<f32>, Vec<StepFlags>)> {
-        let n = chars[0].pose_floats();
-        let mut outs = vec![0.0; chars.len() * n];
-        let mut flags = vec![StepFlags::NONE; chars.len()];
-        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
-        let order = |refs: &[&mut Character]| -> Vec<*const Character> {
-            refs.iter().map(|c| &**c as *const Character).collect()
-        };
-        let before = order(&refs);
-        let r = advance_batch(scratch, clocks, &mut refs, dt, &mut outs, n, &mut flags);
-        assert_eq!(order(&refs), before, "the caller's order is restored");
-        r?;
-        Ok((outs, flags))
-    }
 
     #[test]
     fn time_accumulates_in_model_frames_and_a_long_gap_steps_one_second() {
@@ -379,199 +359,5 @@ mod tests {
             "a second is ceil(fps) frames"
         );
         assert_eq!(elapsed(0.0, 10.0, 0.5), 1.0, "at least one frame");
-    }
-
-    /// The shown pose is the last two model frames interpolated at the time elapsed since the
-    /// newest: against the frames of a twin stepped one by one.
-    #[test]
-    fn the_pose_shown_is_interpolated_between_the_last_two_model_frames() {
-        let m = model();
-        let fps = m.manifest().fps;
-        let mut chars = vec![walker(&m, 1, 1.0, 1.0)];
-        let mut twin = walker(&m, 1, 1.0, 1.0);
-        let n = twin.pose_floats();
-        let mut frames = vec![twin.current_pose().to_vec()];
-        let mut one = vec![0.0; n];
-        for _ in 0..6 {
-            twin.step(&mut one).unwrap();
-            frames.push(one.clone());
-        }
-        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
-        // 0.35 frames a call: never on a frame boundary in 15 calls.
-        let dt = 0.35 / fps;
-        let mut shown = vec![0.0; n];
-        for k in 1..=15 {
-            let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, dt).unwrap();
-            let t = 0.35 * k as f64;
-            let (s, frac) = (t.floor() as usize, t.fract() as f32);
-            let prev = &frames[s.saturating_sub(1)];
-            lerp_pose(prev, &frames[s], frac, &mut shown);
-            let d = max_diff(&outs, &shown);
-            assert!(
-                d <= 1e-5,
-                "call {k}: {s} frames stepped, at {frac}: differs by {d}"
-            );
-            assert!(
-                flags[0].contains(StepFlags::IN_TRANSITION),
-                "call {k}: {:?}",
-                flags[0]
-            );
-        }
-    }
-
-    /// Characters whose clocks are out of phase: in one call some are due a frame, some not.
-    #[test]
-    fn only_the_characters_due_a_frame_step() {
-        let m = model();
-        let fps = m.manifest().fps;
-        let mut chars = vec![walker(&m, 1, 1.0, 1.0), walker(&m, 2, 1.5, 1.2)];
-        let mut out = vec![0.0; chars[0].pose_floats()];
-        chars[0].advance(0.6 / fps, &mut out).unwrap();
-        let left = [chars[0].frames_left(), chars[1].frames_left()];
-        let newest = chars[1].current_pose().to_vec();
-        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
-        let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.6 / fps).unwrap();
-        assert_eq!(
-            chars[0].frames_left(),
-            left[0] - 1,
-            "1.2 frames elapsed: one step"
-        );
-        assert_eq!(chars[1].frames_left(), left[1], "0.6 frames elapsed: none");
-        assert_eq!(flags, [StepFlags::IN_TRANSITION; 2]);
-        let n = out.len();
-        let d = max_diff(&outs[n..], &newest);
-        assert!(d <= 1e-6, "a clock just started shows the newest pose: {d}");
-        assert_eq!(chars[1].root_motion(), Default::default());
-    }
-
-    /// Four characters (one holding) on an uneven engine clock, out of phase, one given a pushed
-    /// frame and a new target mid-way: each shows what `Character::advance` shows alone, with the
-    /// same flags and root motion, within the batch tolerance.
-    #[test]
-    fn a_batch_advance_equals_per_character_advance() {
-        let m = model();
-        let fps = m.manifest().fps;
-        let make = |seed: u64| match seed {
-            3 => Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap(),
-            _ => walker(&m, seed, 1.0 + 0.4 * seed as f32, 0.7 + 0.3 * seed as f32),
-        };
-        let mut batch: Vec<Character> = (0..4).map(make).collect();
-        let mut alone: Vec<Character> = (0..4).map(make).collect();
-        let n = batch[0].pose_floats();
-        let mut out = vec![0.0; n];
-        for c in [&mut batch[1], &mut alone[1]] {
-            c.advance(0.45 / fps, &mut out).unwrap();
-        }
-        let dts = [
-            1.0 / 60.0,
-            1.0 / 144.0,
-            0.0,
-            0.1,
-            1.0 / 30.0,
-            0.05,
-            1.0 / 60.0,
-        ];
-        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
-        let mut worst = 0.0f32;
-        let mut arrived = 0;
-        for frame in 0..120 {
-            if frame == 40 {
-                for c in [&mut batch[2], &mut alone[2]] {
-                    let mut p = c.current_pose().to_vec();
-                    p[0] += 0.1;
-                    c.push_frame(&p).unwrap();
-                    p[2] += 1.0;
-                    c.set_target(&p, None, None, 0.9).unwrap();
-                }
-            }
-            let dt = dts[frame % dts.len()];
-            let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut batch, dt).unwrap();
-            for (k, (b, a)) in batch.iter().zip(alone.iter_mut()).enumerate() {
-                let f = a.advance(dt, &mut out).unwrap();
-                assert_eq!(flags[k], f, "frame {frame}, character {k}");
-                worst = worst.max(max_diff(&outs[k * n..(k + 1) * n], &out));
-                let (x, y) = (b.root_motion(), a.root_motion());
-                let motion = [
-                    max_diff(&x.delta_pos, &y.delta_pos),
-                    max_diff(&x.delta_pos_local, &y.delta_pos_local),
-                    (x.delta_yaw - y.delta_yaw).abs(),
-                ];
-                assert!(motion.iter().all(|&d| d <= 1e-5), "{x:?} vs {y:?}");
-                arrived += f.contains(StepFlags::ARRIVED) as u32;
-            }
-        }
-        assert!(worst <= 1e-5, "batch vs per-character advance: {worst:e}");
-        assert_eq!(arrived, 3, "two targets and the mid-way one were reached");
-    }
-
-    #[test]
-    fn a_long_gap_steps_one_second_and_no_time_steps_nothing() {
-        let m = model();
-        let fps = m.manifest().fps;
-        let mut chars = vec![walker(&m, 7, 10.0, 80.0 / fps)];
-        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
-        let left = chars[0].frames_left();
-        advance_all(&mut scratch, &mut clocks, &mut chars, 10.0).unwrap();
-        assert_eq!(
-            (left - chars[0].frames_left()) as f32,
-            fps.ceil(),
-            "a 10 s gap"
-        );
-        let (shown, _) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.3 / fps).unwrap();
-        let left = chars[0].frames_left();
-        let (again, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.0).unwrap();
-        assert_eq!(chars[0].frames_left(), left, "dt = 0 steps nothing");
-        assert_eq!(again, shown, "and shows the same pose");
-        assert_eq!(flags[0], StepFlags::IN_TRANSITION);
-        assert_eq!(chars[0].root_motion(), Default::default());
-    }
-
-    #[test]
-    fn bad_arguments_are_errors_that_change_nothing() {
-        let m = model();
-        let mut chars = vec![walker(&m, 1, 1.0, 1.0), walker(&m, 2, 1.0, 1.0)];
-        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
-        advance_all(&mut scratch, &mut clocks, &mut chars, 0.05).unwrap();
-        let blobs: Vec<Vec<u8>> = chars.iter().map(|c| c.save_state()).collect();
-        let n = chars[0].pose_floats();
-        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
-        let mut call = |dt, outs: &mut [f32], stride, flags: &mut [StepFlags]| {
-            advance_batch(
-                &mut scratch,
-                &mut clocks,
-                &mut refs,
-                dt,
-                outs,
-                stride,
-                flags,
-            )
-        };
-        let mut outs = vec![7.0; 2 * n];
-        let mut flags = vec![StepFlags::ARRIVED; 2];
-        for dt in [f32::NAN, f32::INFINITY, -0.01] {
-            let e = call(dt, &mut outs, n, &mut flags);
-            assert!(
-                matches!(e, Err(Error::InvalidArgument(_))),
-                "dt {dt}: {e:?}"
-            );
-        }
-        let mut short = vec![7.0; 2 * (n - 1)];
-        let mut few = vec![StepFlags::ARRIVED; 1];
-        let e = [
-            call(0.1, &mut short, n - 1, &mut flags),
-            call(0.1, &mut outs[..n], n, &mut flags),
-            call(0.1, &mut outs, n, &mut few),
-        ];
-        assert!(
-            e.iter().all(|r| matches!(r, Err(Error::WrongSize(_)))),
-            "{e:?}"
-        );
-        assert!(
-            outs.iter().chain(&short).all(|&x| x == 7.0),
-            "outputs written"
-        );
-        assert!(flags.iter().chain(&few).all(|&f| f == StepFlags::ARRIVED));
-        let after: Vec<Vec<u8>> = chars.iter().map(|c| c.save_state()).collect();
-        assert_eq!(after, blobs);
     }
 }

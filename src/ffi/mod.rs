@@ -11,11 +11,13 @@
 
 use std::ffi::c_char;
 
+pub mod abi;
 pub mod character;
 pub mod clock;
 pub mod handles;
 pub mod model;
 pub mod panic;
+pub mod pool;
 pub mod ptr;
 pub mod retarget;
 pub mod status;
@@ -88,5 +90,5 @@ pub fn destroy_all() {
     drop(retarget::RETARGETS.clear());
     drop(style::STYLES.clear());
     drop(model::MODELS.clear());
-    character::release_batch_engines(true);
+    pool::release_batch_engines(true);
 }

@@ -9,8 +9,8 @@ use godot::prelude::*;
 use rsmt::character::{Character, StepFlags};
 use rsmt::error::{Error, Result};
 use rsmt::model::Model;
-use rsmt::retarget::{Reference, RetargetMap, RetargetScratch};
-use rsmt::skeleton::Skeleton;
+use rsmt::pose_io::PoseIo;
+use rsmt::retarget::{Reference, RetargetMap};
 use rsmt::style::Style;
 
 use super::{RsmtModel, RsmtWorld, affine_in, affine_out, quat_out, rotation_in, vec_in, vec_out};
@@ -99,9 +99,9 @@ struct Live {
     id: CharacterId,
     model: Arc<Model>,
     skel: SkeletonDesc,
-    map: RetargetMap,
-    model_skel: Skeleton,
-    scratch: RetargetScratch,
+    map: Arc<RetargetMap>,
+    /// The core's conversion of model poses to the skeleton's rig poses and back.
+    io: PoseIo,
     /// Model frames of engine time since the last frame recorded while following.
     follow_acc: f64,
     rig_pose: Vec<f32>,
@@ -380,8 +380,8 @@ impl RsmtCharacter {
             return;
         }
         if live
-            .map
-            .to_rig(&live.pose, &mut live.rig_pose, &mut live.scratch)
+            .io
+            .from_model(&live.pose, &mut live.rig_pose)
             .is_err()
             || rig::bone_poses(
                 &live.skel,
@@ -482,7 +482,6 @@ impl RsmtCharacter {
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
         let scale = (self.rig_scale > 0.0).then_some(self.rig_scale);
-        let model_skel = model_skeleton(&model)?;
         let reference = match self.rest_reference {
             0 => Reference::Auto,
             1 => Reference::Upright,
@@ -493,7 +492,7 @@ impl RsmtCharacter {
                 )));
             }
         };
-        let map = skel.retarget_map(&model, pairs, scale, reference)?;
+        let map = Arc::new(skel.retarget_map(&model, pairs, scale, reference)?);
         let history = start_history(&model, &self.start.to_string())?;
         let mut ch = Character::new(
             Arc::clone(&model),
@@ -509,13 +508,12 @@ impl RsmtCharacter {
         let id = world.bind_mut().core.add(ch);
         Ok(Live {
             id,
-            scratch: map.scratch(),
+            io: rig::pose_io(&map),
             rig_pose: vec![0.0; map.rig_pose_floats()],
             bones: Vec::with_capacity(skel.names.len()),
             model,
             skel,
             map,
-            model_skel,
             follow_acc: 0.0,
             pose,
             flags,
@@ -619,13 +617,12 @@ fn record(
     let root = live.root();
     let mut pose = std::mem::take(&mut live.pose);
     let r = rig::model_pose_from_bones(
-        &live.map,
+        &mut live.io,
         &live.skel,
-        &live.model_skel,
+        live.model.skeleton(),
         &local,
         mode,
         root,
-        &mut live.scratch,
         &mut live.rig_pose,
         &mut pose,
     )
@@ -652,10 +649,6 @@ fn describe(skeleton: &Gd<Skeleton3D>) -> SkeletonDesc {
         d.rest_rotations.push(rotation_in(rest.basis));
     }
     d
-}
-
-fn model_skeleton(model: &Model) -> Result<rsmt::skeleton::Skeleton> {
-    Ok(rsmt::features::Layout::new(model.manifest())?.skel)
 }
 
 fn style_of(model: &Arc<Model>, name: &GString) -> Result<Arc<Style>> {
