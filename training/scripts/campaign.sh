@@ -16,5 +16,7 @@ INIT=${INIT_FROM:-models/default.rsmt}
 [ -f "$RUN/labels.npz" ] || $PY -m rsmt_train.train label "${COMMON[@]}"
 FROM=()
 [ -f "$RUN/sampler.pt" ] || FROM=(--init-from "$INIT")
+# MANIFOLD_FROM=OTHER_RUN/manifold.pt: continue against a longer-trained decoder (train --manifold-from)
+[ -z "${MANIFOLD_FROM:-}" ] || FROM+=(--manifold-from "$MANIFOLD_FROM")
 exec $PY -m rsmt_train.train sampler "${COMMON[@]}" "${FROM[@]}" --steps "${SAMPLER_STEPS:-1000000}" \
   --lr "${LR:-3e-4}" --schedule campaign --length-ramp 1 --turn-prob "${TURN_PROB:-0.3}"

@@ -204,3 +204,48 @@ def test_random_init_rollout_is_not_degenerate(tmp_path):
     step = np.linalg.norm(np.diff(hip, axis=0), axis=-1)
     assert np.isfinite(poses).all()
     assert 0.002 < step.mean() < 0.2, f"hip moves {step.mean():.4f} m per frame"
+
+
+def test_turned_windows_and_a_longer_manifold_window_train(synthetic_data, tmp_path):
+    """--turn-prob and --manifold-frames reach the batches: a manifold stage on 34-frame, partly
+    turned windows runs and lowers its loss; the sampler continues against its decoder
+    (--manifold-from), which replaces the manifold weights once and logs it."""
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    for stage, steps in (("phase", 60), ("label", 0), ("phase-estimator", 60)):
+        run_stage(stage, run, synthetic_data, steps)
+    log = run_stage("manifold", run, synthetic_data, 60, ["--manifold-frames", "34", "--turn-prob", "0.5"])
+    assert log[-1]["loss"] < log[0]["loss"]
+    other = tmp_path / "manifold.pt"
+    st = torch.load(run / "manifold.pt", map_location="cpu", weights_only=False)
+    st["model"] = {k: v + 0.01 if k.startswith("manifold.") and v.is_floating_point() else v
+                   for k, v in st["model"].items()}
+    torch.save(st, other)
+    log = run_stage("sampler", run, synthetic_data, 4, ["--turn-prob", "0.5", "--manifold-from", str(other)])
+    assert any(r.get("manifold_from") == str(other) for r in log)
+    from rsmt_train.runs import load_run_model
+
+    m = load_run_model(run)
+    k = next(k for k in st["model"] if k.startswith("manifold.") and st["model"][k].is_floating_point())
+    assert torch.equal(m.state_dict()[k], st["model"][k])
+
+
+def test_drift_measures_local_rotation_error(trained_run, synthetic_data):
+    from rsmt_train import geometry as g
+    from rsmt_train.drift import angle_between, drift, local_rotations
+    from rsmt_train.runs import load_run_model
+    from rsmt_train.train_data import load_data, load_labels
+
+    # local rotations: a child turned 30° about Y under a parent turned 50° is 30° from its parent
+    R = lambda deg: g.quat_to_matrix(g.yaw_quat(np.radians(deg)))  # noqa: E731
+    r6 = np.concatenate([g.matrix_to_6d(R(50.0)), g.matrix_to_6d(R(80.0))])
+    L = local_rotations(r6, [-1, 0])
+    assert angle_between(L[1], R(30.0)) == pytest.approx(0.0, abs=1e-6)
+    assert angle_between(L[0], np.eye(3)) == pytest.approx(50.0, abs=1e-6)
+    run, _ = trained_run
+    data = load_data("style100", synthetic_data, run.parent / "cache")
+    load_labels(data, run)
+    r = drift(load_run_model(run), data, data.train_takes, frames=12, windows=4)
+    assert r["frames"] == 10 and len(r["median_deg_by_frame"]["Hips"]) == 10
+    assert r["median_deg_last"]["Hips"] == pytest.approx(0.0, abs=1e-3)  # the hip rotation is given
+    assert all(0.0 <= v <= 180.0 for v in r["median_deg_last"].values())
