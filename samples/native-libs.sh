@@ -48,5 +48,5 @@ universal_dylib() {
 # How to build what universal_dylib needs.
 universal_dylib_help() {
   echo "  rustup target add x86_64-apple-darwin aarch64-apple-darwin" >&2
-  echo "  cargo build --release --target x86_64-apple-darwin && cargo build --release --target aarch64-apple-darwin" >&2
+  echo "  cargo build --release -p rsmt --target x86_64-apple-darwin && cargo build --release -p rsmt --target aarch64-apple-darwin" >&2
 }

@@ -9,14 +9,14 @@
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
 //!   (engine axes and units), [`retarget`] (model joints to a user rig and back).
-//! - Around it: [`ffi`] (the C API, the only unsafe layer), [`bvh`] and [`preview`] (for the CLI),
-//!   [`error`].
+//! - Around it: [`ffi`] (the C API, the only unsafe layer), [`error`]. The command-line tool
+//!   and its file formats (BVH, preview pictures) are the `rsmt-cli` crate (cli/), outside
+//!   this library.
 //!
 //! Units: poses in and out are metres in the native convention (right-handed, +Y up, +Z the
 //! character's front); inside, the networks work in centimetres in each transition's canonical frame.
 pub mod batch;
 pub mod bundle;
-pub mod bvh;
 pub mod character;
 pub mod convention;
 pub mod error;
@@ -27,7 +27,6 @@ pub mod model;
 pub mod nets;
 pub mod pose_range;
 pub mod post;
-pub mod preview;
 pub mod retarget;
 pub mod skeleton;
 pub mod style;

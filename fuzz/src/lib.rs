@@ -1,7 +1,7 @@
 //! The fuzz targets' bodies (`fuzz_targets/*.rs` hand libFuzzer's input to `<target>::run`), a
 //! reader that turns the fuzzer's bytes into values (running out of bytes gives zeros, so every
-//! input is a valid program), and the fixture bundle. tests/fuzz_seeds.rs runs the same bodies
-//! over the committed seeds (fuzz/seeds) in the normal test suite.
+//! input is a valid program), and the fixture bundle. cli/tests/fuzz_seeds.rs runs the same
+//! bodies over the committed seeds (fuzz/seeds) in the normal test suite.
 
 use std::sync::OnceLock;
 
@@ -191,8 +191,8 @@ pub mod manifest {
 /// an error; a take it accepts runs forward kinematics and writes back out without panicking,
 /// and what it writes reads back with the same hierarchy and frame count.
 pub mod bvh {
-    use rsmt::bvh::Bvh;
     use rsmt::geometry::EulerOrder;
+    use rsmt_cli::bvh::Bvh;
 
     /// One input.
     pub fn run(data: &[u8]) {

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Stages what the Unity package needs but git does not carry: the C# binding
 # (bindings/csharp/Rsmt.cs, one source of truth) and the native libraries that have been built.
-# Run it from anywhere after `cargo build --release` (and any cross builds); it copies
+# Run it from anywhere after `cargo build --release -p rsmt` (and any cross builds); it copies
 #   target/release/librsmt.so                       -> Runtime/Plugins/Linux/x86_64/
 #   target/{x86_64,aarch64}-apple-darwin/release/librsmt.dylib, as one universal
 #     librsmt.dylib (lipo)                          -> Runtime/Plugins/macOS/
@@ -47,7 +47,7 @@ stage x86_64-pc-windows-msvc/release/rsmt.dll Windows/x86_64
 stage aarch64-apple-ios/release/librsmt.a iOS
 stage aarch64-linux-android/release/librsmt.so Android/arm64-v8a
 if [ "$found" = 0 ]; then
-  echo "no native library found in $target: run 'cargo build --release' (or a cross build) first" >&2
+  echo "no native library found in $target: run 'cargo build --release -p rsmt' (or a cross build) first" >&2
   exit 1
 fi
 exit "$status"

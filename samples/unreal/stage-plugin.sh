@@ -43,6 +43,6 @@ fi
 stage x86_64-pc-windows-msvc/release/rsmt.dll Win64 || :
 stage x86_64-pc-windows-msvc/release/rsmt.dll.lib Win64 || :
 if [ "$found" = 0 ]; then
-  echo "no native library found in $target: run 'cargo build --release' first" >&2
+  echo "no native library found in $target: run 'cargo build --release -p rsmt' first" >&2
   exit 1
 fi

@@ -16,8 +16,8 @@ use tiny_skia::{
     Transform,
 };
 
-use crate::geometry::{quat_apply, quat_mul, quat_normalize};
-use crate::skeleton::Skeleton;
+use rsmt::geometry::{quat_apply, quat_mul, quat_normalize};
+use rsmt::skeleton::Skeleton;
 
 /// What a frame of the scene is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -1245,7 +1245,7 @@ fn changed_rect(a: &[u8], b: &[u8], w: usize, h: usize) -> (usize, usize, usize,
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::yaw_quat;
+    use rsmt::geometry::yaw_quat;
 
     fn walk_scene() -> Scene {
         let skel = Skeleton::xsens23();

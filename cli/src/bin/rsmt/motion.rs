@@ -4,10 +4,10 @@
 use std::path::Path;
 
 use glam::{Quat, Vec3};
-use rsmt::bvh::Bvh;
 use rsmt::features::{Layout, global_to_pose};
 use rsmt::geometry::{quat_apply, quat_mul, quat_normalize, yaw_quat};
 use rsmt::style::lerp_pose;
+use rsmt_cli::bvh::Bvh;
 
 use crate::CliError;
 

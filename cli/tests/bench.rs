@@ -11,7 +11,7 @@ use std::process::Command;
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_rsmt");
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny.rsmt");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tiny.rsmt");
 const BATCHES: [&str; 4] = ["1", "16", "64", "256"];
 const STEP_KEYS: [&str; 6] = [
     "rsmt_us_per_char",
@@ -132,7 +132,7 @@ fn bench_with_compact_weights_reports_their_drift() {
 fn peer_python() -> Option<PathBuf> {
     let p = std::env::var_os("RSMT_PYTHON")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"));
     let ok = Command::new(&p)
         .args([
             "-c",
@@ -188,7 +188,7 @@ fn bench_json_has_exactly_the_contract_keys_and_merges_the_peer() {
         );
         return;
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/onnxruntime_peer.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../benches/onnxruntime_peer.py");
     let o = Command::new(py)
         .arg(script)
         .args(["--bundle", FIXTURE, "--quick", "--merge"])

@@ -8,8 +8,8 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rsmt::character::{Character, Start, StepFlags};
 use rsmt::features::{CONTEXT, Layout};
-use rsmt::preview::{self, FrameKind, Options, Scene};
 use rsmt::style::{Style, resample_poses, resampled_frames};
+use rsmt_cli::preview::{self, FrameKind, Options, Scene};
 
 use crate::info::{self, Loaded};
 use crate::motion::{BvhClip, Move, apply_move, hip_of, show};
@@ -423,7 +423,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         poses.clone()
     };
     let out_frames = out_poses.len() / n;
-    let text = rsmt::bvh::poses_to_bvh(&lay.skel, &out_poses, out_fps as f64)
+    let text = rsmt_cli::bvh::poses_to_bvh(&lay.skel, &out_poses, out_fps as f64)
         .map_err(|e| CliError::fail(format!("{}: cannot write the BVH: {e}", show(&a.out))))?;
     std::fs::write(&a.out, text)
         .map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(&a.out))))?;

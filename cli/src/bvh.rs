@@ -15,11 +15,11 @@
 
 use glam::{Quat, Vec3};
 
-use crate::geometry::{
+use rsmt::geometry::{
     Axis, EulerOrder, quat_apply, quat_from_axis_sequence_f64, quat_mul, quat_normalize,
     quat_to_euler_f64,
 };
-use crate::skeleton::Skeleton;
+use rsmt::skeleton::Skeleton;
 
 /// Upper bound on frames × joints held in memory (guards against absurd inputs).
 pub const MAX_FRAME_JOINTS: usize = 1 << 25;
@@ -851,7 +851,7 @@ pub fn poses_to_bvh(skel: &Skeleton, poses: &[f32], fps: f64) -> Result<String, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::quat_from_euler_f64;
+    use rsmt::geometry::quat_from_euler_f64;
 
     fn close_q(a: Quat, b: Quat, tol: f32) -> bool {
         (a - b).length().min((a + b).length()) <= tol
@@ -1019,7 +1019,7 @@ Frame Time: 0.0333333
         let hip = vec![Vec3::ZERO; t];
         let mut rot = Vec::new();
         for f in 0..t {
-            rot.push(crate::geometry::yaw_quat(f as f32 * 0.5));
+            rot.push(rsmt::geometry::yaw_quat(f as f32 * 0.5));
             rot.push(Quat::IDENTITY);
         }
         // YXZ: the yaw is the first angle, in ±180 before unwrapping
@@ -1057,10 +1057,10 @@ Frame Time: 0.0333333
         let mut poses = Vec::new();
         for f in 0..5 {
             poses.extend_from_slice(&[0.1, 0.0, 0.05 * f as f32]);
-            poses.extend_from_slice(&crate::geometry::yaw_quat(0.3).to_array());
+            poses.extend_from_slice(&rsmt::geometry::yaw_quat(0.3).to_array());
             poses.extend_from_slice(&[0.0, 0.93, 0.01]);
             for j in 0..nj {
-                let q = crate::geometry::quat_from_axis_angle(
+                let q = rsmt::geometry::quat_from_axis_angle(
                     Vec3::new(1.0, j as f32, 0.5),
                     0.1 * f as f32,
                 );

@@ -5,10 +5,10 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use rsmt::bvh::Bvh;
+use rsmt_cli::bvh::Bvh;
 
 const BIN: &str = env!("CARGO_BIN_EXE_rsmt");
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny.rsmt");
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tiny.rsmt");
 
 /// A fresh folder for one test.
 fn dir(name: &str) -> PathBuf {

@@ -18,14 +18,9 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use rsmt::nets::WeightFormat;
 
-// The crate root is src/bin/rsmt.rs, so its modules would be looked for in src/bin/.
-#[path = "rsmt/bake.rs"]
 mod bake;
-#[path = "rsmt/bench.rs"]
 mod bench;
-#[path = "rsmt/info.rs"]
 mod info;
-#[path = "rsmt/motion.rs"]
 mod motion;
 
 use motion::Move;
@@ -272,7 +267,7 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
             .map_err(|_| format!("`{t}` is not a pixel count; expected e.g. 1200x760"))
     };
     let (w, h) = (p(w)?, p(h)?);
-    let (lo, hi) = (rsmt::preview::MIN_SIZE, rsmt::preview::MAX_SIZE);
+    let (lo, hi) = (rsmt_cli::preview::MIN_SIZE, rsmt_cli::preview::MAX_SIZE);
     if !(lo..=hi).contains(&w) || !(lo..=hi).contains(&h) {
         return Err(format!(
             "{w}x{h} is out of range: each side {lo} to {hi} pixels"

@@ -1,14 +1,15 @@
 //! The fuzz targets' bodies (fuzz/src/lib.rs) over their committed seeds (fuzz/seeds/<target>/),
 //! in the normal test suite, without libFuzzer: every seed, and every input a fuzzer ever found
-//! a crash with (saved there as a regression seed), must run clean here too.
+//! a crash with (saved there as a regression seed), must run clean here too. It lives in the CLI
+//! crate because one body, `bvh`, reads BVH with the CLI's reader (`rsmt_cli::bvh`).
 
 #[allow(dead_code, unused_imports)]
-#[path = "../fuzz/src/lib.rs"]
+#[path = "../../fuzz/src/lib.rs"]
 mod fuzz;
 
 fn replay(target: &str, run: fn(&[u8])) {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz/seeds")
+        .join("../fuzz/seeds")
         .join(target);
     let mut n = 0;
     for e in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
@@ -77,7 +78,7 @@ fn mutated_seeds() {
             continue;
         }
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("fuzz/seeds")
+            .join("../fuzz/seeds")
             .join(target);
         let seeds: Vec<Vec<u8>> = std::fs::read_dir(&dir)
             .unwrap()
