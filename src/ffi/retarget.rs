@@ -1,6 +1,6 @@
 //! The retargeting part of the C API: describe a user rig, match it to a model's joints once
 //! (`rsmt_create_retarget`), then attach it to characters (`rsmt_character_desc.retarget`) or
-//! convert poses with it directly. The method is in `src/retarget.rs`.
+//! convert poses with it directly. The method is in `src/retarget/`.
 
 use std::ffi::c_char;
 use std::sync::Arc;
