@@ -1,4 +1,5 @@
-//! Batched stepping (docs/DESIGN.md §4): characters grouped by model, one tract run per group.
+//! Batched stepping (docs/ARCHITECTURE.md §2-3): characters grouped by model, one tract run per
+//! group.
 //!
 //! A group is the characters of one model (the same `Arc<Model>`) whose styles have the same
 //! key/value length T' (the step graph's `style_frames` is one size per run; built-in styles

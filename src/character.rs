@@ -1,4 +1,5 @@
-//! One animated character (docs/DESIGN.md §4), mirroring `rsmt_train.rollout.ReferenceCharacter`.
+//! One animated character (docs/ARCHITECTURE.md §9), mirroring
+//! `rsmt_train.rollout.ReferenceCharacter`.
 //!
 //! - History: a ring of the last 10 poses, each marked generated (by the model) or pushed.
 //! - Initial phase of a transition: `set_phase` if given, else the carried phase when all 10

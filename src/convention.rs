@@ -1,4 +1,5 @@
-//! Coordinate conventions of the engines (DESIGN §5), set per character.
+//! Coordinate conventions of the engines, set per character; the conversion lives here, tested
+//! once, for every binding.
 //!
 //! - `Native`: right-handed, +Y up, +Z the character's front, +X its left, metres (as glTF).
 //! - `Godot`: the same axes and units as native (Godot's model front is +Z).

@@ -16,7 +16,7 @@ use crate::skeleton::Skeleton;
 
 /// Frames of history a transition plans from (the context window).
 pub const CONTEXT: usize = 10;
-/// Warm-up steps over the context (frames 1..=8, reference §6.3 step 5).
+/// Warm-up steps over the context (frames 1..=8, docs/bundle.md §4.3).
 pub const WARMUP: usize = CONTEXT - 2;
 
 /// Largest magnitude of any value of an incoming pose: positions in metres (100 km from the
@@ -238,7 +238,7 @@ pub fn global_to_pose(skel: &Skeleton, gpos: &[Vec3], grot: &[Quat], out: &mut [
 }
 
 // ---------------------------------------------------------------------------------------------
-// canonical frame (bundle.md §6.3) and sampler features (reference §1.4)
+// canonical frame (bundle.md §6.3) and sampler features (bundle.md §4)
 
 /// The canonical frame of a transition from its reference frame's world globals (cm): yaw from
 /// the facing joints, centre the hip's XZ. Positions stay in cm (`scale = 1`).

@@ -5,7 +5,7 @@
 //! - quaternions are glam `Quat`s, components **x, y, z, w**, Hamilton product, right-handed,
 //!   active rotations; `quat_mul(a, b)` applies `b` first, then `a`;
 //! - rotation matrices are [`Mat3Rows`], `m[row][col]` (not glam's column-major `Mat3`);
-//! - 6D rotation = the first two **rows** of the matrix, `[R00 R01 R02 R10 R11 R12]` (reference §1.2);
+//! - 6D rotation = the first two **rows** of the matrix, `[R00 R01 R02 R10 R11 R12]` (bundle.md §4);
 //! - +Y is up; yaw is a rotation about +Y.
 //!
 //! Euler conversions work in f64 internally (as the Python does) since they only serve BVH I/O.
@@ -176,7 +176,7 @@ impl Axis {
 }
 
 /// Three distinct axes naming the columns of an Euler triple; the rotation composes in this
-/// order, `q = q_ch1 ⊗ q_ch2 ⊗ q_ch3` (how BVH rotation channels compose, reference §1.2).
+/// order, `q = q_ch1 ⊗ q_ch2 ⊗ q_ch3` (how BVH rotation channels compose).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct EulerOrder([Axis; 3]);
 
@@ -384,7 +384,7 @@ pub fn matrix_to_6d(m: &Mat3Rows) -> Sixd {
     [m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2]]
 }
 
-/// Gram–Schmidt on the two rows (reference §1.2): `b1 = n(a1)`, `b2 = n(a2 − (b1·a2) b1)`,
+/// Gram–Schmidt on the two rows (bundle.md §6.6): `b1 = n(a1)`, `b2 = n(a2 − (b1·a2) b1)`,
 /// `b3 = b1 × b2`, stacked as rows.
 pub fn sixd_to_matrix(r6: &Sixd) -> Mat3Rows {
     let a1 = Vec3::new(r6[0], r6[1], r6[2]);

@@ -206,7 +206,7 @@ impl Graph {
     ) -> Result<Graph> {
         // Output and intermediate shapes are inferred by tract rather than read from
         // value-info: dynamo exports name derived dims (`frames - 8`) in ways tract cannot
-        // always unify (stack-check §6b), the value-info names the batch of every tensor (which
+        // always unify, the value-info names the batch of every tensor (which
         // broadcast inputs break), and the analysis is faster without it.
         let mut model = onnx()
             .with_ignore_output_shapes(true)

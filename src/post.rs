@@ -1,4 +1,4 @@
-//! Output post-processing (reference §6.5, docs/bundle.md §6.6); mirrors `rsmt_train/post.py`.
+//! Output post-processing (docs/bundle.md §6.6); mirrors `rsmt_train/post.py`.
 //!
 //! Shapes the emitted pose only: the raw network state is what the sampler is fed back.
 //! Inputs and outputs are in the transition's canonical frame, cm. No allocation per frame.

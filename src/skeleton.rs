@@ -24,7 +24,7 @@ pub struct Skeleton {
     pub model_per_metre: f32,
     /// Joints whose positions the networks predict, manifest order, starting with 0.
     pub pos_joints: Vec<usize>,
-    /// The other joints, ascending: their positions are rebuilt by FK (reference §1.1 "rot-rep").
+    /// The other joints, ascending: their positions are rebuilt by FK (bundle.md §6.6 step 1).
     pub rot_joints: Vec<usize>,
     /// Ankles and toes.
     pub foot_joints: Vec<usize>,
@@ -248,7 +248,7 @@ impl Skeleton {
         }
     }
 
-    /// Positions from global rotations and the hip position (reference §6.5 steps 1 and 4):
+    /// Positions from global rotations and the hip position (bundle.md §6.6 steps 1 and 4):
     /// `gpos[j] = gpos[p] + global_rot[p] · offsets[j]`. Panics if a slice is not J long.
     pub fn fk_from_global(&self, hip_pos: Vec3, global_rot: &[Quat], gpos: &mut [Vec3]) {
         self.check_len("fk_from_global global_rot", global_rot.len());
@@ -403,7 +403,7 @@ mod tests {
         assert_eq!(s.num_joints(), 23);
         assert_eq!(s.offsets[0], Vec3::new(0.0, 95.0, 0.0));
         assert_eq!(s.offsets[16], Vec3::new(14.0, 0.0, 0.0));
-        assert_eq!(s.rot_joints, vec![1, 5, 9, 10, 11, 12, 13, 15, 19]); // reference §6.5 step 1
+        assert_eq!(s.rot_joints, vec![1, 5, 9, 10, 11, 12, 13, 15, 19]); // bundle.md §6.6 step 1
         assert_eq!(
             s.one_child_joints,
             vec![1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 15, 16, 17, 19, 20, 21]

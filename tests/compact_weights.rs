@@ -1,5 +1,5 @@
-//! Compact weights (`ModelOptions::weights`, DESIGN §4): the shipped model with f16 or bf16
-//! weight matrices against the same model in f32, over 40-frame roll-outs.
+//! Compact weights (`ModelOptions::weights`, docs/ARCHITECTURE.md §8): the shipped model with
+//! f16 or bf16 weight matrices against the same model in f32, over 40-frame roll-outs.
 
 use std::sync::Arc;
 
@@ -79,7 +79,7 @@ fn compact_weights_halve_the_weight_bytes() {
     }
 }
 
-/// DESIGN §4: ≤ 1 cm of joint position over a 40-frame roll-out against f32, here for three
+/// The bound: ≤ 1 cm of joint position over a 40-frame roll-out against f32, here for three
 /// styles and three targets (ahead, to the side, behind).
 #[test]
 fn compact_weights_drift_under_a_centimetre_over_forty_frames() {
@@ -114,7 +114,7 @@ fn compact_weights_drift_under_a_centimetre_over_forty_frames() {
 }
 
 /// A batch of compact-weight characters equals the same characters stepped one by one, within
-/// the 1e-5 DESIGN allows across batch compositions.
+/// the 1e-5 the header's DETERMINISM section allows across batch compositions.
 #[test]
 fn a_compact_weight_batch_equals_one_by_one() {
     let m = load(WeightFormat::Bf16);

@@ -1,8 +1,8 @@
 //! Threads: 8 threads × 64 characters share one model and one style. Each thread re-targets its
 //! characters, steps them (alternately one by one and as one batch) for a fixed number of
 //! frames, and creates, steps and destroys short-lived characters in between, all at once. Every
-//! pose must equal the same schedule run on one thread within 1e-5 (DESIGN §4), and the run must
-//! finish (a watchdog fails the test on a deadlock).
+//! pose must equal the same schedule run on one thread within 1e-5 (the header's DETERMINISM),
+//! and the run must finish (a watchdog fails the test on a deadlock).
 //!
 //! This is the harness that `.ci/extended tsan` runs under ThreadSanitizer.
 

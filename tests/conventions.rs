@@ -1,5 +1,5 @@
-//! The four coordinate conventions (DESIGN §5): round trips, the front axis, the character's
-//! left, and consistency of the basis change between positions and rotations.
+//! The four coordinate conventions (src/convention.rs): round trips, the front axis, the
+//! character's left, and consistency of the basis change between positions and rotations.
 
 use glam::{Quat, Vec3};
 use rsmt::convention::{Convention, pose_size};

@@ -585,7 +585,7 @@ fn a_batch_with_bad_entries_steps_the_good_ones_exactly() {
                 );
                 continue;
             }
-            // Stepped as its twin stepped alone (DESIGN §4: within 1e-5).
+            // Stepped as its twin stepped alone (within 1e-5: the header's DETERMINISM).
             let (alone, f) = step(good[g].b, n);
             assert_eq!(flags[i], f, "frame {frame} entry {i}");
             let d = max_abs_diff(p, &alone);

@@ -177,7 +177,7 @@ fn bench_json_has_exactly_the_contract_keys_and_merges_the_peer() {
             assert!(row[k].is_null(), "step {b} {k} is filled by the peer");
         }
     }
-    // DESIGN §4: rsmt's own code allocates nothing in a steady-state step.
+    // rsmt's own code allocates nothing in a steady-state step (docs/ARCHITECTURE.md §8).
     assert_eq!(j["allocs_per_step"]["rsmt"], 0);
     assert!(j["allocs_per_step"]["tract"].as_u64().is_some());
 

@@ -1,7 +1,7 @@
 //! The C API: the only unsafe layer. `include/rsmt.h` is generated from this module by
 //! cbindgen (build.rs); every `pub` item here is part of the ABI.
 //!
-//! Conventions (docs: DESIGN §5):
+//! Conventions (docs/ARCHITECTURE.md §5, the header's sections):
 //! - every function returns `rsmt_status` unless it cannot fail; every body runs inside
 //!   `ffi_boundary!` (a caught panic becomes `RSMT_STATUS_PANIC`);
 //! - handles are opaque `uint64_t`s (`handles.rs`); 0 is the null handle;

@@ -1,7 +1,7 @@
 /* The C API from C: the whole lifecycle on a bundle (argv[1], tests/fixtures/tiny.rsmt), every
  * error path, batch against single steps, save/restore, the four conventions (converted here
- * from the formulas in DESIGN section 5, independently of the library), retargeting to a user
- * rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
+ * from the formulas in src/convention.rs's docs, independently of the library), retargeting to a
+ * user rig, and bringing a character to a target. Prints "N passed, M failed"; exits 0 only when nothing failed.
  * C11; includes only rsmt.h (and the C library). */
 #include <math.h>
 #include <stddef.h>
@@ -104,7 +104,7 @@ static unsigned char *save(rsmt_character c, size_t *len) {
     return buf;
 }
 
-/* --- conventions, from DESIGN section 5 ----------------------------------------------- */
+/* --- conventions, from the formulas in src/convention.rs's docs ------------------------- */
 static void conv_pos(uint32_t conv, const float *in, float *out) {
     float x = in[0], y = in[1], z = in[2];
     switch (conv) {

@@ -1,5 +1,6 @@
 //! A global allocator that counts this thread's allocations, for the tests that hold a
-//! steady step to allocating nothing (DESIGN §4). Include it once per test binary.
+//! steady step to allocating nothing (docs/ARCHITECTURE.md §8). Include it once per test
+//! binary.
 #![allow(dead_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
