@@ -119,7 +119,7 @@ class StageConfig:
     window: int = 0  # manifold: frames per training window (frame 0 gives only the velocity)
     foot_from: Fraction | int = 0  # manifold: the foot-contact loss counts after this point
     length_ramp: Fraction | int = 0  # sampler: the transition-length bound grows from 2·min_frames to
-    # max_frames over this many steps (reference §5.7)
+    # max_frames over this many steps (as the RSMT paper's sampler training)
     est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label
     val_frames: int = 0  # sampler: transition length of the validation batches
     val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)

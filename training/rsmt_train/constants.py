@@ -22,7 +22,7 @@ MODEL_PER_METRE = 100.0  # model units (cm) per metre (manifest `units.model_per
 UP = np.array([0.0, 1.0, 0.0])  # +Y is up, in the data, the model and the bundle
 EPS32 = 1.1920929e-07  # float32 machine epsilon: the floor of a norm where the reference uses one
 
-CONTEXT = 10  # frames of history a transition starts from (reference §6: frames 0..9 are given)
+CONTEXT = 10  # frames of history a transition starts from (frames 0..9 are given)
 STYLE_CLIP_FRAMES = 120  # frames of a style clip: built-in style caches, sampler batches, evaluation
 # the eight style caches a `style` graph returns and a `step` graph takes (docs/bundle.md §4.1)
 CACHE_NAMES = tuple(f"film{i}_{n}" for i in (1, 2) for n in ("gamma", "beta", "keys", "values"))

@@ -1,6 +1,6 @@
 """The manifold's rotation drift: how far the decoder lets each joint turn away from its parent.
 
-The decoder adds 6D rotation increments frame after frame (reference §5.6) while the hip rotation
+The decoder adds 6D rotation increments frame after frame (docs/bundle.md §4.3) while the hip rotation
 is given; errors accumulate as joints turning away from the hips, which shows as a bent spine or a
 turned head long before positions look wrong. Teacher-forced on its own encoder's latents and the
 data's hip motion and phases (the manifold stage's roll-out, z = μ), over windows longer than it

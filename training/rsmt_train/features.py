@@ -90,7 +90,7 @@ class CanonicalFrame:
         return g.quat_mul(np.broadcast_to(g.quat_inv(self.yaw), q.shape), q)
 
 
-# --- sampler features (reference §1.4) -------------------------------------------------------
+# --- sampler features (docs/bundle.md §3.1) ---------------------------------------------------
 
 def pos_rot_features(cpos, crot, skel: Skeleton):
     """Canonical global positions (..., J, 3) and rotations -> flat p (..., 3Jp), r6 (..., 6J)."""
@@ -142,7 +142,7 @@ def pae_features(gpos, skel: Skeleton):
 
 
 def style_stats(clips_feats):
-    """Normalisation of the style input (reference §1.5): per-channel mean, one std per group.
+    """Normalisation of the style input (docs/bundle.md §6.4): per-channel mean, one std per group.
 
     clips_feats: list of (12·(J-1), T-1). Returns mean (C,), std (C,) with the std shared by
     the pos, vel and rot channel groups.

@@ -13,7 +13,7 @@ from . import features as ft
 from .config import STAGE_CONFIGS, ModelConfig
 from .constants import NOISE_STD, NOISE_T_PERIOD, NOISE_T_ZERO
 
-POS_SCALE = 21.0  # reference §1.2: position losses divide by a mean bone length of 21 cm
+POS_SCALE = 21.0  # position losses divide by a mean bone length of 21 cm, as the official implementation's
 MANIFOLD, SAMPLER = STAGE_CONFIGS["manifold"], STAGE_CONFIGS["sampler"]
 
 

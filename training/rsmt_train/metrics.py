@@ -4,7 +4,7 @@ Conventions: positions in cm, +Y up, quaternions x, y, z, w; batched arrays are
 (B windows, T frames, ...). Each metric has a per-window form (`*_terms`) so that the evaluator
 can aggregate any subset of windows (all styles, seen, unseen) exactly as the whole would be.
 docs/evaluation.md gives the definitions and where they differ from the reference's
-`benchmark.py` (reference §9).
+`benchmark.py` (docs/evaluation.md).
 """
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ import numpy as np
 from . import geometry as g
 from .constants import UP
 
-FOOT_HEIGHT_CM = 2.5  # H of the foot-skate weight (reference §9)
+FOOT_HEIGHT_CM = 2.5  # H of the foot-skate weight (docs/evaluation.md)
 
 
-# --- canonical frame of a window (bundle.md §6.3 / reference §1.3a with a reference frame) ---------
+# --- canonical frame of a window (bundle.md §6.3, with a reference frame) ---------
 
 def window_frame(ref_gpos, facing):
     """Yaw (B, 4) and XZ centre (B, 3) of each window's canonical frame from its reference frame

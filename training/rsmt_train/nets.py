@@ -1,4 +1,4 @@
-"""The RSMT networks in plain PyTorch (reference §3-5), in the layouts of docs/bundle.md.
+"""The RSMT networks in plain PyTorch, in the layouts of docs/bundle.md.
 
 Every per-frame tensor is flat and joint-major: positions (N, 3·Jp), 6D rotations (N, 6·J),
 phases (N, 2·P) as (cos, sin) pairs with amplitudes ×10. Units are cm (model units).
@@ -17,12 +17,12 @@ from .layout import Layout
 
 
 def layer_norm(x):
-    """Feature-wise normalisation without affine, eps 1e-5 (reference §5.2 'LN')."""
+    """Feature-wise normalisation without affine, eps 1e-5 (the paper's 'LN')."""
     return F.layer_norm(x, (x.shape[-1],), eps=1e-5)
 
 
 class PLU(nn.Module):
-    """PLU(x) = max(w(x+c) - c, min(w(x-c) + c, x)), learnable scalars (reference §5.3)."""
+    """PLU(x) = max(w(x+c) - c, min(w(x-c) + c, x)), learnable scalars."""
 
     def __init__(self, w: float = 0.1, c: float = 1.0):
         super().__init__()
@@ -58,7 +58,7 @@ class StyleEncoder(nn.Module):
         self.convs = nn.ModuleList([
             nn.Conv1d(channels, w, 1), nn.Conv1d(w, w, 3), nn.Conv1d(w, w, 3), nn.Conv1d(w, cfg.style, 5),
         ])
-        # normalisation statistics of the style input (reference §1.5), set from the training data
+        # normalisation statistics of the style input (docs/bundle.md §6.4), set from the training data
         self.register_buffer("mean", torch.zeros(channels))
         self.register_buffer("std", torch.ones(channels))
 
@@ -70,7 +70,7 @@ class StyleEncoder(nn.Module):
 
 
 class FiLM(nn.Module):
-    """AdaIN + ELU + single-head cross-attention over the style frames (reference §5.2).
+    """AdaIN + ELU + single-head cross-attention over the style frames.
 
     `precompute` runs once per style and returns (gamma, beta, keys, values) with the output
     projection folded into the values; `forward` runs per frame from those caches.
@@ -111,7 +111,7 @@ class FiLM(nn.Module):
 class MoELinear(nn.Module):
     """All experts in one GEMM, then the gate-weighted sum of their outputs.
 
-    Equal to blending the expert weights per sample (reference §4), and far cheaper batched.
+    Equal to blending the expert weights per sample, and far cheaper batched.
     """
 
     def __init__(self, experts: int, d_in: int, d_out: int):
@@ -173,7 +173,7 @@ class Manifold(nn.Module):
 # --- sampler ---------------------------------------------------------------------------------------
 
 def phase_update(phase, p_hat, amp, freq, fps: float):
-    """Advance the phase by 2πF/fps, scale by A, and blend with the predicted phase (reference §5.6).
+    """Advance the phase by 2πF/fps, scale by A, and blend with the predicted phase (docs/bundle.md §4.3).
 
     phase, p_hat: (N, 2P) pairs; amp, freq: (N, P). Returns the blended phase (N, 2P).
     """
@@ -226,7 +226,7 @@ class Sampler(nn.Module):
 
     def step(self, pos, vel, rot, phase, h, c, target_pos, target_rot, target_latent, tta_enc, tta_style, noise,
              *caches):
-        """One frame (reference §6.4). Returns pos, vel, rot, phase, h, c of the next frame and the
+        """One frame (docs/bundle.md §4.3). Returns pos, vel, rot, phase, h, c of the next frame and the
         head's raw predictions (p_hat, amp, freq) for the phase losses."""
         P, Jp = self.cfg.phase, self.layout.pos_joints
         N = pos.shape[0]
@@ -274,7 +274,7 @@ class DFT(nn.Module):
 
 
 class PhaseAutoencoder(nn.Module):
-    """DeepPhase periodic autoencoder (reference §3), with the FFT as fixed matmuls."""
+    """DeepPhase periodic autoencoder, with the FFT as fixed matmuls."""
 
     def __init__(self, layout: Layout, cfg: ModelConfig, fps: float = 30.0):
         super().__init__()

@@ -1,4 +1,4 @@
-"""Output post-processing (reference §6.5, bundle.md §6.6) in numpy. Mirrors `src/post.rs`.
+"""Output post-processing (bundle.md §6.6) in numpy. Mirrors `src/post.rs`.
 
 Shapes the emitted pose only; the raw network state is what is fed back.
 Inputs and outputs are in the canonical frame, cm.

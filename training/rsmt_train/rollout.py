@@ -1,4 +1,4 @@
-"""The reference roll-out (reference §6): one character driven through the bundle's graphs.
+"""The reference roll-out (docs/ARCHITECTURE.md §3, docs/bundle.md §4): one character driven through the bundle's graphs.
 
 `ReferenceCharacter` is the behaviour the Rust `Character` is held to by the golden files.
 Graphs run through a `Runner`: `OrtRunner` (onnxruntime, no torch) or `graphs.TorchRunner`.

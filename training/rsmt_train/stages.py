@@ -1,4 +1,4 @@
-"""The five training stages (reference §5.7), each a function of (model, data, run, hyperparameters).
+"""The five training stages, each a function of (model, data, run, hyperparameters).
 
 Their hyperparameters are `config.STAGE_CONFIGS`; `train.py` is the command line that runs one.
 Every stage but `label` trains through `runs.Trainer` and so resumes from its checkpoint.
@@ -73,7 +73,7 @@ def compute_labels(model: Model, data: TrainData) -> dict:
                 pv, A, _ = pae.phase_vector(x)
                 phase[a + cs] = pv.numpy()
                 amp[a + cs] = A.numpy()
-    # frequency target (reference §5.7): wrapped change of the phase shift per second
+    # frequency target: wrapped change of the phase shift per second
     S = np.arctan2(phase[:, 1::2], phase[:, 0::2]) / (2 * np.pi)
     freq = np.zeros_like(amp)
     for t in range(data.prep.num_takes):
@@ -153,7 +153,7 @@ def stage_sampler(model: Model, data: TrainData, run: Run, hp: StageConfig, seed
     ramp = max(1, hp.at(hp.length_ramp))
 
     def step_fn(step):
-        # the upper bound grows from 2·lo to hi over the ramp (reference §5.7)
+        # the upper bound grows from 2·lo to hi over the ramp (as the RSMT paper's sampler training)
         upper = int(min(hi, 2 * lo + (hi - 2 * lo) * step / ramp))
         L = int(rng.integers(lo, max(lo, upper) + 1))
         return sampler_rollout(model, geo, tables, train_b.sample(L), est_prob=hp.est_prob, weights=hp.losses)

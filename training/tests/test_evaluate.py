@@ -109,7 +109,7 @@ def test_conditions_and_their_frame_counts():
     names = [c.name for c in ep.CONDITIONS]
     assert names == ["gap10", "gap20", "gap40", "gap40_dt0.5", "gap40_dt2", "gap40_d2", "gap40_d-1"]
     by = ep.CONDITION_BY_NAME
-    # L generated frames, the last on the target (reference §9: target index 10 + L - 1)
+    # L generated frames, the last on the target (docs/evaluation.md: target index 10 + L - 1)
     assert by["gap10"].frames() == 10 and by["gap40"].frames() == 40 and by["gap40"].window_frames == 50
     assert by["gap40_dt0.5"].frames(10, 80) == 20
     assert by["gap40_dt2"].frames(10, 80) == 80

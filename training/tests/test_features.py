@@ -9,7 +9,7 @@ from rsmt_train.synthetic import synthetic_walk
 
 
 def test_feature_sizes_match_reference_for_23_joints():
-    # reference §1.4: state 222, offset 180, decoder condition 231, style 264, DeepPhase 69
+    # the official sizes: state 222, offset 180, decoder condition 231, style 264, DeepPhase 69
     L = Layout(23, 14)
     assert (L.state, L.offset, L.condition, L.style_channels, L.pae_channels) == (222, 180, 231, 264, 69)
     sk = xsens23()

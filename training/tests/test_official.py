@@ -1,7 +1,7 @@
 """Our weights in the official implementation's layout (rsmt_train.official, docs/official-weights.md).
 
 The expected shapes, key counts and parameter totals are those of the published modules at commit eb8a513
-(read from src/Net/*.py and src/Module/*.py; totals as printed by the instantiated modules, reference §7).
+(read from src/Net/*.py and src/Module/*.py; totals as printed by the instantiated modules).
 The official forward passes below are re-derived from the reference (§3-5), in the official key names, so
 that a swapped pair of same-shaped tensors would be caught.
 """
@@ -50,7 +50,7 @@ PAPER_SHAPES = {
 }
 # keys per published module (TransitionNet_phase: 102 less the 8 of the initial-phase predictor we lack)
 PAPER_KEYS = {T_NET: 94, VAE: 20, PAE: 100}
-# nn.Parameters per published module (reference §7: 33,486,371 less the predictor's 10,519,582)
+# nn.Parameters per published module (33,486,371 in all, less the predictor's 10,519,582)
 PAPER_PARAMS = {T_NET: 33_486_371 - 10_519_582, VAE: 4_862_696, PAE: 224_523}
 BUFFER_MARKS = ("running_mean", "running_var", "num_batches_tracked", "ttaEncoding")
 T_NET_BUFFERS = {"pos_mean", "vel_mean", "rot_mean", "pos_std", "vel_std", "rot_std"}

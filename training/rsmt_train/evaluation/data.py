@@ -103,7 +103,7 @@ class Windows:
 def make_windows(data: EvalData, gap: int, split: str = "val", originals_only: bool = False,
                  step: int = WINDOW_STEP) -> Windows:
     """Windows of 10 + gap frames starting every `step` frames in the takes of `split`: 10 context
-    frames, then `gap` frames whose last is the target (reference §9: target index 10 + L - 1)."""
+    frames, then `gap` frames whose last is the target (docs/evaluation.md: target index 10 + L - 1)."""
     prep = data.prep
     W = CONTEXT + gap
     takes, starts = [], []

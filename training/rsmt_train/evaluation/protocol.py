@@ -1,7 +1,7 @@
 """The evaluation protocol (docs/evaluation.md): conditions, methods, metrics and which metric
 applies where.
 
-Windows (reference §9): 10 context frames, then L frames whose last is the target (frame
+Windows (docs/evaluation.md, "Protocol"): 10 context frames, then L frames whose last is the target (frame
 10 + L - 1). A method produces those L frames: the runtime's transition of L model frames, whose
 last frame is the network's own attempt at the target.
 """
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ..constants import CONTEXT
 
-WINDOW_STEP = 40  # window starts every 40 frames (reference §9)
+WINDOW_STEP = 40  # window starts every 40 frames (docs/evaluation.md)
 DIVERSITY_SEEDS = 10  # noisy samples per window for diversity
 DIVERSITY_WINDOWS = 200  # diversity samples on at most this many windows per gap (0: all)
 METHODS = ("rsmt", "rsmt_gtphase", "interp", "hold", "gt")
@@ -25,7 +25,7 @@ BUILTIN_COND = "gap40"  # the condition also run with each window's built-in sty
 @dataclass(frozen=True)
 class Condition:
     name: str
-    gap: int  # L: generated frames; the last one is the attempt at the target (reference §9)
+    gap: int  # L: generated frames; the last one is the attempt at the target (docs/evaluation.md)
     dt: float = 1.0  # duration scale: the gap becomes round(dt * L) frames, the target stays put
     d: float = 1.0  # target displacement scale (the paper's d)
 
