@@ -12,14 +12,14 @@
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
 //!   (engine axes and units), [`retarget`] (model joints to a user rig and back), [`pose_io`]
 //!   (a caller's poses in and out through both).
-//! - Around it: [`ffi`] (the C API, the only unsafe layer), [`bvh`] and [`preview`] (for the CLI),
-//!   [`error`].
+//! - Around it: [`ffi`] (the C API, the only unsafe layer), [`error`]. The command-line tool
+//!   and its file formats (BVH, preview pictures) are the `rsmt-cli` crate (cli/), outside
+//!   this library.
 //!
 //! Units: poses in and out are metres in the native convention (right-handed, +Y up, +Z the
 //! character's front); inside, the networks work in centimetres in each transition's canonical frame.
 pub mod batch;
 pub mod bundle;
-pub mod bvh;
 pub mod character;
 pub mod clock;
 pub mod convention;
@@ -32,7 +32,6 @@ pub mod nets;
 pub mod pose_io;
 pub mod pose_range;
 pub mod post;
-pub mod preview;
 pub mod retarget;
 pub mod skeleton;
 pub mod style;
