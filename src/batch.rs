@@ -692,17 +692,37 @@ pub fn step_batch<C: Batched>(
     stride: usize,
     flags: &mut [StepFlags],
 ) -> Result<()> {
+    check_batch(characters, outs.len(), stride, flags.len())?;
+    // A group that does not run (its engine could not be made) keeps flags 0.
+    flags.fill(StepFlags::NONE);
+    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
+        let r = engine.step_group(chars, group, outs, stride, flags);
+        if r.is_err() {
+            for &i in group {
+                flags[i] = StepFlags::NONE;
+            }
+        }
+        r
+    })
+}
+
+/// The argument checks of [`step_batch`], given its outputs' lengths: `flags` and `outs` sized
+/// for the characters, `stride` fitting every pose, every character with a style.
+pub(crate) fn check_batch<C: HasState>(
+    characters: &[&mut C],
+    outs: usize,
+    stride: usize,
+    flags: usize,
+) -> Result<()> {
     let n = characters.len();
-    if flags.len() != n {
+    if flags != n {
         return Err(Error::WrongSize(format!(
-            "{} flags for {n} characters",
-            flags.len()
+            "{flags} flags for {n} characters"
         )));
     }
-    if outs.len() != n * stride {
+    if outs != n * stride {
         return Err(Error::WrongSize(format!(
-            "{} output floats for {n} characters × stride {stride}",
-            outs.len()
+            "{outs} output floats for {n} characters × stride {stride}"
         )));
     }
     for (i, ch) in characters.iter().enumerate() {
@@ -719,17 +739,7 @@ pub fn step_batch<C: Batched>(
             )));
         }
     }
-    // A group that does not run (its engine could not be made) keeps flags 0.
-    flags.fill(StepFlags::NONE);
-    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
-        let r = engine.step_group(chars, group, outs, stride, flags);
-        if r.is_err() {
-            for &i in group {
-                flags[i] = StepFlags::NONE;
-            }
-        }
-        r
-    })
+    Ok(())
 }
 
 /// Does the work of every pending target among `characters` now, batched as [`step_batch`]

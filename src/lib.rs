@@ -6,7 +6,8 @@
 //! - [`style`]: a style clip encoded once by the `style` graph into immutable caches.
 //! - [`character`]: one character (`set_target` plans, `step` steps) over its state (history,
 //!   transition, noise); [`batch`] runs the networks on the states of one or many characters
-//!   and calls back into the state to post-process.
+//!   and calls back into the state to post-process; [`clock`] turns engine time into model
+//!   steps and interpolated poses, for one character or many.
 //! - The math they share: [`geometry`] (quaternions, 6D, canonical frame), [`skeleton`] (FK),
 //!   [`features`] (network inputs), [`post`] (output post-processing), [`convention`]
 //!   (engine axes and units), [`retarget`] (model joints to a user rig and back), [`pose_io`]
@@ -20,6 +21,7 @@
 pub mod batch;
 pub mod bundle;
 pub mod character;
+pub mod clock;
 pub mod convention;
 pub mod error;
 pub mod features;

@@ -27,11 +27,12 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::RngCore;
 
 use crate::batch::{Engine, sealed};
+use crate::clock::{self, Clock, Tick, check_dt};
 use crate::error::{Error, Result, check_finite};
 use crate::features::{CONTEXT, Layout, check_pose_values, check_within_limit};
 use crate::geometry::{quat_apply, quat_mul, quat_normalize, yaw_quat};
 use crate::model::Model;
-use crate::style::{Style, lerp_pose};
+use crate::style::Style;
 
 pub use snapshot::model_fingerprint;
 pub use state::{Arrival, RootMotion, StepFlags};
@@ -50,21 +51,12 @@ pub enum Start<'a> {
 /// targets are moved toward the character until they fit, and flagged [`StepFlags::CLAMPED`].
 pub const MAX_TARGET_SPEED: f32 = 8.0;
 
-#[derive(Clone, Debug)]
-struct Advance {
-    ready: bool,
-    /// Model frames elapsed since `cur`, in [0, 1).
-    acc: f64,
-    prev: Vec<f32>,
-    cur: Vec<f32>,
-    tmp: Vec<f32>,
-}
-
 /// One animated character. `Send`; step different characters from different threads freely.
 pub struct Character {
     /// What a step reads and writes: the batch engine steps it.
     state: CharacterState,
-    adv: Advance,
+    /// The clock of [`Character::advance`] and [`crate::clock::advance_batch`].
+    adv: Clock,
     /// The engine of this character's own steps (a batch of one), made at the first.
     engine: Option<Box<Engine>>,
     fingerprint: OnceLock<u64>,
@@ -141,13 +133,7 @@ impl Character {
         };
         Ok(Character {
             state: CharacterState::new(model, context, seed, style),
-            adv: Advance {
-                ready: false,
-                acc: 0.0,
-                prev: vec![0.0; n],
-                cur: vec![0.0; n],
-                tmp: vec![0.0; n],
-            },
+            adv: Clock::new(n),
             engine: None,
             fingerprint: OnceLock::new(),
         })
@@ -190,7 +176,7 @@ impl Character {
         self.state.plan.active
     }
     pub fn is_in_transition(&self) -> bool {
-        self.state.plan.active || self.state.transition.active
+        self.state.is_in_transition()
     }
     pub fn style(&self) -> Option<&Arc<Style>> {
         self.state.style.as_ref()
@@ -500,7 +486,8 @@ impl Character {
     /// Returns the union of the flags of the steps taken, or the current status when none was
     /// due. Root motion is reported between consecutive `advance` outputs. An error in the
     /// first model frame leaves the character as it was; one in a later frame keeps the frames
-    /// stepped before it.
+    /// stepped before it. The clock is [`crate::clock`]'s; `advance_batch` there does this for
+    /// many characters at once.
     pub fn advance(&mut self, dt_seconds: f32, out: &mut [f32]) -> Result<StepFlags> {
         let n = self.state.layout().pose;
         if out.len() != n {
@@ -509,74 +496,21 @@ impl Character {
                 out.len()
             )));
         }
-        if !(dt_seconds.is_finite() && dt_seconds >= 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "dt = {dt_seconds} s must be finite and >= 0"
-            )));
-        }
-        let was_ready = self.adv.ready;
-        if !was_ready {
-            let s = self.state.slot(CONTEXT - 1);
-            let (hist, adv) = (&self.state.history, &mut self.adv);
-            adv.prev.copy_from_slice(&hist[s * n..(s + 1) * n]);
-            adv.cur.copy_from_slice(&hist[s * n..(s + 1) * n]);
-            adv.acc = 0.0;
-            adv.ready = true;
-        }
-        let (emit_pos, emit_rot) = (self.state.emitted_pos, self.state.emitted_rot);
-        let max_steps = (self.state.layout().fps.ceil() as f64).max(1.0);
-        let mut acc = self.adv.acc + dt_seconds as f64 * self.state.layout().fps as f64;
-        if acc >= max_steps + 1.0 {
-            acc = max_steps + acc.fract();
-        }
-        let mut flags = StepFlags::NONE;
-        let mut stepped = false;
-        while acc >= 1.0 {
-            let mut tmp = std::mem::take(&mut self.adv.tmp);
-            let r = self.step_inner(&mut tmp);
-            let adv = &mut self.adv;
-            adv.tmp = tmp;
-            let f = match r {
-                Ok(f) => f,
+        check_dt(dt_seconds)?;
+        let mut tick = Tick::begin(&mut self.adv, &self.state, dt_seconds);
+        while tick.due() {
+            let mut frame = std::mem::take(&mut self.adv.tmp);
+            let r = self.step_inner(&mut frame);
+            self.adv.tmp = frame;
+            match r {
+                Ok(f) => tick.stepped(&mut self.adv, f),
                 Err(e) => {
-                    (self.state.emitted_pos, self.state.emitted_rot) = (emit_pos, emit_rot);
-                    if !stepped {
-                        // Nothing was stepped: undo the set-up too (the state is as before).
-                        adv.ready = was_ready;
-                    }
+                    tick.fail(&mut self.adv, &mut self.state);
                     return Err(e);
                 }
-            };
-            std::mem::swap(&mut adv.prev, &mut adv.cur);
-            std::mem::swap(&mut adv.cur, &mut adv.tmp);
-            flags |= f;
-            stepped = true;
-            acc -= 1.0;
-            adv.acc = acc;
+            }
         }
-        self.adv.acc = acc;
-        lerp_pose(&self.adv.prev, &self.adv.cur, acc as f32, out);
-        if !stepped {
-            flags = if self.is_in_transition() {
-                let c = if self.state.plan.active {
-                    self.state.plan.clamped
-                } else {
-                    self.state.transition.clamped
-                };
-                StepFlags::IN_TRANSITION
-                    | if c {
-                        StepFlags::CLAMPED
-                    } else {
-                        StepFlags::NONE
-                    }
-            } else {
-                StepFlags::HOLDING
-            };
-        }
-        self.state.emitted_pos = emit_pos;
-        self.state.emitted_rot = emit_rot;
-        self.state.emit(out);
-        Ok(flags)
+        Ok(tick.finish(&mut self.adv, &mut self.state, out))
     }
 }
 
@@ -587,6 +521,13 @@ impl sealed::HasState for Character {
     }
     fn state_mut(&mut self) -> &mut CharacterState {
         &mut self.state
+    }
+}
+
+#[allow(private_interfaces)] // see `clock::sealed`
+impl clock::sealed::HasClock for Character {
+    fn clock_and_state(&mut self) -> (&mut Clock, &mut CharacterState) {
+        (&mut self.adv, &mut self.state)
     }
 }
 
@@ -603,7 +544,18 @@ mod tests {
     use super::*;
 
     use crate::batch::{BatchScratch, step_batch};
+    use crate::clock::{ClockScratch, advance_batch};
     use crate::model::test_fixture as model;
+    use crate::style::lerp_pose;
+
+    /// The largest difference between two poses of one length.
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
 
     #[test]
     fn a_new_character_holds_its_start_pose() {
@@ -782,15 +734,13 @@ mod tests {
         let (mut f0, mut f1, mut out) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         b.step(&mut f0).unwrap();
         b.step(&mut f1).unwrap();
-        let close = |a: &[f32], b: &[f32]| {
-            a.iter()
-                .zip(b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max)
-        };
         // The output shows the model time one frame back: right after a step, the frame before it.
         a.advance(1.0 / 30.0, &mut out).unwrap();
-        assert!(close(&out, &t) < 1e-5, "first advance: {}", close(&out, &t));
+        assert!(
+            max_diff(&out, &t) < 1e-5,
+            "first advance: {}",
+            max_diff(&out, &t)
+        );
         assert_eq!(
             a.advance(0.5 / 30.0, &mut out).unwrap(),
             StepFlags::IN_TRANSITION
@@ -798,25 +748,25 @@ mod tests {
         let mut mid = vec![0.0; n];
         lerp_pose(&t, &f0, 0.5, &mut mid);
         assert!(
-            close(&out, &mid) < 1e-5,
+            max_diff(&out, &mid) < 1e-5,
             "half way to the first frame: {}",
-            close(&out, &mid)
+            max_diff(&out, &mid)
         );
         assert_eq!(
             a.advance(0.5 / 30.0, &mut out).unwrap(),
             StepFlags::IN_TRANSITION
         );
         assert!(
-            close(&out, &f0) < 1e-5,
+            max_diff(&out, &f0) < 1e-5,
             "at the first frame: {}",
-            close(&out, &f0)
+            max_diff(&out, &f0)
         );
         a.advance(0.5 / 30.0, &mut out).unwrap();
         lerp_pose(&f0, &f1, 0.5, &mut mid);
         assert!(
-            close(&out, &mid) < 1e-5,
+            max_diff(&out, &mid) < 1e-5,
             "half way to the second frame: {}",
-            close(&out, &mid)
+            max_diff(&out, &mid)
         );
         assert!(a.root_motion().delta_pos[2] != 0.0);
     }
@@ -873,12 +823,7 @@ mod tests {
         for (k, a) in single.iter_mut().enumerate() {
             let f = a.step(&mut one).unwrap();
             assert_eq!(f, flags[k], "frame {frame} character {k}");
-            let err = one
-                .iter()
-                .zip(&outs[k * n..(k + 1) * n])
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max);
-            worst = worst.max(err);
+            worst = worst.max(max_diff(&one, &outs[k * n..(k + 1) * n]));
         }
         worst
     }
@@ -993,5 +938,239 @@ mod tests {
         // Only single steps make a character's own engine.
         assert!(single.iter().all(|c| c.engine.is_some()));
         assert!(batch.iter().all(|c| c.engine.is_none()));
+    }
+
+    // --- clock::advance_batch against advance, as step_batch against step above -----------
+
+    /// A character of the fixture model with a target `metres` ahead in `seconds`.
+    fn walker(
+        m: &std::sync::Arc<crate::model::Model>,
+        seed: u64,
+        metres: f32,
+        seconds: f32,
+    ) -> Character {
+        let mut c = Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap();
+        let mut t = c.current_pose().to_vec();
+        t[2] += metres;
+        c.set_target(&t, None, None, seconds).unwrap();
+        c
+    }
+
+    /// `advance_batch` over `chars` into fresh buffers: the poses (stride: one pose) and flags.
+    fn advance_all(
+        scratch: &mut BatchScratch,
+        clocks: &mut ClockScratch,
+        chars: &mut [Character],
+        dt: f32,
+    ) -> Result<(Vec<f32>, Vec<StepFlags>)> {
+        let n = chars[0].pose_floats();
+        let mut outs = vec![0.0; chars.len() * n];
+        let mut flags = vec![StepFlags::NONE; chars.len()];
+        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
+        let order = |refs: &[&mut Character]| -> Vec<*const Character> {
+            refs.iter().map(|c| &**c as *const Character).collect()
+        };
+        let before = order(&refs);
+        let r = advance_batch(scratch, clocks, &mut refs, dt, &mut outs, n, &mut flags);
+        assert_eq!(order(&refs), before, "the caller's order is restored");
+        r?;
+        Ok((outs, flags))
+    }
+
+    /// The shown pose is the last two model frames interpolated at the time elapsed since the
+    /// newest: against the frames of a twin stepped one by one.
+    #[test]
+    fn the_pose_shown_is_interpolated_between_the_last_two_model_frames() {
+        let m = model();
+        let fps = m.manifest().fps;
+        let mut chars = vec![walker(&m, 1, 1.0, 1.0)];
+        let mut twin = walker(&m, 1, 1.0, 1.0);
+        let n = twin.pose_floats();
+        let mut frames = vec![twin.current_pose().to_vec()];
+        let mut one = vec![0.0; n];
+        for _ in 0..6 {
+            twin.step(&mut one).unwrap();
+            frames.push(one.clone());
+        }
+        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+        // 0.35 frames a call: never on a frame boundary in 15 calls.
+        let dt = 0.35 / fps;
+        let mut shown = vec![0.0; n];
+        for k in 1..=15 {
+            let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, dt).unwrap();
+            let t = 0.35 * k as f64;
+            let (s, frac) = (t.floor() as usize, t.fract() as f32);
+            let prev = &frames[s.saturating_sub(1)];
+            lerp_pose(prev, &frames[s], frac, &mut shown);
+            let d = max_diff(&outs, &shown);
+            assert!(
+                d <= 1e-5,
+                "call {k}: {s} frames stepped, at {frac}: differs by {d}"
+            );
+            assert!(
+                flags[0].contains(StepFlags::IN_TRANSITION),
+                "call {k}: {:?}",
+                flags[0]
+            );
+        }
+    }
+
+    /// Characters whose clocks are out of phase: in one call some are due a frame, some not.
+    #[test]
+    fn only_the_characters_due_a_frame_step() {
+        let m = model();
+        let fps = m.manifest().fps;
+        let mut chars = vec![walker(&m, 1, 1.0, 1.0), walker(&m, 2, 1.5, 1.2)];
+        let mut out = vec![0.0; chars[0].pose_floats()];
+        chars[0].advance(0.6 / fps, &mut out).unwrap();
+        let left = [chars[0].frames_left(), chars[1].frames_left()];
+        let newest = chars[1].current_pose().to_vec();
+        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+        let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.6 / fps).unwrap();
+        assert_eq!(
+            chars[0].frames_left(),
+            left[0] - 1,
+            "1.2 frames elapsed: one step"
+        );
+        assert_eq!(chars[1].frames_left(), left[1], "0.6 frames elapsed: none");
+        assert_eq!(flags, [StepFlags::IN_TRANSITION; 2]);
+        let n = out.len();
+        let d = max_diff(&outs[n..], &newest);
+        assert!(d <= 1e-6, "a clock just started shows the newest pose: {d}");
+        assert_eq!(chars[1].root_motion(), Default::default());
+    }
+
+    /// Four characters (one holding) on an uneven engine clock, out of phase, one given a pushed
+    /// frame and a new target mid-way: each shows what `Character::advance` shows alone, with the
+    /// same flags and root motion, within the batch tolerance.
+    #[test]
+    fn a_batch_advance_equals_per_character_advance() {
+        let m = model();
+        let fps = m.manifest().fps;
+        let make = |seed: u64| match seed {
+            3 => Character::new(m.clone(), Start::Builtin("walk"), seed).unwrap(),
+            _ => walker(&m, seed, 1.0 + 0.4 * seed as f32, 0.7 + 0.3 * seed as f32),
+        };
+        let mut batch: Vec<Character> = (0..4).map(make).collect();
+        let mut alone: Vec<Character> = (0..4).map(make).collect();
+        let n = batch[0].pose_floats();
+        let mut out = vec![0.0; n];
+        for c in [&mut batch[1], &mut alone[1]] {
+            c.advance(0.45 / fps, &mut out).unwrap();
+        }
+        let dts = [
+            1.0 / 60.0,
+            1.0 / 144.0,
+            0.0,
+            0.1,
+            1.0 / 30.0,
+            0.05,
+            1.0 / 60.0,
+        ];
+        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+        let mut worst = 0.0f32;
+        let mut arrived = 0;
+        for frame in 0..120 {
+            if frame == 40 {
+                for c in [&mut batch[2], &mut alone[2]] {
+                    let mut p = c.current_pose().to_vec();
+                    p[0] += 0.1;
+                    c.push_frame(&p).unwrap();
+                    p[2] += 1.0;
+                    c.set_target(&p, None, None, 0.9).unwrap();
+                }
+            }
+            let dt = dts[frame % dts.len()];
+            let (outs, flags) = advance_all(&mut scratch, &mut clocks, &mut batch, dt).unwrap();
+            for (k, (b, a)) in batch.iter().zip(alone.iter_mut()).enumerate() {
+                let f = a.advance(dt, &mut out).unwrap();
+                assert_eq!(flags[k], f, "frame {frame}, character {k}");
+                worst = worst.max(max_diff(&outs[k * n..(k + 1) * n], &out));
+                let (x, y) = (b.root_motion(), a.root_motion());
+                let motion = [
+                    max_diff(&x.delta_pos, &y.delta_pos),
+                    max_diff(&x.delta_pos_local, &y.delta_pos_local),
+                    (x.delta_yaw - y.delta_yaw).abs(),
+                ];
+                assert!(motion.iter().all(|&d| d <= 1e-5), "{x:?} vs {y:?}");
+                arrived += f.contains(StepFlags::ARRIVED) as u32;
+            }
+        }
+        assert!(worst <= 1e-5, "batch vs per-character advance: {worst:e}");
+        assert_eq!(arrived, 3, "two targets and the mid-way one were reached");
+        // Only single advances make a character's own engine.
+        assert!(alone.iter().all(|c| c.engine.is_some()));
+        assert!(batch.iter().all(|c| c.engine.is_none()));
+    }
+
+    #[test]
+    fn a_long_gap_steps_one_second_and_no_time_steps_nothing() {
+        let m = model();
+        let fps = m.manifest().fps;
+        let mut chars = vec![walker(&m, 7, 10.0, 80.0 / fps)];
+        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+        let left = chars[0].frames_left();
+        advance_all(&mut scratch, &mut clocks, &mut chars, 10.0).unwrap();
+        assert_eq!(
+            (left - chars[0].frames_left()) as f32,
+            fps.ceil(),
+            "a 10 s gap"
+        );
+        let (shown, _) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.3 / fps).unwrap();
+        let left = chars[0].frames_left();
+        let (again, flags) = advance_all(&mut scratch, &mut clocks, &mut chars, 0.0).unwrap();
+        assert_eq!(chars[0].frames_left(), left, "dt = 0 steps nothing");
+        assert_eq!(again, shown, "and shows the same pose");
+        assert_eq!(flags[0], StepFlags::IN_TRANSITION);
+        assert_eq!(chars[0].root_motion(), Default::default());
+    }
+
+    #[test]
+    fn bad_advance_batch_arguments_are_errors_that_change_nothing() {
+        let m = model();
+        let mut chars = vec![walker(&m, 1, 1.0, 1.0), walker(&m, 2, 1.0, 1.0)];
+        let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+        advance_all(&mut scratch, &mut clocks, &mut chars, 0.05).unwrap();
+        let blobs: Vec<Vec<u8>> = chars.iter().map(|c| c.save_state()).collect();
+        let n = chars[0].pose_floats();
+        let mut refs: Vec<&mut Character> = chars.iter_mut().collect();
+        let mut call = |dt, outs: &mut [f32], stride, flags: &mut [StepFlags]| {
+            advance_batch(
+                &mut scratch,
+                &mut clocks,
+                &mut refs,
+                dt,
+                outs,
+                stride,
+                flags,
+            )
+        };
+        let mut outs = vec![7.0; 2 * n];
+        let mut flags = vec![StepFlags::ARRIVED; 2];
+        for dt in [f32::NAN, f32::INFINITY, -0.01] {
+            let e = call(dt, &mut outs, n, &mut flags);
+            assert!(
+                matches!(e, Err(Error::InvalidArgument(_))),
+                "dt {dt}: {e:?}"
+            );
+        }
+        let mut short = vec![7.0; 2 * (n - 1)];
+        let mut few = vec![StepFlags::ARRIVED; 1];
+        let e = [
+            call(0.1, &mut short, n - 1, &mut flags),
+            call(0.1, &mut outs[..n], n, &mut flags),
+            call(0.1, &mut outs, n, &mut few),
+        ];
+        assert!(
+            e.iter().all(|r| matches!(r, Err(Error::WrongSize(_)))),
+            "{e:?}"
+        );
+        assert!(
+            outs.iter().chain(&short).all(|&x| x == 7.0),
+            "outputs written"
+        );
+        assert!(flags.iter().chain(&few).all(|&f| f == StepFlags::ARRIVED));
+        let after: Vec<Vec<u8>> = chars.iter().map(|c| c.save_state()).collect();
+        assert_eq!(after, blobs);
     }
 }

@@ -7,8 +7,9 @@ use glam::{Quat, Vec3};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 
+use super::Character;
 use super::state::{CharacterState, Plan, RootMotion, Scratch, StepFlags, Transition};
-use super::{Advance, Character};
+use crate::clock::Clock;
 use crate::error::{Error, Result, check_finite};
 use crate::features::CONTEXT;
 use crate::geometry::CanonicalFrame;
@@ -150,7 +151,7 @@ impl Character {
     }
 
     /// A new state (fresh work buffers, no arrival) and clock from a blob.
-    fn parse_state(&self, blob: &[u8]) -> Result<(CharacterState, Advance)> {
+    fn parse_state(&self, blob: &[u8]) -> Result<(CharacterState, Clock)> {
         let bad = |m: &str| Error::InvalidArgument(format!("character state blob: {m}"));
         if blob.len() < 24 || &blob[..4] != BLOB_MAGIC {
             return Err(bad("not a character state (no RSMT magic)"));
@@ -294,7 +295,7 @@ impl Character {
         if !(acc.is_finite() && (0.0..1.0).contains(&acc)) {
             return Err(bad("bad advance time"));
         }
-        let adv = Advance {
+        let adv = Clock {
             ready,
             acc,
             prev: r.f32s(n)?,

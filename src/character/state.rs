@@ -264,6 +264,11 @@ impl CharacterState {
         self.model.layout()
     }
 
+    /// In a transition or with a target pending.
+    pub fn is_in_transition(&self) -> bool {
+        self.plan.active || self.transition.active
+    }
+
     // --- history ---------------------------------------------------------------------------
 
     #[inline]

@@ -13,6 +13,7 @@ use std::ffi::c_char;
 
 pub mod abi;
 pub mod character;
+pub mod clock;
 pub mod handles;
 pub mod model;
 pub mod panic;

@@ -1,12 +1,13 @@
-//! The reusable contexts of the batch calls (`rsmt_step_batch`, `rsmt_prepare_batch`): their
-//! tract states and buffers live here between calls, so that a steady-state batch allocates
-//! nothing in the C API, and are freed when their models go.
+//! The reusable contexts of the batch calls (`rsmt_step_batch`, `rsmt_prepare_batch`,
+//! `rsmt_advance_batch`): their tract states and buffers live here between calls, so that a
+//! steady-state batch allocates nothing in the C API, and are freed when their models go.
 
 use std::sync::Arc;
 
 use super::handles::{Guarded, GuardedLock};
 use crate::batch::BatchScratch;
 use crate::character::{Character, StepFlags};
+use crate::clock::ClockScratch;
 use crate::pose_io::CharacterIo;
 
 /// Buffers of one batch call, reused across calls. `locks` and `refs` are always empty between
@@ -14,6 +15,7 @@ use crate::pose_io::CharacterIo;
 #[derive(Default)]
 pub struct BatchCtx {
     pub scratch: BatchScratch,
+    pub clocks: ClockScratch,
     pub arcs: Vec<Arc<Guarded<CharacterIo>>>,
     /// Position in the caller's array of each entry of `arcs`, then of each locked character.
     pub at: Vec<usize>,
