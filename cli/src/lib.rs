@@ -2,9 +2,10 @@
 //! engine links the `rsmt` library alone, and none of this crate's dependencies.
 //!
 //! - [`bvh`]: motion in and out (BVH reading and writing, runtime poses to BVH).
+//! - [`gltf`]: glTF 2.0 in and out (the model's skeleton, a user's skinned character, clips).
 //! - [`preview`]: pictures of a baked transition (PNG, animated GIF).
 //!
-//! A further motion format (glTF, say) is a module beside [`bvh`], its parser a dependency of
-//! this crate. Everything here uses the runtime's public API only.
+//! Everything here uses the runtime's public API only.
 pub mod bvh;
+pub mod gltf;
 pub mod preview;

@@ -297,8 +297,8 @@ fn bad_arguments_give_one_line_and_exit_code_2() {
     };
     bad(
         &d,
-        &with(&["--start-bvh", "missing.bvh"]),
-        &["missing.bvh", "no such file", "--start-bvh"],
+        &with(&["--start-clip", "missing.bvh"]),
+        &["missing.bvh", "no such file", "--start-clip"],
     );
     bad(
         &d,
@@ -376,7 +376,7 @@ fn bad_arguments_give_one_line_and_exit_code_2() {
     bad(
         &d,
         &["bake", "--out", "o.bvh", "--start-frame", "3"],
-        &["--start-bvh"],
+        &["--start-clip"],
     );
     bad(
         &d,

@@ -1,5 +1,6 @@
-//! `rsmt bake`: one transition (or a chain) from a start to a target, written as BVH, with an
-//! optional preview picture.
+//! `rsmt bake`: one transition (or a chain) from a start to a target, written as BVH or glTF
+//! (on the model's skeleton, or retargeted onto the user's character), with an optional
+//! preview picture.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -8,11 +9,14 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rsmt::character::{Character, Start, StepFlags};
 use rsmt::features::{CONTEXT, Layout};
+use rsmt::model::Model;
 use rsmt::style::{Style, resample_poses, resampled_frames};
 use rsmt_cli::preview::{self, FrameKind, Options, Scene};
 
 use crate::info::{self, Loaded};
-use crate::motion::{BvhClip, Move, apply_move, hip_of, show};
+use rsmt_cli::gltf;
+
+use crate::motion::{Clip, Move, apply_move, hip_of, read_input, show};
 use crate::{BakeArgs, CliError};
 
 /// Frames of the default transition.
@@ -101,20 +105,20 @@ fn unknown(what: &str, name: &str, have: &[String], option: &str, alt: &str) -> 
 /// The 10 context poses (and a label for them).
 fn start_context(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Vec<f32>, String), CliError> {
     let n = lay.pose;
-    if let Some(path) = &a.start_bvh {
-        let clip = BvhClip::read(path, lay, "--start-bvh")?;
+    if let Some(path) = &a.start_clip {
+        let clip = Clip::read(path, &l.model, a.skin.as_deref(), "--start-clip")?;
         let lo = clip.first_end(lay, CONTEXT);
         let end = clip.check_frame(a.start_frame, lo, "--start-frame")?;
         return Ok((
             clip.window(lay, end, CONTEXT),
-            format!("{} frame {end}", show(path)),
+            format!("{} frame {end}", clip.path),
         ));
     }
     let m = l.model.manifest();
     let name = match &a.start {
         Some(s) => s.clone(),
         None => m.starts.first().cloned().ok_or_else(|| {
-            CliError::usage("this model has no built-in start clip; pass --start-bvh FILE.bvh")
+            CliError::usage("this model has no built-in start clip; pass --start-clip FILE.bvh")
         })?,
     };
     let (frames, poses) = l.model.bundle().start_clip(&name).ok_or_else(|| {
@@ -123,7 +127,7 @@ fn start_context(a: &BakeArgs, l: &Loaded, lay: &Layout) -> Result<(Vec<f32>, St
             &name,
             &m.starts,
             "--start",
-            ", or --start-bvh FILE.bvh",
+            ", or --start-clip FILE.bvh",
         )
     })?;
     if frames < CONTEXT {
@@ -144,8 +148,8 @@ fn pick_style(
 ) -> Result<(Option<Arc<Style>>, String), CliError> {
     let model = &l.model;
     let m = model.manifest();
-    if let Some(path) = &a.style_bvh {
-        let clip = BvhClip::read(path, lay, "--style-bvh")?;
+    if let Some(path) = &a.style_clip {
+        let clip = Clip::read(path, model, a.skin.as_deref(), "--style-clip")?;
         let total = clip.frames();
         let r = a.style_frames.unwrap_or(crate::FrameRange {
             start: None,
@@ -200,7 +204,7 @@ fn pick_style(
             &name,
             &m.styles,
             "--style",
-            ", or --style-bvh FILE.bvh",
+            ", or --style-clip FILE.bvh",
         ));
     }
     let style =
@@ -211,6 +215,7 @@ fn pick_style(
 /// The first target and the pose before it.
 fn first_target(
     a: &BakeArgs,
+    l: &Loaded,
     lay: &Layout,
     context: &[f32],
 ) -> Result<(Vec<f32>, Option<Vec<f32>>, String), CliError> {
@@ -219,8 +224,8 @@ fn first_target(
         &context[(CONTEXT - 2) * n..(CONTEXT - 1) * n],
         &context[(CONTEXT - 1) * n..],
     );
-    if let Some(path) = &a.target_bvh {
-        let clip = BvhClip::read(path, lay, "--target-bvh")?;
+    if let Some(path) = &a.target_clip {
+        let clip = Clip::read(path, &l.model, a.skin.as_deref(), "--target-clip")?;
         let f = clip.check_frame(a.target_frame, 0, "--target-frame")?;
         let mut t = vec![0.0; n];
         clip.pose(lay, f, &mut t);
@@ -230,7 +235,7 @@ fn first_target(
             clip.pose_at(lay, before.max(0.0), &mut p);
             p
         });
-        return Ok((t, tp, format!("{} frame {f}", show(path))));
+        return Ok((t, tp, format!("{} frame {f}", clip.path)));
     }
     let mv = a.target_move.unwrap_or(Move::AHEAD_2M);
     let (mut t, mut tp) = (vec![0.0; n], vec![0.0; n]);
@@ -280,6 +285,31 @@ fn lib_err(what: &str) -> impl Fn(rsmt::error::Error) -> CliError + '_ {
     move |e| CliError::fail(format!("{what}: {e}"))
 }
 
+/// The `--rig` character, matched to the model, and checks that the bake can be written onto
+/// it: a glTF `--out` that is not the `--rig` file itself.
+fn read_character(a: &BakeArgs, model: &Model) -> Result<Option<gltf::Character>, CliError> {
+    let Some(rig) = &a.rig else { return Ok(None) };
+    if !gltf::is_gltf(&a.out) {
+        return Err(CliError::usage(format!(
+            "--rig bakes onto a glTF character: pass --out FILE.glb (or .gltf), not {}",
+            show(&a.out)
+        )));
+    }
+    read_input(rig, "--rig")?;
+    if let (Ok(x), Ok(y)) = (rig.canonicalize(), a.out.canonicalize()) {
+        if x == y {
+            return Err(CliError::usage(format!(
+                "--out {} is the --rig file: the character is never overwritten; write the bake \
+                 to another file",
+                show(&a.out)
+            )));
+        }
+    }
+    gltf::Character::read(rig, a.skin.as_deref(), model)
+        .map(Some)
+        .map_err(|e| CliError::usage(format!("{} (--rig): {e}", show(rig))))
+}
+
 pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     // Checks that need no model.
     check_out_dir(&a.out, "--out")?;
@@ -314,6 +344,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     let model = loaded.model.clone();
     let lay = model.layout();
     let n = lay.pose;
+    let character = read_character(a, &model)?;
 
     let seconds = a.seconds.unwrap_or(DEFAULT_FRAMES / lay.fps);
     check_seconds(seconds, "--seconds", &lay, a.quiet)?;
@@ -324,7 +355,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     }
     let (context, start_label) = start_context(a, &loaded, &lay)?;
     let (style, style_label) = pick_style(a, &loaded, &lay)?;
-    let (target0, target0_prev, target_label) = first_target(a, &lay, &context)?;
+    let (target0, target0_prev, target_label) = first_target(a, &loaded, &lay, &context)?;
 
     let mut ch = Character::new(model.clone(), Start::History(&context), a.seed)
         .map_err(lib_err("start"))?;
@@ -414,7 +445,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
     let frames = poses.len() / n;
     let generated = frames - CONTEXT;
 
-    // BVH, resampled to --fps.
+    // BVH or glTF, resampled to --fps.
     let out_fps = a.fps.unwrap_or(lay.fps);
     let out_poses = if (out_fps - lay.fps).abs() > 1e-6 {
         let m = resampled_frames(frames, lay.fps, out_fps);
@@ -423,10 +454,31 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         poses.clone()
     };
     let out_frames = out_poses.len() / n;
-    let text = rsmt_cli::bvh::poses_to_bvh(&lay.skel, &out_poses, out_fps as f64)
-        .map_err(|e| CliError::fail(format!("{}: cannot write the BVH: {e}", show(&a.out))))?;
-    std::fs::write(&a.out, text)
-        .map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(&a.out))))?;
+    let mut onto = String::new();
+    if gltf::is_gltf(&a.out) {
+        let cannot = |e: gltf::GltfError| {
+            CliError::fail(format!("{}: cannot write the glTF: {e}", show(&a.out)))
+        };
+        let asset = match &character {
+            Some(c) => {
+                onto = format!(
+                    " onto {} skin {} ({} of {} joints driven)",
+                    a.rig.as_deref().map(show).unwrap_or_default(),
+                    c.rig.skin_name,
+                    c.map.matched_bones(),
+                    c.rig.joints.len()
+                );
+                c.bake(&out_poses, out_fps).map_err(cannot)?
+            }
+            None => gltf::native_bake(&model, &out_poses, out_fps, !a.no_mesh),
+        };
+        asset.write(&a.out).map_err(cannot)?;
+    } else {
+        let text = rsmt_cli::bvh::poses_to_bvh(&lay.skel, &out_poses, out_fps as f64)
+            .map_err(|e| CliError::fail(format!("{}: cannot write the BVH: {e}", show(&a.out))))?;
+        std::fs::write(&a.out, text)
+            .map_err(|e| CliError::fail(format!("{}: cannot write it: {e}", show(&a.out))))?;
+    }
 
     let errs: Vec<String> = arrivals
         .iter()
@@ -509,7 +561,7 @@ pub fn run(a: &BakeArgs) -> Result<(), CliError> {
         };
         println!(
             "{}: {out_frames} frames at {out_fps} fps{resampled}, {CONTEXT} context + {generated} generated in {} transition{} \
-             ({:.2} s), {} joints, style {style_label}; {err_text}{preview_note}",
+             ({:.2} s), {} joints{onto}, style {style_label}; {err_text}{preview_note}",
             show(&a.out),
             legs,
             if legs == 1 { "" } else { "s" },

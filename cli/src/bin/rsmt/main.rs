@@ -1,9 +1,10 @@
-//! `rsmt`: bake stylized transitions to BVH from the command line, draw a preview, describe a
-//! model bundle.
+//! `rsmt`: bake stylized transitions to BVH or glTF (on the model's skeleton or your own
+//! character) from the command line, draw a preview, describe a model bundle.
 //!
 //! ```text
 //! rsmt bake --out t.bvh                      # embedded model, built-in start, 2 m ahead
 //! rsmt bake --out t.bvh --preview t.png      # plus a picture (or t.gif, animated)
+//! rsmt bake --out t.glb --rig hero.glb       # glTF: your character with the bake added
 //! rsmt bake --out t.bvh --target-move 0,3,90 --then 1,2,-45 --style neutral
 //! rsmt info [X.rsmt]
 //! rsmt bench --bundle X.rsmt --json out.json   # step cost, roofline, allocations
@@ -57,7 +58,7 @@ impl CliError {
 #[command(
     name = "rsmt",
     version,
-    about = "Real-time stylized motion transitions: bake transitions to BVH, preview them, inspect models",
+    about = "Real-time stylized motion transitions: bake transitions to BVH or glTF, preview them, inspect models",
     propagate_version = true
 )]
 struct Cli {
@@ -67,7 +68,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Generate a transition (or a chain of them) and write it as BVH, context included.
+    /// Generate a transition (or a chain of them) and write it as BVH or glTF, context included.
     Bake(BakeArgs),
     /// Describe a model bundle (the embedded one without an argument).
     Info(InfoArgs),
@@ -94,32 +95,52 @@ forward, a turn of YAW_DEG degrees (positive turns left). Without a target the c
 Examples:
   rsmt bake --out t.bvh --preview t.png
   rsmt bake --out t.bvh --target-move 0.5,2.5,90 --seconds 1.5 --then 0,2,-90 --preview t.gif
-  rsmt bake --bundle m.rsmt --start-bvh walk.bvh --target-bvh run.bvh --target-frame 40 --out t.bvh")]
+  rsmt bake --out t.glb --rig hero.glb --style old
+  rsmt bake --bundle m.rsmt --start-clip walk.bvh --target-clip run.glb --target-frame 40 --out t.bvh")]
 pub struct BakeArgs {
-    /// Output BVH file (on the model's skeleton, cm, +Y up).
-    #[arg(short, long, value_name = "FILE.bvh")]
+    /// Output file: .bvh (the model's skeleton, cm, +Y up), or .glb or .gltf (glTF 2.0, with a
+    /// .bin beside a .gltf: the model's skeleton, or the --rig character with the bake added).
+    #[arg(short, long, value_name = "FILE.bvh|FILE.glb|FILE.gltf")]
     pub out: PathBuf,
+
+    /// Your character, a skinned .glb or .gltf: the bake is retargeted onto its skin's joints
+    /// (Mixamo, UE Mannequin, Unity/Godot humanoid, Bandai Namco and 100STYLE names matched)
+    /// and --out is this file with one animation added. The file itself is left as it is.
+    #[arg(long, value_name = "FILE.glb")]
+    pub rig: Option<PathBuf>,
+    /// The skin of --rig (and of glTF clips) to use, by name, when the file has several.
+    #[arg(long, value_name = "NAME")]
+    pub skin: Option<String>,
+    /// glTF on the model's skeleton without the generated body (bones only).
+    #[arg(long, conflicts_with = "rig")]
+    pub no_mesh: bool,
 
     /// Model bundle; default: the model embedded in this build.
     #[arg(long, value_name = "X.rsmt")]
     pub bundle: Option<PathBuf>,
 
     /// Built-in start clip (default: the model's first).
-    #[arg(long, value_name = "NAME", conflicts_with = "start_bvh")]
+    #[arg(long, value_name = "NAME", conflicts_with = "start_clip")]
     pub start: Option<String>,
-    /// Start from a BVH on the model's skeleton: the 10 frames ending at --start-frame.
-    #[arg(long, value_name = "FILE.bvh")]
-    pub start_bvh: Option<PathBuf>,
-    /// Last context frame in --start-bvh (0-based; default: the file's last).
-    #[arg(long, value_name = "N", requires = "start_bvh")]
+    /// Start from a clip: a BVH on the model's skeleton, or a glTF animation of a skinned
+    /// character (read through its skin as --rig is): the 10 frames ending at --start-frame.
+    #[arg(long, value_name = "FILE.bvh|FILE.glb", alias = "start-bvh")]
+    pub start_clip: Option<PathBuf>,
+    /// Last context frame in --start-clip (0-based; default: the file's last).
+    #[arg(long, value_name = "N", requires = "start_clip")]
     pub start_frame: Option<usize>,
 
-    /// Target pose from a BVH on the model's skeleton (frame --target-frame, and the frame
-    /// before it for the target's motion).
-    #[arg(long, value_name = "FILE.bvh", conflicts_with = "target_move")]
-    pub target_bvh: Option<PathBuf>,
-    /// Target frame in --target-bvh (0-based; default: the file's last).
-    #[arg(long, value_name = "N", requires = "target_bvh")]
+    /// Target pose from a clip, BVH or glTF as for --start-clip (frame --target-frame, and the
+    /// frame before it for the target's motion).
+    #[arg(
+        long,
+        value_name = "FILE.bvh|FILE.glb",
+        conflicts_with = "target_move",
+        alias = "target-bvh"
+    )]
+    pub target_clip: Option<PathBuf>,
+    /// Target frame in --target-clip (0-based; default: the file's last).
+    #[arg(long, value_name = "N", requires = "target_clip")]
     pub target_frame: Option<usize>,
     /// Target: the start's last pose moved DX metres left, DZ forward, turned YAW_DEG degrees.
     #[arg(long, value_name = "DX,DZ,YAW_DEG", allow_hyphen_values = true, value_parser = parse_move)]
@@ -130,13 +151,13 @@ pub struct BakeArgs {
     pub seconds: Option<f32>,
 
     /// Built-in style (default: the model's first).
-    #[arg(long, value_name = "NAME", conflicts_with = "style_bvh")]
+    #[arg(long, value_name = "NAME", conflicts_with = "style_clip")]
     pub style: Option<String>,
-    /// Style from a BVH clip on the model's skeleton (encoded once).
-    #[arg(long, value_name = "FILE.bvh")]
-    pub style_bvh: Option<PathBuf>,
-    /// Frames of --style-bvh to use, A:B = frames A to B−1 (either end may be omitted).
-    #[arg(long, value_name = "A:B", requires = "style_bvh", value_parser = parse_range)]
+    /// Style from a clip, BVH or glTF as for --start-clip (encoded once).
+    #[arg(long, value_name = "FILE.bvh|FILE.glb", alias = "style-bvh")]
+    pub style_clip: Option<PathBuf>,
+    /// Frames of --style-clip to use, A:B = frames A to B−1 (either end may be omitted).
+    #[arg(long, value_name = "A:B", requires = "style_clip", value_parser = parse_range)]
     pub style_frames: Option<FrameRange>,
 
     /// Random seed of the transition noise.
@@ -154,7 +175,7 @@ pub struct BakeArgs {
     /// bf16 (half the memory and bandwidth; joints drift under 1 cm over 40 frames).
     #[arg(long, value_name = "f32|f16|bf16", default_value = "f32", value_parser = parse_weights)]
     pub weights: WeightFormat,
-    /// Frame rate of the output BVH (resampled; default: the model's).
+    /// Frame rate of the output (resampled; default: the model's).
     #[arg(long, value_name = "FPS", allow_negative_numbers = true)]
     pub fps: Option<f32>,
 

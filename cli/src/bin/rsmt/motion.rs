@@ -1,24 +1,34 @@
-//! Motion plumbing of the CLI: BVH files on the model's skeleton to runtime poses, frame windows
-//! at the model's frame rate, and rigid moves of poses in the character's own frame.
+//! Motion plumbing of the CLI: clips (BVH files on the model's skeleton, glTF animations of a
+//! skinned character) to runtime poses, frame windows at the model's frame rate, and rigid moves
+//! of poses in the character's own frame.
 
 use std::path::Path;
 
 use glam::{Quat, Vec3};
 use rsmt::features::{Layout, global_to_pose};
 use rsmt::geometry::{quat_apply, quat_mul, quat_normalize, yaw_quat};
+use rsmt::model::Model;
 use rsmt::style::lerp_pose;
 use rsmt_cli::bvh::Bvh;
+use rsmt_cli::gltf;
 
 use crate::CliError;
 
-/// A BVH file mapped onto the model's skeleton.
-pub struct BvhClip {
+/// A clip: a BVH file mapped onto the model's skeleton, or a glTF animation as model poses.
+pub struct Clip {
     pub path: String,
-    pub bvh: Bvh,
-    /// Model joint → BVH joint.
-    map: Vec<usize>,
-    /// File units → model units (cm).
-    unit: f32,
+    source: Source,
+}
+
+enum Source {
+    Bvh {
+        bvh: Bvh,
+        /// Model joint → BVH joint.
+        map: Vec<usize>,
+        /// File units → model units (cm).
+        unit: f32,
+    },
+    Gltf(gltf::Clip),
 }
 
 /// A displayable file name.
@@ -41,11 +51,33 @@ pub fn read_input(path: &Path, what: &str) -> Result<Vec<u8>, CliError> {
     }
 }
 
-impl BvhClip {
+impl Clip {
+    /// Reads a clip for `option`: a `.glb` or `.gltf` file through its skin (`skin`, or its
+    /// only one) matched to the model as `--rig` is, anything else as BVH.
+    pub fn read(
+        path: &Path,
+        model: &Model,
+        skin: Option<&str>,
+        option: &str,
+    ) -> Result<Clip, CliError> {
+        if !gltf::is_gltf(path) {
+            return Clip::read_bvh(path, model.layout(), option);
+        }
+        read_input(path, option)?;
+        let name = show(path);
+        let clip = gltf::Character::read(path, skin, model)
+            .and_then(|c| c.clip(model))
+            .map_err(|e| CliError::usage(format!("{name}: {e}")))?;
+        Ok(Clip {
+            path: format!("{name} ({})", clip.animation),
+            source: Source::Gltf(clip),
+        })
+    }
+
     /// Reads a BVH and maps the model's joints onto its joints by name: every model joint must
     /// be there, under a BVH ancestor that is its model parent (extra joints in between are
     /// fine). Positions in metres are recognised from the bone lengths and scaled to cm.
-    pub fn read(path: &Path, lay: &Layout, option: &str) -> Result<BvhClip, CliError> {
+    fn read_bvh(path: &Path, lay: &Layout, option: &str) -> Result<Clip, CliError> {
         let bytes = read_input(path, option)?;
         let name = show(path);
         let bvh = Bvh::from_bytes(&bytes)
@@ -100,31 +132,40 @@ impl BvhClip {
         } else {
             1.0
         };
-        Ok(BvhClip {
+        Ok(Clip {
             path: name,
-            bvh,
-            map,
-            unit,
+            source: Source::Bvh { bvh, map, unit },
         })
     }
 
     pub fn frames(&self) -> usize {
-        self.bvh.num_frames
+        match &self.source {
+            Source::Bvh { bvh, .. } => bvh.num_frames,
+            Source::Gltf(c) => c.frames,
+        }
     }
 
     pub fn fps(&self) -> f32 {
-        self.bvh.fps() as f32
+        match &self.source {
+            Source::Bvh { bvh, .. } => bvh.fps() as f32,
+            Source::Gltf(c) => c.fps,
+        }
     }
 
     /// The pose of one file frame, native convention, metres.
     pub fn pose(&self, lay: &Layout, frame: usize, out: &mut [f32]) {
-        let nb = self.bvh.num_joints();
-        let mut bpos = vec![Vec3::ZERO; nb];
-        let mut brot = vec![Quat::IDENTITY; nb];
-        self.bvh.fk(frame, &mut bpos, &mut brot);
-        let gpos: Vec<Vec3> = self.map.iter().map(|&b| bpos[b] * self.unit).collect();
-        let grot: Vec<Quat> = self.map.iter().map(|&b| quat_normalize(brot[b])).collect();
-        global_to_pose(&lay.skel, &gpos, &grot, out);
+        match &self.source {
+            Source::Bvh { bvh, map, unit } => {
+                let nb = bvh.num_joints();
+                let mut bpos = vec![Vec3::ZERO; nb];
+                let mut brot = vec![Quat::IDENTITY; nb];
+                bvh.fk(frame, &mut bpos, &mut brot);
+                let gpos: Vec<Vec3> = map.iter().map(|&b| bpos[b] * unit).collect();
+                let grot: Vec<Quat> = map.iter().map(|&b| quat_normalize(brot[b])).collect();
+                global_to_pose(&lay.skel, &gpos, &grot, out);
+            }
+            Source::Gltf(c) => out.copy_from_slice(&c.poses[frame * lay.pose..][..lay.pose]),
+        }
     }
 
     /// The pose at a fractional file frame (positions lerp, rotations slerp).
@@ -144,7 +185,11 @@ impl BvhClip {
 
     /// File frames per model frame.
     pub fn ratio(&self, lay: &Layout) -> f64 {
-        self.bvh.fps() / lay.fps as f64
+        let fps = match &self.source {
+            Source::Bvh { bvh, .. } => bvh.fps(),
+            Source::Gltf(c) => c.fps as f64,
+        };
+        fps / lay.fps as f64
     }
 
     /// `count` poses at the model's frame rate ending at file frame `end`

@@ -1,0 +1,426 @@
+//! glTF out and in on the tiny fixture bundle: the model's skeleton written and read back, a
+//! Mixamo-named character in centimetres (built here, with rest frames unlike the model's)
+//! baked onto and read back, and hostile files refused with errors that name the problem.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use gltf_json as json;
+use json::validation::Checked::Valid;
+use rsmt::character::{Character as Runtime, Start, StepFlags};
+use rsmt::features::pose_to_global;
+use rsmt::model::Model;
+use rsmt_cli::gltf::{self, Asset, Character, Sim};
+
+const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/fixtures/tiny.rsmt");
+
+fn model() -> Arc<Model> {
+    Arc::new(Model::from_bytes(&std::fs::read(FIXTURE).unwrap()).unwrap())
+}
+
+/// A 40-frame transition of the fixture model from its first start clip, context included.
+fn transition(model: &Arc<Model>) -> Vec<f32> {
+    let n = model.layout().pose;
+    let m = model.manifest();
+    let (frames, clip) = model.bundle().start_clip(&m.starts[0]).unwrap();
+    let context = clip[(frames - 10) * n..frames * n].to_vec();
+    let mut ch = Runtime::new(model.clone(), Start::History(&context), 3).unwrap();
+    let mut target = context[9 * n..].to_vec();
+    target[2] += 2.0;
+    ch.set_target(&target, None, None, 40.0 / model.layout().fps)
+        .unwrap();
+    let mut poses = context;
+    let mut out = vec![0.0; n];
+    loop {
+        let f = ch.step(&mut out).unwrap();
+        poses.extend_from_slice(&out);
+        if f.contains(StepFlags::ARRIVED) {
+            return poses;
+        }
+    }
+}
+
+/// World joint positions (metres) of model poses, frame-major.
+fn world(model: &Model, poses: &[f32]) -> Vec<Vec3> {
+    let skel = model.skeleton();
+    let j = skel.num_joints();
+    let (mut p, mut r) = (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]);
+    let mut out = Vec::new();
+    for pose in poses.chunks_exact(model.layout().pose) {
+        pose_to_global(skel, pose, &mut p, &mut r);
+        out.extend(p.iter().map(|x| *x / skel.model_per_metre));
+    }
+    out
+}
+
+fn max_distance(a: &[Vec3], b: &[Vec3]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| x.distance(*y))
+        .fold(0.0, f32::max)
+}
+
+/// The keys of every channel of animation `anim`, read with the `gltf` crate alone:
+/// `(node, is_rotation) → (times, values)`.
+fn channels(bytes: &[u8], anim: usize) -> BTreeMap<(usize, bool), (Vec<f32>, Vec<f32>)> {
+    let ::gltf::Gltf { document, blob } = ::gltf::Gltf::from_slice(bytes).unwrap();
+    // What this crate writes has one buffer, the binary chunk.
+    let buffers = [blob.unwrap()];
+    let a = document.animations().nth(anim).unwrap();
+    let mut out = BTreeMap::new();
+    for ch in a.channels() {
+        assert_eq!(
+            ch.sampler().interpolation(),
+            ::gltf::animation::Interpolation::Linear
+        );
+        let r = ch.reader(|b| Some(&buffers[b.index()]));
+        let times: Vec<f32> = r.read_inputs().unwrap().collect();
+        let (rot, values): (bool, Vec<f32>) = match r.read_outputs().unwrap() {
+            ::gltf::animation::util::ReadOutputs::Rotations(q) => {
+                (true, q.into_f32().flatten().collect())
+            }
+            ::gltf::animation::util::ReadOutputs::Translations(t) => (false, t.flatten().collect()),
+            _ => panic!("only rotations and translations are written"),
+        };
+        out.insert((ch.target().node().index(), rot), (times, values));
+    }
+    out
+}
+
+fn back_doc(glb: &[u8]) -> ::gltf::Document {
+    ::gltf::Gltf::from_slice(glb).unwrap().document
+}
+
+#[test]
+fn the_models_skeleton_round_trips_through_glb_and_gltf() {
+    let model = model();
+    let skel = model.skeleton();
+    let j = skel.num_joints();
+    let n = model.layout().pose;
+    let poses = transition(&model);
+    let frames = poses.len() / n;
+    let fps = model.layout().fps;
+    for mesh in [true, false] {
+        let asset = gltf::native_bake(&model, &poses, fps, mesh);
+        let glb = asset.to_glb().unwrap();
+        let back = Asset::from_slice(&glb, None).unwrap();
+        let doc = back.document().unwrap();
+        // One node per joint under `root`, with rest offsets in metres; one skin over them.
+        assert_eq!(doc.nodes().len(), j + 1 + mesh as usize);
+        assert_eq!(doc.meshes().len(), mesh as usize);
+        let skin = doc.skins().next().unwrap();
+        assert_eq!(skin.joints().count(), j + 1);
+        for (k, node) in doc.nodes().skip(1).take(j).enumerate() {
+            assert_eq!(node.name(), Some(skel.names[k].as_str()));
+            let (t, r, _) = node.transform().decomposed();
+            let off = skel.offsets[k] / skel.model_per_metre;
+            assert!(Vec3::from_array(t).distance(off) < 1e-6);
+            assert_eq!(r, [0.0, 0.0, 0.0, 1.0]);
+        }
+        // Every joint rotates, root and hips translate; keys at frame / fps seconds; the same
+        // transforms as the poses within 1e-5.
+        let ch = channels(&glb, 0);
+        assert_eq!(ch.len(), j + 1 + 2);
+        for ((node, rot), (times, values)) in &ch {
+            assert_eq!(times.len(), frames);
+            for (f, t) in times.iter().enumerate() {
+                assert!((t - f as f32 / fps).abs() < 1e-6);
+            }
+            for (f, pose) in poses.chunks_exact(n).enumerate() {
+                let want: Vec<f32> = match (*node, *rot) {
+                    (0, true) => pose[3..7].to_vec(),
+                    (0, false) => pose[0..3].to_vec(),
+                    (1, false) => pose[7..10].to_vec(),
+                    (k, true) => pose[10 + 4 * (k - 1)..14 + 4 * (k - 1)].to_vec(),
+                    (k, false) => panic!("joint node {k} is translated"),
+                };
+                let got = &values[f * want.len()..(f + 1) * want.len()];
+                let d = if *rot {
+                    let (a, b) = (Quat::from_slice(&want).normalize(), Quat::from_slice(got));
+                    (1.0 - a.dot(b).abs()).max(0.0)
+                } else {
+                    Vec3::from_slice(&want).distance(Vec3::from_slice(got))
+                };
+                assert!(d < 1e-5, "node {node} frame {f}: {want:?} vs {got:?}");
+            }
+        }
+        // .gltf + .bin holds the same document.
+        let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("gltf-native");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.gltf");
+        asset.write(&path).unwrap();
+        let text = Asset::read(&path).unwrap();
+        assert_eq!(text.buffers, back.buffers);
+        // Read back as a clip (through the skin's retarget map): the same joint positions.
+        let c = Character::new(back, None, &model).unwrap();
+        let clip = c.clip(&model).unwrap();
+        assert_eq!(clip.frames, frames);
+        assert!((clip.fps - fps).abs() < 1e-3);
+        let e = max_distance(&world(&model, &clip.poses), &world(&model, &poses));
+        assert!(e < 1e-5, "clip read back: {e} m");
+    }
+}
+
+/// The fixture's joints (xsens23) by their Mixamo names.
+const MIXAMO: [(&str, &str); 23] = [
+    ("Hips", "mixamorig:Hips"),
+    ("LeftHip", "mixamorig:LeftUpLeg"),
+    ("LeftKnee", "mixamorig:LeftLeg"),
+    ("LeftAnkle", "mixamorig:LeftFoot"),
+    ("LeftToe", "mixamorig:LeftToeBase"),
+    ("RightHip", "mixamorig:RightUpLeg"),
+    ("RightKnee", "mixamorig:RightLeg"),
+    ("RightAnkle", "mixamorig:RightFoot"),
+    ("RightToe", "mixamorig:RightToeBase"),
+    ("Chest", "mixamorig:Spine"),
+    ("Chest2", "mixamorig:Spine1"),
+    ("Chest3", "mixamorig:Spine2"),
+    ("Chest4", "mixamorig:Spine3"),
+    ("Neck", "mixamorig:Neck"),
+    ("Head", "mixamorig:Head"),
+    ("LeftCollar", "mixamorig:LeftShoulder"),
+    ("LeftShoulder", "mixamorig:LeftArm"),
+    ("LeftElbow", "mixamorig:LeftForeArm"),
+    ("LeftWrist", "mixamorig:LeftHand"),
+    ("RightCollar", "mixamorig:RightShoulder"),
+    ("RightShoulder", "mixamorig:RightArm"),
+    ("RightElbow", "mixamorig:RightForeArm"),
+    ("RightWrist", "mixamorig:RightHand"),
+];
+
+fn plain_node(name: &str) -> json::Node {
+    json::Node {
+        camera: None,
+        children: None,
+        extensions: None,
+        extras: Default::default(),
+        matrix: None,
+        mesh: None,
+        name: Some(name.into()),
+        rotation: None,
+        scale: None,
+        translation: None,
+        skin: None,
+        weights: None,
+    }
+}
+
+/// A Mixamo-named character built from the model's skeleton: an `Armature` node scaled 0.01
+/// and turned, joints in centimetres with rest frames turned every which way (so unlike the
+/// model's), standing in the model's upright posture; a one-triangle mesh bound to the skin,
+/// a material and an extension the bake must leave alone.
+fn mixamo_character(model: &Model) -> Asset {
+    let skel = model.skeleton();
+    let j = skel.num_joints();
+    let upright = model.bundle().upright_pose().unwrap().to_vec();
+    // At the origin, facing +Z, the hips at the model's rest height (so that the automatic
+    // scale, the rest hip heights' ratio, is 1: this rig is the model's size).
+    let mut standing = upright.clone();
+    standing[0..3].copy_from_slice(&[0.0, 0.0, 0.0]);
+    standing[3..7].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+    standing[7..10].copy_from_slice(&(skel.offsets[0] / skel.model_per_metre).to_array());
+    let (mut gp, mut gr) = (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]);
+    pose_to_global(skel, &standing, &mut gp, &mut gr);
+    let armature = Sim {
+        t: Vec3::new(0.0, 0.0, 0.0),
+        r: Quat::from_rotation_y(0.3),
+        s: 0.01,
+    };
+    // World rest transforms: the posture's positions, frames turned by a fixed pattern.
+    let world: Vec<Sim> = (0..j)
+        .map(|k| Sim {
+            t: gp[k] / skel.model_per_metre,
+            r: Quat::from_euler(
+                glam::EulerRot::YXZ,
+                0.7 * k as f32,
+                0.4,
+                -0.9 + 0.2 * k as f32,
+            ),
+            s: 0.01,
+        })
+        .collect();
+    let mut root = json::Root::default();
+    let mut arm = plain_node("Armature");
+    arm.rotation = Some(json::scene::UnitQuaternion(armature.r.to_array()));
+    arm.scale = Some([0.01; 3]);
+    arm.children = Some(vec![json::Index::new(1)]);
+    root.push(arm);
+    for k in 0..j {
+        let name = MIXAMO.iter().find(|m| m.0 == skel.names[k]).unwrap().1;
+        let parent = skel.parent(k).map_or(armature, |p| world[p]);
+        let l = parent.local(world[k]);
+        let mut node = plain_node(name);
+        node.translation = Some(l.t.to_array());
+        node.rotation = Some(json::scene::UnitQuaternion(l.r.to_array()));
+        let children: Vec<_> = skel.children[k]
+            .iter()
+            .map(|&c| json::Index::new(c as u32 + 1))
+            .collect();
+        node.children = (!children.is_empty()).then_some(children);
+        root.push(node);
+    }
+    // One triangle at the hips, bound to them.
+    let mut asset = Asset::new(root);
+    let mut data: Vec<u8> = Vec::new();
+    let positions = [0.0f32, 0.9, 0.0, 0.1, 0.9, 0.0, 0.0, 1.0, 0.0];
+    data.extend(positions.iter().flat_map(|x| x.to_le_bytes()));
+    data.extend([0u16; 12].iter().flat_map(|x| x.to_le_bytes()));
+    data.extend(
+        [1.0f32, 0.0, 0.0, 0.0]
+            .repeat(3)
+            .iter()
+            .flat_map(|x| x.to_le_bytes()),
+    );
+    let buffer = asset.push_buffer(data);
+    use json::accessor::{ComponentType, Type};
+    let pos = asset.push_f32_accessor(buffer, 0, &positions, Type::Vec3);
+    let jts = asset.push_accessor(buffer, 36, 3, ComponentType::U16, Type::Vec4);
+    let wts = asset.push_accessor(buffer, 60, 3, ComponentType::F32, Type::Vec4);
+    let material = asset.root.push(json::Material {
+        name: Some("skin".into()),
+        ..Default::default()
+    });
+    let mesh = asset.root.push(json::Mesh {
+        extensions: None,
+        extras: Default::default(),
+        name: Some("body".into()),
+        primitives: vec![json::mesh::Primitive {
+            attributes: BTreeMap::from([
+                (Valid(json::mesh::Semantic::Positions), pos),
+                (Valid(json::mesh::Semantic::Joints(0)), jts),
+                (Valid(json::mesh::Semantic::Weights(0)), wts),
+            ]),
+            extensions: None,
+            extras: Default::default(),
+            indices: None,
+            material: Some(material),
+            mode: Valid(json::mesh::Mode::Triangles),
+            targets: None,
+        }],
+        weights: None,
+    });
+    let skin = asset.root.push(json::Skin {
+        extensions: None,
+        extras: Default::default(),
+        inverse_bind_matrices: None,
+        joints: (1..=j as u32).map(json::Index::new).collect(),
+        name: Some("hero".into()),
+        skeleton: Some(json::Index::new(1)),
+    });
+    let mut body = plain_node("body");
+    body.mesh = Some(mesh);
+    body.skin = Some(skin);
+    body.extensions = Some(json::extensions::scene::Node {
+        others: serde_json::from_str(r#"{"EXT_rsmt_test": {"kept": true}}"#).unwrap(),
+        ..Default::default()
+    });
+    let body = asset.root.push(body);
+    asset.root.extensions_used = vec!["EXT_rsmt_test".into()];
+    let scene = asset.root.push(json::Scene {
+        extensions: None,
+        extras: Default::default(),
+        name: None,
+        nodes: vec![json::Index::new(0), body],
+    });
+    asset.root.scene = Some(scene);
+    asset
+}
+
+#[test]
+fn a_mixamo_character_in_centimetres_gets_the_bake_and_keeps_the_rest() {
+    let model = model();
+    let n = model.layout().pose;
+    let poses = transition(&model);
+    let frames = poses.len() / n;
+    let input = Asset::from_slice(&mixamo_character(&model).to_glb().unwrap(), None).unwrap();
+    let c = Character::new(input.clone(), None, &model).unwrap();
+    assert_eq!(c.rig.skin_name, "hero");
+    assert_eq!(c.map.matched_bones(), 23);
+    // Scene units are metres under the 0.01 armature: the rig is the model's size.
+    assert!((c.map.scale() - 1.0).abs() < 1e-4, "{}", c.map.scale());
+    let out = c.bake(&poses, model.layout().fps).unwrap();
+    let glb = out.to_glb().unwrap();
+    let back = Asset::from_slice(&glb, None).unwrap();
+    // Meshes, materials, skins, nodes, scenes and the extension as they were; one animation more.
+    let (a, b) = (&input.root, &back.root);
+    let js = |x: &dyn Fn(&json::Root) -> String| (x(a), x(b));
+    for (what, (x, y)) in [
+        (
+            "meshes",
+            js(&|r| json::serialize::to_string(&r.meshes).unwrap()),
+        ),
+        (
+            "materials",
+            js(&|r| json::serialize::to_string(&r.materials).unwrap()),
+        ),
+        (
+            "skins",
+            js(&|r| json::serialize::to_string(&r.skins).unwrap()),
+        ),
+        (
+            "nodes",
+            js(&|r| json::serialize::to_string(&r.nodes).unwrap()),
+        ),
+        (
+            "scenes",
+            js(&|r| json::serialize::to_string(&r.scenes).unwrap()),
+        ),
+    ] {
+        assert_eq!(x, y, "{what}");
+    }
+    assert!(
+        json::serialize::to_string(&b.nodes)
+            .unwrap()
+            .contains("EXT_rsmt_test")
+    );
+    assert_eq!(b.extensions_used, ["EXT_rsmt_test"]);
+    assert_eq!(a.animations.len() + 1, b.animations.len());
+    let ch = channels(&glb, 0);
+    // every joint rotates, the hips (the only root bone) translate
+    assert_eq!(ch.len(), 23 + 1);
+    assert!(ch.values().all(|(t, _)| t.len() == frames));
+    // The file's own forward kinematics (node matrices, armature included) puts each joint
+    // where the model's joint is, within 1 mm.
+    let doc = back_doc(&glb);
+    let want = world(&model, &poses);
+    let skel = model.skeleton();
+    let mut worst = 0.0f32;
+    for f in 0..frames {
+        let mut m = vec![glam::Mat4::IDENTITY; doc.nodes().len()];
+        for node in doc.nodes() {
+            let (t, r, sc) = node.transform().decomposed();
+            let (mut t, mut r) = (Vec3::from_array(t), Quat::from_array(r));
+            if let Some((_, v)) = ch.get(&(node.index(), true)) {
+                r = Quat::from_slice(&v[4 * f..]);
+            }
+            if let Some((_, v)) = ch.get(&(node.index(), false)) {
+                t = Vec3::from_slice(&v[3 * f..]);
+            }
+            m[node.index()] =
+                glam::Mat4::from_scale_rotation_translation(Vec3::from_array(sc), r, t);
+        }
+        // parents come before children in this file
+        for node in doc.nodes() {
+            for c in node.children() {
+                m[c.index()] = m[node.index()] * m[c.index()];
+            }
+        }
+        for k in 0..skel.num_joints() {
+            let p = m[k + 1].transform_point3(Vec3::ZERO);
+            worst = worst.max(p.distance(want[f * skel.num_joints() + k]));
+        }
+    }
+    assert!(
+        worst < 1e-3,
+        "the file's joints: {worst} m from the model's"
+    );
+    // The character's joints follow the model's joints in the world within 1 mm: its clip read
+    // back through the same skin is the bake.
+    let c2 = Character::new(back, None, &model).unwrap();
+    let clip = c2.clip(&model).unwrap();
+    assert_eq!(clip.frames, frames);
+    let e = max_distance(&world(&model, &clip.poses), &world(&model, &poses));
+    assert!(e < 1e-3, "through the character: {e} m");
+}
