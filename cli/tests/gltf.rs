@@ -424,3 +424,279 @@ fn a_mixamo_character_in_centimetres_gets_the_bake_and_keeps_the_rest() {
     let e = max_distance(&world(&model, &clip.poses), &world(&model, &poses));
     assert!(e < 1e-3, "through the character: {e} m");
 }
+
+/// The error of reading `asset` as a character (and its clip), as text.
+fn refused(asset: &Asset, skin: Option<&str>) -> String {
+    let model = model();
+    let glb = asset.to_glb().unwrap();
+    match Asset::from_slice(&glb, None)
+        .and_then(|a| Character::new(a, skin, &model))
+        .and_then(|c| c.clip(&model))
+    {
+        Ok(_) => panic!("accepted"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn contains_all(msg: &str, needles: &[&str]) {
+    for n in needles {
+        assert!(msg.contains(n), "{n:?} missing from {msg:?}");
+    }
+}
+
+/// The Mixamo character with the bake added, as an asset.
+fn baked_character(model: &Arc<Model>) -> Asset {
+    let c = Character::new(mixamo_character(model), None, model).unwrap();
+    c.bake(&transition(model), model.layout().fps).unwrap()
+}
+
+#[test]
+fn characters_without_one_usable_skin_are_refused_with_what_the_file_has() {
+    let model = model();
+    // no skin
+    let mut a = mixamo_character(&model);
+    a.root.skins.clear();
+    a.root.nodes.last_mut().unwrap().skin = None;
+    contains_all(&refused(&a, None), &["no skin"]);
+    // two skins and no --skin; with it, the named one
+    let mut a = baked_character(&model);
+    let mut other = a.root.skins[0].clone();
+    other.name = Some("other".into());
+    a.root.push(other);
+    contains_all(
+        &refused(&a, None),
+        &["2 skins (hero, other)", "--skin NAME"],
+    );
+    contains_all(
+        &refused(&a, Some("villain")),
+        &["no skin \"villain\"", "hero, other"],
+    );
+    let glb = a.to_glb().unwrap();
+    let c = Character::new(
+        Asset::from_slice(&glb, None).unwrap(),
+        Some("other"),
+        &model,
+    )
+    .unwrap();
+    assert_eq!(c.rig.skin_name, "other");
+    // nothing the retarget map can match: the error lists the joints found
+    let mut a = mixamo_character(&model);
+    for (k, node) in a.root.nodes.iter_mut().enumerate().skip(1).take(23) {
+        node.name = Some(format!("bone{k}"));
+    }
+    contains_all(
+        &refused(&a, None),
+        &[
+            "does not fit the model's skeleton",
+            "hips",
+            "23 joints are: bone1, bone2",
+        ],
+    );
+    // a non-uniform scale on a joint, and on the armature above the joints
+    let mut a = mixamo_character(&model);
+    a.root.nodes[3].scale = Some([1.0, 2.0, 1.0]);
+    contains_all(
+        &refused(&a, None),
+        &[
+            "joint mixamorig:LeftLeg has the scale (1, 2, 1)",
+            "uniform scale",
+        ],
+    );
+    let mut a = mixamo_character(&model);
+    a.root.nodes[0].scale = Some([0.01, 0.01, 0.02]);
+    contains_all(
+        &refused(&a, None),
+        &["node Armature above joint mixamorig:Hips"],
+    );
+}
+
+#[test]
+fn clips_with_sparse_unsupported_or_broken_data_are_refused() {
+    use json::accessor::{ComponentType, IndexComponentType, Type, sparse};
+    let model = model();
+    let baked = baked_character(&model);
+    // The baked file reads back.
+    let glb = baked.to_glb().unwrap();
+    let c = Character::new(Asset::from_slice(&glb, None).unwrap(), None, &model).unwrap();
+    assert!(c.clip(&model).unwrap().frames > 40);
+    let rotation_output = |a: &Asset| {
+        let anim = a.root.animations.last().unwrap();
+        anim.samplers[anim.channels[0].sampler.value()]
+            .output
+            .value()
+    };
+    // a sparse rotation track
+    let mut a = baked.clone();
+    let out = rotation_output(&a);
+    let view = a.root.accessors[out].buffer_view.unwrap();
+    a.root.accessors[out].sparse = Some(sparse::Sparse {
+        count: 1u64.into(),
+        indices: sparse::Indices {
+            buffer_view: view,
+            byte_offset: 0u64.into(),
+            component_type: Valid(IndexComponentType(ComponentType::U16)),
+            extensions: None,
+            extras: Default::default(),
+        },
+        values: sparse::Values {
+            buffer_view: view,
+            byte_offset: 0u64.into(),
+            extensions: None,
+            extras: Default::default(),
+        },
+        extensions: None,
+        extras: Default::default(),
+    });
+    contains_all(
+        &refused(&a, None),
+        &[
+            &format!("accessor {out}"),
+            "is sparse, which is not supported",
+        ],
+    );
+    // rotations as three floats
+    let mut a = baked.clone();
+    a.root.accessors[out].type_ = Valid(Type::Vec3);
+    contains_all(&refused(&a, None), &["not a supported Rotation type"]);
+    // rotations as unnormalised bytes
+    let mut a = baked.clone();
+    a.root.accessors[out].component_type =
+        Valid(json::accessor::GenericComponentType(ComponentType::U8));
+    contains_all(&refused(&a, None), &["not a supported Rotation type"]);
+    // cubic-spline keys
+    let mut a = baked.clone();
+    a.root.animations.last_mut().unwrap().samplers[0].interpolation =
+        Valid(json::animation::Interpolation::CubicSpline);
+    contains_all(&refused(&a, None), &["cubic-spline"]);
+    // a binary chunk shorter than the buffer's byteLength
+    let glb = baked.to_glb().unwrap();
+    let g = ::gltf::binary::Glb::from_slice(&glb).unwrap();
+    let bin = g.bin.unwrap();
+    let cut = ::gltf::binary::Glb {
+        header: g.header,
+        json: g.json,
+        bin: Some(bin[..bin.len() / 2].to_vec().into()),
+    }
+    .to_vec()
+    .unwrap();
+    let e = Asset::from_slice(&cut, None).unwrap_err().to_string();
+    contains_all(&e, &["broken buffer", "buffer 0 holds", "byteLength says"]);
+    // keys past the end of their data
+    let mut a = baked.clone();
+    let anim = a.root.animations.last().unwrap();
+    let sampler = &anim.samplers[anim.channels[0].sampler.value()];
+    let (input, out) = (sampler.input.value(), sampler.output.value());
+    a.root.accessors[input].count = 100_000u64.into();
+    a.root.accessors[out].count = 100_000u64.into();
+    let e = refused(&a, None);
+    assert!(
+        e.contains("invalid glTF") || e.contains("broken buffer"),
+        "{e}"
+    );
+    // not glTF at all
+    let e = Asset::from_slice(b"glTF\x02\0\0\0garbage", None)
+        .unwrap_err()
+        .to_string();
+    contains_all(&e, &["not a readable glTF file"]);
+}
+
+const BIN: &str = env!("CARGO_BIN_EXE_rsmt");
+
+fn rsmt(args: &[&str], cwd: &std::path::Path) -> std::process::Output {
+    let mut all = vec!["bake", "--bundle", FIXTURE, "--quiet"];
+    all.extend_from_slice(args);
+    std::process::Command::new(BIN)
+        .args(&all)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn rsmt_bake_rig_adds_the_bake_and_leaves_the_character_file_alone() {
+    let model = model();
+    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("gltf-cli");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let rig = mixamo_character(&model).to_glb().unwrap();
+    std::fs::write(d.join("hero.glb"), &rig).unwrap();
+    let ok = |args: &[&str]| {
+        let o = rsmt(args, &d);
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    ok(&["--rig", "hero.glb", "--out", "t.glb"]);
+    ok(&["--rig", "hero.glb", "--out", "t.gltf"]);
+    assert_eq!(
+        std::fs::read(d.join("hero.glb")).unwrap(),
+        rig,
+        "the input is unchanged"
+    );
+    for f in ["t.glb", "t.gltf"] {
+        let a = Asset::read(&d.join(f)).unwrap();
+        assert_eq!(a.root.animations.len(), 1);
+        assert_eq!(a.root.animations[0].name.as_deref(), Some("rsmt"));
+    }
+    assert!(d.join("t.bin").is_file());
+    // the baked character as start, target and style, read through its skin
+    ok(&[
+        "--rig",
+        "hero.glb",
+        "--out",
+        "u.glb",
+        "--start-clip",
+        "t.glb",
+        "--target-clip",
+        "t.glb",
+        "--target-frame",
+        "45",
+        "--style-clip",
+        "t.glb",
+    ]);
+    // the native skeleton's glTF as a clip, into BVH
+    ok(&["--out", "n.glb"]);
+    ok(&[
+        "--out",
+        "n.bvh",
+        "--start-clip",
+        "n.glb",
+        "--style-clip",
+        "n.glb",
+    ]);
+    let bad = |args: &[&str], needles: &[&str]| {
+        let o = rsmt(args, &d);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(e.lines().count(), 1, "{e}");
+        contains_all(&e, needles);
+    };
+    let cases: [(&[&str], &[&str]); 5] = [
+        (
+            &["--rig", "hero.glb", "--out", "hero.glb"],
+            &["is the --rig file", "never overwritten"],
+        ),
+        (
+            &["--rig", "hero.glb", "--out", "t.bvh"],
+            &["--out FILE.glb"],
+        ),
+        (
+            &["--rig", "nobody.glb", "--out", "x.glb"],
+            &["nobody.glb: no such file", "--rig"],
+        ),
+        (
+            &["--rig", "n.bvh", "--out", "x.glb"],
+            &["n.bvh (--rig): not a readable glTF file"],
+        ),
+        (
+            &["--out", "x.bvh", "--start-clip", "hero.glb"],
+            &["hero.glb", "no animation"],
+        ),
+    ];
+    for (args, needles) in cases {
+        bad(args, needles);
+    }
+    assert_eq!(std::fs::read(d.join("hero.glb")).unwrap(), rig);
+}
