@@ -10,6 +10,13 @@ The BVH is written at the model's frame rate in ``--scale`` length units per met
 The bundle is read for the skeleton's rest offsets (the C API does not expose them); the
 library is found as the binding documents (``$RSMT_LIB`` or the repository's target/).
 
+With ``--out X.glb`` (or ``.gltf``) the bake is glTF 2.0, written by :func:`rsmt.bake` (the
+``rsmt bake`` tool behind one call): on the model's skeleton, or with ``--rig CHARACTER.glb``
+onto your skinned character, which comes back with one animation added (bones matched by name
+as below; ``--hold`` does not apply)::
+
+    python samples/python/bake.py --style old --rig hero.glb --out hero_old.glb
+
 With ``--rig CHARACTER.bvh`` the motion is baked onto that BVH's skeleton instead (its
 hierarchy and rest offsets; the rest pose is the BVH's zero rotations), through the library's
 retargeting: bones are matched by name (Mixamo, UE Mannequin, Unity humanoid, 100STYLE and
@@ -176,13 +183,14 @@ def main(argv=None) -> int:
     ap.add_argument("--bundle", type=Path, default=default_bundle(), help="the .rsmt model (default: %(default)s)")
     ap.add_argument("--style", default=None, help="built-in style name (default: the model's first)")
     ap.add_argument("--seconds", type=float, default=1.5, help="transition duration, seconds (default %(default)s)")
-    ap.add_argument("--out", type=Path, required=True, help="the BVH file to write")
+    ap.add_argument("--out", type=Path, required=True, help="the BVH (or .glb / .gltf) file to write")
     ap.add_argument("--start", default=None, help="built-in start clip (default: the model's first)")
     ap.add_argument("--distance", type=float, default=2.0, help="metres forward to the target (default %(default)s)")
     ap.add_argument("--hold", type=int, default=10, help="frames held after arriving (default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scale", type=float, default=100.0, help="BVH length units per metre (default %(default)s: cm)")
-    ap.add_argument("--rig", type=Path, default=None, help="bake onto this BVH's skeleton (see above)")
+    ap.add_argument("--rig", type=Path, default=None,
+                    help="bake onto this BVH's skeleton, or with a glTF --out this skinned .glb (see above)")
     ap.add_argument("--rig-scale", type=float, default=100.0, help="the rig BVH's units per metre (default %(default)s)")
     ap.add_argument("--pair", action="append", default=[], metavar="JOINT=BONE",
                     help="match model joint JOINT to rig bone BONE (repeatable)")
@@ -191,6 +199,14 @@ def main(argv=None) -> int:
         ap.error(f"--seconds {a.seconds}: a transition must last a positive time")
     if a.out.parent and not a.out.parent.exists():
         ap.error(f"--out {a.out}: the folder {a.out.parent} does not exist")
+    if a.out.suffix.lower() in (".glb", ".gltf"):
+        try:
+            print(rsmt.bake(a.out, rig=a.rig, bundle=a.bundle, start=a.start, style=a.style,
+                            seconds=a.seconds, target_move=(0.0, a.distance, 0.0), seed=a.seed))
+        except (rsmt.BakeError, OSError) as e:
+            print(f"bake.py: {e}", file=sys.stderr)
+            return 2
+        return 0
     try:
         model = rsmt.Model.load(a.bundle)
     except rsmt.RsmtError as e:

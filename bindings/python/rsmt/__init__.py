@@ -7,10 +7,15 @@ are ``(frames, pose_floats)``. Every pose in and out of a character is in its co
 convention (``"native"``: right-handed, +Y up, +Z front, metres; ``"unity"``, ``"unreal"``
 (centimetres), ``"godot"``). Durations are in seconds.
 
-Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the repository's
+Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the library installed inside
+this package (``pip install bindings/python`` builds it into the wheel), else the repository's
 ``target/release/librsmt.so``, else the newer of ``target/debug/librsmt.so`` and
 ``target/debug/deps/librsmt.so`` (``cargo test`` updates only the latter). Build it with
 ``cargo build`` (or ``cargo build --release``).
+
+Baking to files: :func:`bake` runs the ``rsmt bake`` tool (installed with the wheel, or the
+repository's build) and writes BVH or glTF, on the model's skeleton or onto your own skinned
+character (``rig="hero.glb"``).
 
 Retargeting: :meth:`Model.retarget` matches a user rig (bone names, parents, rest local
 rotations and offsets) to the model's joints; a :class:`Character` created with
@@ -56,7 +61,7 @@ import numpy as np
 
 __all__ = [
     "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "prepare_batch",
-    "convert_pose", "library", "library_path",
+    "convert_pose", "library", "library_path", "bake", "BakeError", "tool_path",
     "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING", "FLAG_OUT_OF_RANGE",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
 ]
@@ -185,6 +190,10 @@ def library_path() -> Path:
         if not p.is_file():
             raise OSError(f"RSMT_LIB={env} is not a file")
         return p
+    # A wheel carries the library as the extension file rsmt/_librsmt*.
+    packaged = sorted(Path(__file__).resolve().parent.glob("_librsmt*"))
+    if packaged:
+        return packaged[0]
     names = ["librsmt.so", "librsmt.dylib", "rsmt.dll"]
     root = _repo_root()
     tried = []
@@ -958,3 +967,85 @@ def convert_pose(poses, from_convention: Union[str, int], to_convention: Union[s
     for i, r in enumerate(rows):
         _call("rsmt_convert_pose", src, dst, _ptr(r), _ptr(out[i]), r.shape[0])
     return out.reshape(a.shape)
+
+
+# --- baking to files (the rsmt tool) ----------------------------------------------------------------
+
+class BakeError(Exception):
+    """``rsmt bake`` failed. ``code`` is its exit code (2: a bad argument or input file, 1:
+    anything else), ``message`` its one-line error."""
+
+    def __init__(self, code: int, message: str):
+        self.code = code
+        self.message = message
+        super().__init__(f"rsmt bake (exit {code}): {message}")
+
+
+def tool_path() -> Path:
+    """The ``rsmt`` command-line tool: ``$RSMT_BIN``, else the one installed beside this
+    package's interpreter (the wheel's), else the repository's ``target/release`` or
+    ``target/debug`` build. Raises ``OSError`` if none."""
+    import sysconfig
+    env = os.environ.get("RSMT_BIN")
+    if env:
+        if not Path(env).is_file():
+            raise OSError(f"RSMT_BIN={env} is not a file")
+        return Path(env)
+    exe = "rsmt.exe" if os.name == "nt" else "rsmt"
+    candidates = [Path(sysconfig.get_path("scripts")) / exe]
+    candidates += [_repo_root() / "target" / d / exe for d in ("release", "debug")]
+    for p in candidates:
+        if p.is_file():
+            return p
+    raise OSError("the rsmt tool was not found: install the package (pip install bindings/python), "
+                  "build it with `cargo build` in the repository, or set RSMT_BIN "
+                  f"(tried {', '.join(map(str, candidates))})")
+
+
+def _move(m) -> str:
+    return ",".join(f"{float(x):g}" for x in m)
+
+
+def bake(out: Union[str, Path], *, rig: Union[str, Path, None] = None, skin: Optional[str] = None,
+         bundle: Union[str, Path, None] = None, start: Optional[str] = None,
+         start_clip: Union[str, Path, None] = None, start_frame: Optional[int] = None,
+         target_move: Optional[Sequence[float]] = None, target_clip: Union[str, Path, None] = None,
+         target_frame: Optional[int] = None, seconds: Optional[float] = None, style: Optional[str] = None,
+         style_clip: Union[str, Path, None] = None, style_frames: Optional[Sequence[Optional[int]]] = None,
+         then: Iterable[Sequence[float]] = (), seed: int = 0, noise: float = 1.0, fps: Optional[float] = None,
+         weights: str = "f32", mesh: bool = True, preview: Union[str, Path, None] = None) -> str:
+    """Bake a transition (or a chain) into ``out`` with ``rsmt bake``; returns its one-line summary.
+
+    ``out`` is ``.bvh`` (the model's skeleton, cm), ``.glb`` or ``.gltf`` (glTF 2.0: the model's
+    skeleton with a generated body unless ``mesh=False``, or with ``rig`` your skinned character,
+    the file given back with one animation added; ``skin`` picks one of several skins). Starts,
+    targets and style clips are built-in names or files (``.bvh`` or glTF animations, read through
+    their skin). ``target_move`` and each ``then`` are ``(dx, dz, yaw_deg)`` in the character's own
+    frame (metres left and forward, degrees left), ``then`` items optionally with a duration in
+    seconds. The other arguments are the tool's options of the same names (``rsmt bake --help``);
+    ``bundle`` defaults to the model embedded in the tool. Raises :class:`BakeError` with the
+    tool's message on failure.
+    """
+    import subprocess
+    args = [str(tool_path()), "bake", "--out", str(out), "--seed", str(int(seed)), "--noise", f"{float(noise):g}",
+            "--weights", weights]
+    opts = {"--rig": rig, "--skin": skin, "--bundle": bundle, "--start": start, "--start-clip": start_clip,
+            "--start-frame": start_frame, "--target-clip": target_clip, "--target-frame": target_frame,
+            "--seconds": seconds, "--style": style, "--style-clip": style_clip, "--fps": fps, "--preview": preview}
+    for flag, v in opts.items():
+        if v is not None:
+            args += [flag, f"{v:g}" if isinstance(v, float) else str(v)]
+    if target_move is not None:
+        args += ["--target-move", _move(target_move)]
+    if style_frames is not None:
+        a, b = style_frames
+        args += ["--style-frames", f"{'' if a is None else a}:{'' if b is None else b}"]
+    for t in then:
+        args += ["--then", _move(t)]
+    if not mesh:
+        args.append("--no-mesh")
+    r = subprocess.run(args, capture_output=True, text=True)
+    if r.returncode != 0:
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]
+        raise BakeError(r.returncode, lines[-1][7:] if lines else r.stderr.strip())
+    return r.stdout.strip()

@@ -1,8 +1,11 @@
+import os
 import sys
 from pathlib import Path
 
-# Import the package from this checkout (bindings/python/rsmt) without installing it.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# Import the package from this checkout (bindings/python/rsmt) without installing it, unless
+# RSMT_TEST_INSTALLED is set: then the installed one (`.ci/extended wheel` tests the wheel).
+if not os.environ.get("RSMT_TEST_INSTALLED"):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pytest  # noqa: E402
 
