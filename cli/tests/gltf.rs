@@ -149,10 +149,21 @@ fn the_models_skeleton_round_trips_through_glb_and_gltf() {
         // .gltf + .bin holds the same document.
         let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("gltf-native");
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.gltf");
+        let path = dir.join("t t.gltf");
         asset.write(&path).unwrap();
+        assert!(dir.join("t t.bin").is_file());
         let text = Asset::read(&path).unwrap();
         assert_eq!(text.buffers, back.buffers);
+        // and so does one whose buffer is a data URI
+        let mut root = text.root.clone();
+        use base64::Engine;
+        let b64 = base64::engine::general_purpose::STANDARD.encode(&text.buffers[0]);
+        root.buffers[0].uri = Some(format!("data:application/octet-stream;base64,{b64}"));
+        let inline = json::serialize::to_vec(&root).unwrap();
+        assert_eq!(
+            Asset::from_slice(&inline, None).unwrap().buffers,
+            back.buffers
+        );
         // Read back as a clip (through the skin's retarget map): the same joint positions.
         let c = Character::new(back, None, &model).unwrap();
         let clip = c.clip(&model).unwrap();

@@ -348,12 +348,12 @@ impl Clip {
         let frames = ((t1 - t0) * fps + 0.1).floor() as usize + 1;
         let n = model.layout().pose;
         let mut poses = vec![0.0; frames * n];
-        let mut locals = rig.rest_locals();
         let rest = rig.rest_locals();
+        let mut locals = rest.to_vec();
         let mut scratch = map.scratch();
         let mut v = [0.0f32; 4];
         for (f, pose) in poses.chunks_exact_mut(n).enumerate() {
-            locals.copy_from_slice(&rest);
+            locals.copy_from_slice(rest);
             let t = t0 + f as f32 / fps;
             for c in &channels {
                 let w = c.width();

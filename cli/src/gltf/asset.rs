@@ -70,8 +70,46 @@ fn uri_file(uri: &str, dir: Option<&Path>, what: &str) -> Result<Vec<u8>, GltfEr
             "{what} refers to the file {uri:?}, and this asset has no folder to read it from"
         ))
     })?;
-    let path = dir.join(uri.replace("%20", " "));
+    let path = dir.join(percent_decoded(uri));
     std::fs::read(&path).map_err(|e| err(format!("{what}: cannot read {}: {e}", path.display())))
+}
+
+/// A URI's `%XX` escapes decoded (a malformed escape is kept as written).
+fn percent_decoded(uri: &str) -> String {
+    let b = uri.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        let hex = b
+            .get(i + 1..i + 3)
+            .and_then(|h| std::str::from_utf8(h).ok());
+        match hex
+            .filter(|_| b[i] == b'%')
+            .and_then(|h| u8::from_str_radix(h, 16).ok())
+        {
+            Some(v) => {
+                out.push(v);
+                i += 3;
+            }
+            None => {
+                out.push(b[i]);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// A file name as a relative URI: everything but letters, digits and `-._~` escaped.
+fn percent_encoded(name: &str) -> String {
+    name.bytes()
+        .map(|c| match c {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => {
+                (c as char).to_string()
+            }
+            _ => format!("%{c:02X}"),
+        })
+        .collect()
 }
 
 impl Asset {
@@ -320,7 +358,7 @@ impl Asset {
                 .and_then(|n| n.to_str())
                 .ok_or_else(|| err(format!("{}: not a usable file name", path.display())))?
                 .to_string();
-            let (text, bin) = self.to_gltf(&bin_name)?;
+            let (text, bin) = self.to_gltf(&percent_encoded(&bin_name))?;
             std::fs::write(&bin_path, bin).map_err(|e| io(&bin_path, e))?;
             std::fs::write(path, text).map_err(|e| io(path, e))
         }

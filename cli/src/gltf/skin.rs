@@ -340,8 +340,8 @@ impl SkinRig {
     }
 
     /// The rest local transform of every node.
-    pub fn rest_locals(&self) -> Vec<Sim> {
-        self.nodes.rest.clone()
+    pub fn rest_locals(&self) -> &[Sim] {
+        &self.nodes.rest
     }
 
     /// Node names (`node N` for unnamed ones).
