@@ -89,3 +89,15 @@ for i in range(8):
     write("sequence", f"r{i}", bytes(rng.randrange(256) for _ in range(16 + 48 * i)))
 # create, set a target ahead, step five times, save, restore, batch.
 write("sequence", "walk", bytes([0, 0, 0, 0, 0, 0, 0, 0, 0, 0] + [2, 0, 0, 4, 0, 0, 1, 100, 0, 0, 0, 0, 0, 0] + [6, 0, 0, 4, 2] * 5 + [11, 0, 0, 12, 0, 0, 2, 10, 3, 0, 0, 0]))
+
+# glTF: `rsmt bake` output on the fixture's skeleton, with its generated body and bones only
+# (the tool built first: cargo build).
+import subprocess  # noqa: E402
+
+tool = os.path.join(root, "..", "target", "debug", "rsmt")
+fixture = os.path.join(root, "..", "tests", "fixtures", "tiny.rsmt")
+os.makedirs(os.path.join(root, "seeds", "gltf"), exist_ok=True)
+for name, extra in (("body.glb", []), ("bones.glb", ["--no-mesh"])):
+    out = os.path.join(root, "seeds", "gltf", name)
+    subprocess.run([tool, "bake", "--bundle", fixture, "--quiet", "--seconds", "0.5", "--out", out, *extra],
+                   check=True)

@@ -1,7 +1,7 @@
 //! The fuzz targets' bodies (fuzz/src/lib.rs) over their committed seeds (fuzz/seeds/<target>/),
 //! in the normal test suite, without libFuzzer: every seed, and every input a fuzzer ever found
 //! a crash with (saved there as a regression seed), must run clean here too. It lives in the CLI
-//! crate because one body, `bvh`, reads BVH with the CLI's reader (`rsmt_cli::bvh`).
+//! crate because two bodies, `bvh` and `gltf`, read files with the CLI's readers (`rsmt_cli`).
 
 #[allow(dead_code, unused_imports)]
 #[path = "../../fuzz/src/lib.rs"]
@@ -35,6 +35,11 @@ fn manifest_seeds() {
 #[test]
 fn bvh_seeds() {
     replay("bvh", fuzz::bvh::run);
+}
+
+#[test]
+fn gltf_seeds() {
+    replay("gltf", fuzz::gltf::run);
 }
 
 #[test]

@@ -604,6 +604,45 @@ fn clips_with_sparse_unsupported_or_broken_data_are_refused() {
         e.contains("invalid glTF") || e.contains("broken buffer"),
         "{e}"
     );
+    // keys a microsecond apart over a thousand seconds: too many frames to sample
+    let mut a = mixamo_character(&model);
+    let times = [0.0f32, 1e-6, 2e-6, 1000.0];
+    let rotations = [0.0f32, 0.0, 0.0, 1.0].repeat(4);
+    let data: Vec<u8> = times
+        .iter()
+        .chain(&rotations)
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let buffer = a.push_buffer(data);
+    let input = a.push_f32_accessor(buffer, 0, &times, Type::Scalar);
+    let output = a.push_f32_accessor(buffer, 16, &rotations, Type::Vec4);
+    a.root.push(json::Animation {
+        extensions: None,
+        extras: Default::default(),
+        name: Some("jitter".into()),
+        samplers: vec![json::animation::Sampler {
+            extensions: None,
+            extras: Default::default(),
+            input,
+            interpolation: Valid(json::animation::Interpolation::Linear),
+            output,
+        }],
+        channels: vec![json::animation::Channel {
+            sampler: json::Index::new(0),
+            target: json::animation::Target {
+                extensions: None,
+                extras: Default::default(),
+                node: json::Index::new(1),
+                path: Valid(json::animation::Property::Rotation),
+            },
+            extensions: None,
+            extras: Default::default(),
+        }],
+    });
+    contains_all(
+        &refused(&a, None),
+        &["animation jitter spans", "more than the 108000"],
+    );
     // not glTF at all
     let e = Asset::from_slice(b"glTF\x02\0\0\0garbage", None)
         .unwrap_err()

@@ -220,6 +220,41 @@ pub mod bvh {
     }
 }
 
+/// glTF bytes (`rsmt_cli::gltf`): the file reads or errors; one that reads is written as a GLB
+/// that reads back; its skin, when it has one, matches the fixture model or errors, and its
+/// animation reads as a clip of finite poses or errors.
+pub mod gltf {
+    use std::sync::OnceLock;
+
+    use rsmt::model::Model;
+    use rsmt_cli::gltf::{Asset, Character};
+
+    use super::TINY;
+
+    fn model() -> &'static Model {
+        static M: OnceLock<Model> = OnceLock::new();
+        M.get_or_init(|| Model::from_bytes(TINY).expect("the fixture loads"))
+    }
+
+    /// One input.
+    pub fn run(data: &[u8]) {
+        let Ok(asset) = Asset::from_slice(data, None) else {
+            return;
+        };
+        if let Ok(glb) = asset.to_glb() {
+            let back = Asset::from_slice(&glb, None).expect("a written GLB reads back");
+            assert_eq!(back.root.nodes.len(), asset.root.nodes.len());
+        }
+        let Ok(c) = Character::new(asset, None, model()) else {
+            return;
+        };
+        if let Ok(clip) = c.clip(model()) {
+            assert!(clip.frames >= 1 && clip.fps > 0.0);
+            assert!(clip.poses.iter().all(|x| x.is_finite()));
+        }
+    }
+}
+
 /// The saved state of character `c` (`rsmt_save_state`), or `None` when it has none (a
 /// destroyed or foreign handle).
 pub fn saved_state(c: u64) -> Option<Vec<u8>> {

@@ -112,6 +112,10 @@ pub fn add_animation(asset: &mut Asset, name: &str, fps: f32, tracks: &Tracks) -
     index
 }
 
+/// The most frames a clip read from a file may have (an hour at 30 fps): a longer span is an
+/// error, not an allocation.
+const MAX_CLIP_FRAMES: usize = 108_000;
+
 /// One channel of a file's animation, read and checked.
 struct Channel {
     node: usize,
@@ -259,6 +263,13 @@ fn read_channel(
     if !times.iter().chain(&values).all(|x| x.is_finite()) {
         return Err(GltfError(format!("{what} has non-finite keys")));
     }
+    if property == Property::Rotation
+        && values
+            .chunks_exact(4)
+            .any(|q| Quat::from_slice(q).length() < 1e-6)
+    {
+        return Err(GltfError(format!("{what} has a zero-length rotation key")));
+    }
     if times.windows(2).any(|w| w[1] <= w[0]) {
         return Err(GltfError(format!("{what}: key times do not increase")));
     }
@@ -345,7 +356,15 @@ impl Clip {
             }
         };
         // Frames k/fps after the first key, up to the last one (within a tenth of a frame).
-        let frames = ((t1 - t0) * fps + 0.1).floor() as usize + 1;
+        let span = (t1 as f64 - t0 as f64) * fps as f64;
+        if !(span < MAX_CLIP_FRAMES as f64) {
+            return Err(GltfError(format!(
+                "animation {label} spans {:.0} frames at its {fps} keys per second, more than \
+                 the {MAX_CLIP_FRAMES} a clip may have",
+                span + 1.0
+            )));
+        }
+        let frames = (span + 0.1).floor() as usize + 1;
         let n = model.layout().pose;
         let mut poses = vec![0.0; frames * n];
         let rest = rig.rest_locals();
@@ -367,6 +386,11 @@ impl Clip {
                 }
             }
             rig.model_pose(model, map, &locals, &mut scratch, pose)?;
+        }
+        if !poses.iter().all(|x| x.is_finite()) {
+            return Err(GltfError(format!(
+                "animation {label} moves the joints out of range (its poses overflow)"
+            )));
         }
         Ok(Clip {
             animation: label,
