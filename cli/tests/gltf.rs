@@ -438,9 +438,28 @@ fn a_mixamo_character_in_centimetres_gets_the_bake_and_keeps_the_rest() {
 
 /// The error of reading `asset` as a character (and its clip), as text.
 fn refused(asset: &Asset, skin: Option<&str>) -> String {
-    let model = model();
+    refused_glb(&asset.to_glb().unwrap(), skin)
+}
+
+/// `asset` as GLB bytes with its JSON changed by `edit` after writing (past the writer's checks).
+fn edited_glb(asset: &Asset, edit: impl Fn(&mut json::Root)) -> Vec<u8> {
     let glb = asset.to_glb().unwrap();
-    match Asset::from_slice(&glb, None)
+    let g = ::gltf::binary::Glb::from_slice(&glb).unwrap();
+    let mut root = json::Root::from_slice(&g.json).unwrap();
+    edit(&mut root);
+    let json = json::serialize::to_vec(&root).unwrap();
+    ::gltf::binary::Glb {
+        header: g.header,
+        json: json.into(),
+        bin: g.bin,
+    }
+    .to_vec()
+    .unwrap()
+}
+
+fn refused_glb(glb: &[u8], skin: Option<&str>) -> String {
+    let model = model();
+    match Asset::from_slice(glb, None)
         .and_then(|a| Character::new(a, skin, &model))
         .and_then(|c| c.clip(&model))
     {
@@ -603,6 +622,25 @@ fn clips_with_sparse_unsupported_or_broken_data_are_refused() {
     assert!(
         e.contains("invalid glTF") || e.contains("broken buffer"),
         "{e}"
+    );
+    // indices the gltf crate's validation does not check (or reads before checking)
+    let glb = edited_glb(&baked, |r| {
+        r.animations[0].channels[0].target.node = json::Index::new(9999)
+    });
+    contains_all(
+        &refused_glb(&glb, None),
+        &["invalid glTF: animations[0].channels[0].target.node is out of range"],
+    );
+    let glb = edited_glb(&baked, |r| {
+        let attributes = &mut r.meshes[0].primitives[0].attributes;
+        attributes.insert(
+            Valid(json::mesh::Semantic::Positions),
+            json::Index::new(9999),
+        );
+    });
+    contains_all(
+        &refused_glb(&glb, None),
+        &["invalid glTF: meshes[0].primitives[0].attributes is out of range"],
     );
     // keys a microsecond apart over a thousand seconds: too many frames to sample
     let mut a = mixamo_character(&model);

@@ -47,6 +47,32 @@ fn gltf_error(e: ::gltf::Error) -> GltfError {
     }
 }
 
+/// `root` validated by the `gltf` crate, after the index checks its validation (1.4) skips or
+/// makes too late: an animation channel's target node, and a primitive's attribute accessors
+/// (its POSITION accessor is read before its index is checked).
+fn validated(root: json::Root) -> Result<::gltf::Document, GltfError> {
+    let bad = |what: String| Err(err(format!("invalid glTF: {what} is out of range")));
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, ch) in anim.channels.iter().enumerate() {
+            if ch.target.node.value() >= root.nodes.len() {
+                return bad(format!("animations[{a}].channels[{c}].target.node"));
+            }
+        }
+    }
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if prim
+                .attributes
+                .values()
+                .any(|i| i.value() >= root.accessors.len())
+            {
+                return bad(format!("meshes[{m}].primitives[{p}].attributes"));
+            }
+        }
+    }
+    ::gltf::Document::from_json(root).map_err(gltf_error)
+}
+
 /// The payload of a `data:` URI, or `None` for any other URI.
 fn data_uri(uri: &str) -> Option<Result<Vec<u8>, GltfError>> {
     let rest = uri.strip_prefix("data:")?;
@@ -135,7 +161,8 @@ impl Asset {
     /// an error.
     pub fn from_slice(bytes: &[u8], dir: Option<&Path>) -> Result<Asset, GltfError> {
         let ::gltf::Gltf { document, blob } =
-            ::gltf::Gltf::from_slice(bytes).map_err(gltf_error)?;
+            ::gltf::Gltf::from_slice_without_validation(bytes).map_err(gltf_error)?;
+        let document = validated(document.into_json())?;
         let mut buffers = Vec::with_capacity(document.buffers().len());
         for b in document.buffers() {
             let what = format!("buffer {}", b.index());
@@ -179,7 +206,7 @@ impl Asset {
 
     /// The document, validated, for reading through the `gltf` crate.
     pub fn document(&self) -> Result<::gltf::Document, GltfError> {
-        ::gltf::Document::from_json(self.root.clone()).map_err(gltf_error)
+        validated(self.root.clone())
     }
 
     /// Adds a buffer holding `data` (written into the one binary with the rest).
@@ -316,7 +343,7 @@ impl Asset {
             }]
         };
         // What goes out must read back.
-        ::gltf::Document::from_json(root.clone()).map_err(gltf_error)?;
+        validated(root.clone())?;
         Ok((root, bin))
     }
 
