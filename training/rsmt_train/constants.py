@@ -3,11 +3,9 @@
 The model's own numbers (frame rate, units, the noise schedule) are written into every bundle's
 manifest (docs/bundle.md §3); the runtime reads them from there, never from here.
 
-The data pipeline's modules (bvh, datasets, preprocess, geometry, skeleton) keep their own copies
-(`preprocess.CONTEXT_FRAMES`, `geometry.EPS`, the repository root in `datasets.default_data_dir`):
-their source bytes are part of the preprocessing cache's fingerprint, which trained runs and
-bundles record (`bundle upgrade --data` checks it), so they stay as they are; a test holds the
-copies equal.
+The data pipeline (bvh, datasets, preprocess, geometry, skeleton) imports its constants from here
+too, so this module is part of the preprocessing cache's fingerprint (`preprocess.PIPELINE_MODULES`:
+their code, not their comments or docstrings).
 """
 from __future__ import annotations
 
@@ -20,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]  # the repository root (this file is 
 FPS = 30.0  # model frames per second (manifest `fps`); the data are re-timed to it
 MODEL_PER_METRE = 100.0  # model units (cm) per metre (manifest `units.model_per_metre`)
 UP = np.array([0.0, 1.0, 0.0])  # +Y is up, in the data, the model and the bundle
-EPS32 = 1.1920929e-07  # float32 machine epsilon: the floor of a norm where the reference uses one
+EPS32 = 1.1920929e-07  # float32 machine epsilon: the floor of a norm where the official RSMT code uses one
 
 CONTEXT = 10  # frames of history a transition starts from (frames 0..9 are given)
 STYLE_CLIP_FRAMES = 120  # frames of a style clip: built-in style caches, sampler batches, evaluation

@@ -38,6 +38,7 @@ from typing import Callable
 import numpy as np
 
 from . import geometry as g
+from .constants import ROOT
 from .bvh import read_bvh
 from .skeleton import Motion, Skeleton
 
@@ -49,8 +50,7 @@ def default_data_dir() -> Path:
     env = os.environ.get("RSMT_DATA_DIR")
     if env:
         return Path(env)
-    repo = Path(__file__).resolve().parents[2]
-    return repo.parent / "shared" / "data" / "mocap"
+    return ROOT.parent / "shared" / "data" / "mocap"
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ STYLE100 = DatasetConfig(
     name="style100",
     globs=("100STYLE/*/*.bvh",),
     hips="Hips",
-    keep=XSENS23_ORDER,  # reference section 1.1 order
+    keep=XSENS23_ORDER,  # the 23-joint order of the model's skeleton (docs/bundle.md §3)
     pos_joints=("Hips", "LeftKnee", "LeftAnkle", "LeftToe", "RightKnee", "RightAnkle", "RightToe", "Head",
                 "LeftShoulder", "LeftElbow", "LeftWrist", "RightShoulder", "RightElbow", "RightWrist"),
     foot_joints=("LeftAnkle", "LeftToe", "RightAnkle", "RightToe"),

@@ -3,7 +3,7 @@
 Conventions (the runtime's `src/geometry.rs` mirrors every function here):
 - quaternions are (..., 4) arrays **x, y, z, w**, Hamilton product, right-handed, active rotations;
 - `quat_mul(a, b)` applies b first, then a;
-- 6D rotation = the first two **rows** of the 3x3 matrix, (R00 R01 R02 R10 R11 R12) (reference §1.2);
+- 6D rotation = the first two **rows** of the 3x3 matrix, (R00 R01 R02 R10 R11 R12), as docs/bundle.md §6.1;
 - +Y is up.
 All functions broadcast over leading axes and work in float64 or float32.
 """
@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-EPS = 1.1920929e-07  # float32 machine epsilon, used as a floor where the reference uses one
+from .constants import EPS32 as EPS  # the floor of a norm where the official RSMT code uses one
+
 
 
 def normalize(v, axis=-1, eps=1e-12):
@@ -66,7 +67,7 @@ def quat_from_euler(angles_deg, order):
     """Euler angles (..., 3) in degrees, composed in channel order: q = q_ch1 * q_ch2 * q_ch3.
 
     `order` is a string such as "ZXY" naming the axis of each column of `angles_deg`.
-    This is how BVH rotation channels compose (reference §1.2).
+    This is how BVH rotation channels compose.
     """
     angles = np.deg2rad(np.asarray(angles_deg, dtype=np.float64))
     axes = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
@@ -150,7 +151,7 @@ def matrix_to_6d(m):
 
 
 def sixd_to_matrix(r6):
-    """Gram-Schmidt on the two rows (reference §1.2): rows b1, b2, b3 = b1 x b2."""
+    """Gram-Schmidt on the two rows: rows b1, b2, b3 = b1 x b2."""
     a1 = r6[..., 0:3]
     a2 = r6[..., 3:6]
     b1 = normalize(a1)
@@ -174,7 +175,7 @@ def sixd_orthonormalize(r6):
 def quat_between(u, v):
     """Shortest-arc unit quaternion rotating direction u onto direction v (both (..., 3)).
 
-    Antiparallel vectors get a half turn about an axis perpendicular to u (the reference has no
+    Antiparallel vectors get a half turn about an axis perpendicular to u (the official RSMT code has no
     guard and returns NaN there).
     """
     u = normalize(u)

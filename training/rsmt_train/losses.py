@@ -42,7 +42,7 @@ def full_positions(p_flat, r6_flat, skel, offsets_t, pos_index):
 
 
 def foot_contact_loss(v_pred, v_gt):
-    """Reference §4 L_foot on foot-joint velocities (..., K, 3), raw cm/frame."""
+    """The foot-contact loss L_foot (the paper's Eq. 4 family) on foot-joint velocities (..., K, 3), raw cm/frame."""
     speed = torch.linalg.vector_norm(v_gt, dim=-1)
     x = torch.clamp(2.0 * (speed - 0.5), 0.0, 1.0)
     delta = torch.where(speed < 0.5, torch.ones_like(speed), 2 * x ** 3 - 3 * x ** 2 + 1)

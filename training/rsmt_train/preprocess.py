@@ -8,6 +8,7 @@ Phase labels are not made here (they come from the phase autoencoder later).
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import json
 import os
@@ -20,13 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry as g
+from .constants import CONTEXT
 from .datasets import CONFIGS, DatasetConfig, dataset_files, default_data_dir, load_dataset, sample_frames
 from .skeleton import Motion, Skeleton
 
 CACHE_VERSION = 1
-CONTEXT_FRAMES = 10  # sampler context (reference section 6): frames 0..9 are given
 
-# --- mirroring (reference section 2.3) ----------------------------------------------------------
+# --- mirroring (left/right swapped, reflected) ----------------------------------------------------------
 
 # the reflections a joint frame may need: det -1 diagonal sign matrices, as the diagonal
 _CANDIDATES = np.array([[-1, 1, 1], [-1, -1, -1], [1, -1, 1], [1, 1, -1]], dtype=np.float64)
@@ -34,7 +35,7 @@ _CANDIDATES = np.array([[-1, 1, 1], [-1, -1, -1], [1, -1, 1], [1, 1, -1]], dtype
 
 def mirror_axis(skeleton: Skeleton) -> int:
     """World axis (0 = x, 2 = z) normal to the symmetry plane: the rest-offset axis with the largest
-    summed left/right difference (reference `BVH_mod.py:98-110`); the up axis (y) is never used."""
+    summed left/right difference (as the official RSMT code's `BVH_mod.py` does); the up axis (y) is never used."""
     d = np.zeros(3)
     for a, b in skeleton.mirror:
         d += np.abs(skeleton.offsets[a] - skeleton.offsets[b])
@@ -99,7 +100,7 @@ def mirror_reflections(skeleton: Skeleton, motions=(), axis=None, max_frames=200
 
 
 def mirror_motion(motion: Motion, reflections=None, axis=None) -> Motion:
-    """Swap left and right and reflect across the world plane normal to `axis` (reference 2.3).
+    """Swap left and right and reflect across the world plane normal to `axis` (the data augmentation).
 
     Global rotations become M G_{m(j)} diag(D_j) (see `mirror_reflections`; computed from the
     motion itself when not given), positions M p_{m(j)}; local rotations follow by IK.
@@ -118,7 +119,7 @@ def mirror_motion(motion: Motion, reflections=None, axis=None) -> Motion:
     return replace(motion, hip_pos=motion.hip_pos * w, local_rot=local, name=motion.name + "~mirror", meta=meta)
 
 
-# --- re-timing (reference section 2.3, `augmentation.py:47-91`) ---------------------------------
+# --- re-timing (speed changes, as the official RSMT code's `augmentation.py`) ---------------------------------
 
 def retime_motion(motion: Motion, rng: np.random.Generator) -> Motion:
     """Random crop of D in [T/2, T] frames at a random start; speed factor gamma in [1, 2] when
@@ -179,12 +180,12 @@ def _regular(T: int, length: int, step: int, tail: bool) -> list:
 
 
 def manifold_windows(T: int, length=61, step=40, tail=True) -> list:
-    """61-frame windows, step 40 (reference 2.6), plus one flush with the end of the take."""
+    """61-frame windows, step 40, plus one flush with the end of the take."""
     return _regular(T, length, step, tail)
 
 
 def sampler_window_length(max_transition: int) -> int:
-    return CONTEXT_FRAMES + max_transition + 1
+    return CONTEXT + max_transition + 1
 
 
 def sampler_windows(T: int, max_transition=40, min_transition=10, step=40, tail=True) -> list:
@@ -354,11 +355,22 @@ def prepare_motions(motions, heldout_styles=(), augment=True, seed=0, val_fracti
     return prep
 
 
-def _code_hash() -> str:
-    """The pipeline's own source (bvh, datasets, preprocess, geometry, skeleton): edits invalidate caches."""
+PIPELINE_MODULES = ("bvh.py", "constants.py", "datasets.py", "preprocess.py", "geometry.py", "skeleton.py")
+
+
+def _code_hash(folder: Path | None = None) -> str:
+    """The pipeline's code (PIPELINE_MODULES) as syntax trees without docstrings: a code change
+    invalidates caches, a comment, docstring or formatting change does not."""
     h = hashlib.sha256()
-    for name in ("bvh.py", "datasets.py", "preprocess.py", "geometry.py", "skeleton.py"):
-        h.update((Path(__file__).parent / name).read_bytes())
+    for name in PIPELINE_MODULES:
+        tree = ast.parse(((folder or Path(__file__).parent) / name).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                    and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+        h.update(name.encode() + b"\0" + ast.dump(tree, include_attributes=False).encode())
     return h.hexdigest()
 
 

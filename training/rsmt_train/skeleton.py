@@ -45,7 +45,7 @@ class Skeleton:
 
     @property
     def rot_joints(self) -> tuple:
-        """Joints whose positions are rebuilt by FK (reference §1.1 'rot-rep')."""
+        """Joints whose positions are rebuilt by FK: every joint not in `pos_joints`."""
         s = set(self.pos_joints)
         return tuple(j for j in range(self.num_joints) if j not in s)
 
@@ -84,7 +84,7 @@ class Skeleton:
         return np.stack(gpos, axis=-2), np.stack(grot, axis=-2)
 
     def fk_from_global(self, hip_pos, global_rot):
-        """Positions from global rotations and the hip position (reference §6.5 step 1/4)."""
+        """Positions from global rotations and the hip position."""
         J = self.num_joints
         gpos = [None] * J
         gpos[0] = np.asarray(hip_pos)
@@ -151,7 +151,7 @@ class Motion:
 
 
 def xsens23() -> Skeleton:
-    """The 23-joint 100STYLE skeleton (reference §1.1) with unit-ish offsets, for tests."""
+    """The 23-joint 100STYLE skeleton with unit-ish offsets, for tests."""
     names = ("Hips", "LeftHip", "LeftKnee", "LeftAnkle", "LeftToe", "RightHip", "RightKnee", "RightAnkle",
              "RightToe", "Chest", "Chest2", "Chest3", "Chest4", "Neck", "Head", "LeftCollar", "LeftShoulder",
              "LeftElbow", "LeftWrist", "RightCollar", "RightShoulder", "RightElbow", "RightWrist")

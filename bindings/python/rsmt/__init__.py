@@ -999,8 +999,9 @@ class BakeError(Exception):
 
 def tool_path() -> Path:
     """The ``rsmt`` command-line tool: ``$RSMT_BIN``, else the one installed beside this
-    package's interpreter (the wheel's), else the repository's ``target/release`` or
-    ``target/debug`` build. Raises ``OSError`` if none."""
+    package's interpreter (the wheel's), else the newer of the repository's ``target/release``
+    and ``target/debug`` builds (a stale release build must not shadow a fresh debug one).
+    Raises ``OSError`` if none."""
     import sysconfig
     env = os.environ.get("RSMT_BIN")
     if env:
@@ -1008,11 +1009,14 @@ def tool_path() -> Path:
             raise OSError(f"RSMT_BIN={env} is not a file")
         return Path(env)
     exe = "rsmt.exe" if os.name == "nt" else "rsmt"
-    candidates = [Path(sysconfig.get_path("scripts")) / exe]
-    candidates += [_repo_root() / "target" / d / exe for d in ("release", "debug")]
-    for p in candidates:
-        if p.is_file():
-            return p
+    installed = Path(sysconfig.get_path("scripts")) / exe
+    if installed.is_file():
+        return installed
+    builds = [_repo_root() / "target" / d / exe for d in ("release", "debug")]
+    found = [p for p in builds if p.is_file()]
+    if found:
+        return max(found, key=lambda p: p.stat().st_mtime)
+    candidates = [installed] + builds
     raise OSError("the rsmt tool was not found: install the package (pip install bindings/python), "
                   "build it with `cargo build` in the repository, or set RSMT_BIN "
                   f"(tried {', '.join(map(str, candidates))})")
