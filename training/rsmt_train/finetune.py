@@ -1,13 +1,15 @@
 """Few-shot styles (paper §5.4): fit one new built-in style's cache to a few clips of it.
 
-    python -m rsmt_train.finetune --bundle B.rsmt --run RUNDIR --clips DIR_OR_BVH... --style NAME --out B2.rsmt
+    python -m rsmt_train.finetune --bundle B.rsmt --clips DIR_OR_BVH... --style NAME --out B2.rsmt
 
 The new style starts as the clips encoded by the bundle's style encoder (AdaIN parameters averaged
 over the clips, attention keys and values concatenated, as for every built-in style), then only
 those eight tensors are optimised with the sampler's training loss on transitions cut from the
 same clips. Every network weight and every other style stays bit-identical; B2 is B plus the new
-`style.NAME.*` tensors. RUNDIR provides the torch networks of the run B was exported from (their
-weights are reloaded from B itself, so the fine-tune sees exactly what ships).
+`style.NAME.*` tensors. The torch networks are rebuilt from B alone (sizes from its provenance,
+weights from its graphs, so the fine-tune sees exactly what ships; the clips' phase labels come
+from B's `pae` graph in onnxruntime). `--run RUNDIR`, the run B was exported from, is optional:
+its phase autoencoder then labels the clips instead.
 
 `--val-clips` scores the plain encoded cache and the fitted one on transitions from other clips of
 the style (a 40-frame gap, causal phase, no noise) and prints both losses.
@@ -26,12 +28,15 @@ import torch
 from .batches import SamplerBatches
 from .bundle import read_bundle, write_bundle
 from .bvh import read_bvh
-from .constants import CACHE_NAMES, CONTEXT, MODEL_PER_METRE
+from .config import ModelConfig
+from .constants import CACHE_NAMES, CONTEXT, FPS, MODEL_PER_METRE
 from .datasets import CONFIGS as DATASETS
 from .datasets import convert_bvh, resample_fps
 from .export import combine_style_caches, encode_take
 from .geometry import quat_unroll
+from .layout import Layout
 from .losses import LossGeometry, sampler_rollout, tta_tables
+from .nets import Model
 from .preprocess import prepare_motions
 from .runs import init_from_bundle, load_run_model
 from .skeleton import Motion, Skeleton
@@ -81,6 +86,50 @@ def load_clips(files, dataset: str, skel: Skeleton, style: str, min_frames: int)
     return data
 
 
+def model_from_bundle(bundle, path) -> Model:
+    """The torch networks of a bundle, rebuilt from it alone: the sizes its provenance records and
+    every weight of its style, target, step and phase graphs. The phase autoencoder and the manifold's
+    encoder are not in a bundle and stay untrained (`bundle_phase_vector` labels phases instead)."""
+    prov = bundle.manifest.get("provenance") or {}
+    values = prov.get("config_values")
+    if not isinstance(values, dict):
+        raise SystemExit(f"{path}: the manifest records no network sizes (provenance.config_values); "
+                         "pass --run, the training run it was exported from")
+    dims = bundle.manifest["dims"]
+    model = Model(Layout(int(dims["joints"]), int(dims["pos_joints"])), ModelConfig.from_dict(values), FPS)
+    state = model.state_dict()
+    # the manifold's encoder trains the decoder only and is not shipped
+    want = [k for k, v in state.items() if k.split(".")[0] in ("sampler", "phase_estimator", "manifold")
+            and not k.startswith("manifold.encoder.") and v.is_floating_point()]
+    with torch.no_grad():
+        for k in want:
+            state[k].fill_(float("nan"))  # what the bundle does not overwrite stays NaN
+    init_from_bundle(model, path)
+    missed = [k for k in want if torch.isnan(state[k]).any()]
+    if missed:
+        raise SystemExit(f"{path}: {len(missed)} network tensors are not in its graphs (e.g. {missed[:3]}); "
+                         "pass --run, the training run it was exported from")
+    return model.eval()
+
+
+def bundle_phase_vector(bundle):
+    """windows (N, 3J, W) -> (phase (N, 2P), amplitude (N, P)) by the bundle's `pae` graph in onnxruntime."""
+    if "pae" not in bundle.graphs:
+        raise SystemExit("the bundle has no `pae` graph to label the clips' phases: pass --run, the training run "
+                         "it was exported from")
+    import onnxruntime as ort  # slow to import, and only this path needs it
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(bundle.graphs["pae"], opts, providers=["CPUExecutionProvider"])
+
+    def phase_vector(x):
+        out = dict(zip([o.name for o in sess.get_outputs()],
+                       sess.run(None, {"window": np.ascontiguousarray(x.numpy(), dtype=np.float32)})))
+        return out["phase"], out["amplitude"]
+    return phase_vector
+
+
 def encode_clips(model, data) -> dict:
     """The clips encoded and combined as every built-in style is (export.combine_style_caches)."""
     return combine_style_caches([encode_take(model, data, t) for t in range(data.prep.num_takes)])
@@ -124,7 +173,8 @@ def finetune(model, data, init: dict, steps: int, lr: float, batch: int, seed: i
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bundle", type=Path, required=True)
-    ap.add_argument("--run", type=Path, required=True, help="the training run the bundle was exported from")
+    ap.add_argument("--run", type=Path, help="the training run the bundle was exported from (optional: its phase "
+                    "autoencoder labels the clips; without it the bundle's own graphs do everything)")
     ap.add_argument("--clips", nargs="+", required=True, help="BVH files or directories of the new style")
     ap.add_argument("--style", required=True, help="the new built-in style's name (lower-case, unique)")
     ap.add_argument("--out", type=Path, required=True)
@@ -148,14 +198,16 @@ def main(argv=None):
     bundle = read_bundle(args.bundle)
     if name in bundle.styles and not args.replace:
         raise SystemExit(f"{args.bundle} already has a style {name!r} (pass --replace to overwrite it)")
-    model = load_run_model(args.run)
-    n = init_from_bundle(model, args.bundle)
-    if n == 0:
-        raise SystemExit(f"{args.bundle}: no weights fit the networks of {args.run}")
+    if args.run:
+        model, phase_vector = load_run_model(args.run), None
+        if init_from_bundle(model, args.bundle) == 0:
+            raise SystemExit(f"{args.bundle}: no weights fit the networks of {args.run}")
+    else:
+        model, phase_vector = model_from_bundle(bundle, args.bundle), bundle_phase_vector(bundle)
     skel = Skeleton.from_manifest(bundle.manifest["skeleton"], MODEL_PER_METRE)
     need = CONTEXT + model.cfg.min_frames
     data = load_clips(bvh_files(args.clips), args.dataset, skel, name, need)
-    data.labels = compute_labels(model, data)
+    data.labels = compute_labels(model, data, phase_vector)
     init = encode_clips(model, data)
     fitted = finetune(model, data, init, args.steps, args.lr, args.batch, args.seed, args.max_gap)
 
@@ -170,7 +222,7 @@ def main(argv=None):
           f"{report['train_loss_finetuned']:.4f} fine-tuned")
     if args.val_clips:
         val = load_clips(bvh_files(args.val_clips), args.dataset, skel, name, CONTEXT + 40)
-        val.labels = compute_labels(model, val)
+        val.labels = compute_labels(model, val, phase_vector)
         report["val_clips"] = [str(s) for s in val.prep.take_source]
         report["val_loss_encoded"] = score(model, geo, tables, val, init, 8, 40)
         report["val_loss_finetuned"] = score(model, geo, tables, val, fitted, 8, 40)

@@ -57,9 +57,13 @@ def stage_label(model: Model, data: TrainData, run: Run):
     return []
 
 
-def compute_labels(model: Model, data: TrainData) -> dict:
-    """The phase autoencoder's labels: "phase" (F, 2P), "amp" (F, P), "freq" (F, P) per frame."""
+def compute_labels(model: Model, data: TrainData, phase_vector=None) -> dict:
+    """The phase autoencoder's labels: "phase" (F, 2P), "amp" (F, P), "freq" (F, P) per frame.
+
+    `phase_vector(windows) -> (phase, amp, ...)` stands in for the model's own PAE (for instance
+    a bundle's `pae` graph in onnxruntime, when the run's phase.pt is not at hand)."""
     pae = model.pae.eval()
+    phase_vector = phase_vector or pae.phase_vector
     P, W = model.cfg.phase, model.cfg.pae_window
     Fr = data.gpos.shape[0]
     phase = np.zeros((Fr, 2 * P), np.float32)
@@ -70,9 +74,9 @@ def compute_labels(model: Model, data: TrainData) -> dict:
             for s in range(0, n, 512):
                 cs = np.arange(s, min(n, s + 512))
                 x = torch.from_numpy(pae_windows(data, np.full(len(cs), t), cs, W))
-                pv, A, _ = pae.phase_vector(x)
-                phase[a + cs] = pv.numpy()
-                amp[a + cs] = A.numpy()
+                pv, A = phase_vector(x)[:2]
+                phase[a + cs] = np.asarray(pv)
+                amp[a + cs] = np.asarray(A)
     # frequency target: wrapped change of the phase shift per second
     S = np.arctan2(phase[:, 1::2], phase[:, 0::2]) / (2 * np.pi)
     freq = np.zeros_like(amp)

@@ -173,6 +173,41 @@ def test_finetune_fits_only_the_new_style(trained_run, trained_bundle, synthetic
                        "--style", "turny-ft", "--steps", "1", "--out", str(tmp_path / "x.rsmt")])
 
 
+def test_finetune_needs_only_the_bundle(trained_run, trained_bundle, synthetic_data, tmp_path):
+    """Without --run the networks come from the bundle's graphs and the phase labels from its pae
+    graph: the same labels as the run's own phase autoencoder, and the same fitted style."""
+    from rsmt_train.bundle import read_bundle
+    from rsmt_train.finetune import bundle_phase_vector, load_clips, main as finetune_main, model_from_bundle
+    from rsmt_train.runs import init_from_bundle, load_run_model
+    from rsmt_train.skeleton import Skeleton
+    from rsmt_train.stages import compute_labels
+
+    run, _ = trained_run
+    bundle = read_bundle(trained_bundle)
+    clips = sorted((synthetic_data / "100STYLE" / "Turny").glob("*.bvh"))
+    skel = Skeleton.from_manifest(bundle.manifest["skeleton"], 100.0)
+    data = load_clips(clips[:2], "style100", skel, "t", 30)
+    from_run = load_run_model(run)
+    init_from_bundle(from_run, trained_bundle)
+    alone = model_from_bundle(bundle, trained_bundle)
+    for k, v in alone.state_dict().items():
+        if not k.startswith(("pae.", "manifold.encoder.")):
+            assert torch.allclose(v, from_run.state_dict()[k], atol=1e-6), k
+    a = compute_labels(from_run, data)
+    b = compute_labels(alone, data, bundle_phase_vector(bundle))
+    for k in a:
+        assert np.allclose(a[k], b[k], atol=1e-3), (k, np.abs(a[k] - b[k]).max())
+    outs = {}
+    for name, extra in (("alone", []), ("run", ["--run", str(run)])):
+        out, rep = tmp_path / f"{name}.rsmt", tmp_path / f"{name}.json"
+        assert finetune_main(["--bundle", str(trained_bundle), *extra, "--dataset", "style100",
+                              "--clips", *map(str, clips[:3]), "--style", "turny-ft", "--steps", "5", "--batch", "4",
+                              "--out", str(out), "--report", str(rep)]) == 0
+        outs[name] = read_bundle(out).styles["turny-ft"]
+    for k in outs["run"]:
+        assert np.allclose(outs["alone"][k], outs["run"][k], atol=1e-3), k
+
+
 @pytest.mark.parametrize("config,f16", [("tiny", False), ("tiny", True), ("compact", False), ("compact", True)])
 def test_export_and_check_random_bundles(tmp_path, config, f16):
     from rsmt_train.check import check
