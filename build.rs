@@ -1,7 +1,7 @@
 //! Build script:
 //! 1. generates the C header from src/ffi/ with cbindgen, always into `$OUT_DIR/rsmt.h`
 //!    (`RSMT_GENERATED_HEADER`), and into the committed `include/rsmt.h` only when
-//!    `RSMT_WRITE_HEADER=1` (tests/header.rs fails when the two differ);
+//!    `RSMT_WRITE_HEADER=1` (tests/native/header.rs fails when the two differ);
 //! 2. picks the bundle `rsmt_load_default_model` embeds: `models/default.rsmt`, else the tiny
 //!    test fixture `tests/fixtures/tiny.rsmt`, else none (`RSMT_DEFAULT_BUNDLE`, cfg
 //!    `rsmt_default_bundle`);
@@ -20,7 +20,7 @@ fn main() {
     println!("cargo:rerun-if-changed=cbindgen.toml");
     println!("cargo:rerun-if-changed=src/ffi");
     println!("cargo:rerun-if-env-changed=RSMT_WRITE_HEADER");
-    // tests/header.rs builds C with the `cc` crate, which needs the target at test time.
+    // tests/native/header.rs builds C with the `cc` crate, which needs the target at test time.
     println!(
         "cargo:rustc-env=RSMT_TARGET={}",
         env::var("TARGET").unwrap_or_default()

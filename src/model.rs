@@ -18,7 +18,7 @@ pub struct ModelOptions {
     /// How the networks hold their weight matrices. [`WeightFormat::F16`] and
     /// [`WeightFormat::Bf16`] halve the weight memory and the bytes a step reads (batch-1 steps
     /// are bound by them); poses then drift from f32's by under 1 cm over 40 frames
-    /// (`tests/compact_weights.rs`).
+    /// (`tests/core/compact_weights.rs`).
     pub weights: WeightFormat,
 }
 

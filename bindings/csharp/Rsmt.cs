@@ -5,8 +5,8 @@
 //     parameters (raw pointers, size_t as UIntPtr, handles as ulong), Cdecl, every #define of
 //     the header as a constant, and the header's structs (CharacterDesc, ClipView, TargetDesc,
 //     ModelInfo, ModelOptions, RigDesc, RetargetInfo, Arrival) with the same layout.
-//     tests/csharp_binding.rs checks all of it against the header, and the layouts against the
-//     C compiler's.
+//     tests/native/csharp_binding.rs checks all of it against the header, and the layouts
+//     against the C compiler's.
 //   * Idiomatic wrappers: Model, Style, Character, Retarget (IDisposable, with finalizers), Rig,
 //     BatchStepper, RsmtException; Library holds the library-wide calls (AbiVersion,
 //     ConvertPose, DestroyAll, ...). Buffers are Span<float> / ReadOnlySpan<float> (float[] converts

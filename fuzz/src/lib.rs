@@ -1,6 +1,6 @@
 //! The fuzz targets' bodies (`fuzz_targets/*.rs` hand libFuzzer's input to `<target>::run`), a
 //! reader that turns the fuzzer's bytes into values (running out of bytes gives zeros, so every
-//! input is a valid program), and the fixture bundle. cli/tests/fuzz_seeds.rs runs the same
+//! input is a valid program), and the fixture bundle. cli/tests/cli/fuzz_seeds.rs runs the same
 //! bodies over the committed seeds (fuzz/seeds) in the normal test suite.
 
 use std::sync::OnceLock;

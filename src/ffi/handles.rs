@@ -361,7 +361,7 @@ mod tests {
         assert_eq!(r.get(0).unwrap_err(), Error::NullHandle("model"));
         let (_, g, s) = unpack(h);
         // A style-kind value that no live style has is stale (the wrong kind needs a live one,
-        // tests/bundle.rs).
+        // tests/core/bundle.rs).
         let as_style = pack(HandleKind::Style, g, s);
         assert_eq!(r.get(as_style).unwrap_err(), Error::StaleHandle("model"));
         // Foreign values: unknown kind, slot out of range, generation never issued.

@@ -1,7 +1,8 @@
 //! Compact weights: the graphs' constant weight matrices held as 16-bit floats (IEEE f16 or
 //! bfloat16) and widened to f32 inside the product kernel, so a step reads half the weight
 //! bytes. Activations, sums and every other op stay f32. Opt-in (docs/ARCHITECTURE.md §8: f32 is
-//! the default and the golden path); the drift against f32 is tested (`tests/compact_weights.rs`).
+//! the default and the golden path); the drift against f32 is tested
+//! (`tests/core/compact_weights.rs`).
 //!
 //! tract folds 16-bit initializers to f32 at load and has no mixed-precision product on x86,
 //! so [`use_compact_weights`] replaces each decluttered `EinSum` of a computed input and a

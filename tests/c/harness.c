@@ -1297,7 +1297,7 @@ static void test_compact_weights(const char *path) {
             if (dd > worst) worst = dd;
         }
         /* The tiny model's random weights amplify the rounding (0.02-0.03 here); the shipped
-         * model's drift is held to 1 cm in tests/compact_weights.rs. */
+         * model's drift is held to 1 cm in tests/core/compact_weights.rs. */
         CHECK(worst > 0.0f && worst < 0.1f);
         OK(rsmt_destroy_character(a));
         OK(rsmt_destroy_character(b));

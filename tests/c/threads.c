@@ -1,7 +1,8 @@
 /* Threads that use rsmt and exit, as an engine's worker pool does: every stepping call from
  * threads that then end, a pool that churns (50 threads created, used and ended), batches on
  * several threads, and the whole library destroyed afterwards. Run plainly, under valgrind and
- * under AddressSanitizer (tests/c_harness.rs). Bundle: argv[1]. POSIX threads; includes rsmt.h.
+ * under AddressSanitizer (tests/native/c_harness.rs). Bundle: argv[1]. POSIX threads; includes
+ * rsmt.h.
  * Prints "N passed, M failed"; exits 0 only when nothing failed. */
 #include <pthread.h>
 #include <stdint.h>

@@ -1,6 +1,6 @@
 // The C# bindings (bindings/csharp/Rsmt.cs) against the real librsmt on a bundle (args[0],
 // tests/fixtures/tiny.rsmt): struct layouts (printed as "layout ..." lines, compared with the C
-// compiler's by tests/csharp_binding.rs), load, model queries, characters, built-in and clip
+// compiler's by tests/native/csharp_binding.rs), load, model queries, characters, built-in and clip
 // styles, targets, single, advance and batch steps (batch equal to single), arrival on the
 // planned frame, save/restore, Dispose / finalizer semantics, ABI 1.4 (GetPose, Place,
 // GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), ABI 1.5 (BatchStepper.Advance

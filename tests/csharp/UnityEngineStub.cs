@@ -1,5 +1,5 @@
 // Declarations of the few UnityEngine types that the Unity package's MonoBehaviours and sample
-// use, so that mcs can type-check them here (tests/csharp_binding.rs compiles them as a
+// use, so that mcs can type-check them here (tests/native/csharp_binding.rs compiles them as a
 // library; nothing runs). Signatures follow the UnityEngine API; bodies are never executed.
 
 using System;

@@ -293,7 +293,7 @@ fn retarget(ch: &mut Character, target: &mut [f32], m: &Manifest) -> Result<(), 
 
 /// The largest distance (cm) between a joint of `compact`'s poses and of `reference`'s, over a
 /// 40-frame transition 2 m ahead in each of the first three built-in styles (compact weights
-/// are held to 1 cm: docs/ARCHITECTURE.md §8, tests/compact_weights.rs).
+/// are held to 1 cm: docs/ARCHITECTURE.md §8, tests/core/compact_weights.rs).
 fn drift_cm(reference: &Arc<Model>, compact: &Arc<Model>) -> Result<f64, CliError> {
     use rsmt::features::pose_to_global;
     let m = reference.manifest();

@@ -1,5 +1,5 @@
 // Engine-free parts of the Unity package: the math and bookkeeping that RsmtWorld and
-// RsmtCharacter do, with no UnityEngine types, so that tests/csharp_binding.rs compiles and
+// RsmtCharacter do, with no UnityEngine types, so that tests/native/csharp_binding.rs compiles and
 // runs them under mono against the real library (mcs -langversion:7.2).
 //
 // Everything here is in the Unity convention (left-handed, +Y up, +Z front, metres): the rig

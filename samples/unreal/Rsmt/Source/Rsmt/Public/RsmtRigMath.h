@@ -1,6 +1,6 @@
 // Engine-free helpers of the Unreal plugin, over rsmt.hpp: the bookkeeping that
 // URsmtSubsystem and URsmtCharacterComponent do, with no Unreal types, so that
-// tests/cpp_binding.rs builds and runs it with g++ against the real library
+// tests/native/cpp_binding.rs builds and runs it with g++ against the real library
 // (tests/cpp/unreal_math_test.cpp).
 //
 // Everything is in the Unreal convention (actor space: left-handed, +Z up, +X front,

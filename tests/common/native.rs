@@ -1,5 +1,5 @@
-//! Helpers shared by the integration tests that build and run native programs against the
-//! cdylib (the C harness, the C++ and C# bindings).
+//! Helpers of the tests that build and run native programs against the cdylib (tests/native:
+//! the C harness, the header, the C++ and C# bindings, the engine packages' scripts).
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};

@@ -14,13 +14,11 @@
 //!   SizeOf / OffsetOf) with the C compiler's (a generated C program, `offsetof`). Without `mcs`
 //!   it installs mono when `RSMT_INSTALL_MONO=1` (CI), else prints SKIPPED and passes.
 
-mod common;
-
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{lib_dir, output, root};
+use crate::common::native::{self, lib_dir, output, root};
 
 fn read(rel: &str) -> String {
     std::fs::read_to_string(root().join(rel)).unwrap_or_else(|e| panic!("reading {rel}: {e}"))
@@ -693,7 +691,7 @@ fn mono_binding_test_passes() {
         let (ok, text) = output(&mut cmd, what);
         println!("{text}");
         assert!(ok, "{what} failed:\n{text}");
-        common::assert_all_passed(&text);
+        native::assert_all_passed(&text);
         text
     };
     let text = run(&exe, "the C# binding test");

@@ -1321,7 +1321,7 @@ fn graph_state_rejects_wrong_sizes() {
 
 // ------------------------------------------------------------------------------------------
 // The model part of the C API, called directly. One test, because rsmt_destroy_all clears the
-// process-wide registries.
+// process-wide registries; no other test of this binary (tests/core) uses them.
 
 mod c_api {
     use super::fixture;
@@ -1564,41 +1564,6 @@ mod c_api {
 // ------------------------------------------------------------------------------------------
 // Allocations in a steady-state run, counted per thread (tests run in parallel).
 
-mod alloc_count {
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
-    pub struct Counting;
-    thread_local! {
-        static COUNT: Cell<usize> = const { Cell::new(0) };
-        static BYTES: Cell<usize> = const { Cell::new(0) };
-    }
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            let _ = BYTES.try_with(|c| c.set(c.get() + l.size()));
-            unsafe { System.alloc(l) }
-        }
-        unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-            unsafe { System.dealloc(p, l) }
-        }
-        unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            let _ = BYTES.try_with(|c| c.set(c.get() + n));
-            unsafe { System.realloc(p, l, n) }
-        }
-    }
-    /// (allocations, bytes) made on this thread by `f`.
-    pub fn measure(f: impl FnOnce()) -> (usize, usize) {
-        let (c0, b0) = (COUNT.with(Cell::get), BYTES.with(Cell::get));
-        f();
-        (COUNT.with(Cell::get) - c0, BYTES.with(Cell::get) - b0)
-    }
-}
-
-#[global_allocator]
-static ALLOC: alloc_count::Counting = alloc_count::Counting;
-
 #[test]
 fn steady_state_step_allocations() {
     let Some(path) = fixture("tiny.rsmt") else {
@@ -1626,7 +1591,7 @@ fn steady_state_step_allocations() {
         st.run(&sizes, &refs).unwrap();
         st.run(&sizes, &refs).unwrap();
         let runs: Vec<(usize, usize)> = (0..3)
-            .map(|_| alloc_count::measure(|| st.run(&sizes, &refs).unwrap()))
+            .map(|_| crate::common::alloc::measure(|| st.run(&sizes, &refs).unwrap()))
             .collect();
         eprintln!(
             "step graph, batch {batch}: allocations per run (count, bytes) = {runs:?} (tract's, plus 1 of rsmt's)"

@@ -6,15 +6,14 @@
 //!
 //! This is the harness that `.ci/extended tsan` runs under ThreadSanitizer.
 
-mod capi;
-
 use std::sync::mpsc;
 use std::time::Duration;
 
-use capi::*;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::style::*;
+
+use crate::common::capi::*;
 
 const THREADS: usize = 8;
 const PER_THREAD: usize = 64;
@@ -72,6 +71,7 @@ fn schedule(m: u64, style: u64, n: usize, thread: usize) -> Vec<f32> {
 
 #[test]
 fn eight_threads_of_64_characters_equal_one_thread() {
+    let _r = shared();
     let m = load();
     let n = model_info(m).pose_floats as usize;
     let clip = walk_clip(m);
@@ -113,6 +113,7 @@ fn eight_threads_of_64_characters_equal_one_thread() {
 
 #[test]
 fn one_character_on_two_threads_is_busy_never_torn() {
+    let _r = shared();
     // The threading contract says one character must not be used by two threads at once; a
     // caller that breaks it gets RSMT_STATUS_BUSY for the loser, never a torn state.
     let m = load();

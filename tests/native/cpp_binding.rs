@@ -13,12 +13,10 @@
 //! (`check`, `verify`, `ensure`, `TEXT`, `PI`, ...) and <windows.h> (`min`, `max`, `near`, `far`,
 //! `ERROR`, `IN`, `OUT`, ...), as C++17 without exceptions (Unreal's mode) and as C++20.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{lib_dir, output, root, valgrind_requested};
+use crate::common::native::{self, lib_dir, output, root, valgrind_requested};
 
 fn cxx() -> String {
     std::env::var("CXX").unwrap_or_else(|_| "g++".to_string())
@@ -79,7 +77,7 @@ fn build_and_run_source(source: &str, name: &str, flags: &[&str], valgrind: bool
     };
     let exe = tmp().join(name);
     build(source, &exe, &lib, flags);
-    common::run_test_program(&exe, &format!("{source} ({flags:?})"), valgrind);
+    native::run_test_program(&exe, &format!("{source} ({flags:?})"), valgrind);
 }
 
 #[test]

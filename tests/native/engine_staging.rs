@@ -12,13 +12,11 @@
 //!   not (the .meta says AnyCPU) and the script fails saying how to build both.
 #![cfg(unix)]
 
-mod common;
-
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{output, root};
+use crate::common::native::{output, root};
 
 /// A scratch directory for one case, emptied first.
 fn scratch(name: &str) -> PathBuf {

@@ -4,12 +4,10 @@
 //! harness runs under valgrind and must report no errors and no definite leaks
 //! (tests/c/valgrind.supp lists the one suppressed false positive, inside tract).
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{lib_dir, output, root, valgrind_requested};
+use crate::common::native::{self, lib_dir, output, root, valgrind_requested};
 
 fn compiler() -> cc::Tool {
     let target = env!("RSMT_TARGET");
@@ -58,7 +56,7 @@ fn c_harness_passes() {
     };
     let exe = tmp().join("harness");
     build(&root().join("tests/c/harness.c"), &exe, &lib);
-    common::run_test_program(&exe, "running the C harness", valgrind_requested());
+    native::run_test_program(&exe, "running the C harness", valgrind_requested());
 }
 
 /// Threads that step and then exit, a churning pool, and teardown (tests/c/threads.c): the
@@ -72,7 +70,7 @@ fn c_threads_that_step_and_exit() {
     };
     let exe = tmp().join("threads");
     build_with(&root().join("tests/c/threads.c"), &exe, &lib, &["-pthread"]);
-    common::run_test_program(&exe, "running tests/c/threads.c", valgrind_requested());
+    native::run_test_program(&exe, "running tests/c/threads.c", valgrind_requested());
 }
 
 /// tests/c/threads.c built with AddressSanitizer (heap errors and leaks in what the program and
@@ -105,7 +103,7 @@ fn c_threads_under_address_sanitizer() {
     let (ok, text) = output(&mut cmd, "running tests/c/threads.c under ASan");
     println!("{text}");
     assert!(ok, "tests/c/threads.c under ASan failed:\n{text}");
-    common::assert_all_passed(&text);
+    native::assert_all_passed(&text);
 }
 
 #[test]

@@ -4,8 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
-use common::root;
+use crate::common::native::{self, root};
 
 const GENERATED: &str = env!("RSMT_GENERATED_HEADER");
 
@@ -58,7 +57,7 @@ fn tmp() -> PathBuf {
 
 #[track_caller]
 fn run(cmd: &mut Command, what: &str) -> String {
-    let (ok, text) = common::output(cmd, what);
+    let (ok, text) = native::output(cmd, what);
     assert!(ok, "{what} failed:\n{text}");
     text
 }

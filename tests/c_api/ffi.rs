@@ -3,8 +3,8 @@
 //! the bad call), batch against single steps, save/restore, `rsmt_destroy_all`, a model
 //! destroyed under live characters, the four conventions, and allocations in a steady step.
 //!
-//! The registries are process-wide and `rsmt_destroy_all` clears them, so the tests take one
-//! lock and run one at a time.
+//! The registries are process-wide and `rsmt_destroy_all` clears them, so each test holds them
+//! exclusively (tests/common/capi.rs) and runs alone.
 
 use std::ffi::c_void;
 use std::ptr::{null, null_mut};
@@ -16,13 +16,10 @@ use rsmt::ffi::model::*;
 use rsmt::ffi::style::*;
 use rsmt::ffi::*;
 
-#[path = "common/alloc.rs"]
-mod alloc_count;
-use alloc_count::allocs;
-
-#[path = "common/ffi.rs"]
-mod ffi_helpers;
-use ffi_helpers::{fails, last_error, load_fixture as load, ok, serial, target_desc as tdesc};
+use crate::common::alloc::allocs;
+use crate::common::capi::{
+    exclusive, fails, last_error, load_fixture as load, ok, target_desc as tdesc,
+};
 
 fn info(m: RsmtModel) -> RsmtModelInfo {
     let mut i = RsmtModelInfo {
@@ -97,7 +94,7 @@ fn walk_clip(m: RsmtModel) -> (Vec<f32>, usize) {
 
 #[test]
 fn lifecycle_from_load_to_destroy() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let i = info(m);
     let n = i.pose_floats as usize;
@@ -185,7 +182,7 @@ fn lifecycle_from_load_to_destroy() {
 
 #[test]
 fn every_error_path_leaves_the_character_as_a_twin_that_never_saw_it() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let i = info(m);
     let n = i.pose_floats as usize;
@@ -864,7 +861,7 @@ fn every_error_path_leaves_the_character_as_a_twin_that_never_saw_it() {
 
 #[test]
 fn batch_equals_single_steps_and_reports_failures_per_character() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let k = 4;
@@ -1010,7 +1007,7 @@ fn batch_equals_single_steps_and_reports_failures_per_character() {
 
 #[test]
 fn save_and_restore_continue_identically() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let a = create_seeded(m, 11, RSMT_CONVENTION_UNREAL);
@@ -1042,7 +1039,7 @@ fn save_and_restore_continue_identically() {
 
 #[test]
 fn destroy_all_makes_every_handle_stale() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let mut st = 0;
     ok(unsafe { rsmt_get_builtin_style(m, c"neutral".as_ptr(), &mut st) });
@@ -1070,7 +1067,7 @@ fn destroy_all_makes_every_handle_stale() {
 
 #[test]
 fn a_model_destroyed_under_live_characters_keeps_them_working() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let mut st = 0;
@@ -1104,7 +1101,7 @@ fn a_model_destroyed_under_live_characters_keeps_them_working() {
 
 #[test]
 fn each_convention_round_trips_and_moves_like_native() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let j = (n - 10) / 4;
@@ -1198,7 +1195,7 @@ fn each_convention_round_trips_and_moves_like_native() {
 
 #[test]
 fn a_steady_step_allocates_no_more_than_the_core() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let c = create_seeded(m, 1, RSMT_CONVENTION_UNREAL);
@@ -1330,7 +1327,7 @@ fn a_steady_step_allocates_no_more_than_the_core() {
 
 #[test]
 fn a_character_busy_on_another_thread_is_reported() {
-    let _s = serial();
+    let _s = exclusive();
     let m = load();
     let n = info(m).pose_floats as usize;
     let c = create_seeded(m, 1, 0);

@@ -1,18 +1,18 @@
-//! Soak (ignored by default; run with `cargo test --release --test soak -- --ignored
-//! --nocapture`): characters re-targeted continually for 100 000 frames each. The resident set
-//! size must stay flat (measured after a warm-up and at the end), no pose may hold a NaN or an
-//! infinity, and the root must stay within a sane range of where the targets lead it.
+//! Soak (ignored by default; run with `cargo test --release --test c_api -- --ignored
+//! --nocapture soak`): characters re-targeted continually for 100 000 frames each. The resident
+//! set size must stay flat (measured after a warm-up and at the end), no pose may hold a NaN or
+//! an infinity, and the root must stay within a sane range of where the targets lead it.
 //! The model is the shipped default model (models/default.rsmt), whose roots follow their
 //! targets, or `RSMT_SOAK_BUNDLE`; the tiny random fixture (`RSMT_SOAK_BUNDLE=tiny`)
 //! drifts where its random weights take it, so for it only the per-frame bound applies.
-//! `RSMT_SOAK_FRAMES` and `RSMT_SOAK_CHARACTERS` change the length and the crowd.
+//! `RSMT_SOAK_FRAMES` and `RSMT_SOAK_CHARACTERS` change the length and the crowd. It measures
+//! the whole process, so it holds the registries exclusively (tests/common/capi.rs).
 
-mod capi;
-
-use capi::*;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::rsmt_load_model;
+
+use crate::common::capi::*;
 
 /// Resident set size in KiB (Linux: /proc/self/statm); None elsewhere.
 fn rss_kib() -> Option<u64> {
@@ -31,6 +31,7 @@ fn env(name: &str, default: usize) -> usize {
 #[test]
 #[ignore = "a long soak; run on demand (see the file's docs)"]
 fn continual_retargeting_for_100k_frames() {
+    let _g = exclusive();
     let frames = env("RSMT_SOAK_FRAMES", 100_000);
     let count = env("RSMT_SOAK_CHARACTERS", 8);
     let bundle = std::env::var("RSMT_SOAK_BUNDLE")

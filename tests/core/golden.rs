@@ -2,8 +2,6 @@
 //! properties the golden scenarios make easy to check: batch = one by one, save/restore
 //! mid-transition, and invalid calls leaving no trace.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -14,38 +12,9 @@ use rsmt::style::Style;
 use safetensors::SafeTensors;
 use serde_json::Value;
 
-const CASES: [&str; 3] = ["plain", "retarget", "pushed"];
+use crate::common::alloc::allocs;
 
-/// Counts allocations per thread (tests run in parallel threads).
-struct Counting;
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-fn bump() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-fn allocs() -> usize {
-    ALLOCS.with(|c| c.get())
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc_zeroed(l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        bump();
-        unsafe { System.realloc(p, l, n) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
-#[global_allocator]
-static COUNTING: Counting = Counting;
+const CASES: [&str; 3] = ["plain", "retarget", "pushed"];
 
 fn fixture(name: &str) -> Vec<u8> {
     std::fs::read(format!(

@@ -1,48 +1,17 @@
 //! Worker threads as an engine runs them: threads that batch and then end, and long-lived pool
-//! threads whose per-call scratch must not outlive the model it was built for. Live heap bytes
-//! are counted by a global allocator, so the tests of this binary run one at a time.
+//! threads whose per-call scratch must not outlive the model it was built for. The heap bytes
+//! live in the whole process are counted (tests/common/alloc.rs), so each test holds the
+//! registries exclusively (tests/common/capi.rs) and runs alone.
 
-mod capi;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicIsize, Ordering};
-use std::sync::{Mutex, mpsc};
+use std::sync::mpsc;
 use std::thread;
 
-use capi::*;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::rsmt_destroy_all;
 
-struct LiveBytes;
-static LIVE: AtomicIsize = AtomicIsize::new(0);
-unsafe impl GlobalAlloc for LiveBytes {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        LIVE.fetch_add(l.size() as isize, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        LIVE.fetch_add(l.size() as isize, Ordering::Relaxed);
-        unsafe { System.alloc_zeroed(l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        LIVE.fetch_add(n as isize - l.size() as isize, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        LIVE.fetch_sub(l.size() as isize, Ordering::Relaxed);
-        unsafe { System.dealloc(p, l) }
-    }
-}
-#[global_allocator]
-static ALLOC: LiveBytes = LiveBytes;
-
-/// The tests share the registries and the byte count.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn live() -> isize {
-    LIVE.load(Ordering::SeqCst)
-}
+use crate::common::alloc::live_bytes as live;
+use crate::common::capi::*;
 
 /// Re-targets `chars` 1 m ahead and batch-steps them `frames` times (the networks run).
 fn batch_frames(chars: &[u64], n: usize, frames: usize) {
@@ -68,7 +37,7 @@ fn batch_frames(chars: &[u64], n: usize, frames: usize) {
 
 #[test]
 fn a_thread_that_batched_can_exit() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let m = load();
     let n = model_info(m).pose_floats as usize;
     let chars: Vec<u64> = (0..3).map(|i| character(m, i, 0)).collect();
@@ -87,7 +56,7 @@ fn a_thread_that_batched_can_exit() {
 /// is back where it was, however many threads batched, and ten reloads leave it flat.
 #[test]
 fn destroying_everything_frees_what_pool_threads_built() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     const WORKERS: usize = 3;
     let (done_tx, done_rx) = mpsc::channel::<()>();
     let mut senders = Vec::new();
@@ -148,7 +117,7 @@ fn destroying_everything_frees_what_pool_threads_built() {
 /// those built on another thread that is still alive.
 #[test]
 fn destroying_the_model_frees_its_batch_engines() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let (job_tx, job_rx) = mpsc::channel::<(Vec<u64>, usize)>();
     let (done_tx, done_rx) = mpsc::channel::<()>();
     let worker = thread::spawn(move || {

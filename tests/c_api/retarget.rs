@@ -5,7 +5,8 @@
 //! steps, batch steps, pushed frames, targets, style clips, root motion. Then the error paths,
 //! and allocations: a retargeted step allocates no more than a plain one.
 //!
-//! The registries are process-wide, so the tests take one lock and run one at a time.
+//! The registries are process-wide, so each test holds them exclusively (tests/common/capi.rs)
+//! and runs alone.
 
 use std::ffi::{CString, c_char};
 use std::ptr::null;
@@ -22,12 +23,8 @@ use rsmt::ffi::*;
 use rsmt::geometry::quat_from_axis_angle;
 use rsmt::skeleton::Skeleton;
 
-#[path = "common/alloc.rs"]
-mod alloc_count;
-#[path = "common/ffi.rs"]
-mod ffi_helpers;
-use alloc_count::allocs;
-use ffi_helpers::{fails, load_fixture as load, ok, serial, target_desc};
+use crate::common::alloc::allocs;
+use crate::common::capi::{exclusive, fails, load_fixture as load, ok, target_desc};
 
 fn skeleton(m: RsmtModel) -> Skeleton {
     get_model(m).unwrap().skeleton().clone()
@@ -231,7 +228,7 @@ fn set_target(c: RsmtCharacter, target: &[f32], seconds: f32) {
 
 #[test]
 fn a_rig_in_other_rest_frames_and_scale_moves_as_the_model_within_a_millimetre() {
-    let _g = serial();
+    let _g = exclusive();
     ok(rsmt_destroy_all());
     let m = load();
     let skel = skeleton(m);
@@ -383,7 +380,7 @@ fn a_rig_in_other_rest_frames_and_scale_moves_as_the_model_within_a_millimetre()
 
 #[test]
 fn retarget_errors_leave_nothing_behind() {
-    let _g = serial();
+    let _g = exclusive();
     ok(rsmt_destroy_all());
     let m = load();
     let m2 = load();
@@ -595,7 +592,7 @@ fn retarget_errors_leave_nothing_behind() {
 
 #[test]
 fn a_retargeted_step_allocates_no_more_than_a_plain_one() {
-    let _g = serial();
+    let _g = exclusive();
     ok(rsmt_destroy_all());
     let m = load();
     let skel = skeleton(m);

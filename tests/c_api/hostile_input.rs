@@ -6,19 +6,19 @@
 //! documented status with a message, and the character must go on exactly as its twin (same
 //! model, seed and calls, minus the bad ones) does: the same state blob, then the same poses.
 //!
-//! tests/ffi.rs checks each argument of each function one at a time at rest; this file checks
-//! the classes of bad input in the middle of a transition and the whole-process guarantees.
-
-mod capi;
+//! `ffi` (tests/c_api/ffi.rs) checks each argument of each function one at a time at rest; this
+//! file checks the classes of bad input in the middle of a transition and the whole-process
+//! guarantees. The tests run beside each other (they hold the registries shared).
 
 use std::ffi::c_void;
 use std::ptr::{null, null_mut};
 
-use capi::*;
 use rsmt::ffi::RsmtStatus as S;
 use rsmt::ffi::character::*;
 use rsmt::ffi::model::*;
 use rsmt::ffi::style::*;
+
+use crate::common::capi::*;
 
 /// Two characters that have seen the same calls: `a` gets the bad ones too.
 struct Twins {
@@ -113,6 +113,7 @@ const BAD_FLOATS: [f32; 3] = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
 
 #[test]
 fn non_finite_values_anywhere_are_refused_and_change_nothing() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 11);
     let n = t.n;
@@ -201,6 +202,7 @@ const HUGE_FLOATS: [f32; 3] = [f32::MAX, -f32::MAX, 2.0e5];
 
 #[test]
 fn values_beyond_the_pose_limit_are_refused_and_change_nothing() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 12);
     let n = t.n;
@@ -256,6 +258,7 @@ fn values_beyond_the_pose_limit_are_refused_and_change_nothing() {
 
 #[test]
 fn durations_zero_negative_tiny_and_overlong() {
+    let _r = shared();
     let m = load();
     let info = model_info(m);
     let t = Twins::new(m, 12);
@@ -320,6 +323,7 @@ fn durations_zero_negative_tiny_and_overlong() {
 
 #[test]
 fn poses_of_another_skeleton_and_wrong_struct_sizes() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 13);
     let n = t.n;
@@ -373,6 +377,7 @@ fn poses_of_another_skeleton_and_wrong_struct_sizes() {
 
 #[test]
 fn null_and_misaligned_buffers_write_nothing() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 14);
     let n = t.n;
@@ -463,6 +468,7 @@ fn null_and_misaligned_buffers_write_nothing() {
 
 #[test]
 fn destroyed_foreign_and_wrong_kind_handles() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 15);
     let n = t.n;
@@ -538,6 +544,7 @@ fn destroyed_foreign_and_wrong_kind_handles() {
 
 #[test]
 fn a_batch_with_bad_entries_steps_the_good_ones_exactly() {
+    let _r = shared();
     let m = load();
     let n = model_info(m).pose_floats as usize;
     let good: Vec<Twins> = (0..3).map(|i| Twins::new(m, 20 + i)).collect();
@@ -601,6 +608,7 @@ fn a_batch_with_bad_entries_steps_the_good_ones_exactly() {
 
 #[test]
 fn damaged_state_blobs_are_refused() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 16);
     let blob = saved(t.a);
@@ -647,6 +655,7 @@ fn manifest_text() -> String {
 
 #[test]
 fn damaged_bundles_fail_cleanly_and_live_characters_carry_on() {
+    let _r = shared();
     let m = load();
     let t = Twins::new(m, 17);
     let load_bytes = |b: &[u8]| {
@@ -719,6 +728,7 @@ fn damaged_bundles_fail_cleanly_and_live_characters_carry_on() {
 
 #[test]
 fn clip_frame_counts_outside_the_range_are_refused_before_any_pose_is_read() {
+    let _r = shared();
     let m = load();
     let info = model_info(m);
     let t = Twins::new(m, 18);

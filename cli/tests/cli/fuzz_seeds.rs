@@ -4,7 +4,7 @@
 //! crate because two bodies, `bvh` and `gltf`, read files with the CLI's readers (`rsmt_cli`).
 
 #[allow(dead_code, unused_imports)]
-#[path = "../../fuzz/src/lib.rs"]
+#[path = "../../../fuzz/src/lib.rs"]
 mod fuzz;
 
 fn replay(target: &str, run: fn(&[u8])) {
@@ -54,8 +54,8 @@ fn sequence_seeds() {
 
 /// Blind random mutations of the seeds (bit flips, byte overwrites, inserts, cuts), no coverage
 /// feedback: a smoke run where libFuzzer is not available. Ignored by default; run with
-/// `cargo test --test fuzz_seeds -- --ignored --nocapture` (`RSMT_MUTATIONS` inputs per target,
-/// default 20 000; `RSMT_MUTATE_TARGETS` a comma list).
+/// `cargo test --test cli -- --ignored --nocapture mutated` (`RSMT_MUTATIONS` inputs per
+/// target, default 20 000; `RSMT_MUTATE_TARGETS` a comma list).
 #[test]
 #[ignore = "a long smoke run; see the docs"]
 fn mutated_seeds() {
