@@ -33,7 +33,8 @@ def manifold_batch(data: TrainData, rng, takes, B: int, T: int, turn_prob: float
 
 
 class SamplerBatches:
-    """Batches of one style: windows of 10 + L frames, and style clips from other takes."""
+    """Batches of one style: windows of 10 + L frames, and style clips from other takes. `rng`
+    draws them unless `sample` is given one."""
 
     def __init__(self, data: TrainData, takes, rng, cfg: ModelConfig, B: int, clip_frames=STYLE_CLIP_FRAMES,
                  turn_prob: float = 0.0):
@@ -44,16 +45,16 @@ class SamplerBatches:
         # style clips may come from any take of the style, of any split the style's training uses
         self.styles = sorted(self.by_style)
 
-    def sample(self, L: int, style=None):
+    def sample(self, L: int, style=None, rng=None):
         """(p, r6, labels, PAE context, style clips, L, style): L clamped to the style's takes."""
-        d = self.data
-        s = self.rng.choice(self.styles) if style is None else style
+        d, rng = self.data, rng or self.rng
+        s = rng.choice(self.styles) if style is None else style
         takes = self.by_style[s]
         longest = int(d.prep.take_length[takes].max())
         L = min(L, longest - CONTEXT)
         L = max(L, 1)
-        t, st = sample_windows(d, self.rng, takes, CONTEXT + L, self.B)
-        turn = augment.turn_angles(self.rng, self.B, L, FPS, self.turn_prob) if self.turn_prob > 0 else None
+        t, st = sample_windows(d, rng, takes, CONTEXT + L, self.B)
+        turn = augment.turn_angles(rng, self.B, L, FPS, self.turn_prob) if self.turn_prob > 0 else None
         p, r6 = canonical_batch(d, t, st, CONTEXT + L, ref=CONTEXT - 1, turn=turn)
         f = (d.prep.take_start[t] + st)[:, None] + np.arange(CONTEXT + L)[None]
         lab = {k: torch.from_numpy(v[f]) for k, v in d.labels.items()}
@@ -65,8 +66,8 @@ class SamplerBatches:
             cand = takes[(d.prep.take_length[takes] >= Ls) & (d.prep.take_origin[takes] != d.prep.take_origin[t[b]])]
             if len(cand) == 0:
                 cand = takes[d.prep.take_length[takes] >= Ls]
-            ct = int(self.rng.choice(cand))
-            a = int(self.rng.integers(0, d.prep.take_length[ct] - Ls + 1))
+            ct = int(rng.choice(cand))
+            a = int(rng.integers(0, d.prep.take_length[ct] - Ls + 1))
             clips.append(d.style_feat[ct][:, a:a + Ls - 1])
         return (torch.from_numpy(p), torch.from_numpy(r6), lab, torch.from_numpy(ctx),
                 torch.from_numpy(np.stack(clips)), L, s)

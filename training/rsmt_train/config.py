@@ -125,6 +125,8 @@ class StageConfig:
     val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)
     turn_prob: float = 0.0  # manifold, sampler: share of training windows bent into turns
     # (rsmt_train.augment; validation windows stay the data's)
+    bf16: bool = False  # the validation loss holds under bf16 autocast (training/RESULTS.md, "Training
+    # speed"), so `--precision auto` trains in bf16 where the device computes it natively
 
     def at(self, point: Fraction | int) -> int:
         """A point in training as a step number."""

@@ -25,7 +25,7 @@ from .graphs import export_all, round_weights_f16
 from .nets import Layout, Model, init_random
 from .official import official_state_dict
 from .rot_stats import rot_stats_from_poses, training_rot_stats
-from .runs import STAGES, load_run_model
+from .runs import STAGES, checkpoint_exists, load_checkpoint, load_run_model
 from .skeleton import Skeleton, xsens23
 from .synthetic import synthetic_walk
 from .train_data import TrainData, canonical_batch, load_data
@@ -211,14 +211,14 @@ def bundle_from_run(run_dir: Path, cfg: ModelConfig | None, f16: bool = False):
     if cfg is not None and cfg.name != run_cfg.name:
         raise SystemExit(f"{run_dir} holds a {run_cfg.name!r} model, not {cfg.name!r}")
     dmeta = json.loads((run_dir / "data.json").read_text())
-    data = load_data(dmeta["dataset"], Path(dmeta["data"]), run_dir.parent / ".cache",
+    data = load_data(dmeta["dataset"], Path(dmeta["data"]), Path(dmeta.get("pack", run_dir.parent / ".cache")),
                      [s for s in dmeta.get("heldout", "").split(",") if s])
     model = load_run_model(run_dir, f16=f16)
     steps, losses = {}, {}
     for s in STAGES:
         ck = run_dir / f"{s}.pt"
-        if ck.exists():
-            st = torch.load(ck, map_location="cpu", weights_only=False)
+        if checkpoint_exists(ck):
+            st = load_checkpoint(ck)
             steps[s] = st["step"]
             if st["history"]:
                 losses[s] = {k: round(v, 5) for k, v in st["history"][-1].items() if k not in ("step", "time")}

@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from . import features as ft
+from .attention import AttentionTape
 from .config import STAGE_CONFIGS, ModelConfig
 from .constants import NOISE_STD, NOISE_T_PERIOD, NOISE_T_ZERO
 
@@ -61,14 +62,16 @@ def weighted_total(terms: dict, weights: dict):
 
 
 class LossGeometry:
-    def __init__(self, skel):
+    def __init__(self, skel, device=None):
         self.skel = skel
-        self.offsets = torch.from_numpy(skel.offsets.astype(np.float32))
+        self.offsets = torch.from_numpy(skel.offsets.astype(np.float32)).to(device)
         self.pos_index = list(skel.pos_joints)
         self.foot_in_pos = [skel.pos_joints.index(j) for j in skel.foot_joints if j in skel.pos_joints]
 
     def positions(self, p, r6):
-        return full_positions(p, r6, self.skel, self.offsets, self.pos_index)
+        """Forward kinematics in f32, also under bf16 autocast (cm positions need f32's digits)."""
+        with torch.autocast(p.device.type, enabled=False):
+            return full_positions(p.float(), r6.float(), self.skel, self.offsets, self.pos_index)
 
 
 def manifold_rollout(model, geo, p, r6, ph, use_foot=True, weights=MANIFOLD.losses):
@@ -83,6 +86,7 @@ def manifold_rollout(model, geo, p, r6, ph, use_foot=True, weights=MANIFOLD.loss
         rel = cur_p - cur_p[:, 0:3].repeat(1, Jp)
         nrel = nxt_p - nxt_p[:, 0:3].repeat(1, Jp)
         mu, logvar = enc(torch.cat([rel, nrel, cur_v, nxt_v, cur_r, nxt_r], dim=-1))
+        mu, logvar = mu.float(), logvar.float()
         z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
         kls.append(-0.5 * torch.mean(1 + logvar - mu ** 2 - logvar.exp()))
         vh, rh = nxt_v[:, 0:3], nxt_r[:, 0:6]
@@ -125,12 +129,17 @@ def sampler_rollout(model, geo, tables, batch, est_prob=SAMPLER.est_prob, noise=
     p, r6, lab, ctx, clip, L, _ = batch
     S = model.sampler
     cfg, Jp = model.cfg, model.layout.pos_joints
-    B = p.shape[0]
+    B, dev = p.shape[0], p.device
     enc_t, sty_t, lam_t = tables
     if caches is None:
         caches = S.encode_style(clip)
     else:
         caches = [c.expand(B, *c.shape[1:]) for c in caches]
+    reads = (None, None)
+    if torch.is_grad_enabled():  # the caches' gradients once per roll-out (attention.AttentionTape)
+        tapes = (AttentionTape(), AttentionTape())
+        caches = (*caches[:2], *tapes[0].caches(*caches[2:4]), *caches[4:6], *tapes[1].caches(*caches[6:8]))
+        reads = (tapes[0].read, tapes[1].read)
     tp, tr = p[:, 9 + L], r6[:, 9 + L]
     s_t = torch.cat([tp - tp[:, 0:3].repeat(1, Jp), tp - p[:, 8 + L], tr], dim=-1)
     latent = S.encode_target(s_t)
@@ -138,16 +147,18 @@ def sampler_rollout(model, geo, tables, batch, est_prob=SAMPLER.est_prob, noise=
     if est_prob > 0:
         with torch.no_grad():
             est = model.phase_estimator(ctx)
-        use = (torch.rand(B, 1) < est_prob).float()
-        ph0 = use * est + (1 - use) * ph0
-    eps = NOISE_STD * torch.randn(B, 2 * cfg.enc) if noise else torch.zeros(B, 2 * cfg.enc)
-    h = torch.zeros(B, cfg.hidden)
-    c = torch.zeros(B, cfg.hidden)
+        use = (torch.rand(B, 1, device=dev) < est_prob).float()
+        ph0 = use * est.float() + (1 - use) * ph0
+    eps = torch.zeros(B, 2 * cfg.enc, device=dev)
+    if noise:
+        eps = NOISE_STD * torch.randn(B, 2 * cfg.enc, device=dev)
+    h = torch.zeros(B, cfg.hidden, device=dev)
+    c = torch.zeros(B, cfg.hidden, device=dev)
 
     def run(pos, vel, rot, phase, h, c, tau):
         ti = min(tau, enc_t.shape[0] - 1)
         return S.step(pos, vel, rot, phase, h, c, tp, tr, latent, enc_t[ti].expand(B, -1), sty_t[ti].expand(B, -1),
-                      lam_t[ti] * eps, *caches)
+                      lam_t[ti] * eps, *caches, reads=reads)
 
     for t in range(1, 9):
         out = run(p[:, t], p[:, t] - p[:, t - 1], r6[:, t], ph0, h, c, L + 9 - t)

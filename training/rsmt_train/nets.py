@@ -97,13 +97,20 @@ class FiLM(nn.Module):
         values = self.w_h(k) @ self.w_k.weight.t()  # (N, T', d): H · W_kᵀ
         return gamma, beta, keys, values
 
-    def forward(self, x, gamma, beta, keys, values):
+    def forward(self, x, gamma, beta, keys, values, read=None):
+        """`read(q, keys, values)` replaces `attend` (training roll-outs: attention.AttentionTape)."""
         x = F.elu((1.0 + gamma) * layer_norm(x) + beta)
         q = self.w_f(layer_norm(x))  # (N, d)
-        logits = torch.matmul(keys, q.unsqueeze(-1)).squeeze(-1) / math.sqrt(self.d)  # (N, T')
-        a = torch.softmax(logits, dim=-1)
-        o = torch.matmul(a.unsqueeze(1), values).squeeze(1) + self.w_k.bias  # (N, d)
+        o = (read or attend)(q, keys, values) + self.w_k.bias  # (N, d)
         return o + x
+
+
+def attend(q, keys, values):
+    """Single-head attention read: softmax(keys · q / sqrt(d)) · values, (N, d) from q (N, d) and
+    the caches (N, T', d)."""
+    logits = torch.matmul(keys, q.unsqueeze(-1)).squeeze(-1) / math.sqrt(q.shape[-1])  # (N, T')
+    a = torch.softmax(logits, dim=-1)
+    return torch.matmul(a.unsqueeze(1), values).squeeze(1)
 
 
 # --- manifold ------------------------------------------------------------------------------------
@@ -225,9 +232,10 @@ class Sampler(nn.Module):
         return self.target_encoder(target)
 
     def step(self, pos, vel, rot, phase, h, c, target_pos, target_rot, target_latent, tta_enc, tta_style, noise,
-             *caches):
+             *caches, reads=(None, None)):
         """One frame (reference §6.4). Returns pos, vel, rot, phase, h, c of the next frame and the
-        head's raw predictions (p_hat, amp, freq) for the phase losses."""
+        head's raw predictions (p_hat, amp, freq) for the phase losses. `reads`: the two FiLM
+        blocks' attention reads (FiLM.forward)."""
         P, Jp = self.cfg.phase, self.layout.pos_joints
         N = pos.shape[0]
         f1, f2 = caches[:4], caches[4:]
@@ -235,12 +243,12 @@ class Sampler(nn.Module):
         rel = pos - hip.repeat(1, Jp)
         xs = self.state_encoder(torch.cat([rel, vel, rot], dim=-1))
         xo = self.offset_encoder(torch.cat([target_pos - pos, target_rot - rot], dim=-1))
-        u = F.elu(self.film1(self.style_in(xs), *f1))
+        u = F.elu(self.film1(self.style_in(xs), *f1, read=reads[0]))
         h_state = u + tta_style
         h_target = torch.cat([xo + tta_enc, target_latent + tta_enc], dim=-1) + noise
         h, c = self.lstm(torch.cat([h_state, h_target], dim=-1), (h, c))
         y = F.elu(self.head0(torch.cat([h, phase, h_target], dim=-1)))
-        y = F.elu(self.film2(self.head1(y), *f2))
+        y = F.elu(self.film2(self.head1(y), *f2, read=reads[1]))
         y = F.elu(self.head2(y))
         o = self.head3(y)
         p_hat, amp, freq = o[:, : 2 * P], o[:, 2 * P: 3 * P], o[:, 3 * P: 4 * P]

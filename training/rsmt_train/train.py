@@ -10,23 +10,30 @@ Each stage starts from the previous stage's final weights (RUNDIR/<stage>.pt), o
 (`--init-from X.rsmt`, whose ONNX initializers carry every weight the runtime uses). Checkpoints
 are written every `--checkpoint-every` seconds and at the end; re-running a stage resumes it.
 Loss curves go to RUNDIR/<stage>_loss.png and RUNDIR/log.jsonl.
+
+Under `torchrun --nproc_per_node N -m rsmt_train.train STAGE --run-dir RUNDIR ...` the processes
+train one model with DistributedDataParallel (rsmt_train.parallel), `--batch` windows each;
+`--device cuda` puts each on its own GPU. `--minutes` stops a stage after that much wall time
+(from the command's start), with a checkpoint.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import torch
 
+from . import parallel
 from .config import STAGE_CONFIGS, StageConfig, get_config
 from .constants import FPS
 from .datasets import CONFIGS as DATASETS
 from .datasets import default_data_dir
 from .layout import Layout
 from .nets import Model
-from .runs import STAGES, Run, init_from_bundle, share_phase
+from .runs import STAGES, Loop, Run, init_from_bundle, load_checkpoint, share_phase
 from .stages import stage_label, stage_manifold, stage_phase, stage_phase_estimator, stage_sampler
 from .train_data import load_data
 
@@ -57,7 +64,8 @@ def main(argv=None):
     ap.add_argument("--config", required=True)
     ap.add_argument("--data", type=Path, default=default_data_dir())
     ap.add_argument("--dataset", default="bandai", choices=sorted(DATASETS))
-    ap.add_argument("--run", type=Path, required=True)
+    ap.add_argument("--run", "--run-dir", dest="run", type=Path, required=True,
+                    help="the run directory (under torchrun spell it --run-dir: torchrun reads --run as its --run-path)")
     ap.add_argument("--cache", type=Path, default=None, help="preprocessing cache (default RUNDIR/../.cache)")
     ap.add_argument("--heldout", default="", help="comma-separated styles kept out of training")
     ap.add_argument("--steps", type=int, default=0, help="total steps of this stage (0 = the stage default)")
@@ -81,34 +89,64 @@ def main(argv=None):
     ap.add_argument("--init-from", type=Path, help="start from the weights of a bundle")
     ap.add_argument("--phase-from", type=Path, help="take the phase autoencoder, its labels and the phase "
                     "estimator from another run on the same data (configs that share them, e.g. a size study)")
+    ap.add_argument("--resume-from", type=Path,
+                    help="resume this checkpoint (a <stage>.pt or its .parts index) when RUNDIR has none of the stage")
+    ap.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    ap.add_argument("--precision", default="auto", choices=parallel.PRECISIONS,
+                    help="forward pass: bf16 autocast or fp32; auto: bf16 for the stages whose loss holds in it, "
+                    "on devices that compute it natively")
+    ap.add_argument("--streams", type=int, default=1,
+                    help="window streams per process: --batch splits into this many sub-batches, each drawn as "
+                    "one torchrun process would (one process with --streams N steps as N processes do)")
+    ap.add_argument("--minutes", type=float, default=0.0, help="stop after this much wall time, with a checkpoint")
+    ap.add_argument("--checkpoint-mib", type=float, default=0.0,
+                    help="write checkpoints as files of at most this many MiB (0: one file)")
     args = ap.parse_args(argv)
+    t0 = time.time()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
+    procs = parallel.start(args.device)
     cfg = get_config(args.config)
     cache = args.cache or (args.run.parent / ".cache")
     data = load_data(args.dataset, args.data, cache, [s for s in args.heldout.split(",") if s])
     skel = data.skel
     layout = Layout(skel.num_joints, skel.num_pos_joints)
-    run = Run(args.run, cfg, layout)
-    run.record_data(args.dataset, args.data, args.heldout, data)
+    if procs.main:  # rank 0 writes config.json and data.json, the others read them
+        run = Run(args.run, cfg, layout)
+        run.record_data(args.dataset, args.data, args.heldout, data, pack=cache if cache.is_file() else None)
+    procs.barrier()
+    run = run if procs.main else Run(args.run, cfg, layout)
     model = Model(layout, cfg, FPS)
+    say = print if procs.main else (lambda *_: None)
     state, src = run.latest_model_state(args.stage if args.stage != "label" else "phase")
+    if state is None and args.resume_from:
+        state, src = load_checkpoint(args.resume_from), args.resume_from
     if state is not None:
         model.load_state_dict(state["model"])
-        print(f"{args.stage}: starting from {src} weights")
+        say(f"{args.stage}: starting from {src} weights")
+    elif data.pae_state:
+        model.load_state_dict({k: torch.from_numpy(v) for k, v in data.pae_state.items()}, strict=False)
+        say(f"{args.stage}: the phase autoencoder of the data pack {cache}")
     if args.init_from:
         n = init_from_bundle(model, args.init_from)
-        print(f"{args.stage}: {n} tensors from {args.init_from}")
+        say(f"{args.stage}: {n} tensors from {args.init_from}")
     if args.phase_from and state is None:
         n = share_phase(model, run, args.phase_from)
-        print(f"{args.stage}: {n} phase tensors and the labels from {args.phase_from}")
+        say(f"{args.stage}: {n} phase tensors and the labels from {args.phase_from}")
+    model.to(procs.device)
     if args.stage == "label":
-        stage_label(model, data, run)
+        if procs.main:
+            stage_label(model, data, run)
+        parallel.stop(procs)
         return 0
     hp = stage_config(args.stage, args.steps, args.batch, args.lr, args.schedule, args.length_ramp,
                       args.turn_prob, args.manifold_frames)
+    loop = Loop(checkpoint_every=args.checkpoint_every, procs=procs, streams=args.streams, precision=args.precision,
+                deadline=t0 + 60 * args.minutes if args.minutes > 0 else None, part_mib=args.checkpoint_mib,
+                resume_from=args.resume_from)
     extra = {"manifold_from": args.manifold_from} if args.stage == "sampler" else {}
-    STAGE_FUNCTIONS[args.stage](model, data, run, hp, args.seed, args.checkpoint_every, **extra)
+    STAGE_FUNCTIONS[args.stage](model, data, run, hp, args.seed, loop, **extra)
+    parallel.stop(procs)
     return 0
 
 

@@ -15,6 +15,7 @@ from . import features as ft
 from . import geometry as g
 from .constants import UP
 from .datasets import CONFIGS as DATASETS
+from .pack import load_pack
 from .preprocess import Prepared, preprocess
 
 
@@ -30,6 +31,7 @@ class TrainData:
     train_takes: np.ndarray
     val_takes: np.ndarray
     labels: dict | None = None  # "phase" (F, 2P), "amp" (F, P), "freq" (F, P)
+    pae_state: dict | None = None  # a data pack's phase autoencoder (state dict key -> array), which made `labels`
 
     @property
     def skel(self):
@@ -37,6 +39,16 @@ class TrainData:
 
 
 def load_data(dataset: str, data_dir: Path, cache: Path, heldout=()) -> TrainData:
+    """The data set from its preprocessing cache directory, or from a data pack when `cache` is a
+    file (rsmt_train.pack; its labels come with it)."""
+    if Path(cache).is_file():
+        prep, labels, pae = load_pack(cache)
+        if prep.meta.get("dataset", dataset) != dataset or sorted(prep.meta["heldout_styles"]) != sorted(heldout):
+            raise SystemExit(f"{cache} holds {prep.meta.get('dataset')} with held-out styles "
+                             f"{prep.meta['heldout_styles']}, not {dataset} with {list(heldout)}")
+        data = train_data(prep)
+        data.labels, data.pae_state = labels, pae
+        return data
     cfg = DATASETS[dataset]
     return train_data(preprocess(cfg, data_dir, cache, heldout_styles=tuple(heldout)))
 
@@ -63,8 +75,11 @@ def train_data(prep: Prepared) -> TrainData:
 
 
 def load_labels(data: TrainData, run_dir: Path):
-    """Attach the phase labels of a run (RUNDIR/labels.npz, the `label` stage's output) to `data`."""
+    """Attach the phase labels of a run (RUNDIR/labels.npz, the `label` stage's output) to `data`;
+    without them, a data pack's labels stay."""
     f = Path(run_dir) / "labels.npz"
+    if not f.exists() and data.labels is not None:
+        return
     if not f.exists():
         raise SystemExit(f"{f} is missing: run the `label` stage first")
     z = np.load(f)

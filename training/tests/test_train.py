@@ -204,3 +204,90 @@ def test_random_init_rollout_is_not_degenerate(tmp_path):
     step = np.linalg.norm(np.diff(hip, axis=0), axis=-1)
     assert np.isfinite(poses).all()
     assert 0.002 < step.mean() < 0.2, f"hip moves {step.mean():.4f} m per frame"
+
+
+# --- processes: torchrun, streams, resume -----------------------------------------------------------
+
+def sampler_run(trained_run, path):
+    """A run directory holding `trained_run`'s data records, labels and manifold: the sampler's start."""
+    import shutil
+
+    run, _ = trained_run
+    path.mkdir(parents=True)
+    for f in ("config.json", "data.json", "labels.npz", "phase.pt", "phase-estimator.pt", "manifold.pt"):
+        shutil.copyfile(run / f, path / f)
+    return path
+
+
+def train_sampler(trained_run, run, data, steps, batch, procs=1, extra=()):
+    """`train sampler` for `steps` steps at `batch` windows per process, in `procs` gloo processes,
+    on the preprocessing cache of `trained_run`; returns the checkpoint."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import rsmt_train
+
+    args = ["-m", "rsmt_train.train", "sampler", "--config", "tiny", "--dataset", "style100", "--data", str(data),
+            "--run-dir", str(run), "--cache", str(trained_run[0].parent / "cache"), "--steps", str(steps), "--batch", str(batch),
+            "--checkpoint-every", "1e9", *extra]
+    if procs > 1:
+        args = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(procs), *args]
+    env = dict(os.environ, OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(Path(rsmt_train.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, *args], env=env, cwd=run.parent, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    from rsmt_train.runs import load_checkpoint
+
+    return load_checkpoint(run / "sampler.pt")
+
+
+def sampler_weights(ck):
+    """The sampler's trained weights (not its decoder, not the style input statistics) as one vector."""
+    return torch.cat([v.flatten().float() for k, v in ck["model"].items() if k.startswith("sampler.")
+                      and not k.startswith("sampler.decoder.") and not k.endswith((".mean", ".std"))])
+
+
+def test_two_processes_take_the_steps_of_one_process_with_two_streams(trained_run, synthetic_data, tmp_path):
+    """20 steps of 2 gloo processes at batch 4 against one process at batch 8 drawn as two streams
+    (the same windows, noise and order). They may differ only by rounding: an all-reduce may sum
+    the two gradients in another order than one process accumulating them (on this machine they
+    agree to the bit), and Adam's normalisation lets such differences grow over the steps; 1e-3 of
+    the distance the weights travelled leaves room for that. Other windows (one stream at batch 8)
+    move the weights elsewhere, by about half that distance."""
+    from rsmt_train.runs import load_checkpoint
+
+    start = sampler_weights(load_checkpoint(trained_run[0] / "manifold.pt"))
+    two = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "two"), synthetic_data, 20, 4, procs=2))
+    one = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "one"), synthetic_data, 20, 8,
+                                        extra=["--streams", "2"]))
+    other = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "other"), synthetic_data, 20, 8))
+    travelled = float((one - start).norm())
+    assert travelled > 0
+    assert float((two - one).norm()) < 1e-3 * travelled, (float((two - one).norm()), travelled)
+    assert float((other - one).norm()) > 0.1 * travelled
+
+
+def test_a_checkpoint_resumes_across_process_counts(trained_run, synthetic_data, tmp_path):
+    """The campaign's settings, stopped and resumed at steps 10 and 15: 2 processes, then one (two
+    streams), then 2 again, against one process (two streams) throughout. Every resume continues
+    where the checkpoint stopped, in the same format, and both end at the same weights (a step
+    draws from (seed, stream, step), not from an RNG's state; the tolerance is the test's above)."""
+    from rsmt_train.runs import load_checkpoint
+
+    start = sampler_weights(load_checkpoint(trained_run[0] / "manifold.pt"))
+    campaign = ("--schedule", "campaign", "--length-ramp", "1", "--turn-prob", "0.3")
+    runs = {}
+    for name, legs in (("mixed", ((10, 2), (15, 1), (20, 2))), ("one", ((10, 1), (15, 1), (20, 1)))):
+        run = sampler_run(trained_run, tmp_path / name)
+        for steps, procs in legs:
+            streams = () if procs == 2 else ("--streams", "2")
+            ck = train_sampler(trained_run, run, synthetic_data, steps, 8 // procs, procs, (*campaign, *streams))
+            assert ck["step"] == steps and ck["done"] and ck["history"][-1]["step"] == steps
+            assert set(ck) == {"model", "opt", "step", "history", "done", "config"}
+        log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+        assert [r["step"] for r in log if r["stage"] == "sampler"] == [10, 15, 20]
+        runs[name] = sampler_weights(ck)
+    travelled = float((runs["one"] - start).norm())
+    assert float((runs["mixed"] - runs["one"]).norm()) < 1e-3 * travelled
