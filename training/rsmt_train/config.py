@@ -103,8 +103,8 @@ GRAD_CLIP = 1.0  # gradient norm clipped to this before each step
 @dataclass(frozen=True)
 class StageConfig:
     """One stage's hyperparameters. `train --steps/--batch` override `steps`/`batch`; the sampler's
-    `--lr`, `--schedule campaign` and `--length-ramp` override `lr`, `decay_from` (None) and
-    `length_ramp`; the manifold's `--lr` and `--manifold-frames` its `lr` and `window`, and
+    `--lr`, `--schedule campaign`, `--length-ramp`, `--short-frames` and `--long-from` override `lr`,
+    `decay_from` (None), `length_ramp`, `short_frames` and `long_from`; the manifold's `--lr` and `--manifold-frames` its `lr` and `window`, and
     `--turn-prob` both stages' `turn_prob`. A point in training is a Fraction of `steps` or a number of steps (`at`)."""
 
     steps: int  # optimiser steps in all
@@ -120,6 +120,8 @@ class StageConfig:
     foot_from: Fraction | int = 0  # manifold: the foot-contact loss counts after this point
     length_ramp: Fraction | int = 0  # sampler: the transition-length bound grows from 2·min_frames to
     # max_frames over this many steps (reference §5.7)
+    short_frames: int = 0  # sampler: until `long_from` the bound is at most this many frames (0: no
+    long_from: Fraction | int = 0  # short phase); the final stretch trains the whole range
     est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label
     val_frames: int = 0  # sampler: transition length of the validation batches
     val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)

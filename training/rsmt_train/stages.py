@@ -147,9 +147,11 @@ def set_style_stats(model: Model, data: TrainData):
 def transition_frames(hp: StageConfig, cfg: ModelConfig, seed: int, step: int) -> int:
     """The transition length of a sampler step, the same in every process and on resume: uniform
     in [min_frames, upper], the upper bound growing from 2·min_frames to max_frames over the
-    length ramp (reference §5.7)."""
+    length ramp (reference §5.7), and at most `short_frames` before `long_from`."""
     lo, hi = cfg.min_frames, cfg.max_frames
     upper = int(min(hi, 2 * lo + (hi - 2 * lo) * step / max(1, hp.at(hp.length_ramp))))
+    if hp.short_frames and step < hp.at(hp.long_from):
+        upper = min(upper, hp.short_frames)
     return int(np.random.default_rng([seed, step]).integers(lo, max(lo, upper) + 1))
 
 

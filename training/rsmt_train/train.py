@@ -22,6 +22,7 @@ import argparse
 import sys
 import time
 from dataclasses import replace
+from fractions import Fraction
 from pathlib import Path
 
 import torch
@@ -42,8 +43,10 @@ STAGE_FUNCTIONS = {"phase": stage_phase, "phase-estimator": stage_phase_estimato
 
 
 def stage_config(stage: str, steps: int, batch: int, lr: float, schedule: str, length_ramp: int | None,
-                 turn_prob: float = 0.0, manifold_frames: int = 0) -> StageConfig:
-    """The stage's hyperparameters with the command line's (0 or None: the stage's own)."""
+                 turn_prob: float = 0.0, manifold_frames: int = 0, short_frames: int | None = None,
+                 long_from: float | None = None) -> StageConfig:
+    """The stage's hyperparameters with the command line's (0 or None: the stage's own;
+    `long_from` a share of the steps, or a step when > 1)."""
     hp = STAGE_CONFIGS[stage]
     hp = replace(hp, steps=steps or hp.steps, batch=batch or hp.batch)
     if stage in ("manifold", "sampler"):  # --lr and --turn-prob are theirs
@@ -55,6 +58,10 @@ def stage_config(stage: str, steps: int, batch: int, lr: float, schedule: str, l
             hp = replace(hp, decay_from=None)
         if length_ramp is not None:
             hp = replace(hp, length_ramp=length_ramp)
+        if short_frames is not None:
+            hp = replace(hp, short_frames=short_frames)
+        if long_from is not None:
+            hp = replace(hp, long_from=int(long_from) if long_from > 1 else Fraction(long_from).limit_denominator(1000))
     return hp
 
 
@@ -79,6 +86,11 @@ def main(argv=None):
     ap.add_argument("--length-ramp", type=int, default=None,
                     help="sampler steps over which the transition-length bound grows to max_frames "
                     "(default a tenth of --steps; 1 = the full range from the start)")
+    ap.add_argument("--short-frames", type=int, default=None,
+                    help="sampler: transitions of at most this many frames until --long-from (0: none)")
+    ap.add_argument("--long-from", type=float, default=None,
+                    help="sampler: where the final stretch over the whole transition range starts (a share of "
+                    "--steps, or a step number when > 1)")
     ap.add_argument("--turn-prob", type=float, default=0.0,
                     help="manifold, sampler: share of training windows bent into turns (rsmt_train.augment; 0: none)")
     ap.add_argument("--manifold-frames", type=int, default=0,
@@ -140,7 +152,7 @@ def main(argv=None):
         parallel.stop(procs)
         return 0
     hp = stage_config(args.stage, args.steps, args.batch, args.lr, args.schedule, args.length_ramp,
-                      args.turn_prob, args.manifold_frames)
+                      args.turn_prob, args.manifold_frames, args.short_frames, args.long_from)
     loop = Loop(checkpoint_every=args.checkpoint_every, procs=procs, streams=args.streams, precision=args.precision,
                 deadline=t0 + 60 * args.minutes if args.minutes > 0 else None, part_mib=args.checkpoint_mib,
                 resume_from=args.resume_from)

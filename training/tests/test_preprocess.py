@@ -376,3 +376,36 @@ def test_real_bandai_every_take_of_21_frames_has_a_sampler_window(tmp_path):
         assert val[prep.take_style == s].any(), prep.styles[s]
     text = pp.report(prep)
     assert all(s in text for s in prep.styles)
+
+
+def test_a_data_pack_remakes_the_cache_s_takes_and_carries_its_labels(tmp_path):
+    """The pack keeps originals only (rotations f16); loading it remakes the mirrored and re-timed
+    copies: the same take table, windows and splits, frames within f16 rounding, labels aligned."""
+    from rsmt_train.pack import load_pack, make_pack
+    from rsmt_train.train_data import load_data, load_labels
+
+    _write_tiny(tmp_path, SPECS)
+    prep = pp.preprocess(TINY, tmp_path, tmp_path / "cache", heldout_styles=("odd",), seed=1)
+    rng = np.random.default_rng(0)
+    F = prep.hip_pos.shape[0]
+    labels = {"phase": rng.normal(size=(F, 8)).astype(np.float32), "amp": rng.random((F, 4)).astype(np.float32),
+              "freq": rng.random((F, 4)).astype(np.float32)}
+    pae = {"pae.shift_x": rng.normal(size=(4, 61)).astype(np.float32)}
+    path = tmp_path / "tiny.pack.npz"
+    with open(path, "wb") as f:
+        np.savez_compressed(f, **make_pack(prep, labels, pae))
+    back, back_labels, back_pae = load_pack(path)
+    for k in pp.Prepared._ARRAYS:
+        if k not in ("hip_pos", "local_rot"):
+            assert np.array_equal(getattr(back, k), getattr(prep, k)), k
+    assert back.styles == prep.styles and back.contents == prep.contents and back.meta == prep.meta
+    assert np.allclose(back.hip_pos, prep.hip_pos, atol=1e-4)
+    assert _same_rotation(back.local_rot, prep.local_rot) < 4e-7  # within 0.1 degrees
+    for k, v in labels.items():
+        assert np.allclose(back_labels[k], v, rtol=1e-3, atol=1e-3), k
+    assert np.array_equal(back_pae["pae.shift_x"], pae["pae.shift_x"])
+    data = load_data("tiny", tmp_path, path, heldout=("odd",))
+    load_labels(data, tmp_path / "no-run")  # a run without labels.npz keeps the pack's
+    assert data.labels["phase"].shape == (F, 8) and set(data.pae_state) == {"pae.shift_x"}
+    with pytest.raises(SystemExit):
+        load_data("tiny", tmp_path, path, heldout=())

@@ -291,3 +291,44 @@ def test_a_checkpoint_resumes_across_process_counts(trained_run, synthetic_data,
         runs[name] = sampler_weights(ck)
     travelled = float((runs["one"] - start).norm())
     assert float((runs["mixed"] - runs["one"]).norm()) < 1e-3 * travelled
+
+
+@pytest.mark.parametrize("start", ["checkpoint", "bundle"])
+def test_gpu_train_sh_trains_for_its_minutes_and_exports(trained_run, trained_bundle, synthetic_data, tmp_path, start):
+    """training/scripts/gpu_train.sh on the CPU with a 30-second budget, from a data pack: it
+    resumes the run's sampler checkpoint (or starts from its bundle), stops at the deadline with a
+    checkpoint split into parts of at most CHECKPOINT_MIB, and exports a bundle that checks."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import rsmt_train
+    from rsmt_train.check import check
+    from rsmt_train.pack import main as pack_main
+    from rsmt_train.runs import load_checkpoint
+
+    run, _ = trained_run
+    pack = tmp_path / "synthetic.pack.npz"
+    assert pack_main(["--dataset", "style100", "--data", str(synthetic_data), "--cache", str(run.parent / "cache"),
+                      "--run", str(run), "--out", str(pack)]) == 0
+    out, gpu_run = tmp_path / "gpu.rsmt", tmp_path / "gpu"
+    script = Path(rsmt_train.__file__).parents[1] / "scripts" / "gpu_train.sh"
+    source = run / "sampler.pt" if start == "checkpoint" else trained_bundle
+    env = dict(os.environ, PY=sys.executable, OMP_NUM_THREADS="1", CHECKPOINT_MIB="0.25",
+               PYTHONPATH=os.pathsep.join([str(Path(rsmt_train.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]))
+    res = subprocess.run(["bash", str(script), "--minutes", "0.5", "--from", str(source), "--device", "cpu",
+                          "--cache", str(pack), "--run", str(gpu_run), "--out", str(out), "--config", "tiny", "--",
+                          "--dataset", "style100", "--batch", "8"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "sampler: stopped at step" in res.stdout
+    assert not (gpu_run / "sampler.pt").exists()
+    index = json.loads((gpu_run / "sampler.pt.parts").read_text())
+    assert len(index["parts"]) >= 2
+    assert all((gpu_run / p).stat().st_size <= 0.25 * 2**20 for p in index["parts"])
+    ck = load_checkpoint(gpu_run / "sampler.pt.parts")
+    first = load_checkpoint(run / "sampler.pt")["step"] if start == "checkpoint" else 0
+    assert ck["step"] > first and not ck["done"]
+    assert json.loads((gpu_run / "data.json").read_text())["pack"] == str(pack.resolve())
+    assert check(out, run=gpu_run)
