@@ -39,21 +39,27 @@
  *   keeps no per-thread state but the last-error message: any thread may end at any time.
  *   Moving a re-plan off the game thread: rsmt_set_target (game thread), then
  *   rsmt_prepare_target or rsmt_prepare_batch on a worker (the target and phase networks and
- *   the warm-up), then the next rsmt_step / rsmt_step_batch on the game thread costs a steady
- *   step; the worker's call must have returned before that step (else RSMT_STATUS_BUSY).
+ *   the warm-up), then the next rsmt_step / rsmt_step_batch (or rsmt_advance /
+ *   rsmt_advance_batch) on the game thread costs a steady step; the worker's call must have
+ *   returned before that step (else RSMT_STATUS_BUSY). Batch calls on different threads may
+ *   run at once when they share no character.
  *
  * DETERMINISM
  *   Bit-reproducible: the same calls with the same inputs and seeds give the same bits on
  *   every run on CPUs with the same features (AVX-512, AVX2 or neither), whatever the thread;
  *   rsmt_prepare_target before rsmt_step, or rsmt_prepare_batch before rsmt_step_batch of the
- *   same characters, gives the bits the step alone would have. Not bit-identical (within
- *   1e-5 of each other): a character stepped by rsmt_step and by rsmt_step_batch, or in
- *   batches of other compositions, since the networks' products sum in another order per
- *   batch size. For lockstep netcode, step the same characters in the same batches, in the
- *   same order, on every peer.
+ *   same characters, gives the bits the step alone would have; rsmt_advance_batch steps, in
+ *   each round, the bits rsmt_step_batch gives the characters due a frame in it. Not
+ *   bit-identical (within 1e-5 of each other): a character stepped by rsmt_step and by
+ *   rsmt_step_batch, or advanced by rsmt_advance and by rsmt_advance_batch, or in batches of
+ *   other compositions, since the networks' products sum in another order per batch size.
+ *   For lockstep netcode, step (or advance, with the same dt) the same characters in the same
+ *   batches, in the same order, on every peer.
  *
  * UNITS AND LAYOUTS
  *   Time: model frames at the model's fps (rsmt_model_info.fps); durations in seconds.
+ *   rsmt_step steps one model frame; rsmt_advance and rsmt_advance_batch take engine time in
+ *   seconds, step the frames it makes due and interpolate between the last two.
  *   Native convention: right-handed, +Y up, +Z the character's front, +X its left, metres.
  *   A pose is 10 + 4*J floats (rsmt_model_info.pose_floats): root position (3), root rotation
  *   quaternion (x, y, z, w), hips position relative to the root in the root's frame (3), then
@@ -69,6 +75,14 @@
  * VERSIONING
  *   RSMT_ABI_VERSION is the header's (major << 16) | minor; rsmt_abi_version() the library's.
  *   Structs that start with struct_size must have it set to sizeof(the struct) by the caller.
+ *   ABI 1.5 added rsmt_advance_batch (rsmt_advance for many characters, batched like
+ *   rsmt_step_batch) and renamed the getters that had no verb after the other getters'
+ *   rsmt_get_<object>_* pattern: rsmt_model_joint_name -> rsmt_get_model_joint_name,
+ *   likewise the model's style_name, start_name, name, licence, joint_parents and
+ *   joint_offsets, and rsmt_retarget_bone_joint -> rsmt_get_retarget_bone_joint. The old
+ *   names stay, deprecated (RSMT_DEPRECATED, a compiler warning where the compiler has one;
+ *   define RSMT_DEPRECATED(note) as nothing before including this header to silence it),
+ *   until ABI 2.
  */
 
 #ifndef RSMT_H
@@ -78,6 +92,15 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#ifndef RSMT_DEPRECATED
+#if defined(__GNUC__) || defined(__clang__)
+#define RSMT_DEPRECATED(note) __attribute__((deprecated(note)))
+#elif defined(_MSC_VER)
+#define RSMT_DEPRECATED(note) __declspec(deprecated(note))
+#else
+#define RSMT_DEPRECATED(note)
+#endif
+#endif
 
 /**
  * ABI major version: bumped on any incompatible change to this header.
@@ -87,13 +110,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 4
+#define RSMT_ABI_VERSION_MINOR 5
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65540
+#define RSMT_ABI_VERSION 65541
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -319,7 +342,7 @@ typedef struct rsmt_character_desc {
      */
     uint32_t convention;
     /**
-     * Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_model_start_name`
+     * Start from this built-in start clip (NUL-terminated UTF-8; `rsmt_get_model_start_name`
      * lists them), or NULL. At most one of `start_name` and `history` may be set; with
      * neither, the character starts on the model's first built-in start clip. Default NULL.
      */
@@ -512,7 +535,7 @@ typedef struct rsmt_model_info {
      */
     uint32_t struct_size;
     /**
-     * Joints J, in bundle order (see `rsmt_model_joint_name`); joint 0 is the hips.
+     * Joints J, in bundle order (see `rsmt_get_model_joint_name`); joint 0 is the hips.
      */
     uint32_t joint_count;
     /**
@@ -540,11 +563,11 @@ typedef struct rsmt_model_info {
     uint32_t min_style_clip_frames;
     uint32_t max_style_clip_frames;
     /**
-     * Built-in styles (`rsmt_model_style_name`).
+     * Built-in styles (`rsmt_get_model_style_name`).
      */
     uint32_t style_count;
     /**
-     * Built-in start clips (`rsmt_model_start_name`).
+     * Built-in start clips (`rsmt_get_model_start_name`).
      */
     uint32_t start_count;
     /**
@@ -631,7 +654,7 @@ typedef struct rsmt_rig_desc {
     const float *rest_offsets;
     /**
      * `2 * pair_count` NUL-terminated names, alternating model joint name
-     * (`rsmt_model_joint_name`) and rig bone name: matched before any automatic match.
+     * (`rsmt_get_model_joint_name`) and rig bone name: matched before any automatic match.
      * May be NULL when `pair_count` is 0. Default NULL.
      */
     const char *const *pairs;
@@ -1039,6 +1062,49 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
                             rsmt_status *status_out);
 
 /**
+ * Advances `count` characters by `dt_seconds` of engine time (finite, >= 0), as `rsmt_advance`
+ * would one by one: each character's clock adds the time at its model's fps, the characters
+ * due a model frame step together as in `rsmt_step_batch` (one network run per group of one
+ * model and style key length; a character due k frames takes part in k such rounds), and
+ * each writes the pose interpolated between its last two model frames. At most one second of
+ * model frames per character and call; a longer gap is dropped. The arguments and results are
+ * `rsmt_step_batch`'s: character `i`'s pose goes to `poses_out + i * n_each` (its
+ * `pose_floats` floats, its own convention; `n_each` at least the largest `pose_floats`,
+ * floats past a character's pose left alone), its `RSMT_FLAG_*` bits to `flags_out[i]` (the
+ * union of the flags of its steps, or its current state when none was due) and its status to
+ * `status_out[i]` (`flags_out` and `status_out` may be NULL; each has `count` entries).
+ * `characters` may be NULL when `count` is 0. A character may appear only once. Each
+ * character has one clock, shared with `rsmt_advance`; `rsmt_step` does not update it.
+ * (ABI 1.5)
+ *
+ * Returns `RSMT_STATUS_OK` when every character advanced. When some fail (a stale handle, a
+ * character busy on another thread, `n_each` too small, a failed network run for its group)
+ * the others still advance: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's
+ * status when none advanced, and a failed character's `status_out` entry says why, its
+ * `flags_out` entry is 0 and its pose floats are unchanged; a failure in its first model
+ * frame of the call leaves it as it was, one in a later frame keeps the frames stepped before
+ * it. Argument errors of the call itself (`RSMT_STATUS_NOT_FINITE` or
+ * `RSMT_STATUS_INVALID_ARGUMENT` for `dt_seconds`, checked first; `RSMT_STATUS_NULL_ARGUMENT`
+ * for NULL `characters` or `poses_out`; `RSMT_STATUS_INVALID_ARGUMENT` for misaligned arrays
+ * or sizes that overflow) write nothing and advance nothing.
+ *
+ * Threading: concurrent batches on different threads are fine when they share no character.
+ * Determinism: each round's model frames are the bits `rsmt_step_batch` gives the characters
+ * due in it (in the order of `characters`); they are within 1e-5 of `rsmt_advance`'s one by
+ * one.
+ *
+ * # Safety
+ * As `rsmt_step_batch`.
+ */
+rsmt_status rsmt_advance_batch(const rsmt_character *characters,
+                               size_t count,
+                               float dt_seconds,
+                               float *poses_out,
+                               size_t n_each,
+                               uint32_t *flags_out,
+                               rsmt_status *status_out);
+
+/**
  * Fills `*options` with the defaults listed at each field of `rsmt_model_options`. Set
  * `options->struct_size = sizeof(rsmt_model_options)` first (it is kept).
  * `RSMT_STATUS_NULL_ARGUMENT` if `options` is NULL, `RSMT_STATUS_WRONG_SIZE` (nothing written)
@@ -1142,60 +1208,60 @@ rsmt_status rsmt_get_model_info(rsmt_model model,
  * # Safety
  * `buf` must point to `len` writable bytes; `needed`, if not NULL, to a writable `size_t`.
  */
-rsmt_status rsmt_model_joint_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_joint_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
  * Copies the name of built-in style `index` (display order, 0 <= index < style_count); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_style_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_style_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
  * Copies the name of built-in start clip `index` (0 <= index < start_count); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_start_name(rsmt_model model,
-                                  uint32_t index,
-                                  char *buf,
-                                  size_t len,
-                                  size_t *needed);
+rsmt_status rsmt_get_model_start_name(rsmt_model model,
+                                      uint32_t index,
+                                      char *buf,
+                                      size_t len,
+                                      size_t *needed);
 
 /**
- * Copies the model's short name (manifest `name`); as `rsmt_model_joint_name`.
+ * Copies the model's short name (manifest `name`); as `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_name(rsmt_model model,
-                            char *buf,
-                            size_t len,
-                            size_t *needed);
+rsmt_status rsmt_get_model_name(rsmt_model model,
+                                char *buf,
+                                size_t len,
+                                size_t *needed);
 
 /**
  * Copies the model's licence text (what its weights, styles and clips may be used for); as
- * `rsmt_model_joint_name`.
+ * `rsmt_get_model_joint_name`.
  *
  * # Safety
- * As `rsmt_model_joint_name`.
+ * As `rsmt_get_model_joint_name`.
  */
-rsmt_status rsmt_model_licence(rsmt_model model,
-                               char *buf,
-                               size_t len,
-                               size_t *needed);
+rsmt_status rsmt_get_model_licence(rsmt_model model,
+                                   char *buf,
+                                   size_t len,
+                                   size_t *needed);
 
 /**
  * Copies the parent index of every joint into `parents` (`count` >= joint_count entries;
@@ -1205,15 +1271,15 @@ rsmt_status rsmt_model_licence(rsmt_model model,
  * # Safety
  * `parents` must point to `count` writable `int32_t`; `needed`, if not NULL, to a `size_t`.
  */
-rsmt_status rsmt_model_joint_parents(rsmt_model model,
-                                     int32_t *parents,
-                                     size_t count,
-                                     size_t *needed);
+rsmt_status rsmt_get_model_joint_parents(rsmt_model model,
+                                         int32_t *parents,
+                                         size_t count,
+                                         size_t *needed);
 
 /**
  * Copies every joint's rest offset from its parent into `offsets` (`count` >= 3 * joint_count
  * floats, x y z per joint, bundle order) in `convention`'s axes and units: with
- * `rsmt_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
+ * `rsmt_get_model_joint_parents` and the names, the model's skeleton, for forward kinematics, foot
  * IK or debug drawing. Offset 0 is the hips' rest position above the root. With a smaller
  * `count` returns `RSMT_STATUS_BUFFER_TOO_SMALL` and writes nothing (a size query with
  * `offsets` NULL and `count` 0 returns `RSMT_STATUS_OK`); `*needed` (may be NULL) gets
@@ -1222,6 +1288,94 @@ rsmt_status rsmt_model_joint_parents(rsmt_model model,
  * # Safety
  * `offsets` must point to `count` writable floats; `needed`, if not NULL, to a `size_t`.
  */
+rsmt_status rsmt_get_model_joint_offsets(rsmt_model model,
+                                         uint32_t convention,
+                                         float *offsets,
+                                         size_t count,
+                                         size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_name in ABI 1.5")
+rsmt_status rsmt_model_joint_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_style_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_style_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_style_name in ABI 1.5")
+rsmt_status rsmt_model_style_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_start_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_start_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_start_name in ABI 1.5")
+rsmt_status rsmt_model_start_name(rsmt_model model,
+                                  uint32_t index,
+                                  char *buf,
+                                  size_t len,
+                                  size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_name`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_name`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_name in ABI 1.5")
+rsmt_status rsmt_model_name(rsmt_model model,
+                            char *buf,
+                            size_t len,
+                            size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_licence`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_licence`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_licence in ABI 1.5")
+rsmt_status rsmt_model_licence(rsmt_model model,
+                               char *buf,
+                               size_t len,
+                               size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_parents`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_parents`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_parents in ABI 1.5")
+rsmt_status rsmt_model_joint_parents(rsmt_model model,
+                                     int32_t *parents,
+                                     size_t count,
+                                     size_t *needed);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_model_joint_offsets`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_model_joint_offsets`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_model_joint_offsets in ABI 1.5")
 rsmt_status rsmt_model_joint_offsets(rsmt_model model,
                                      uint32_t convention,
                                      float *offsets,
@@ -1279,12 +1433,23 @@ rsmt_status rsmt_get_retarget_info(rsmt_retarget retarget,
 
 /**
  * Writes into `*joint` the model joint that drives rig bone `bone` (an index into the model's
- * joints, `rsmt_model_joint_name`), or -1 when the bone keeps its rest pose.
+ * joints, `rsmt_get_model_joint_name`), or -1 when the bone keeps its rest pose.
  * `RSMT_STATUS_INVALID_ARGUMENT` for a bone out of range; `*joint` is unchanged on error.
  *
  * # Safety
  * `joint` must point to a writable `int32_t`.
  */
+rsmt_status rsmt_get_retarget_bone_joint(rsmt_retarget retarget,
+                                         uint32_t bone,
+                                         int32_t *joint);
+
+/**
+ * Deprecated (ABI 1.5): the old name of `rsmt_get_retarget_bone_joint`, kept until ABI 2.
+ *
+ * # Safety
+ * As `rsmt_get_retarget_bone_joint`.
+ */
+RSMT_DEPRECATED("renamed rsmt_get_retarget_bone_joint in ABI 1.5")
 rsmt_status rsmt_retarget_bone_joint(rsmt_retarget retarget,
                                      uint32_t bone,
                                      int32_t *joint);
@@ -1390,7 +1555,7 @@ rsmt_status rsmt_create_style(rsmt_model model,
 
 /**
  * Returns in `*out` a new handle to the built-in style `name` of `model` (the names are listed
- * by `rsmt_model_style_name`). Every call gives a new handle to the same shared, immutable
+ * by `rsmt_get_model_style_name`). Every call gives a new handle to the same shared, immutable
  * style; destroy each with `rsmt_destroy_style`.
  *
  * `name`: NUL-terminated UTF-8, never NULL. An unknown name returns

@@ -1,4 +1,5 @@
-//! Coordinate conventions of the engines (DESIGN §5), set per character.
+//! Coordinate conventions of the engines, set per character; the conversion lives here, tested
+//! once, for every binding.
 //!
 //! - `Native`: right-handed, +Y up, +Z the character's front, +X its left, metres (as glTF).
 //! - `Godot`: the same axes and units as native (Godot's model front is +Z).
@@ -32,6 +33,12 @@ pub enum Convention {
 pub struct PoseLengthError {
     pub len: usize,
     pub pose_size: usize,
+}
+
+impl From<PoseLengthError> for crate::error::Error {
+    fn from(e: PoseLengthError) -> Self {
+        crate::error::Error::WrongSize(e.to_string())
+    }
 }
 
 /// Floats in one pose of `num_joints` joints: `10 + 4·J`.

@@ -1,7 +1,7 @@
 //! The fuzz targets' bodies (`fuzz_targets/*.rs` hand libFuzzer's input to `<target>::run`), a
 //! reader that turns the fuzzer's bytes into values (running out of bytes gives zeros, so every
-//! input is a valid program), and the fixture bundle. tests/fuzz_seeds.rs runs the same bodies
-//! over the committed seeds (fuzz/seeds) in the normal test suite.
+//! input is a valid program), and the fixture bundle. cli/tests/fuzz_seeds.rs runs the same
+//! bodies over the committed seeds (fuzz/seeds) in the normal test suite.
 
 use std::sync::OnceLock;
 
@@ -191,8 +191,8 @@ pub mod manifest {
 /// an error; a take it accepts runs forward kinematics and writes back out without panicking,
 /// and what it writes reads back with the same hierarchy and frame count.
 pub mod bvh {
-    use rsmt::bvh::Bvh;
     use rsmt::geometry::EulerOrder;
+    use rsmt_cli::bvh::Bvh;
 
     /// One input.
     pub fn run(data: &[u8]) {
@@ -216,6 +216,41 @@ pub mod bvh {
             assert_eq!(back.names, b.names);
             assert_eq!(back.parents, b.parents);
             assert_eq!(back.num_frames, b.num_frames);
+        }
+    }
+}
+
+/// glTF bytes (`rsmt_cli::gltf`): the file reads or errors; one that reads is written as a GLB
+/// that reads back; its skin, when it has one, matches the fixture model or errors, and its
+/// animation reads as a clip of finite poses or errors.
+pub mod gltf {
+    use std::sync::OnceLock;
+
+    use rsmt::model::Model;
+    use rsmt_cli::gltf::{Asset, Character};
+
+    use super::TINY;
+
+    fn model() -> &'static Model {
+        static M: OnceLock<Model> = OnceLock::new();
+        M.get_or_init(|| Model::from_bytes(TINY).expect("the fixture loads"))
+    }
+
+    /// One input.
+    pub fn run(data: &[u8]) {
+        let Ok(asset) = Asset::from_slice(data, None) else {
+            return;
+        };
+        if let Ok(glb) = asset.to_glb() {
+            let back = Asset::from_slice(&glb, None).expect("a written GLB reads back");
+            assert_eq!(back.root.nodes.len(), asset.root.nodes.len());
+        }
+        let Ok(c) = Character::new(asset, None, model()) else {
+            return;
+        };
+        if let Ok(clip) = c.clip(model()) {
+            assert!(clip.frames >= 1 && clip.fps > 0.0);
+            assert!(clip.poses.iter().all(|x| x.is_finite()));
         }
     }
 }

@@ -119,7 +119,7 @@ class StageConfig:
     window: int = 0  # manifold: frames per training window (frame 0 gives only the velocity)
     foot_from: Fraction | int = 0  # manifold: the foot-contact loss counts after this point
     length_ramp: Fraction | int = 0  # sampler: the transition-length bound grows from 2·min_frames to
-    # max_frames over this many steps (reference §5.7)
+    # max_frames over this many steps (as the RSMT paper's sampler training)
     short_frames: int = 0  # sampler: until `long_from` the bound is at most this many frames (0: no
     long_from: Fraction | int = 0  # short phase); the final stretch trains the whole range
     est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label

@@ -1,4 +1,4 @@
-"""The five training stages (reference §5.7), each a function of (model, data, run, hyperparameters).
+"""The five training stages, each a function of (model, data, run, hyperparameters).
 
 Their hyperparameters are `config.STAGE_CONFIGS`; `train.py` is the command line that runs one.
 Every stage but `label` trains through `runs.Trainer` (how: `runs.Loop`) and so resumes from its
@@ -79,7 +79,7 @@ def compute_labels(model: Model, data: TrainData) -> dict:
                 pv, A, _ = pae.phase_vector(x)
                 phase[a + cs] = pv.cpu().numpy()
                 amp[a + cs] = A.cpu().numpy()
-    # frequency target (reference §5.7): wrapped change of the phase shift per second
+    # frequency target: wrapped change of the phase shift per second
     S = np.arctan2(phase[:, 1::2], phase[:, 0::2]) / (2 * np.pi)
     freq = np.zeros_like(amp)
     for t in range(data.prep.num_takes):
@@ -147,7 +147,7 @@ def set_style_stats(model: Model, data: TrainData):
 def transition_frames(hp: StageConfig, cfg: ModelConfig, seed: int, step: int) -> int:
     """The transition length of a sampler step, the same in every process and on resume: uniform
     in [min_frames, upper], the upper bound growing from 2·min_frames to max_frames over the
-    length ramp (reference §5.7), and at most `short_frames` before `long_from`."""
+    length ramp (as the RSMT paper's sampler training), and at most `short_frames` before `long_from`."""
     lo, hi = cfg.min_frames, cfg.max_frames
     upper = int(min(hi, 2 * lo + (hi - 2 * lo) * step / max(1, hp.at(hp.length_ramp))))
     if hp.short_frames and step < hp.at(hp.long_from):

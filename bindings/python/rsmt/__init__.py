@@ -7,10 +7,15 @@ are ``(frames, pose_floats)``. Every pose in and out of a character is in its co
 convention (``"native"``: right-handed, +Y up, +Z front, metres; ``"unity"``, ``"unreal"``
 (centimetres), ``"godot"``). Durations are in seconds.
 
-Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the repository's
+Library lookup: ``$RSMT_LIB`` (a path to ``librsmt.so``), else the library installed inside
+this package (``pip install bindings/python`` builds it into the wheel), else the repository's
 ``target/release/librsmt.so``, else the newer of ``target/debug/librsmt.so`` and
 ``target/debug/deps/librsmt.so`` (``cargo test`` updates only the latter). Build it with
 ``cargo build`` (or ``cargo build --release``).
+
+Baking to files: :func:`bake` runs the ``rsmt bake`` tool (installed with the wheel, or the
+repository's build) and writes BVH or glTF, on the model's skeleton or onto your own skinned
+character (``rig="hero.glb"``).
 
 Retargeting: :meth:`Model.retarget` matches a user rig (bone names, parents, rest local
 rotations and offsets) to the model's joints; a :class:`Character` created with
@@ -20,8 +25,9 @@ rotations and offsets) to the model's joints; a :class:`Character` created with
 Also: :meth:`Character.pose` (the current pose without stepping), :meth:`Character.place`
 (spawn or teleport), :meth:`Character.arrival` (how far the last arrival ended from its target),
 :meth:`Character.prepare` / :func:`prepare_batch` (a new target's re-plan on a worker thread,
-before the next step), :meth:`Model.joint_offsets` (the skeleton's rest offsets) and
-:func:`convert_pose` (a pose from one convention into another).
+before the next step), :meth:`Model.joint_offsets` (the skeleton's rest offsets),
+:func:`convert_pose` (a pose from one convention into another) and :func:`advance_batch`
+(:meth:`Character.advance` for many characters at once).
 
 Every failing call raises :class:`RsmtError` with the status number, its name and the
 library's detailed message. Objects own C handles: close them with ``close()`` or use them as
@@ -55,8 +61,8 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 __all__ = [
-    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "prepare_batch",
-    "convert_pose", "library", "library_path",
+    "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "advance_batch",
+    "prepare_batch", "convert_pose", "library", "library_path", "bake", "BakeError", "tool_path",
     "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING", "FLAG_OUT_OF_RANGE",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
 ]
@@ -88,14 +94,16 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
-#: The structs and functions below are ABI 1.4's (``rsmt_get_pose``, ``rsmt_arrival``, ...).
-_ABI_MINOR = 4
+#: The structs and functions below are ABI 1.5's (``rsmt_advance_batch``, the ``rsmt_get_model_*``
+#: getters, ...).
+_ABI_MINOR = 5
 
 
 class RsmtError(Exception):
     """A failing rsmt call. ``status`` is the ``rsmt_status`` number, ``name`` its name
     (``"WRONG_SIZE"``, ...), ``message`` the library's detailed message. A failing
-    :func:`step_batch` also carries ``statuses`` (one per character), ``poses`` and ``flags``."""
+    :func:`step_batch` or :func:`advance_batch` also carries ``statuses`` (one per character),
+    ``poses`` and ``flags``."""
 
     def __init__(self, status: int, message: str, call: str = ""):
         self.status = int(status)
@@ -185,6 +193,10 @@ def library_path() -> Path:
         if not p.is_file():
             raise OSError(f"RSMT_LIB={env} is not a file")
         return p
+    # A wheel carries the library as the extension file rsmt/_librsmt*.
+    packaged = sorted(Path(__file__).resolve().parent.glob("_librsmt*"))
+    if packaged:
+        return packaged[0]
     names = ["librsmt.so", "librsmt.dylib", "rsmt.dll"]
     root = _repo_root()
     tried = []
@@ -230,13 +242,13 @@ def _declare(lib):
         "rsmt_destroy_model": ([h], st),
         "rsmt_destroy_all": ([], st),
         "rsmt_get_model_info": ([h, POINTER(_ModelInfo)], st),
-        "rsmt_model_joint_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_style_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_start_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
-        "rsmt_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
-        "rsmt_model_joint_offsets": ([h, u32, fpm, sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_style_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_start_name": ([h, u32, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_name": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_licence": ([h, POINTER(c_char), sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_parents": ([h, POINTER(c_int32), sz, POINTER(sz)], st),
+        "rsmt_get_model_joint_offsets": ([h, u32, fpm, sz, POINTER(sz)], st),
         "rsmt_convert_pose": ([u32, u32, fp, fpm, sz], st),
         "rsmt_create_style": ([h, POINTER(_ClipView), POINTER(h)], st),
         "rsmt_get_builtin_style": ([h, c_char_p, POINTER(h)], st),
@@ -262,11 +274,12 @@ def _declare(lib):
         "rsmt_save_state": ([h, c_void_p, sz, POINTER(sz)], st),
         "rsmt_restore_state": ([h, c_void_p, sz], st),
         "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
+        "rsmt_advance_batch": ([POINTER(h), sz, c_float, fpm, sz, POINTER(u32), POINTER(u32)], st),
         "rsmt_rig_desc_default": ([POINTER(_RigDesc)], st),
         "rsmt_create_retarget": ([h, POINTER(_RigDesc), POINTER(h)], st),
         "rsmt_destroy_retarget": ([h], st),
         "rsmt_get_retarget_info": ([h, POINTER(_RetargetInfo)], st),
-        "rsmt_retarget_bone_joint": ([h, u32, POINTER(c_int32)], st),
+        "rsmt_get_retarget_bone_joint": ([h, u32, POINTER(c_int32)], st),
         "rsmt_retarget_to_rig": ([h, u32, fp, sz, fpm, sz], st),
         "rsmt_retarget_from_rig": ([h, u32, fp, sz, fpm, sz], st),
     }
@@ -503,24 +516,25 @@ class Model(_Handle):
 
     @property
     def name(self) -> str:
-        return _string(library().rsmt_model_name, self._live())
+        return _string(library().rsmt_get_model_name, self._live())
 
     @property
     def licence(self) -> str:
         """What the weights, styles and clips may be used for."""
-        return _string(library().rsmt_model_licence, self._live())
+        return _string(library().rsmt_get_model_licence, self._live())
 
     @property
     def joint_names(self) -> list:
         lib = library()
-        return [_string(lib.rsmt_model_joint_name, self._live(), i) for i in range(self.info.joint_count)]
+        return [_string(lib.rsmt_get_model_joint_name, self._live(), i) for i in range(self.info.joint_count)]
 
     @property
     def parents(self) -> np.ndarray:
         """Parent index of every joint (``-1`` for joint 0)."""
         out = np.zeros(self.info.joint_count, dtype=np.int32)
         needed = c_size_t(0)
-        _call("rsmt_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out), byref(needed))
+        _call("rsmt_get_model_joint_parents", self._live(), out.ctypes.data_as(POINTER(c_int32)), len(out),
+              byref(needed))
         return out
 
     def joint_offsets(self, convention: Union[str, int] = "native") -> np.ndarray:
@@ -529,20 +543,20 @@ class Model(_Handle):
         :attr:`parents` and :attr:`joint_names`, the model's skeleton."""
         out = np.zeros((self.info.joint_count, 3), dtype=np.float32)
         needed = c_size_t(0)
-        _call("rsmt_model_joint_offsets", self._live(), _convention(convention), _ptr(out), out.size, byref(needed))
+        _call("rsmt_get_model_joint_offsets", self._live(), _convention(convention), _ptr(out), out.size, byref(needed))
         return out
 
     @property
     def styles(self) -> list:
         """Built-in style names."""
         lib = library()
-        return [_string(lib.rsmt_model_style_name, self._live(), i) for i in range(self.info.style_count)]
+        return [_string(lib.rsmt_get_model_style_name, self._live(), i) for i in range(self.info.style_count)]
 
     @property
     def starts(self) -> list:
         """Built-in start clip names."""
         lib = library()
-        return [_string(lib.rsmt_model_start_name, self._live(), i) for i in range(self.info.start_count)]
+        return [_string(lib.rsmt_get_model_start_name, self._live(), i) for i in range(self.info.start_count)]
 
     def builtin_style(self, name: str) -> "Style":
         """A built-in style by name (unknown names raise with the list of names)."""
@@ -873,7 +887,7 @@ class Retarget(_Handle):
         out = np.zeros(self.bone_count, dtype=np.int32)
         v = c_int32(0)
         for b in range(self.bone_count):
-            _call("rsmt_retarget_bone_joint", self._live(), b, byref(v))
+            _call("rsmt_get_retarget_bone_joint", self._live(), b, byref(v))
             out[b] = v.value
         return out
 
@@ -906,7 +920,19 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
     ``(poses (k, n), flags (k,))`` with ``n`` the largest ``pose_floats``. When some characters
     fail, raises :class:`RsmtError` (``PARTIAL``, or the failure's status when none stepped) whose
     ``statuses``, ``poses`` and ``flags`` hold the per-character results; the others stepped."""
-    chars = list(characters)
+    return _batch("rsmt_step_batch", list(characters), out)
+
+
+def advance_batch(characters: Iterable[Character], dt: float, out: Optional[np.ndarray] = None):
+    """Advances every character by ``dt`` seconds of engine time, as :meth:`Character.advance`
+    would one by one: the characters due a model frame step together, and each pose is
+    interpolated between that character's last two model frames. Returns and raises as
+    :func:`step_batch`."""
+    return _batch("rsmt_advance_batch", list(characters), out, c_float(dt))
+
+
+def _batch(fn: str, chars: Sequence[Character], out: Optional[np.ndarray], *args):
+    """One batch call ``fn(handles, k, *args, poses, n, flags, statuses)``."""
     k = len(chars)
     n = max((c.pose_floats for c in chars), default=0)
     hs = _handles(chars)
@@ -915,10 +941,10 @@ def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None
         raise ValueError(f"out must be a C-contiguous float32 array of shape ({k}, {n})")
     flags = np.zeros(k, dtype=np.uint32)
     statuses = np.zeros(k, dtype=np.uint32)
-    s = library().rsmt_step_batch(hs, k, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
-                                  statuses.ctypes.data_as(POINTER(c_uint32)))
+    s = getattr(library(), fn)(hs, k, *args, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
+                               statuses.ctypes.data_as(POINTER(c_uint32)))
     if s != 0:
-        e = RsmtError(s, _last_error(), "rsmt_step_batch")
+        e = RsmtError(s, _last_error(), fn)
         e.statuses, e.poses, e.flags = statuses, poses, flags
         raise e
     return poses, flags
@@ -957,3 +983,85 @@ def convert_pose(poses, from_convention: Union[str, int], to_convention: Union[s
     for i, r in enumerate(rows):
         _call("rsmt_convert_pose", src, dst, _ptr(r), _ptr(out[i]), r.shape[0])
     return out.reshape(a.shape)
+
+
+# --- baking to files (the rsmt tool) ----------------------------------------------------------------
+
+class BakeError(Exception):
+    """``rsmt bake`` failed. ``code`` is its exit code (2: a bad argument or input file, 1:
+    anything else), ``message`` its one-line error."""
+
+    def __init__(self, code: int, message: str):
+        self.code = code
+        self.message = message
+        super().__init__(f"rsmt bake (exit {code}): {message}")
+
+
+def tool_path() -> Path:
+    """The ``rsmt`` command-line tool: ``$RSMT_BIN``, else the one installed beside this
+    package's interpreter (the wheel's), else the repository's ``target/release`` or
+    ``target/debug`` build. Raises ``OSError`` if none."""
+    import sysconfig
+    env = os.environ.get("RSMT_BIN")
+    if env:
+        if not Path(env).is_file():
+            raise OSError(f"RSMT_BIN={env} is not a file")
+        return Path(env)
+    exe = "rsmt.exe" if os.name == "nt" else "rsmt"
+    candidates = [Path(sysconfig.get_path("scripts")) / exe]
+    candidates += [_repo_root() / "target" / d / exe for d in ("release", "debug")]
+    for p in candidates:
+        if p.is_file():
+            return p
+    raise OSError("the rsmt tool was not found: install the package (pip install bindings/python), "
+                  "build it with `cargo build` in the repository, or set RSMT_BIN "
+                  f"(tried {', '.join(map(str, candidates))})")
+
+
+def _move(m) -> str:
+    return ",".join(f"{float(x):g}" for x in m)
+
+
+def bake(out: Union[str, Path], *, rig: Union[str, Path, None] = None, skin: Optional[str] = None,
+         bundle: Union[str, Path, None] = None, start: Optional[str] = None,
+         start_clip: Union[str, Path, None] = None, start_frame: Optional[int] = None,
+         target_move: Optional[Sequence[float]] = None, target_clip: Union[str, Path, None] = None,
+         target_frame: Optional[int] = None, seconds: Optional[float] = None, style: Optional[str] = None,
+         style_clip: Union[str, Path, None] = None, style_frames: Optional[Sequence[Optional[int]]] = None,
+         then: Iterable[Sequence[float]] = (), seed: int = 0, noise: float = 1.0, fps: Optional[float] = None,
+         weights: str = "f32", mesh: bool = True, preview: Union[str, Path, None] = None) -> str:
+    """Bake a transition (or a chain) into ``out`` with ``rsmt bake``; returns its one-line summary.
+
+    ``out`` is ``.bvh`` (the model's skeleton, cm), ``.glb`` or ``.gltf`` (glTF 2.0: the model's
+    skeleton with a generated body unless ``mesh=False``, or with ``rig`` your skinned character,
+    the file given back with one animation added; ``skin`` picks one of several skins). Starts,
+    targets and style clips are built-in names or files (``.bvh`` or glTF animations, read through
+    their skin). ``target_move`` and each ``then`` are ``(dx, dz, yaw_deg)`` in the character's own
+    frame (metres left and forward, degrees left), ``then`` items optionally with a duration in
+    seconds. The other arguments are the tool's options of the same names (``rsmt bake --help``);
+    ``bundle`` defaults to the model embedded in the tool. Raises :class:`BakeError` with the
+    tool's message on failure.
+    """
+    import subprocess
+    args = [str(tool_path()), "bake", "--out", str(out), "--seed", str(int(seed)), "--noise", f"{float(noise):g}",
+            "--weights", weights]
+    opts = {"--rig": rig, "--skin": skin, "--bundle": bundle, "--start": start, "--start-clip": start_clip,
+            "--start-frame": start_frame, "--target-clip": target_clip, "--target-frame": target_frame,
+            "--seconds": seconds, "--style": style, "--style-clip": style_clip, "--fps": fps, "--preview": preview}
+    for flag, v in opts.items():
+        if v is not None:
+            args += [flag, f"{v:g}" if isinstance(v, float) else str(v)]
+    if target_move is not None:
+        args += ["--target-move", _move(target_move)]
+    if style_frames is not None:
+        a, b = style_frames
+        args += ["--style-frames", f"{'' if a is None else a}:{'' if b is None else b}"]
+    for t in then:
+        args += ["--then", _move(t)]
+    if not mesh:
+        args.append("--no-mesh")
+    r = subprocess.run(args, capture_output=True, text=True)
+    if r.returncode != 0:
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]
+        raise BakeError(r.returncode, lines[-1][7:] if lines else r.stderr.strip())
+    return r.stdout.strip()

@@ -1,0 +1,363 @@
+//! The fixed-step clock: engine time in (seconds), model frames inside.
+//!
+//! The model steps in whole frames of `1 / fps` seconds; an engine's frames last what they last.
+//! Each character keeps a `Clock`, and every advance by `dt` seconds does this, defined here
+//! once for [`Character::advance`] (one character on its own engine) and [`advance_batch`]
+//! (many, stepped together):
+//!
+//! - **Start.** The clock starts at the first advance after the character was made, placed or
+//!   given pushed frames: both frames it keeps are the newest history pose, and no time has
+//!   elapsed.
+//! - **Accumulation.** `acc`, in model frames (f64), is the time elapsed since the newest model
+//!   frame `cur`. An advance adds `dt · fps` and steps the model once per whole frame elapsed
+//!   (`prev ← cur`, `cur ←` the new frame, `acc −= 1`), leaving `acc` in [0, 1).
+//! - **Long gaps.** One advance steps at most one second of frames (`ceil(fps)`, at least one);
+//!   the rest of a longer gap is dropped, its fraction of a frame kept.
+//! - **Interpolation.** The pose shown is `prev → cur` at `acc` (positions lerp, rotations
+//!   slerp: [`lerp_pose`]), the model time one frame back: it lags the newest model frame by up
+//!   to one frame and moves continuously.
+//! - **Flags** are the union of the steps' flags, or, when none was due, the character's
+//!   status (in transition, clamped as planned, or holding). Root motion is reported between
+//!   consecutive advance outputs.
+//! - **Errors.** A step that fails ends that character's advance: its output is not written;
+//!   failing in its first frame leaves it as it was, in a later frame keeps the frames stepped
+//!   before it (and their elapsed time).
+//!
+//! [`advance_batch`] steps the characters due a frame together through [`step_batch`] (grouped
+//! by model and style length as it groups them; a character due k frames takes part in k
+//! batched rounds), so its poses equal per-character [`Character::advance`] within the batch
+//! tolerance (1e-5, `crate::batch`) and [`step_batch`]'s to the bit.
+//!
+//! [`Character::advance`]: crate::character::Character::advance
+
+use glam::{Quat, Vec3};
+
+use crate::batch::{BatchScratch, Batched, check_batch, step_batch};
+use crate::character::state::{CharacterState, StepFlags};
+use crate::error::{Error, Result};
+use crate::features::CONTEXT;
+use crate::style::lerp_pose;
+use sealed::HasClock;
+
+/// What [`advance_batch`] advances: a [`crate::character::Character`]. Sealed: the clock works
+/// on the character's clock and state, which are not public.
+pub trait Clocked: Batched + HasClock {}
+impl<T: Batched + HasClock> Clocked for T {}
+
+// As `crate::batch::sealed`: outside code may name the bound, not use it.
+#[allow(private_interfaces)]
+pub(crate) mod sealed {
+    use super::Clock;
+    use crate::character::state::CharacterState;
+
+    /// One character's clock and the state it reads and writes.
+    pub trait HasClock {
+        fn clock_and_state(&mut self) -> (&mut Clock, &mut CharacterState);
+    }
+}
+
+/// A character's clock (in its `save_state` blob): the last two model frames and the time
+/// elapsed since the newest. Poses are native, `10 + 4·J` floats.
+#[derive(Clone, Debug)]
+pub(crate) struct Clock {
+    /// Started (`prev`, `cur` and `acc` hold); reset by anything that moves the history.
+    pub ready: bool,
+    /// Model frames elapsed since `cur`, in [0, 1) between advances.
+    pub acc: f64,
+    pub prev: Vec<f32>,
+    pub cur: Vec<f32>,
+    /// Where the next model frame is stepped into (not state).
+    pub tmp: Vec<f32>,
+}
+
+impl Clock {
+    /// A clock not yet started, for poses of `n` floats.
+    pub fn new(n: usize) -> Clock {
+        Clock {
+            ready: false,
+            acc: 0.0,
+            prev: vec![0.0; n],
+            cur: vec![0.0; n],
+            tmp: vec![0.0; n],
+        }
+    }
+}
+
+/// Refuses a `dt` that is not finite and >= 0 (every advance checks it first).
+pub fn check_dt(dt_seconds: f32) -> Result<()> {
+    if dt_seconds.is_finite() && dt_seconds >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "dt = {dt_seconds} s must be finite and >= 0"
+        )))
+    }
+}
+
+/// `acc` model frames plus `dt_seconds` at `fps`, under the long-gap rule.
+fn elapsed(acc: f64, dt_seconds: f32, fps: f32) -> f64 {
+    let max_steps = (fps.ceil() as f64).max(1.0);
+    let acc = acc + dt_seconds as f64 * fps as f64;
+    if acc >= max_steps + 1.0 {
+        max_steps + acc.fract()
+    } else {
+        acc
+    }
+}
+
+/// The flags of an advance that stepped nothing: the character's status.
+fn idle_flags(state: &CharacterState) -> StepFlags {
+    if !state.is_in_transition() {
+        return StepFlags::HOLDING;
+    }
+    let clamped = if state.plan.active {
+        state.plan.clamped
+    } else {
+        state.transition.clamped
+    };
+    if clamped {
+        StepFlags::IN_TRANSITION | StepFlags::CLAMPED
+    } else {
+        StepFlags::IN_TRANSITION
+    }
+}
+
+/// One character's advance in progress: the model frames still due and what an error undoes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Tick {
+    /// Model frames elapsed since the clock's `cur`, this advance's time included.
+    acc: f64,
+    was_ready: bool,
+    /// The last emitted root before this advance (the steps emit too; the advance's output
+    /// replaces them).
+    emitted: (Vec3, Quat),
+    flags: StepFlags,
+    stepped: bool,
+    failed: bool,
+}
+
+impl Tick {
+    /// Starts advancing a character (its `clock` and `state`) by `dt_seconds` (checked by the
+    /// caller): starts the clock when it is not running and adds the time.
+    pub fn begin(clock: &mut Clock, state: &CharacterState, dt_seconds: f32) -> Tick {
+        let was_ready = clock.ready;
+        if !was_ready {
+            let newest = state.history_pose(CONTEXT - 1);
+            clock.prev.copy_from_slice(newest);
+            clock.cur.copy_from_slice(newest);
+            clock.acc = 0.0;
+            clock.ready = true;
+        }
+        Tick {
+            acc: elapsed(clock.acc, dt_seconds, state.layout().fps),
+            was_ready,
+            emitted: (state.emitted_pos, state.emitted_rot),
+            flags: StepFlags::NONE,
+            stepped: false,
+            failed: false,
+        }
+    }
+
+    /// Whether a model frame is due.
+    pub fn due(&self) -> bool {
+        !self.failed && self.acc >= 1.0
+    }
+
+    /// Takes the model frame just stepped into the clock's `tmp`, with its flags.
+    pub fn stepped(&mut self, clock: &mut Clock, flags: StepFlags) {
+        std::mem::swap(&mut clock.prev, &mut clock.cur);
+        std::mem::swap(&mut clock.cur, &mut clock.tmp);
+        self.acc -= 1.0;
+        clock.acc = self.acc;
+        self.flags |= flags;
+        self.stepped = true;
+    }
+
+    /// Ends the advance on a failed step (see the module docs); nothing is written.
+    pub fn fail(&mut self, clock: &mut Clock, state: &mut CharacterState) {
+        (state.emitted_pos, state.emitted_rot) = self.emitted;
+        if !self.stepped {
+            clock.ready = self.was_ready;
+        }
+        self.failed = true;
+    }
+
+    /// Ends the advance: writes the interpolated pose into `out` (the pose's floats) and
+    /// returns the flags.
+    pub fn finish(
+        &self,
+        clock: &mut Clock,
+        state: &mut CharacterState,
+        out: &mut [f32],
+    ) -> StepFlags {
+        clock.acc = self.acc;
+        lerp_pose(&clock.prev, &clock.cur, self.acc as f32, out);
+        let flags = if self.stepped {
+            self.flags
+        } else {
+            idle_flags(state)
+        };
+        (state.emitted_pos, state.emitted_rot) = self.emitted;
+        state.emit(out);
+        flags
+    }
+}
+
+/// Reusable buffers of [`advance_batch`], beside the [`BatchScratch`] of its steps: grown on
+/// demand and kept, so that steady-state calls allocate nothing in rsmt's own code.
+#[derive(Debug, Default)]
+pub struct ClockScratch {
+    /// Per character, by its position in the slice during the call.
+    ticks: Vec<Tick>,
+    /// The caller's index of the character at each position.
+    order: Vec<usize>,
+    /// One round's poses and flags.
+    poses: Vec<f32>,
+    flags: Vec<StepFlags>,
+}
+
+impl ClockScratch {
+    pub fn new() -> ClockScratch {
+        ClockScratch::default()
+    }
+}
+
+/// Advances every character by `dt_seconds` of engine time, as [`Character::advance`] would one
+/// by one (see the module docs), stepping the characters due a model frame together through
+/// [`step_batch`]. Character `i`'s interpolated pose (`10 + 4·J` floats of its model) goes to
+/// `outs[i·stride..]`, its flags to `flags[i]`; `stride` must fit the largest pose and `outs`
+/// holds `characters.len() · stride` floats. `dt` (finite, >= 0), sizes and styles are checked
+/// before anything changes. A character whose step fails gets flags [`StepFlags::NONE`], its
+/// pose floats are not written, and the call returns [`Error::Partial`] (or the error when every
+/// character failed). `characters` is reordered during the call and restored before it returns.
+///
+/// [`Character::advance`]: crate::character::Character::advance
+pub fn advance_batch<C: Clocked>(
+    scratch: &mut BatchScratch,
+    clocks: &mut ClockScratch,
+    characters: &mut [&mut C],
+    dt_seconds: f32,
+    outs: &mut [f32],
+    stride: usize,
+    flags: &mut [StepFlags],
+) -> Result<()> {
+    check_dt(dt_seconds)?;
+    check_batch(characters, outs.len(), stride, flags.len())?;
+    let n = characters.len();
+    let ClockScratch {
+        ticks,
+        order,
+        poses,
+        flags: round_flags,
+    } = clocks;
+    ticks.clear();
+    ticks.extend(characters.iter_mut().map(|ch| {
+        let (clock, state) = ch.clock_and_state();
+        Tick::begin(clock, state, dt_seconds)
+    }));
+    order.clear();
+    order.extend(0..n);
+    let mut first_err = None;
+    let mut due = n;
+    loop {
+        // The characters due a frame move to the front, in the caller's order (a stable
+        // partition of the previous round's): step_batch steps that prefix.
+        let mut k = 0;
+        for p in 0..due {
+            if ticks[p].due() {
+                characters.swap(k, p);
+                ticks.swap(k, p);
+                order.swap(k, p);
+                k += 1;
+            }
+        }
+        if k == 0 {
+            break;
+        }
+        due = k;
+        if poses.len() < k * stride {
+            poses.resize(k * stride, 0.0);
+        }
+        round_flags.clear();
+        round_flags.resize(k, StepFlags::NONE);
+        let r = step_batch(
+            scratch,
+            &mut characters[..k],
+            &mut poses[..k * stride],
+            stride,
+            round_flags,
+        );
+        for p in 0..k {
+            let (clock, state) = characters[p].clock_and_state();
+            let f = round_flags[p];
+            if f == StepFlags::NONE {
+                ticks[p].fail(clock, state);
+                continue;
+            }
+            let m = state.layout().pose;
+            clock
+                .tmp
+                .copy_from_slice(&poses[p * stride..p * stride + m]);
+            ticks[p].stepped(clock, f);
+        }
+        if let Err(e) = r {
+            first_err.get_or_insert(e);
+        }
+    }
+    // Back to the caller's order.
+    for p in 0..n {
+        while order[p] != p {
+            let q = order[p];
+            characters.swap(p, q);
+            ticks.swap(p, q);
+            order.swap(p, q);
+        }
+    }
+    let mut failed = 0;
+    for (i, ch) in characters.iter_mut().enumerate() {
+        flags[i] = if ticks[i].failed {
+            failed += 1;
+            StepFlags::NONE
+        } else {
+            let (clock, state) = ch.clock_and_state();
+            let m = state.layout().pose;
+            ticks[i].finish(clock, state, &mut outs[i * stride..i * stride + m])
+        };
+    }
+    match first_err {
+        None => Ok(()),
+        Some(e) if failed == n => Err(e),
+        Some(e) => Err(Error::Partial(format!(
+            "{failed} of {n} characters were not advanced: {e}"
+        ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_accumulates_in_model_frames_and_a_long_gap_steps_one_second() {
+        // 1/64 s at 32 fps is half a frame, exactly.
+        assert_eq!(elapsed(0.0, 1.0 / 64.0, 32.0), 0.5);
+        assert_eq!(elapsed(0.5, 1.0 / 64.0, 32.0), 1.0);
+        assert_eq!(elapsed(0.25, 0.0, 32.0), 0.25);
+        assert_eq!(
+            elapsed(0.5, 32.0 / 32.0, 32.0),
+            32.5,
+            "one second is not a long gap"
+        );
+        assert_eq!(
+            elapsed(0.25, 10.0, 32.0),
+            32.25,
+            "ten seconds step one, the fraction kept"
+        );
+        assert_eq!(
+            elapsed(0.0, 100.0, 29.97).floor(),
+            30.0,
+            "a second is ceil(fps) frames"
+        );
+        assert_eq!(elapsed(0.0, 10.0, 0.5), 1.0, "at least one frame");
+    }
+}
