@@ -34,12 +34,17 @@ def manifold_batch(data: TrainData, rng, takes, B: int, T: int, turn_prob: float
 
 class SamplerBatches:
     """Batches of one style: windows of 10 + L frames, and style clips from other takes. `rng`
-    draws them unless `sample` is given one."""
+    draws them unless `sample` is given one. `per_clip`: windows that read one style clip (the batch
+    has ceil(B / per_clip) clips; window b reads clip b % clips, of another origin than every
+    window reading it)."""
 
     def __init__(self, data: TrainData, takes, rng, cfg: ModelConfig, B: int, clip_frames=STYLE_CLIP_FRAMES,
-                 turn_prob: float = 0.0):
+                 turn_prob: float = 0.0, per_clip: int = 1):
         self.data, self.rng, self.cfg, self.B, self.clip_frames = data, rng, cfg, B, clip_frames
         self.turn_prob = turn_prob  # share of windows turned after the context (augment.turn_warp)
+        if per_clip < 1:
+            raise SystemExit(f"windows per style clip: {per_clip} is not a positive number")
+        self.clips = -(-B // per_clip)
         styles = data.prep.take_style[takes]
         self.by_style = {int(s): takes[styles == s] for s in np.unique(styles)}
         # style clips may come from any take of the style, of any split the style's training uses
@@ -62,8 +67,9 @@ class SamplerBatches:
         # style clips: other takes of the style where possible, the same length for the batch
         Ls = min(self.clip_frames, int(d.prep.take_length[takes].max()))
         clips = []
-        for b in range(self.B):
-            cand = takes[(d.prep.take_length[takes] >= Ls) & (d.prep.take_origin[takes] != d.prep.take_origin[t[b]])]
+        for b in range(self.clips):
+            readers = d.prep.take_origin[t[b::self.clips]]
+            cand = takes[(d.prep.take_length[takes] >= Ls) & ~np.isin(d.prep.take_origin[takes], readers)]
             if len(cand) == 0:
                 cand = takes[d.prep.take_length[takes] >= Ls]
             ct = int(rng.choice(cand))

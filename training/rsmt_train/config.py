@@ -125,6 +125,8 @@ class StageConfig:
     est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label
     val_frames: int = 0  # sampler: transition length of the validation batches
     val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)
+    clip_windows: int = 1  # sampler: training windows that read one style clip (the style encoder runs
+    # once per clip; validation windows read one each)
     turn_prob: float = 0.0  # manifold, sampler: share of training windows bent into turns
     # (rsmt_train.augment; validation windows stay the data's)
     bf16: bool = False  # the validation loss holds under bf16 autocast (training/RESULTS.md, "Training
@@ -159,5 +161,6 @@ STAGE_CONFIGS = {
                            log_every=25, losses={"pos": 1.0, "rot": 1.0, "last_pos": 1.0, "last_rot": 0.5,
                                                  "phase_hat": 0.5, "amp": 0.5, "freq": 0.5, "phase": 0.5,
                                                  "foot": 0.01},
-                           length_ramp=Fraction(1, 10), est_prob=0.5, val_frames=40, val_seed=99),
+                           length_ramp=Fraction(1, 10), short_frames=40, long_from=Fraction(4, 5), clip_windows=4,
+                           est_prob=0.5, val_frames=40, val_seed=99),
 }

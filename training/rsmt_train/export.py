@@ -221,7 +221,7 @@ def bundle_from_run(run_dir: Path, cfg: ModelConfig | None, f16: bool = False):
             st = load_checkpoint(ck)
             steps[s] = st["step"]
             if st["history"]:
-                losses[s] = {k: round(v, 5) for k, v in st["history"][-1].items() if k not in ("step", "time")}
+                losses[s] = {k: round(v, 5) for k, v in st["history"][-1].items() if k not in ("step", "time", "cpu")}
     provenance = {"init": "trained", "run": str(run_dir), "config": run_cfg.name, "config_values": run_cfg.to_dict(),
                   "data": dmeta["dataset"], "files": dmeta["files"], "heldout": dmeta.get("heldout", ""),
                   "data_fingerprint": dmeta.get("fingerprint", ""), "steps": steps, "losses": losses,

@@ -133,6 +133,9 @@ def sampler_rollout(model, geo, tables, batch, est_prob=SAMPLER.est_prob, noise=
     enc_t, sty_t, lam_t = tables
     if caches is None:
         caches = S.encode_style(clip)
+        if clip.shape[0] != B:  # fewer clips than windows: window b reads clip b % clips
+            idx = torch.arange(B, device=dev) % clip.shape[0]
+            caches = [c[idx] for c in caches]
     else:
         caches = [c.expand(B, *c.shape[1:]) for c in caches]
     reads = (None, None)

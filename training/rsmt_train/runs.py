@@ -249,7 +249,7 @@ def plot_losses(run: Run, stage: str, history: list):
     steps = [h["step"] for h in history]
     fig, ax = plt.subplots(figsize=(7, 4))
     for key in history[-1]:
-        if key in ("step", "time", "lr"):
+        if key in ("step", "time", "cpu", "lr"):
             continue
         ax.plot(steps, [h.get(key, np.nan) for h in history], label=key)
     ax.set_yscale("log")
@@ -362,7 +362,7 @@ class Trainer:
         `self.batch` windows ("loss" the total); val_fn() -> validation losses (rank 0 only)."""
         steps, procs = self.hp.steps, self.procs
         last_ck = time.time()
-        t0 = time.time()
+        t0, c0 = time.time(), time.process_time()
         acc = {}
         self.say(f"{self.stage}: {procs.world} process(es) x {len(self.streams)} stream(s) x {self.batch} windows, "
                  f"{procs.device}, {self.precision}")
@@ -382,7 +382,10 @@ class Trainer:
             bar.update(1)
             if self.step % self.hp.log_every == 0 or self.step == steps:
                 rec = {"step": self.step, "time": round(time.time() - t0, 1)}
-                rec.update(procs.mean({k: float(torch.stack(v).mean()) for k, v in acc.items()}))
+                # cpu: this process's CPU seconds since the start, summed over the processes
+                rec.update(procs.mean({"cpu": (time.process_time() - c0) * procs.world,
+                                       **{k: float(torch.stack(v).mean()) for k, v in acc.items()}}))
+                rec["cpu"] = round(rec["cpu"], 1)
                 acc = {}
                 if procs.main:
                     if val_fn is not None:

@@ -169,7 +169,8 @@ def stage_sampler(model: Model, data: TrainData, run: Run, hp: StageConfig, seed
     for prm in model.manifold.parameters():
         prm.requires_grad_(False)  # the sampler's decoder is the manifold's, frozen
     trainer = Trainer(run, "sampler", model, model.sampler, hp, seed + hp.seed, loop)
-    train_b = SamplerBatches(data, data.train_takes, None, cfg, trainer.batch, turn_prob=hp.turn_prob)
+    train_b = SamplerBatches(data, data.train_takes, None, cfg, trainer.batch, turn_prob=hp.turn_prob,
+                             per_clip=hp.clip_windows)
     val_b = SamplerBatches(data, data.val_takes, np.random.default_rng(hp.val_seed), cfg, trainer.batch)
 
     def step_fn(step, stream):

@@ -44,7 +44,7 @@ STAGE_FUNCTIONS = {"phase": stage_phase, "phase-estimator": stage_phase_estimato
 
 def stage_config(stage: str, steps: int, batch: int, lr: float, schedule: str, length_ramp: int | None,
                  turn_prob: float = 0.0, manifold_frames: int = 0, short_frames: int | None = None,
-                 long_from: float | None = None) -> StageConfig:
+                 long_from: float | None = None, clip_windows: int = 0) -> StageConfig:
     """The stage's hyperparameters with the command line's (0 or None: the stage's own;
     `long_from` a share of the steps, or a step when > 1)."""
     hp = STAGE_CONFIGS[stage]
@@ -62,6 +62,8 @@ def stage_config(stage: str, steps: int, batch: int, lr: float, schedule: str, l
             hp = replace(hp, short_frames=short_frames)
         if long_from is not None:
             hp = replace(hp, long_from=int(long_from) if long_from > 1 else Fraction(long_from).limit_denominator(1000))
+        if clip_windows:
+            hp = replace(hp, clip_windows=clip_windows)
     return hp
 
 
@@ -91,6 +93,8 @@ def main(argv=None):
     ap.add_argument("--long-from", type=float, default=None,
                     help="sampler: where the final stretch over the whole transition range starts (a share of "
                     "--steps, or a step number when > 1)")
+    ap.add_argument("--clip-windows", type=int, default=0,
+                    help="sampler: training windows that read one style clip (0 = the stage default)")
     ap.add_argument("--turn-prob", type=float, default=0.0,
                     help="manifold, sampler: share of training windows bent into turns (rsmt_train.augment; 0: none)")
     ap.add_argument("--manifold-frames", type=int, default=0,
@@ -152,7 +156,8 @@ def main(argv=None):
         parallel.stop(procs)
         return 0
     hp = stage_config(args.stage, args.steps, args.batch, args.lr, args.schedule, args.length_ramp,
-                      args.turn_prob, args.manifold_frames, args.short_frames, args.long_from)
+                      args.turn_prob, args.manifold_frames, args.short_frames, args.long_from,
+                      args.clip_windows)
     loop = Loop(checkpoint_every=args.checkpoint_every, procs=procs, streams=args.streams, precision=args.precision,
                 deadline=t0 + 60 * args.minutes if args.minutes > 0 else None, part_mib=args.checkpoint_mib,
                 resume_from=args.resume_from)

@@ -43,5 +43,5 @@ LAUNCH=($PY -m rsmt_train.train)
 [ "${NPROC:-1}" -le 1 ] || LAUNCH=($PY -m torch.distributed.run --standalone --nproc_per_node "$NPROC" -m rsmt_train.train)
 "${LAUNCH[@]}" sampler --config "$CONFIG" --run-dir "$RUN" "${DATA[@]}" --device "$DEVICE" --minutes "$MINUTES" \
   --checkpoint-mib "${CHECKPOINT_MIB:-16}" --steps "${SAMPLER_STEPS:-1000000}" --lr "${LR:-3e-4}" \
-  --schedule campaign --length-ramp 1 --turn-prob "${TURN_PROB:-0.3}" "${START[@]}" "$@"
+  --schedule campaign --length-ramp 1 --short-frames 0 --turn-prob "${TURN_PROB:-0.3}" "${START[@]}" "$@"
 $PY -m rsmt_train.export --config "$CONFIG" --run "$RUN" --f16 --out "$OUT"

@@ -116,6 +116,23 @@ def test_the_command_line_overrides_the_stage_hyperparameters():
     assert STAGE_CONFIGS["sampler"].length_ramp == Fraction(1, 10)
 
 
+def test_transition_lengths_stay_short_until_the_final_stretch():
+    """The sampler's default schedule: at most 40 frames (the bound ramping from 20) until 4/5 of
+    the steps, then the whole 10..80 range; the campaign's (--length-ramp 1 --short-frames 0) has
+    the whole range from the first step. A step's length is the same however often it is drawn."""
+    from rsmt_train.config import COMPACT
+    from rsmt_train.stages import transition_frames
+    from rsmt_train.train import stage_config
+
+    hp = stage_config("sampler", 1000, 0, 0.0, "linear", None)
+    lengths = np.array([transition_frames(hp, COMPACT, 3, s) for s in range(1000)])
+    assert lengths[:800].max() == 40 and lengths[:800].min() == 10 and lengths[:5].max() <= 22
+    assert lengths[800:].max() > 70 and lengths[800:].min() < 15
+    assert transition_frames(hp, COMPACT, 3, 123) == lengths[123]
+    hp = stage_config("sampler", 1000, 0, 0.0, "campaign", 1, short_frames=0)
+    assert max(transition_frames(hp, COMPACT, 3, s) for s in range(200)) > 70
+
+
 def test_a_stage_resumes_from_its_checkpoint(synthetic_data, tmp_path):
     torch.set_num_threads(1)
     run = tmp_path / "run"
@@ -377,3 +394,30 @@ def test_gpu_train_sh_trains_for_its_minutes_and_exports(trained_run, trained_bu
     assert ck["step"] > first and not ck["done"]
     assert json.loads((gpu_run / "data.json").read_text())["pack"] == str(pack.resolve())
     assert check(out, run=gpu_run)
+
+
+def test_windows_that_share_a_style_clip(trained_run, synthetic_data):
+    """--clip-windows 4: a batch of 8 windows draws 2 style clips, and the roll-out reads them as it
+    reads the same clips given once per window (window b reads clip b % 2)."""
+    from rsmt_train.batches import SamplerBatches
+    from rsmt_train.losses import LossGeometry, sampler_rollout, tta_tables
+    from rsmt_train.runs import load_run_model
+    from rsmt_train.train_data import load_data, load_labels
+
+    run, _ = trained_run
+    data = load_data("style100", synthetic_data, run.parent / "cache")
+    load_labels(data, run)
+    model = load_run_model(run)
+    shared = SamplerBatches(data, data.train_takes, np.random.default_rng(4), model.cfg, 8, per_clip=4)
+    batch = shared.sample(12)
+    p, r6, lab, ctx, clip, L, starts = batch
+    assert clip.shape[0] == 2
+    with pytest.raises(SystemExit, match="windows per style clip"):
+        SamplerBatches(data, data.train_takes, None, model.cfg, 8, per_clip=0)
+    geo, tables = LossGeometry(data.skel), tta_tables(model.cfg, model.cfg.max_frames + 10)
+    each = (p, r6, lab, ctx, clip[torch.arange(8) % 2], L, starts)
+    a = sampler_rollout(model, geo, tables, batch, est_prob=0.0, noise=False)
+    b = sampler_rollout(model, geo, tables, each, est_prob=0.0, noise=False)
+    assert torch.allclose(a["loss"], b["loss"], rtol=1e-6), (float(a["loss"]), float(b["loss"]))
+    one = SamplerBatches(data, data.train_takes, np.random.default_rng(4), model.cfg, 8).sample(12)
+    assert one[4].shape[0] == 8
