@@ -421,3 +421,38 @@ def test_windows_that_share_a_style_clip(trained_run, synthetic_data):
     assert torch.allclose(a["loss"], b["loss"], rtol=1e-6), (float(a["loss"]), float(b["loss"]))
     one = SamplerBatches(data, data.train_takes, np.random.default_rng(4), model.cfg, 8).sample(12)
     assert one[4].shape[0] == 8
+
+
+def test_the_attention_tape_gives_the_gradients_of_the_plain_read():
+    """attention.AttentionTape over a 6-frame roll-out (each frame's query depends on the last
+    read) against nets.attend: the same outputs and, in float64, the same gradients for the
+    caches' inputs and the queries' source, to rounding."""
+    from rsmt_train.attention import AttentionTape
+    from rsmt_train.nets import attend
+
+    g = torch.Generator().manual_seed(0)
+    N, T, d = 3, 7, 5
+    src = [torch.randn(N, T, d, generator=g, dtype=torch.float64, requires_grad=True) for _ in range(2)]
+    q0 = torch.randn(N, d, generator=g, dtype=torch.float64, requires_grad=True)
+    mix = torch.randn(d, d, generator=g, dtype=torch.float64)
+    w = torch.randn(6, N, d, generator=g, dtype=torch.float64)
+
+    def rollout(tape):
+        keys, values = 2.0 * src[0], src[1].tanh()
+        read = attend
+        if tape is not None:
+            keys, values = tape.caches(keys, values)
+            read = tape.read
+        q, loss = q0, 0.0
+        for t in range(6):
+            o = read(q, keys, values)
+            loss = loss + (w[t] * o).sum()
+            q = torch.tanh(o @ mix) + q
+        return loss
+
+    grads = []
+    for tape in (None, AttentionTape()):
+        loss = rollout(tape)
+        grads.append((loss.detach(), *torch.autograd.grad(loss, [*src, q0])))
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, rtol=1e-12, atol=1e-12), float((a - b).abs().max())
