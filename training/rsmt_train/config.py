@@ -103,8 +103,8 @@ GRAD_CLIP = 1.0  # gradient norm clipped to this before each step
 @dataclass(frozen=True)
 class StageConfig:
     """One stage's hyperparameters. `train --steps/--batch` override `steps`/`batch`; the sampler's
-    `--lr`, `--schedule campaign` and `--length-ramp` override `lr`, `decay_from` (None) and
-    `length_ramp`; the manifold's `--lr` and `--manifold-frames` its `lr` and `window`, and
+    `--lr`, `--schedule campaign`, `--length-ramp`, `--short-frames` and `--long-from` override `lr`,
+    `decay_from` (None), `length_ramp`, `short_frames` and `long_from`; the manifold's `--lr` and `--manifold-frames` its `lr` and `window`, and
     `--turn-prob` both stages' `turn_prob`. A point in training is a Fraction of `steps` or a number of steps (`at`)."""
 
     steps: int  # optimiser steps in all
@@ -120,11 +120,17 @@ class StageConfig:
     foot_from: Fraction | int = 0  # manifold: the foot-contact loss counts after this point
     length_ramp: Fraction | int = 0  # sampler: the transition-length bound grows from 2·min_frames to
     # max_frames over this many steps (as the RSMT paper's sampler training)
+    short_frames: int = 0  # sampler: until `long_from` the bound is at most this many frames (0: no
+    long_from: Fraction | int = 0  # short phase); the final stretch trains the whole range
     est_prob: float = 0.0  # sampler: chance that a window starts from the estimated phase, not its label
     val_frames: int = 0  # sampler: transition length of the validation batches
     val_seed: int | None = None  # sampler: validation batches from their own RNG (None: the stage's)
+    clip_windows: int = 1  # sampler: training windows that read one style clip (the style encoder runs
+    # once per clip; validation windows read one each)
     turn_prob: float = 0.0  # manifold, sampler: share of training windows bent into turns
     # (rsmt_train.augment; validation windows stay the data's)
+    bf16: bool = False  # the validation loss holds under bf16 autocast (training/RESULTS.md, "Training
+    # speed"), so `--precision auto` trains in bf16 where the device computes it natively
 
     def at(self, point: Fraction | int) -> int:
         """A point in training as a step number."""
@@ -155,5 +161,6 @@ STAGE_CONFIGS = {
                            log_every=25, losses={"pos": 1.0, "rot": 1.0, "last_pos": 1.0, "last_rot": 0.5,
                                                  "phase_hat": 0.5, "amp": 0.5, "freq": 0.5, "phase": 0.5,
                                                  "foot": 0.01},
-                           length_ramp=Fraction(1, 10), est_prob=0.5, val_frames=40, val_seed=99),
+                           length_ramp=Fraction(1, 10), short_frames=40, long_from=Fraction(4, 5), clip_windows=4,
+                           est_prob=0.5, val_frames=40, val_seed=99),
 }

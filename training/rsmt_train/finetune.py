@@ -125,7 +125,7 @@ def bundle_phase_vector(bundle):
 
     def phase_vector(x):
         out = dict(zip([o.name for o in sess.get_outputs()],
-                       sess.run(None, {"window": np.ascontiguousarray(x.numpy(), dtype=np.float32)})))
+                       sess.run(None, {"window": np.ascontiguousarray(x.cpu().numpy(), dtype=np.float32)})))
         return out["phase"], out["amplitude"]
     return phase_vector
 

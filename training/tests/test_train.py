@@ -116,6 +116,23 @@ def test_the_command_line_overrides_the_stage_hyperparameters():
     assert STAGE_CONFIGS["sampler"].length_ramp == Fraction(1, 10)
 
 
+def test_transition_lengths_stay_short_until_the_final_stretch():
+    """The sampler's default schedule: at most 40 frames (the bound ramping from 20) until 4/5 of
+    the steps, then the whole 10..80 range; the campaign's (--length-ramp 1 --short-frames 0) has
+    the whole range from the first step. A step's length is the same however often it is drawn."""
+    from rsmt_train.config import COMPACT
+    from rsmt_train.stages import transition_frames
+    from rsmt_train.train import stage_config
+
+    hp = stage_config("sampler", 1000, 0, 0.0, "linear", None)
+    lengths = np.array([transition_frames(hp, COMPACT, 3, s) for s in range(1000)])
+    assert lengths[:800].max() == 40 and lengths[:800].min() == 10 and lengths[:5].max() <= 22
+    assert lengths[800:].max() > 70 and lengths[800:].min() < 15
+    assert transition_frames(hp, COMPACT, 3, 123) == lengths[123]
+    hp = stage_config("sampler", 1000, 0, 0.0, "campaign", 1, short_frames=0)
+    assert max(transition_frames(hp, COMPACT, 3, s) for s in range(200)) > 70
+
+
 def test_a_stage_resumes_from_its_checkpoint(synthetic_data, tmp_path):
     torch.set_num_threads(1)
     run = tmp_path / "run"
@@ -284,3 +301,193 @@ def test_drift_measures_local_rotation_error(trained_run, synthetic_data):
     assert r["frames"] == 10 and len(r["median_deg_by_frame"]["Hips"]) == 10
     assert r["median_deg_last"]["Hips"] == pytest.approx(0.0, abs=1e-3)  # the hip rotation is given
     assert all(0.0 <= v <= 180.0 for v in r["median_deg_last"].values())
+
+
+# --- processes: torchrun, streams, resume -----------------------------------------------------------
+
+def sampler_run(trained_run, path):
+    """A run directory holding `trained_run`'s data records, labels and manifold: the sampler's start."""
+    import shutil
+
+    run, _ = trained_run
+    path.mkdir(parents=True)
+    for f in ("config.json", "data.json", "labels.npz", "phase.pt", "phase-estimator.pt", "manifold.pt"):
+        shutil.copyfile(run / f, path / f)
+    return path
+
+
+def train_sampler(trained_run, run, data, steps, batch, procs=1, extra=()):
+    """`train sampler` for `steps` steps at `batch` windows per process, in `procs` gloo processes,
+    on the preprocessing cache of `trained_run`; returns the checkpoint."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import rsmt_train
+
+    args = ["-m", "rsmt_train.train", "sampler", "--config", "tiny", "--dataset", "style100", "--data", str(data),
+            "--run-dir", str(run), "--cache", str(trained_run[0].parent / "cache"), "--steps", str(steps), "--batch", str(batch),
+            "--checkpoint-every", "1e9", *extra]
+    if procs > 1:
+        args = ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(procs), *args]
+    env = dict(os.environ, OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(Path(rsmt_train.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, *args], env=env, cwd=run.parent, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    from rsmt_train.runs import load_checkpoint
+
+    return load_checkpoint(run / "sampler.pt")
+
+
+def sampler_weights(ck):
+    """The sampler's trained weights (not its decoder, not the style input statistics) as one vector."""
+    return torch.cat([v.flatten().float() for k, v in ck["model"].items() if k.startswith("sampler.")
+                      and not k.startswith("sampler.decoder.") and not k.endswith((".mean", ".std"))])
+
+
+def test_two_processes_take_the_steps_of_one_process_with_two_streams(trained_run, synthetic_data, tmp_path):
+    """20 steps of 2 gloo processes at batch 4 against one process at batch 8 drawn as two streams
+    (the same windows, noise and order). They may differ only by rounding: an all-reduce may sum
+    the two gradients in another order than one process accumulating them (on this machine they
+    agree to the bit), and Adam's normalisation lets such differences grow over the steps; 1e-3 of
+    the distance the weights travelled leaves room for that. Other windows (one stream at batch 8)
+    move the weights elsewhere, by about half that distance."""
+    from rsmt_train.runs import load_checkpoint
+
+    start = sampler_weights(load_checkpoint(trained_run[0] / "manifold.pt"))
+    two = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "two"), synthetic_data, 20, 4, procs=2))
+    one = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "one"), synthetic_data, 20, 8,
+                                        extra=["--streams", "2"]))
+    other = sampler_weights(train_sampler(trained_run, sampler_run(trained_run, tmp_path / "other"), synthetic_data, 20, 8))
+    travelled = float((one - start).norm())
+    assert travelled > 0
+    assert float((two - one).norm()) < 1e-3 * travelled, (float((two - one).norm()), travelled)
+    assert float((other - one).norm()) > 0.1 * travelled
+
+
+def test_a_checkpoint_resumes_across_process_counts(trained_run, synthetic_data, tmp_path):
+    """The campaign's settings, stopped and resumed at steps 10 and 15: 2 processes, then one (two
+    streams), then 2 again, against one process (two streams) throughout. Every resume continues
+    where the checkpoint stopped, in the same format, and both end at the same weights (a step
+    draws from (seed, stream, step), not from an RNG's state; the tolerance is the test's above)."""
+    from rsmt_train.runs import load_checkpoint
+
+    start = sampler_weights(load_checkpoint(trained_run[0] / "manifold.pt"))
+    campaign = ("--schedule", "campaign", "--length-ramp", "1", "--turn-prob", "0.3")
+    runs = {}
+    for name, legs in (("mixed", ((10, 2), (15, 1), (20, 2))), ("one", ((10, 1), (15, 1), (20, 1)))):
+        run = sampler_run(trained_run, tmp_path / name)
+        for steps, procs in legs:
+            streams = () if procs == 2 else ("--streams", "2")
+            ck = train_sampler(trained_run, run, synthetic_data, steps, 8 // procs, procs, (*campaign, *streams))
+            assert ck["step"] == steps and ck["done"] and ck["history"][-1]["step"] == steps
+            assert set(ck) == {"model", "opt", "step", "history", "done", "config"}
+        log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+        assert [r["step"] for r in log if r["stage"] == "sampler"] == [10, 15, 20]
+        runs[name] = sampler_weights(ck)
+    travelled = float((runs["one"] - start).norm())
+    assert float((runs["mixed"] - runs["one"]).norm()) < 1e-3 * travelled
+
+
+@pytest.mark.parametrize("start", ["checkpoint", "bundle"])
+def test_gpu_train_sh_trains_for_its_minutes_and_exports(trained_run, trained_bundle, synthetic_data, tmp_path, start):
+    """training/scripts/gpu_train.sh on the CPU with a 30-second budget, from a data pack: it
+    resumes the run's sampler checkpoint (or starts from its bundle), stops at the deadline with a
+    checkpoint split into parts of at most CHECKPOINT_MIB, and exports a bundle that checks."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import rsmt_train
+    from rsmt_train.check import check
+    from rsmt_train.pack import main as pack_main
+    from rsmt_train.runs import load_checkpoint
+
+    run, _ = trained_run
+    pack = tmp_path / "synthetic.pack.npz"
+    assert pack_main(["--dataset", "style100", "--data", str(synthetic_data), "--cache", str(run.parent / "cache"),
+                      "--run", str(run), "--out", str(pack)]) == 0
+    out, gpu_run = tmp_path / "gpu.rsmt", tmp_path / "gpu"
+    script = Path(rsmt_train.__file__).parents[1] / "scripts" / "gpu_train.sh"
+    source = run / "sampler.pt" if start == "checkpoint" else trained_bundle
+    env = dict(os.environ, PY=sys.executable, OMP_NUM_THREADS="1", CHECKPOINT_MIB="0.25",
+               PYTHONPATH=os.pathsep.join([str(Path(rsmt_train.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]))
+    res = subprocess.run(["bash", str(script), "--minutes", "0.5", "--from", str(source), "--device", "cpu",
+                          "--cache", str(pack), "--run", str(gpu_run), "--out", str(out), "--config", "tiny", "--",
+                          "--dataset", "style100", "--batch", "8"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "sampler: stopped at step" in res.stdout
+    assert not (gpu_run / "sampler.pt").exists()
+    index = json.loads((gpu_run / "sampler.pt.parts").read_text())
+    assert len(index["parts"]) >= 2
+    assert all((gpu_run / p).stat().st_size <= 0.25 * 2**20 for p in index["parts"])
+    ck = load_checkpoint(gpu_run / "sampler.pt.parts")
+    first = load_checkpoint(run / "sampler.pt")["step"] if start == "checkpoint" else 0
+    assert ck["step"] > first and not ck["done"]
+    assert json.loads((gpu_run / "data.json").read_text())["pack"] == str(pack.resolve())
+    assert check(out, run=gpu_run)
+
+
+def test_windows_that_share_a_style_clip(trained_run, synthetic_data):
+    """--clip-windows 4: a batch of 8 windows draws 2 style clips, and the roll-out reads them as it
+    reads the same clips given once per window (window b reads clip b % 2)."""
+    from rsmt_train.batches import SamplerBatches
+    from rsmt_train.losses import LossGeometry, sampler_rollout, tta_tables
+    from rsmt_train.runs import load_run_model
+    from rsmt_train.train_data import load_data, load_labels
+
+    run, _ = trained_run
+    data = load_data("style100", synthetic_data, run.parent / "cache")
+    load_labels(data, run)
+    model = load_run_model(run)
+    shared = SamplerBatches(data, data.train_takes, np.random.default_rng(4), model.cfg, 8, per_clip=4)
+    batch = shared.sample(12)
+    p, r6, lab, ctx, clip, L, starts = batch
+    assert clip.shape[0] == 2
+    with pytest.raises(SystemExit, match="windows per style clip"):
+        SamplerBatches(data, data.train_takes, None, model.cfg, 8, per_clip=0)
+    geo, tables = LossGeometry(data.skel), tta_tables(model.cfg, model.cfg.max_frames + 10)
+    each = (p, r6, lab, ctx, clip[torch.arange(8) % 2], L, starts)
+    a = sampler_rollout(model, geo, tables, batch, est_prob=0.0, noise=False)
+    b = sampler_rollout(model, geo, tables, each, est_prob=0.0, noise=False)
+    assert torch.allclose(a["loss"], b["loss"], rtol=1e-6), (float(a["loss"]), float(b["loss"]))
+    one = SamplerBatches(data, data.train_takes, np.random.default_rng(4), model.cfg, 8).sample(12)
+    assert one[4].shape[0] == 8
+
+
+def test_the_attention_tape_gives_the_gradients_of_the_plain_read():
+    """attention.AttentionTape over a 6-frame roll-out (each frame's query depends on the last
+    read) against nets.attend: the same outputs and, in float64, the same gradients for the
+    caches' inputs and the queries' source, to rounding."""
+    from rsmt_train.attention import AttentionTape
+    from rsmt_train.nets import attend
+
+    g = torch.Generator().manual_seed(0)
+    N, T, d = 3, 7, 5
+    src = [torch.randn(N, T, d, generator=g, dtype=torch.float64, requires_grad=True) for _ in range(2)]
+    q0 = torch.randn(N, d, generator=g, dtype=torch.float64, requires_grad=True)
+    mix = torch.randn(d, d, generator=g, dtype=torch.float64)
+    w = torch.randn(6, N, d, generator=g, dtype=torch.float64)
+
+    def rollout(tape):
+        keys, values = 2.0 * src[0], src[1].tanh()
+        read = attend
+        if tape is not None:
+            keys, values = tape.caches(keys, values)
+            read = tape.read
+        q, loss = q0, 0.0
+        for t in range(6):
+            o = read(q, keys, values)
+            loss = loss + (w[t] * o).sum()
+            q = torch.tanh(o @ mix) + q
+        return loss
+
+    grads = []
+    for tape in (None, AttentionTape()):
+        loss = rollout(tape)
+        grads.append((loss.detach(), *torch.autograd.grad(loss, [*src, q0])))
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, rtol=1e-12, atol=1e-12), float((a - b).abs().max())
