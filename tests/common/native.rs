@@ -18,6 +18,18 @@ pub fn lib_dir() -> Option<PathBuf> {
         .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file())
 }
 
+/// Linker flags that make a test program load librsmt from `lib` and nowhere else. The rpath is
+/// written as DT_RPATH on Linux (`--disable-new-dtags`), which the loader consults before
+/// LD_LIBRARY_PATH: cargo puts target/debug ahead of deps/ there, and a library left in
+/// target/debug by an older `cargo build` must not shadow the one this test run built.
+pub fn rpath_args(lib: &Path) -> Vec<String> {
+    let mut args = vec![format!("-Wl,-rpath,{}", lib.display())];
+    if cfg!(target_os = "linux") {
+        args.push("-Wl,--disable-new-dtags".into());
+    }
+    args
+}
+
 /// Runs `cmd`; returns whether it succeeded and its stdout followed by its stderr.
 #[track_caller]
 pub fn output(cmd: &mut Command, what: &str) -> (bool, String) {

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::native::{self, lib_dir, output, root, valgrind_requested};
+use crate::common::native::{self, lib_dir, output, root, rpath_args, valgrind_requested};
 
 fn compiler() -> cc::Tool {
     let target = env!("RSMT_TARGET");
@@ -37,7 +37,7 @@ fn build_with(src: &Path, exe: &Path, lib: &Path, flags: &[&str]) {
         .arg(format!("-L{}", lib.display()))
         .arg("-lrsmt")
         .arg("-lm")
-        .arg(format!("-Wl,-rpath,{}", lib.display()));
+        .args(rpath_args(lib));
     let (ok, text) = output(&mut cmd, "compiling");
     assert!(ok, "compiling {} failed:\n{text}", src.display());
 }

@@ -16,7 +16,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::native::{self, lib_dir, output, root, valgrind_requested};
+use crate::common::native::{self, lib_dir, output, root, rpath_args, valgrind_requested};
 
 fn cxx() -> String {
     std::env::var("CXX").unwrap_or_else(|_| "g++".to_string())
@@ -54,7 +54,7 @@ fn build(source: &str, exe: &Path, lib: &Path, flags: &[&str]) {
         .arg(exe)
         .arg(format!("-L{}", lib.display()))
         .arg("-lrsmt")
-        .arg(format!("-Wl,-rpath,{}", lib.display()));
+        .args(rpath_args(lib));
     let (ok, text) = output(&mut cmd, "compiling");
     assert!(ok, "compiling {source} with {flags:?} failed:\n{text}");
 }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::native::{self, root};
+use crate::common::native::{self, lib_dir, root, rpath_args};
 
 const GENERATED: &str = env!("RSMT_GENERATED_HEADER");
 
@@ -112,20 +112,8 @@ fn header_compiles_as_c11_and_cpp17() {
 /// numbers the header promises against what the library does.
 #[test]
 fn c_program_agrees_with_the_library() {
-    let exe_dir = std::env::current_exe()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .to_path_buf();
-    // `cargo test` leaves the cdylib in deps/ (next to this test); `cargo build` copies it up.
-    let lib_dir = [exe_dir.clone(), exe_dir.parent().unwrap().to_path_buf()]
-        .into_iter()
-        .find(|d| d.join("librsmt.so").is_file() || d.join("librsmt.dylib").is_file());
-    let Some(lib_dir) = lib_dir else {
-        eprintln!(
-            "SKIPPED: no librsmt shared library next to {}",
-            exe_dir.display()
-        );
+    let Some(lib_dir) = lib_dir() else {
+        eprintln!("SKIPPED: no librsmt shared library next to this test binary");
         return;
     };
     let fixture = root().join("tests/fixtures/tiny.rsmt");
@@ -188,7 +176,7 @@ int main(void) {{
         .arg(&exe)
         .arg(format!("-L{}", lib_dir.display()))
         .arg("-lrsmt")
-        .arg(format!("-Wl,-rpath,{}", lib_dir.display()));
+        .args(rpath_args(&lib_dir));
     run(&mut cmd, "building the C ABI check");
     let out = run(&mut Command::new(&exe), "running the C ABI check");
     assert!(out.contains("c abi check passed"), "{out}");
