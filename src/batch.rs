@@ -22,11 +22,12 @@
 
 use std::sync::{Arc, Weak};
 
-use crate::character::state::{StepFlags, Transition};
+use crate::character::state::{CharacterState, StepFlags, Transition};
 use crate::error::{Error, Result};
 use crate::features::{CONTEXT, Layout, TtaTable, WARMUP, noise_lambda, scaled_noise};
 use crate::model::Model;
 use crate::nets::{Graph, GraphState, Sizes, io};
+use crate::parts::{PartKey, Parts, Work};
 use crate::style::Style;
 use sealed::HasState;
 
@@ -45,6 +46,15 @@ pub(crate) mod sealed {
     pub trait HasState {
         fn state(&self) -> &CharacterState;
         fn state_mut(&mut self) -> &mut CharacterState;
+    }
+
+    impl<T: HasState + ?Sized> HasState for &mut T {
+        fn state(&self) -> &CharacterState {
+            (**self).state()
+        }
+        fn state_mut(&mut self) -> &mut CharacterState {
+            (**self).state_mut()
+        }
     }
 }
 
@@ -288,7 +298,7 @@ fn style_of<C: HasState>(ch: &C) -> &Arc<Style> {
 /// [`split_rows`] by style, then grows `runners` to one shared-plan state per group; returns
 /// the number of groups.
 fn split_runs<C: HasState>(
-    chars: &[&mut C],
+    chars: &[C],
     from: &[usize],
     shared_plan: Option<&Graph>,
     styles: &mut Vec<(usize, usize)>,
@@ -297,7 +307,7 @@ fn split_runs<C: HasState>(
     runners: &mut Vec<Runner>,
 ) -> Result<usize> {
     let groups = split_rows(
-        |i| Arc::as_ptr(style_of(&*chars[i])) as usize,
+        |i| Arc::as_ptr(style_of(&chars[i])) as usize,
         from,
         shared_plan.is_some(),
         styles,
@@ -357,6 +367,11 @@ pub(crate) struct Engine {
 }
 
 impl Engine {
+    /// Whether the engine's model is still alive (engines of dropped models are freed).
+    pub(crate) fn is_live(&self) -> bool {
+        self.model.strong_count() > 0
+    }
+
     pub(crate) fn new(model: &Arc<Model>, rows: usize, separate_warmup: bool) -> Result<Engine> {
         let (nets, layout) = (model.nets(), model.layout());
         let phase_len = crate::bundle::PHASE_CONTEXT_STEPS * layout.pae;
@@ -398,7 +413,7 @@ impl Engine {
     /// this call is as it was before it: plans this call resolved go back to pending.
     pub(crate) fn step_group<C: HasState>(
         &mut self,
-        chars: &mut [&mut C],
+        chars: &mut [C],
         idx: &[usize],
         outs: &mut [f32],
         stride: usize,
@@ -462,7 +477,7 @@ impl Engine {
 
     /// The step runs of `self.active`, split between the plans; their outputs stay in the
     /// runners' states.
-    fn run_steps<C: HasState>(&mut self, chars: &mut [&mut C], style_frames: usize) -> Result<()> {
+    fn run_steps<C: HasState>(&mut self, chars: &mut [C], style_frames: usize) -> Result<()> {
         self.groups = 0;
         let groups = split_runs(
             chars,
@@ -494,7 +509,7 @@ impl Engine {
                     Vel::Given(&transition.vel),
                     &transition.rot,
                     transition.len - transition.k,
-                    style_of(&*chars[i]),
+                    style_of(&chars[i]),
                     ch.model.tta_tables(),
                 )?;
             }
@@ -511,7 +526,7 @@ impl Engine {
     /// for an empty `idx`.
     pub(crate) fn resolve_pending<C: HasState>(
         &mut self,
-        chars: &mut [&mut C],
+        chars: &mut [C],
         idx: &[usize],
     ) -> Result<Option<usize>> {
         let Some(first) = idx.first() else {
@@ -534,7 +549,7 @@ impl Engine {
     }
 
     /// Turns the plans of `self.pend` into transitions: target latents, initial phases, warm-up.
-    fn resolve<C: HasState>(&mut self, chars: &mut [&mut C], style_frames: usize) -> Result<()> {
+    fn resolve<C: HasState>(&mut self, chars: &mut [C], style_frames: usize) -> Result<()> {
         let pending = self.pend.len();
         let (state_len, phase_len) = (self.state_len, self.phase_len);
         if self.target_in.len() < pending * state_len {
@@ -623,7 +638,7 @@ impl Engine {
                         Vel::Diff(prev),
                         rot,
                         tau,
-                        style_of(&*chars[i]),
+                        style_of(&chars[i]),
                         ch.model.tta_tables(),
                     )?;
                 }
@@ -649,14 +664,14 @@ impl Engine {
     }
 }
 
-/// Reusable state of [`step_batch`]: per-(model, T') tract states and buffers. Keep one per
-/// thread that steps batches and pass it to every call. Engines of dropped models are freed
-/// at the next call.
+/// Reusable state of [`step_batch`], [`prepare_batch`] and
+/// [`crate::clock::advance_batch`]: tract states and buffers per part of a batch
+/// ([`crate::parts`]), and the cut's buffers. Keep one per thread that steps batches and pass it
+/// to every call. Engines of dropped models are freed at the next call.
 #[derive(Debug, Default)]
 pub struct BatchScratch {
-    engines: Vec<(usize, Engine)>,
-    order: Vec<usize>,
-    group: Vec<usize>,
+    engines: Vec<(PartKey, Engine)>,
+    pub(crate) parts: Parts,
 }
 
 impl BatchScratch {
@@ -666,25 +681,44 @@ impl BatchScratch {
 
     /// Frees the engines of models that are gone ([`step_batch`] also does at each call).
     pub fn release_dead(&mut self) {
-        self.engines.retain(|(_, e)| e.model.strong_count() > 0);
+        self.engines.retain(|(_, e)| e.is_live());
+    }
+
+    /// The engine of part `key` of `model` (made on first use, sized for `rows`).
+    pub(crate) fn engine(
+        &mut self,
+        model: &Arc<Model>,
+        key: PartKey,
+        rows: usize,
+    ) -> Result<&mut Engine> {
+        let at = match self.engines.iter().position(|(k, _)| *k == key) {
+            Some(p) => p,
+            None => {
+                self.engines.push((key, Engine::new(model, rows, true)?));
+                self.engines.len() - 1
+            }
+        };
+        Ok(&mut self.engines[at].1)
     }
 }
 
-/// Characters of one model and one style length T' step together: (model, T').
-fn group_key<C: HasState>(ch: &C) -> (usize, usize) {
-    let state = ch.state();
-    (
-        Arc::as_ptr(&state.model) as usize,
-        state.style.as_ref().map_or(0, |s| s.style_frames()),
-    )
+/// The cut's view of a character with a style: its group, style and work.
+pub(crate) fn part_info(state: &CharacterState, work: Work) -> crate::parts::Info {
+    let style = state.style.as_ref()?;
+    Some((
+        (Arc::as_ptr(&state.model) as usize, style.style_frames()),
+        Arc::as_ptr(style) as usize,
+        work,
+    ))
 }
 
 /// Steps every character one model frame, as [`crate::character::Character::step`] would one by
 /// one: pose `i` (`10 + 4·J` floats of its model) goes to `outs[i·stride..]`, its flags to
 /// `flags[i]`. `stride` must fit the largest pose; `outs` holds `characters.len() · stride`
-/// floats. Sizes and styles are checked before anything runs. When a group's run fails, its
-/// characters are not advanced (flags 0), the others are, and the call returns
-/// [`Error::Partial`].
+/// floats. Sizes and styles are checked before anything runs. The batch runs in parts
+/// ([`crate::parts`]), one after the other; [`crate::job::BatchJob`] runs the same parts on
+/// other threads and gives the same bits. When a part's run fails, its characters are not
+/// advanced (flags 0), the others are, and the call returns [`Error::Partial`].
 pub fn step_batch<C: Batched>(
     scratch: &mut BatchScratch,
     characters: &mut [&mut C],
@@ -693,23 +727,29 @@ pub fn step_batch<C: Batched>(
     flags: &mut [StepFlags],
 ) -> Result<()> {
     check_batch(characters, outs.len(), stride, flags.len())?;
-    // A group that does not run (its engine could not be made) keeps flags 0.
+    // A part that does not run (its engine could not be made) keeps flags 0.
     flags.fill(StepFlags::NONE);
-    for_each_group(scratch, characters, "stepped", |engine, chars, group| {
-        let r = engine.step_group(chars, group, outs, stride, flags);
-        if r.is_err() {
-            for &i in group {
-                flags[i] = StepFlags::NONE;
+    for_each_part(
+        scratch,
+        characters,
+        |_, s| Work::of_step(s),
+        "stepped",
+        |engine, chars, part| {
+            let r = engine.step_group(chars, part, outs, stride, flags);
+            if r.is_err() {
+                for &i in part {
+                    flags[i] = StepFlags::NONE;
+                }
             }
-        }
-        r
-    })
+            r
+        },
+    )
 }
 
 /// The argument checks of [`step_batch`], given its outputs' lengths: `flags` and `outs` sized
 /// for the characters, `stride` fitting every pose, every character with a style.
 pub(crate) fn check_batch<C: HasState>(
-    characters: &[&mut C],
+    characters: &[C],
     outs: usize,
     stride: usize,
     flags: usize,
@@ -743,85 +783,63 @@ pub(crate) fn check_batch<C: HasState>(
 }
 
 /// Does the work of every pending target among `characters` now, batched as [`step_batch`]
-/// would (one `target` and one `phase` run per group, warm-up batched), so that their next step
-/// costs a steady step ([`crate::character::Character::prepare`] for many). Characters without a
-/// pending target, or without a style, are left alone. When a group's runs fail its targets stay
-/// pending, the other groups' are prepared, and the call returns [`Error::Partial`] (or the
-/// error when every group failed).
+/// would (in its parts: one `target` and one `phase` run per part, warm-up batched), so that
+/// their next step costs a steady step ([`crate::character::Character::prepare`] for many) and
+/// gives the bits [`step_batch`] alone would have. Characters without a pending target, or
+/// without a style, are left alone. When a part's runs fail its targets stay pending, the other
+/// parts' are prepared, and the call returns [`Error::Partial`] (or the error when every part
+/// failed).
 pub fn prepare_batch<C: Batched>(
     scratch: &mut BatchScratch,
     characters: &mut [&mut C],
 ) -> Result<()> {
-    for_each_group(scratch, characters, "prepared", |engine, chars, group| {
-        engine.resolve_pending(chars, group).map(|_| ())
-    })
+    for_each_part(
+        scratch,
+        characters,
+        |_, s| Work::of_step(s),
+        "prepared",
+        |engine, chars, part| engine.resolve_pending(chars, part).map(|_| ()),
+    )
 }
 
-/// Groups `characters` (with a style) by model and style length and runs `f` on each group
-/// with its engine; collects the failures as [`step_batch`] documents.
-fn for_each_group<C: HasState>(
+/// Cuts `characters` (those with a style) into parts by `work` (of each character's index and
+/// state) and runs `f` on each part with
+/// its engine; collects the failures as [`step_batch`] documents. Parts without a starting or
+/// steady character are run too (`f` holds or skips them).
+pub(crate) fn for_each_part<C: HasState>(
     scratch: &mut BatchScratch,
-    characters: &mut [&mut C],
+    characters: &mut [C],
+    work: impl Fn(usize, &CharacterState) -> Work,
     done: &str,
-    mut f: impl FnMut(&mut Engine, &mut [&mut C], &[usize]) -> Result<()>,
+    mut f: impl FnMut(&mut Engine, &mut [C], &[usize]) -> Result<()>,
 ) -> Result<()> {
-    let n = characters.len();
     scratch.release_dead();
-    scratch.order.clear();
-    scratch
-        .order
-        .extend((0..n).filter(|&i| characters[i].state().style.is_some()));
-    scratch
-        .order
-        .sort_unstable_by_key(|&i| (group_key(&*characters[i]), i));
+    let mut parts = std::mem::take(&mut scratch.parts);
+    parts.plan(characters.len(), |i| {
+        let s = characters[i].state();
+        part_info(s, work(i, s))
+    });
     let (mut failed, mut total) = (0usize, 0usize);
     let mut first_err: Option<Error> = None;
-    let mut at = 0;
-    while at < scratch.order.len() {
-        let key = group_key(&*characters[scratch.order[at]]);
-        let mut end = at;
-        while end < scratch.order.len() && group_key(&*characters[scratch.order[end]]) == key {
-            end += 1;
-        }
-        scratch.group.clear();
-        scratch.group.extend_from_slice(&scratch.order[at..end]);
-        let model = &characters[scratch.group[0]].state().model;
-        let r = engine_for(scratch, model, key)
-            .and_then(|pos| f(&mut scratch.engines[pos].1, characters, &scratch.group));
+    for p in &parts.parts {
+        let idx = &parts.order[p.start..p.end];
+        let model = characters[idx[0]].state().model.clone();
+        let r = scratch
+            .engine(&model, p.key, idx.len())
+            .and_then(|engine| f(engine, characters, idx));
         if let Err(e) = r {
-            failed += end - at;
+            failed += idx.len();
             first_err.get_or_insert(e);
         }
-        total += end - at;
-        at = end;
+        total += idx.len();
     }
+    scratch.parts = parts;
     match first_err {
         None => Ok(()),
         Some(e) if failed == total => Err(e),
         Some(e) => Err(Error::Partial(format!(
             "{failed} of {total} characters were not {done}: {e}"
         ))),
-    }
-}
-
-/// The index in `scratch.engines` of the engine for group `key` of `model` (made on first use,
-/// sized for the group in `scratch.group`).
-fn engine_for(
-    scratch: &mut BatchScratch,
-    model: &Arc<Model>,
-    key: (usize, usize),
-) -> Result<usize> {
-    match scratch
-        .engines
-        .iter()
-        .position(|(frames, e)| *frames == key.1 && e.model.as_ptr() as usize == key.0)
-    {
-        Some(p) => Ok(p),
-        None => {
-            let e = Engine::new(model, scratch.group.len(), true)?;
-            scratch.engines.push((key.1, e));
-            Ok(scratch.engines.len() - 1)
-        }
     }
 }
 

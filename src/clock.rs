@@ -32,10 +32,11 @@
 
 use glam::{Quat, Vec3};
 
-use crate::batch::{BatchScratch, Batched, check_batch, step_batch};
+use crate::batch::{BatchScratch, Batched, Engine, check_batch, part_info};
 use crate::character::state::{CharacterState, StepFlags};
 use crate::error::{Error, Result};
 use crate::features::CONTEXT;
+use crate::parts::Work;
 use crate::style::lerp_pose;
 use sealed::HasClock;
 
@@ -53,6 +54,12 @@ pub(crate) mod sealed {
     /// One character's clock and the state it reads and writes.
     pub trait HasClock {
         fn clock_and_state(&mut self) -> (&mut Clock, &mut CharacterState);
+    }
+
+    impl<T: HasClock + ?Sized> HasClock for &mut T {
+        fn clock_and_state(&mut self) -> (&mut Clock, &mut CharacterState) {
+            (**self).clock_and_state()
+        }
     }
 }
 
@@ -158,6 +165,11 @@ impl Tick {
         }
     }
 
+    /// Whether a step of this advance failed (it ended there).
+    pub fn is_failed(&self) -> bool {
+        self.failed
+    }
+
     /// Whether a model frame is due.
     pub fn due(&self) -> bool {
         !self.failed && self.acc >= 1.0
@@ -207,13 +219,13 @@ impl Tick {
 /// demand and kept, so that steady-state calls allocate nothing in rsmt's own code.
 #[derive(Debug, Default)]
 pub struct ClockScratch {
-    /// Per character, by its position in the slice during the call.
+    /// Per character, by its index in the batch.
     ticks: Vec<Tick>,
-    /// The caller's index of the character at each position.
-    order: Vec<usize>,
-    /// One round's poses and flags.
+    /// One round's poses and flags, by index in the batch.
     poses: Vec<f32>,
     flags: Vec<StepFlags>,
+    /// The characters of a part due a frame in the round.
+    due: Vec<usize>,
 }
 
 impl ClockScratch {
@@ -222,14 +234,85 @@ impl ClockScratch {
     }
 }
 
+impl Tick {
+    /// Model frames still due.
+    pub fn frames_due(&self) -> u32 {
+        if self.failed {
+            0
+        } else {
+            self.acc.max(0.0) as u32
+        }
+    }
+}
+
+/// What an advance does for the cut of its batch ([`crate::parts`]): a character due no frame is
+/// idle, the others do what their step does.
+pub(crate) fn advance_work(tick: &Tick, state: &CharacterState) -> Work {
+    if tick.frames_due() == 0 {
+        Work::Idle
+    } else {
+        Work::of_step(state)
+    }
+}
+
+/// Advances the characters `idx` of `chars` (one part of a batch: one model and style length)
+/// through the model frames their `ticks` make due, round by round: the characters due a frame
+/// step together through `engine` (a character due k frames takes part in k rounds). `poses`
+/// and `flags` are a round's, indexed like `chars`; `due` is scratch. A failed step ends its
+/// character's advance ([`Tick::fail`]); returns the first failure.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn advance_part<C: Clocked>(
+    engine: &mut Engine,
+    chars: &mut [C],
+    idx: &[usize],
+    ticks: &mut [Tick],
+    poses: &mut [f32],
+    stride: usize,
+    flags: &mut [StepFlags],
+    due: &mut Vec<usize>,
+) -> Result<()> {
+    let mut first_err = None;
+    loop {
+        due.clear();
+        due.extend(idx.iter().copied().filter(|&i| ticks[i].due()));
+        if due.is_empty() {
+            break;
+        }
+        for &i in due.iter() {
+            flags[i] = StepFlags::NONE;
+        }
+        // On error no flag is written: every character of the round fails.
+        let r = engine.step_group(chars, due, poses, stride, flags);
+        for &i in due.iter() {
+            let (clock, state) = chars[i].clock_and_state();
+            if flags[i] == StepFlags::NONE {
+                ticks[i].fail(clock, state);
+                continue;
+            }
+            let m = state.layout().pose;
+            clock
+                .tmp
+                .copy_from_slice(&poses[i * stride..i * stride + m]);
+            ticks[i].stepped(clock, flags[i]);
+        }
+        if let Err(e) = r {
+            first_err.get_or_insert(e);
+        }
+    }
+    first_err.map_or(Ok(()), Err)
+}
+
 /// Advances every character by `dt_seconds` of engine time, as [`Character::advance`] would one
 /// by one (see the module docs), stepping the characters due a model frame together through
-/// [`step_batch`]. Character `i`'s interpolated pose (`10 + 4·J` floats of its model) goes to
+/// the batch engine, part by part ([`crate::parts`]: the parts are cut from the characters due
+/// a frame, and each part's characters go through their rounds together;
+/// [`crate::job::BatchJob`] runs the same parts on other threads and gives the same bits).
+/// Character `i`'s interpolated pose (`10 + 4·J` floats of its model) goes to
 /// `outs[i·stride..]`, its flags to `flags[i]`; `stride` must fit the largest pose and `outs`
 /// holds `characters.len() · stride` floats. `dt` (finite, >= 0), sizes and styles are checked
 /// before anything changes. A character whose step fails gets flags [`StepFlags::NONE`], its
 /// pose floats are not written, and the call returns [`Error::Partial`] (or the error when every
-/// character failed). `characters` is reordered during the call and restored before it returns.
+/// character failed).
 ///
 /// [`Character::advance`]: crate::character::Character::advance
 pub fn advance_batch<C: Clocked>(
@@ -246,73 +329,55 @@ pub fn advance_batch<C: Clocked>(
     let n = characters.len();
     let ClockScratch {
         ticks,
-        order,
         poses,
         flags: round_flags,
+        due,
     } = clocks;
     ticks.clear();
     ticks.extend(characters.iter_mut().map(|ch| {
         let (clock, state) = ch.clock_and_state();
         Tick::begin(clock, state, dt_seconds)
     }));
-    order.clear();
-    order.extend(0..n);
+    if poses.len() < n * stride {
+        poses.resize(n * stride, 0.0);
+    }
+    round_flags.clear();
+    round_flags.resize(n, StepFlags::NONE);
+    let ticks_now: &[Tick] = ticks;
     let mut first_err = None;
-    let mut due = n;
-    loop {
-        // The characters due a frame move to the front, in the caller's order (a stable
-        // partition of the previous round's): step_batch steps that prefix.
-        let mut k = 0;
-        for p in 0..due {
-            if ticks[p].due() {
-                characters.swap(k, p);
-                ticks.swap(k, p);
-                order.swap(k, p);
-                k += 1;
-            }
-        }
-        if k == 0 {
-            break;
-        }
-        due = k;
-        if poses.len() < k * stride {
-            poses.resize(k * stride, 0.0);
-        }
-        round_flags.clear();
-        round_flags.resize(k, StepFlags::NONE);
-        let r = step_batch(
-            scratch,
-            &mut characters[..k],
-            &mut poses[..k * stride],
-            stride,
-            round_flags,
-        );
-        for p in 0..k {
-            let (clock, state) = characters[p].clock_and_state();
-            let f = round_flags[p];
-            if f == StepFlags::NONE {
-                ticks[p].fail(clock, state);
-                continue;
-            }
-            let m = state.layout().pose;
-            clock
-                .tmp
-                .copy_from_slice(&poses[p * stride..p * stride + m]);
-            ticks[p].stepped(clock, f);
-        }
+    let mut parts = std::mem::take(&mut scratch.parts);
+    parts.plan(n, |i| {
+        let s = characters[i].state();
+        part_info(s, advance_work(&ticks_now[i], s))
+    });
+    scratch.release_dead();
+    for p in &parts.parts {
+        let idx = &parts.order[p.start..p.end];
+        let model = characters[idx[0]].state().model.clone();
+        let r = scratch.engine(&model, p.key, idx.len()).and_then(|engine| {
+            advance_part(
+                engine,
+                characters,
+                idx,
+                ticks,
+                &mut poses[..n * stride],
+                stride,
+                round_flags,
+                due,
+            )
+        });
         if let Err(e) = r {
+            // A part whose engine could not be made stepped nothing: its due characters fail.
+            for &i in idx {
+                if ticks[i].due() {
+                    let (clock, state) = characters[i].clock_and_state();
+                    ticks[i].fail(clock, state);
+                }
+            }
             first_err.get_or_insert(e);
         }
     }
-    // Back to the caller's order.
-    for p in 0..n {
-        while order[p] != p {
-            let q = order[p];
-            characters.swap(p, q);
-            ticks.swap(p, q);
-            order.swap(p, q);
-        }
-    }
+    scratch.parts = parts;
     let mut failed = 0;
     for (i, ch) in characters.iter_mut().enumerate() {
         flags[i] = if ticks[i].failed {
