@@ -10,8 +10,8 @@
  *   character using it are destroyed. Threads that called rsmt may end at any time.
  *
  * HANDLES
- *   Opaque 64-bit ids (rsmt_model, rsmt_style, rsmt_retarget, rsmt_character); 0 is the null
- *   handle. A destroyed or never-issued handle gives RSMT_STATUS_STALE_HANDLE, a live handle
+ *   Opaque 64-bit ids (rsmt_model, rsmt_style, rsmt_retarget, rsmt_character,
+ *   rsmt_batch_job); 0 is the null handle. A destroyed or never-issued handle gives RSMT_STATUS_STALE_HANDLE, a live handle
  *   of another kind RSMT_STATUS_WRONG_HANDLE_KIND, 0 RSMT_STATUS_NULL_HANDLE; never undefined
  *   behaviour. Objects are reference-counted inside: destroying a model, style or retarget
  *   map still used by characters invalidates its handle at once and frees it when the last
@@ -43,13 +43,30 @@
  *   rsmt_advance_batch) on the game thread costs a steady step; the worker's call must have
  *   returned before that step (else RSMT_STATUS_BUSY). Batch calls on different threads may
  *   run at once when they share no character.
+ *   Batch steps on the engine's worker threads (a batch job, rsmt_create_batch_job):
+ *   rsmt_prepare_step_job (or rsmt_prepare_advance_job) locks the characters, cuts the batch
+ *   into parts and returns their number; rsmt_run_job_part(job, i) runs part i on the calling
+ *   thread, and distinct parts of one job may run at once, on any threads, in any order (an
+ *   IJobParallelFor, ParallelFor or WorkerThreadPool group task over the part indices);
+ *   rsmt_finish_job, after every part has returned, writes the outputs and unlocks the
+ *   characters. A part owns its characters, tract states and buffers: parts share only the
+ *   immutable models and styles, and take no lock another part holds. A job's prepare and
+ *   finish must not overlap each other or its parts, and each part runs once (misuse is
+ *   detected: RSMT_STATUS_BUSY or RSMT_STATUS_INVALID_ARGUMENT, nothing run). From prepare to
+ *   finish the job's characters are busy for every other call. Jobs that share no character
+ *   are independent.
  *
  * DETERMINISM
  *   Bit-reproducible: the same calls with the same inputs and seeds give the same bits on
  *   every run on CPUs with the same features (AVX-512, AVX2 or neither), whatever the thread;
  *   rsmt_prepare_target before rsmt_step, or rsmt_prepare_batch before rsmt_step_batch of the
- *   same characters, gives the bits the step alone would have; rsmt_advance_batch steps, in
- *   each round, the bits rsmt_step_batch gives the characters due a frame in it. Not
+ *   same characters, gives the bits the step alone would have. A batch runs in parts that rsmt
+ *   cuts from the batch alone (its characters in order, their models, styles and what each
+ *   must do this frame), never from the threads: rsmt_step_batch and rsmt_advance_batch run
+ *   them one after the other, a batch job (rsmt_prepare_step_job, rsmt_prepare_advance_job)
+ *   on the host's threads, with the same bits, whatever the threads and their order. When no
+ *   character is due more than one frame, rsmt_advance_batch steps the bits rsmt_step_batch
+ *   gives the characters due a frame. Not
  *   bit-identical (within 1e-5 of each other): a character stepped by rsmt_step and by
  *   rsmt_step_batch, or advanced by rsmt_advance and by rsmt_advance_batch, or in batches of
  *   other compositions, since the networks' products sum in another order per batch size.
@@ -83,6 +100,9 @@
  *   names stay, deprecated (RSMT_DEPRECATED, a compiler warning where the compiler has one;
  *   define RSMT_DEPRECATED(note) as nothing before including this header to silence it),
  *   until ABI 2.
+ *   ABI 1.6 added batch jobs, a batch step or advance that the engine's worker threads run in
+ *   parts: the rsmt_batch_job handle, rsmt_create_batch_job, rsmt_destroy_batch_job,
+ *   rsmt_prepare_step_job, rsmt_prepare_advance_job, rsmt_run_job_part and rsmt_finish_job.
  */
 
 #ifndef RSMT_H
@@ -110,13 +130,13 @@
 /**
  * ABI minor version: bumped when functions or struct fields are added compatibly.
  */
-#define RSMT_ABI_VERSION_MINOR 5
+#define RSMT_ABI_VERSION_MINOR 6
 
 /**
  * `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
  * majors must be equal and the library's minor at least the header's.
  */
-#define RSMT_ABI_VERSION 65541
+#define RSMT_ABI_VERSION 65542
 
 /**
  * Step flag: the frame is part of a transition that has not reached its last frame.
@@ -509,6 +529,12 @@ typedef struct rsmt_arrival {
 } rsmt_arrival;
 
 /**
+ * A batch job handle: one batch step or advance cut into parts that the host's worker
+ * threads run (`rsmt_create_batch_job`). 0 is the null handle. (ABI 1.6)
+ */
+typedef uint64_t rsmt_batch_job;
+
+/**
  * How a model is loaded (ABI 1.3). Fill it with `rsmt_model_options_default` (after setting
  * `struct_size = sizeof(rsmt_model_options)`), then change what you need.
  */
@@ -729,8 +755,9 @@ uint32_t rsmt_abi_version(void);
 const char *rsmt_version_string(void);
 
 /**
- * Destroys every model, style and character at once (for engine domain reloads). All handles
- * become stale. Must not run concurrently with other calls that use those handles.
+ * Destroys every model, style, retarget map, character and batch job at once (for engine domain
+ * reloads). All handles become stale. Must not run concurrently with other calls that use
+ * those handles.
  */
 rsmt_status rsmt_destroy_all(void);
 
@@ -1103,6 +1130,117 @@ rsmt_status rsmt_advance_batch(const rsmt_character *characters,
                                size_t n_each,
                                uint32_t *flags_out,
                                rsmt_status *status_out);
+
+/**
+ * Creates a batch job and returns its handle in `*out`: one batch step or advance at a time,
+ * cut into parts that the host's worker threads run. Keep one per batch the game steps each
+ * frame and reuse it: its parts' tract states and buffers are kept between frames, so a steady
+ * frame allocates nothing in rsmt's own code. Destroy it with `rsmt_destroy_batch_job` (or
+ * `rsmt_destroy_all`). `RSMT_STATUS_NULL_ARGUMENT` if `out` is NULL. (ABI 1.6)
+ *
+ * # Safety
+ * `out` must point to a writable `rsmt_batch_job`.
+ */
+rsmt_status rsmt_create_batch_job(rsmt_batch_job *out);
+
+/**
+ * Destroys a batch job. The handle is invalid at once. A prepared job that is destroyed
+ * releases its characters without writing anything: the parts that ran have stepped their
+ * characters (their poses are lost), the others have not. A part running on another thread
+ * finishes first, and the job is freed when it returns. The null handle (0) is accepted and
+ * ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`. (ABI 1.6)
+ */
+rsmt_status rsmt_destroy_batch_job(rsmt_batch_job job);
+
+/**
+ * Prepares one model frame for `count` characters, as `rsmt_step_batch` steps them (same
+ * characters, same `n_each`): locks them (until `rsmt_finish_job`), cuts the batch into parts
+ * and writes their number into `*parts_out`. Then call `rsmt_run_job_part(job, i)` once for
+ * each `i` in `0 .. *parts_out`, from any threads, in any order, distinct parts at once, and
+ * `rsmt_finish_job` when all have returned: its outputs are the bits `rsmt_step_batch` would
+ * have written. The parts are rsmt's (see THREADING in the header): they depend on the batch
+ * (its characters, their models, styles and what each must do), never on the threads, so
+ * every run of the same calls gives the same bits. `*parts_out` may be 0 (no characters, or
+ * none usable). `characters` may be NULL when `count` is 0. A character may appear only once.
+ *
+ * A character that cannot be stepped (a stale handle, busy on another thread, a duplicate, no
+ * style, a pose larger than `n_each`) is not locked and is reported failed by
+ * `rsmt_finish_job`, as `rsmt_step_batch` reports it. Errors of the call itself, with nothing
+ * locked and the job unchanged: the job's handle statuses, `RSMT_STATUS_NULL_ARGUMENT` (NULL
+ * `parts_out`, or NULL `characters` with `count` > 0), `RSMT_STATUS_INVALID_ARGUMENT`
+ * (misaligned arrays, `count * n_each` overflows, the job is prepared and not finished),
+ * `RSMT_STATUS_BUSY` (another thread is preparing or finishing the job, or its parts are
+ * running). (ABI 1.6)
+ *
+ * # Safety
+ * `characters` must point to `count` readable handles; `parts_out` to a writable `uint32_t`.
+ */
+rsmt_status rsmt_prepare_step_job(rsmt_batch_job job,
+                                  const rsmt_character *characters,
+                                  size_t count,
+                                  size_t n_each,
+                                  uint32_t *parts_out);
+
+/**
+ * Prepares an advance of `count` characters by `dt_seconds` of engine time (finite, >= 0), as
+ * `rsmt_advance_batch` advances them: otherwise as `rsmt_prepare_step_job`. Each character's
+ * clock takes the time here; the model frames it makes due are stepped in the character's
+ * part, and `rsmt_finish_job` writes the interpolated poses, flags and statuses that
+ * `rsmt_advance_batch` would have written. `RSMT_STATUS_NOT_FINITE` or
+ * `RSMT_STATUS_INVALID_ARGUMENT` for `dt_seconds`, checked first. (ABI 1.6)
+ *
+ * # Safety
+ * As `rsmt_prepare_step_job`.
+ */
+rsmt_status rsmt_prepare_advance_job(rsmt_batch_job job,
+                                     const rsmt_character *characters,
+                                     size_t count,
+                                     float dt_seconds,
+                                     size_t n_each,
+                                     uint32_t *parts_out);
+
+/**
+ * Runs part `part` of the job's prepared batch on the calling thread (any thread; rsmt starts
+ * none). Distinct parts of one job may run at once on different threads; the parts of
+ * different jobs too, when the jobs share no character. Each part must run exactly once
+ * between prepare and finish. A part owns its characters, tract states and buffers: parts
+ * share only the immutable models and styles. Returns the part's status: a failed network run
+ * fails the part's characters (reported again by `rsmt_finish_job`, and those characters have
+ * not advanced). A panic inside the part is caught: `RSMT_STATUS_PANIC`, and its characters
+ * are poisoned (`RSMT_STATUS_POISONED` from then on; destroy them). Misuse, with nothing run:
+ * `RSMT_STATUS_INVALID_ARGUMENT` (the job is not prepared, `part` is not one of its parts, or
+ * it already ran), `RSMT_STATUS_BUSY` (the part is running on another thread, or the job is
+ * being prepared or finished), the job's handle statuses. (ABI 1.6)
+ */
+rsmt_status rsmt_run_job_part(rsmt_batch_job job,
+                              uint32_t part);
+
+/**
+ * Ends the job's prepared batch once every part has run, and writes what `rsmt_step_batch` (or
+ * `rsmt_advance_batch`) would have written for the characters and `n_each` given to prepare:
+ * character `i`'s pose at `poses_out + i * n_each` (`count * n_each` floats; its
+ * `pose_floats`, its convention; the floats past it and a failed character's are left alone),
+ * its `RSMT_FLAG_*` bits at `flags_out[i]` (0 when it failed) and its status at
+ * `status_out[i]` (`flags_out` and `status_out` may be NULL; `count` entries each). Then it
+ * unlocks the characters, and the job may be prepared again. Returns `RSMT_STATUS_OK` when
+ * every character stepped, `RSMT_STATUS_PARTIAL` when some did, the first failure's status
+ * when none did, as the batch call does. `poses_out` may be NULL when `count` was 0.
+ *
+ * Misuse, with nothing written and the job still prepared (run the missing parts, or fix the
+ * arguments, and call again): `RSMT_STATUS_INVALID_ARGUMENT` (the job is not prepared, a part
+ * has not run, misaligned arrays), `RSMT_STATUS_NULL_ARGUMENT` (NULL `poses_out`),
+ * `RSMT_STATUS_BUSY` (parts still running, or another thread is preparing or finishing the
+ * job), the job's handle statuses. A character destroyed while the job held it is stepped and
+ * written as the others, and freed here. (ABI 1.6)
+ *
+ * # Safety
+ * `poses_out` must point to `count * n_each` writable floats; `flags_out` and `status_out`,
+ * when not NULL, to `count` writable entries.
+ */
+rsmt_status rsmt_finish_job(rsmt_batch_job job,
+                            float *poses_out,
+                            uint32_t *flags_out,
+                            rsmt_status *status_out);
 
 /**
  * Fills `*options` with the defaults listed at each field of `rsmt_model_options`. Set

@@ -10,7 +10,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use parking_lot::{Mutex, MutexGuard, RwLock};
+use parking_lot::{ArcMutexGuard, Mutex, MutexGuard, RawMutex, RwLock};
 
 use crate::error::{Error, Result};
 
@@ -25,6 +25,7 @@ pub enum HandleKind {
     Style = 2,
     Character = 3,
     Retarget = 4,
+    BatchJob = 5,
 }
 
 impl HandleKind {
@@ -34,6 +35,7 @@ impl HandleKind {
             2 => Some(HandleKind::Style),
             3 => Some(HandleKind::Character),
             4 => Some(HandleKind::Retarget),
+            5 => Some(HandleKind::BatchJob),
             _ => None,
         }
     }
@@ -43,6 +45,7 @@ impl HandleKind {
             HandleKind::Style => "style",
             HandleKind::Character => "character",
             HandleKind::Retarget => "retarget",
+            HandleKind::BatchJob => "batch job",
         }
     }
 }
@@ -233,7 +236,8 @@ impl<T> Registry<T> {
 pub struct Guarded<T> {
     what: &'static str,
     poisoned: AtomicBool,
-    inner: Mutex<T>,
+    /// In an `Arc` of its own so that a lock can own it ([`Guarded::try_lock_owned`]).
+    inner: Arc<Mutex<T>>,
 }
 
 /// The lock guard of a [`Guarded`]; dereferences to `T`.
@@ -248,7 +252,7 @@ impl<T> Guarded<T> {
         Guarded {
             what,
             poisoned: AtomicBool::new(false),
-            inner: Mutex::new(value),
+            inner: Arc::new(Mutex::new(value)),
         }
     }
 
@@ -291,6 +295,64 @@ impl<T> Guarded<T> {
 
     pub fn is_poisoned(&self) -> bool {
         self.poisoned.load(Ordering::Acquire)
+    }
+
+    /// [`Guarded::try_lock`] for a lock held across calls (a batch job's, from prepare to
+    /// finish): it owns a reference to the object and may be released on another thread.
+    pub fn try_lock_owned(self: &Arc<Self>) -> Result<OwnedLock<T>> {
+        if self.is_poisoned() {
+            return Err(self.poisoned_err());
+        }
+        match self.inner.try_lock_arc() {
+            Some(guard) => Ok(OwnedLock {
+                owner: Arc::clone(self),
+                guard,
+            }),
+            None => Err(Error::Busy(format!(
+                "this {} is in use on another thread",
+                self.what
+            ))),
+        }
+    }
+}
+
+/// A lock of a [`Guarded`] that owns the object's reference ([`Guarded::try_lock_owned`]).
+/// Dropped during a panic, or [`OwnedLock::poison`]ed, it poisons the object.
+pub struct OwnedLock<T> {
+    owner: Arc<Guarded<T>>,
+    guard: ArcMutexGuard<RawMutex, T>,
+}
+
+impl<T> OwnedLock<T> {
+    /// Whether this is a lock of `other`.
+    pub fn locks(&self, other: &Arc<Guarded<T>>) -> bool {
+        Arc::ptr_eq(&self.owner, other)
+    }
+
+    /// Marks the object unusable: a panic left it half-updated.
+    pub fn poison(&self) {
+        self.owner.poisoned.store(true, Ordering::Release);
+    }
+}
+
+impl<T> std::ops::Deref for OwnedLock<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.guard
+    }
+}
+
+impl<T> std::ops::DerefMut for OwnedLock<T> {
+    fn deref_mut(&mut self) -> &mut T {
+        &mut self.guard
+    }
+}
+
+impl<T> Drop for OwnedLock<T> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.poison();
+        }
     }
 }
 

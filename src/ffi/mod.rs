@@ -15,6 +15,7 @@ pub mod abi;
 pub mod character;
 pub mod clock;
 pub mod handles;
+pub mod job;
 pub mod model;
 pub mod panic;
 pub mod pool;
@@ -34,14 +35,17 @@ pub type RsmtCharacter = u64;
 /// A retarget handle: a user rig matched to a model's joints, immutable and shareable. 0 is the
 /// null handle.
 pub type RsmtRetarget = u64;
+/// A batch job handle: one batch step or advance cut into parts that the host's worker
+/// threads run (`rsmt_create_batch_job`). 0 is the null handle. (ABI 1.6)
+pub type RsmtBatchJob = u64;
 
 /// ABI major version: bumped on any incompatible change to this header.
 pub const RSMT_ABI_VERSION_MAJOR: u32 = 1;
 /// ABI minor version: bumped when functions or struct fields are added compatibly.
-pub const RSMT_ABI_VERSION_MINOR: u32 = 5;
+pub const RSMT_ABI_VERSION_MINOR: u32 = 6;
 /// `(major << 16) | minor` of the header; compare with `rsmt_abi_version()` at start-up: the
 /// majors must be equal and the library's minor at least the header's.
-pub const RSMT_ABI_VERSION: u32 = 0x0001_0005;
+pub const RSMT_ABI_VERSION: u32 = 0x0001_0006;
 
 const _: () = assert!(RSMT_ABI_VERSION == (RSMT_ABI_VERSION_MAJOR << 16) | RSMT_ABI_VERSION_MINOR);
 
@@ -59,8 +63,9 @@ pub extern "C" fn rsmt_version_string() -> *const c_char {
     V.as_ptr().cast()
 }
 
-/// Destroys every model, style and character at once (for engine domain reloads). All handles
-/// become stale. Must not run concurrently with other calls that use those handles.
+/// Destroys every model, style, retarget map, character and batch job at once (for engine domain
+/// reloads). All handles become stale. Must not run concurrently with other calls that use
+/// those handles.
 #[unsafe(no_mangle)]
 pub extern "C" fn rsmt_destroy_all() -> RsmtStatus {
     panic::ffi_boundary!({
@@ -77,6 +82,7 @@ pub(crate) fn is_live_handle(h: handles::RawHandle) -> bool {
         Some(handles::HandleKind::Style) => style::STYLES.is_live(h),
         Some(handles::HandleKind::Character) => character::CHARACTERS.is_live(h),
         Some(handles::HandleKind::Retarget) => retarget::RETARGETS.is_live(h),
+        Some(handles::HandleKind::BatchJob) => job::JOBS.is_live(h),
         None => false,
     }
 }
@@ -84,8 +90,10 @@ pub(crate) fn is_live_handle(h: handles::RawHandle) -> bool {
 /// Clears every registry, dependants first. Objects still referenced elsewhere (a batch in
 /// flight on another thread) are freed when that reference goes.
 pub fn destroy_all() {
-    // Characters, then retarget maps and styles, then models. Each registry's objects are
-    // dropped after its lock is released (`clear` returns them).
+    // Batch jobs (they hold characters), characters, then retarget maps and styles, then
+    // models. Each registry's objects are dropped after its lock is released (`clear` returns
+    // them).
+    drop(job::JOBS.clear());
     drop(character::CHARACTERS.clear());
     drop(retarget::RETARGETS.clear());
     drop(style::STYLES.clear());

@@ -50,10 +50,12 @@ pub fn recycle<T, U>(mut v: Vec<T>) -> Vec<U> {
 /// destroying a model frees its engines at once ([`release_batch_engines`]).
 static BATCH_POOL: parking_lot::Mutex<Vec<BatchCtx>> = parking_lot::Mutex::new(Vec::new());
 
-/// Frees the pooled batch engines of models that are gone (every engine with `all`): called
-/// after anything that may drop a model's last reference, and by `rsmt_destroy_all`. Engines
-/// in use by a batch on another thread are freed when it returns them.
+/// Frees the pooled batch engines of models that are gone (every engine with `all`), and those
+/// kept by batch jobs: called after anything that may drop a model's last reference, and by
+/// `rsmt_destroy_all`. Engines in use by a batch on another thread, or by a job's running
+/// parts, are freed when it returns them.
 pub fn release_batch_engines(all: bool) {
+    super::job::release_job_engines();
     let dropped: Vec<BatchCtx> = {
         let mut pool = BATCH_POOL.lock();
         if all {
