@@ -83,6 +83,14 @@ fn part_count(n: usize) -> usize {
     (n / PART_SCALE).isqrt().max(1).min(n.max(1))
 }
 
+/// The rows of each part that a group of `rows` characters of one class and one style is cut
+/// into (for tools that reproduce a batch's runs, as `rsmt bench` does to count tract's own
+/// allocations).
+pub fn rows_per_part(rows: usize) -> impl Iterator<Item = usize> {
+    let k = part_count(rows);
+    (0..k).map(move |j| (j + 1) * rows / k - j * rows / k)
+}
+
 /// A batch's cut, with the buffers it is computed in (reused, so a steady step allocates
 /// nothing).
 #[derive(Debug, Default)]
@@ -278,6 +286,14 @@ mod tests {
         let (order, parts) = plan(&steady);
         assert_eq!(sizes(&parts), [64; 4]);
         assert_eq!(order, (0..256).collect::<Vec<_>>());
+        for n in [1, 7, 64, 100, 256, 1000] {
+            let (_, parts) = plan(&vec![(0, 0, Work::Steady); n]);
+            assert_eq!(
+                sizes(&parts),
+                rows_per_part(n).collect::<Vec<_>>(),
+                "{n} rows"
+            );
+        }
     }
 
     #[test]

@@ -215,3 +215,62 @@ fn bench_json_has_exactly_the_contract_keys_and_merges_the_peer() {
         assert!((frac - gf / peak).abs() <= 1e-9 * frac.max(1e-6));
     }
 }
+
+/// `--threads 3`: the JSON gets `threads`, characters per second of a batch job at batch 64 and
+/// 256 on 1, 2 and 3 workers beside `step_batch`'s, the speed-ups over one worker and the part
+/// counts; everything else is the contract above.
+#[test]
+fn bench_threads_reports_characters_per_second_per_worker_count() {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-threads");
+    std::fs::create_dir_all(&d).unwrap();
+    let out = d.join("threads.json");
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "--bundle",
+            FIXTURE,
+            "--quick",
+            "--quiet",
+            "--threads",
+            "3",
+        ])
+        .arg("--json")
+        .arg(&out)
+        .output()
+        .expect("runs the rsmt binary");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut j: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let t = j
+        .as_object_mut()
+        .unwrap()
+        .remove("threads")
+        .expect("a threads entry");
+    check_shape(&j);
+    assert_eq!(keys(&t), set(&["max_workers", "clock", "batch"]));
+    assert_eq!(
+        (t["max_workers"].as_u64(), t["clock"].as_str()),
+        (Some(3), Some("wall"))
+    );
+    assert_eq!(keys(&t["batch"]), set(&["64", "256"]));
+    for (b, parts) in [("64", 2), ("256", 4)] {
+        let row = &t["batch"][b];
+        assert_eq!(
+            keys(row),
+            set(&[
+                "parts",
+                "step_batch_chars_per_s",
+                "chars_per_s",
+                "speedup_vs_1"
+            ])
+        );
+        assert_eq!(row["parts"], parts, "batch {b}");
+        positive(&row["step_batch_chars_per_s"], "step_batch_chars_per_s");
+        assert_eq!(keys(&row["chars_per_s"]), set(&["1", "2", "3"]));
+        let one = positive(&row["chars_per_s"]["1"], "chars_per_s 1");
+        for w in ["1", "2", "3"] {
+            let cps = positive(&row["chars_per_s"][w], "chars_per_s");
+            let s = positive(&row["speedup_vs_1"][w], "speedup_vs_1");
+            assert!((s - cps / one).abs() <= 1e-9 * s, "batch {b}, {w} workers");
+        }
+    }
+}

@@ -1201,7 +1201,8 @@ static void test_teardown(const char *path) {
     rsmt_character_desc d = char_desc(3, 0);
     float *out = (float *)calloc(N, sizeof(float));
     rsmt_target_desc t;
-    uint32_t flags = 0;
+    uint32_t flags = 0, parts = 0;
+    rsmt_batch_job job = 0;
     OK(rsmt_load_model(path, &m));
     OK(rsmt_get_builtin_style(m, "neutral", &s));
     OK(rsmt_create_character(m, &d, &c));
@@ -1214,7 +1215,11 @@ static void test_teardown(const char *path) {
     OK(rsmt_set_target(c, &t));
     for (int k = 0; k < 12; k++) flags = step(c, out);
     CHECK(flags == RSMT_FLAG_ARRIVED);
+    /* A prepared batch job goes too, and lets its character go. */
+    OK(rsmt_create_batch_job(&job));
+    OK(rsmt_prepare_step_job(job, &c, 1, N, &parts));
     OK(rsmt_destroy_all());
+    FAILS(rsmt_run_job_part(job, 0), RSMT_STATUS_STALE_HANDLE);
     FAILS(rsmt_step(c, out, N, NULL), RSMT_STATUS_STALE_HANDLE);
     FAILS(rsmt_destroy_style(s), RSMT_STATUS_STALE_HANDLE);
     FAILS(rsmt_destroy_model(model), RSMT_STATUS_STALE_HANDLE);
@@ -1308,6 +1313,100 @@ static void test_compact_weights(const char *path) {
     free(out);
 }
 
+/* Batch jobs (ABI 1.6): 70 characters in the four conventions (every seventh holding, re-targets
+ * mid-way) stepped and advanced through a job, its parts run last to first, against a twin crowd
+ * through rsmt_step_batch / rsmt_advance_batch: the same bytes. Then the misuse errors. */
+static void test_batch_jobs(void) {
+    enum { K = 70 };
+    static const float dts[] = {1.0f / 30.0f, 1.0f / 60.0f, 0.05f, 0.0f};
+    rsmt_character serial[K], jobbed[K];
+    float *cur = (float *)calloc(N, sizeof(float));
+    float *a = (float *)calloc(K * (N + 1), sizeof(float));
+    float *b = (float *)calloc(K * (N + 1), sizeof(float));
+    uint32_t fa[K], fb[K], parts = 0, most = 0;
+    rsmt_status sa[K], sb[K];
+    rsmt_batch_job job = 0;
+    int same = 1;
+    OK(rsmt_create_batch_job(&job));
+    CHECK(job != 0);
+    for (int i = 0; i < K; i++) {
+        uint32_t conv = (uint32_t)(i % 4);
+        serial[i] = make((uint64_t)i + 500, conv);
+        jobbed[i] = make((uint64_t)i + 500, conv);
+    }
+    for (int frame = 0; frame < 12; frame++) {
+        float dt = dts[frame % 4];
+        if (frame % 4 == 0) {
+            for (int i = 0; i < K; i++) {
+                float native[512], moved[512];
+                uint32_t conv = (uint32_t)(i % 4);
+                rsmt_target_desc t;
+                if (i % 7 == 6 || (frame > 0 && i % 3 != frame % 3)) continue;
+                OK(rsmt_get_pose(serial[i], cur, N));
+                pose_from_engine(conv, cur, native);
+                native[2] += 1.0f + 0.01f * (float)i;
+                pose_to_engine(conv, native, moved);
+                t = target_desc(moved, 0.5f + 0.02f * (float)(i % 20));
+                OK(rsmt_set_target(serial[i], &t));
+                OK(rsmt_set_target(jobbed[i], &t));
+            }
+        }
+        memset(a, 0, K * (N + 1) * sizeof(float));
+        memset(b, 0, K * (N + 1) * sizeof(float));
+        if (frame % 2 == 0) {
+            OK(rsmt_step_batch(serial, K, a, N + 1, fa, sa));
+            OK(rsmt_prepare_step_job(job, jobbed, K, N + 1, &parts));
+        } else {
+            OK(rsmt_advance_batch(serial, K, dt, a, N + 1, fa, sa));
+            OK(rsmt_prepare_advance_job(job, jobbed, K, dt, N + 1, &parts));
+        }
+        if (parts > most) most = parts;
+        for (uint32_t p = parts; p-- > 0;) OK(rsmt_run_job_part(job, p));
+        OK(rsmt_finish_job(job, b, fb, sb));
+        same = same && memcmp(a, b, K * (N + 1) * sizeof(float)) == 0 &&
+               memcmp(fa, fb, sizeof fa) == 0 && memcmp(sa, sb, sizeof sa) == 0;
+    }
+    printf("batch job vs batch calls, %d characters x 12 frames, up to %u parts: %s\n", K, most,
+           same ? "the same bytes" : "DIFFERENT");
+    CHECK(same && most >= 2);
+
+    /* Misuse: each refused, nothing run or written. */
+    FAILS(rsmt_run_job_part(job, 0), RSMT_STATUS_INVALID_ARGUMENT);     /* not prepared */
+    FAILS(rsmt_finish_job(job, b, fb, sb), RSMT_STATUS_INVALID_ARGUMENT); /* not prepared */
+    FAILS(rsmt_prepare_step_job(job, jobbed, K, N, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    FAILS(rsmt_prepare_advance_job(job, jobbed, K, NAN, N, &parts), RSMT_STATUS_NOT_FINITE);
+    FAILS(rsmt_prepare_step_job(serial[0], jobbed, K, N, &parts), RSMT_STATUS_WRONG_HANDLE_KIND);
+    OK(rsmt_prepare_step_job(job, jobbed, 3, N, &parts));
+    CHECK(parts >= 1);
+    FAILS(rsmt_prepare_step_job(job, jobbed, 3, N, &parts), RSMT_STATUS_INVALID_ARGUMENT);
+    FAILS(rsmt_step(jobbed[0], cur, N, NULL), RSMT_STATUS_BUSY); /* held by the job */
+    FAILS(rsmt_run_job_part(job, parts), RSMT_STATUS_INVALID_ARGUMENT);
+    for (uint32_t p = 1; p < parts; p++) OK(rsmt_run_job_part(job, p));
+    for (size_t i = 0; i < 3 * N; i++) b[i] = -9.0f;
+    FAILS(rsmt_finish_job(job, b, fb, sb), RSMT_STATUS_INVALID_ARGUMENT); /* part 0 not run */
+    CHECK(all_equal_to(b, 3 * N, -9.0f));
+    OK(rsmt_run_job_part(job, 0));
+    FAILS(rsmt_run_job_part(job, 0), RSMT_STATUS_INVALID_ARGUMENT); /* twice */
+    FAILS(rsmt_finish_job(job, NULL, NULL, NULL), RSMT_STATUS_NULL_ARGUMENT);
+    OK(rsmt_finish_job(job, b, NULL, NULL));
+    CHECK(all_finite(b, 3 * N));
+    OK(rsmt_step(jobbed[0], cur, N, NULL)); /* released */
+    /* A prepared job destroyed releases its characters. */
+    OK(rsmt_prepare_step_job(job, jobbed, 2, N, &parts));
+    OK(rsmt_destroy_batch_job(job));
+    FAILS(rsmt_run_job_part(job, 0), RSMT_STATUS_STALE_HANDLE);
+    OK(rsmt_step(jobbed[1], cur, N, NULL));
+    OK(rsmt_destroy_batch_job(0));
+
+    for (int i = 0; i < K; i++) {
+        OK(rsmt_destroy_character(serial[i]));
+        OK(rsmt_destroy_character(jobbed[i]));
+    }
+    free(cur);
+    free(a);
+    free(b);
+}
+
 int main(int argc, char **argv) {
     const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
     rsmt_status s = rsmt_load_model(path, &model);
@@ -1335,6 +1434,7 @@ int main(int argc, char **argv) {
     test_compact_weights(path);
     test_api_1_4();
     test_api_1_5();
+    test_batch_jobs();
     test_teardown(path);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;

@@ -1,6 +1,7 @@
 /* Threads that use rsmt and exit, as an engine's worker pool does: every stepping call from
  * threads that then end, a pool that churns (50 threads created, used and ended), batches on
- * several threads, and the whole library destroyed afterwards. Run plainly, under valgrind and
+ * several threads, a batch job's parts on a pool of four, and the whole library destroyed
+ * afterwards. Run plainly, under valgrind and
  * under AddressSanitizer (tests/c_harness.rs). Bundle: argv[1]. POSIX threads; includes rsmt.h.
  * Prints "N passed, M failed"; exits 0 only when nothing failed. */
 #include <pthread.h>
@@ -106,6 +107,68 @@ static void run_threads(job *jobs, int count) {
     free(t);
 }
 
+/* A batch job's parts, taken one by one from a shared counter by a pool of threads: an
+ * engine's parallel-for. */
+typedef struct {
+    rsmt_batch_job handle;
+    uint32_t parts, next;
+    pthread_mutex_t lock;
+} part_queue;
+
+static void *part_worker(void *arg) {
+    part_queue *q = (part_queue *)arg;
+    for (;;) {
+        uint32_t i;
+        pthread_mutex_lock(&q->lock);
+        i = q->next++;
+        pthread_mutex_unlock(&q->lock);
+        if (i >= q->parts) break;
+        OK(rsmt_run_job_part(q->handle, i));
+    }
+    return NULL;
+}
+
+/* 80 characters stepped through a job on four threads, against a twin crowd through
+ * rsmt_step_batch: the same bytes, frame after frame (re-targets on the first frame). */
+static void test_job_on_threads(void) {
+    enum { K = 80, WORKERS = 4 };
+    rsmt_character serial[K], jobbed[K];
+    float *a = (float *)calloc(K * N, sizeof(float));
+    float *b = (float *)calloc(K * N, sizeof(float));
+    uint32_t fa[K], fb[K], most = 0;
+    pthread_t t[WORKERS];
+    part_queue q;
+    int same = 1;
+    memset(&q, 0, sizeof q);
+    pthread_mutex_init(&q.lock, NULL);
+    OK(rsmt_create_batch_job(&q.handle));
+    for (int k = 0; k < K; k++) {
+        serial[k] = make((uint64_t)(200 + k));
+        jobbed[k] = make((uint64_t)(200 + k));
+        retarget(serial[k], 1.5f);
+        retarget(jobbed[k], 1.5f);
+    }
+    for (int f = 0; f < 6; f++) {
+        OK(rsmt_step_batch(serial, K, a, N, fa, NULL));
+        OK(rsmt_prepare_step_job(q.handle, jobbed, K, N, &q.parts));
+        q.next = 0;
+        if (q.parts > most) most = q.parts;
+        for (int w = 0; w < WORKERS; w++) CHECK(pthread_create(&t[w], NULL, part_worker, &q) == 0);
+        for (int w = 0; w < WORKERS; w++) CHECK(pthread_join(t[w], NULL) == 0);
+        OK(rsmt_finish_job(q.handle, b, fb, NULL));
+        same = same && memcmp(a, b, K * N * sizeof(float)) == 0 && memcmp(fa, fb, sizeof fa) == 0;
+    }
+    CHECK(same && most >= 2);
+    OK(rsmt_destroy_batch_job(q.handle));
+    for (int k = 0; k < K; k++) {
+        OK(rsmt_destroy_character(serial[k]));
+        OK(rsmt_destroy_character(jobbed[k]));
+    }
+    pthread_mutex_destroy(&q.lock);
+    free(a);
+    free(b);
+}
+
 int main(int argc, char **argv) {
     const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
     rsmt_model_info info;
@@ -136,6 +199,8 @@ int main(int argc, char **argv) {
         jobs[1].which = r + 1;
         run_threads(jobs, 2);
     }
+
+    test_job_on_threads();
 
     /* Destroy everything: the batch engines go with the model, whatever thread built them. */
     for (int i = 0; i < 4; i++)

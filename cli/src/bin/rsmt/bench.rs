@@ -1,6 +1,9 @@
 //! `rsmt bench`: the step's cost per character at batch 1, 16, 64 and 256 on one thread, the
 //! machine's roofline (tract's own MatMul, memory bandwidth), style encoding, re-planning and
-//! load times, and the allocations of one steady-state step, as one JSON file.
+//! load times, and the allocations of one steady-state step, as one JSON file. With
+//! `--threads N`, also the characters per second of a batch job (`rsmt::job`) at batch 64 and
+//! 256 on 1 to N worker threads of the bench's own pool (standing in for an engine's), beside
+//! `step_batch` on one thread, measured in turn in the same run.
 //!
 //! `benches/onnxruntime_peer.py --merge OUT.json` then fills the onnxruntime and OpenBLAS keys
 //! (`ort_us_per_char`, `ratio_vs_ort`, `fraction_of_peak`, `peak.openblas_sgemm_gflops`), which
@@ -8,8 +11,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Barrier};
 use std::time::Instant;
 
 use clap::Args;
@@ -19,6 +22,7 @@ use tract_onnx::prelude::*;
 use rsmt::batch::{BatchScratch, prepare_batch, step_batch};
 use rsmt::bundle::Manifest;
 use rsmt::character::{Character, Start, StepFlags};
+use rsmt::job::BatchJob;
 use rsmt::model::{Model, ModelOptions};
 use rsmt::nets::{Sizes, WeightFormat};
 use rsmt::style::Style;
@@ -60,8 +64,8 @@ pub const BATCHES: [usize; 4] = [1, 16, 64, 256];
 
 #[derive(Args, Debug)]
 #[command(after_help = "\
-Runs on one thread. Build with `--profile bench` (or `--release`): the dev profile's own code is \
-barely optimised. Then run benches/onnxruntime_peer.py --bundle X.rsmt --merge OUT.json for the \
+Runs on one thread, but for --threads. Build with `--profile bench` (or `--release`): the dev \
+profile's own code is barely optimised. Then run benches/onnxruntime_peer.py --bundle X.rsmt --merge OUT.json for the \
 onnxruntime and OpenBLAS numbers.")]
 pub struct BenchArgs {
     /// Model bundle; default: the model embedded in this build.
@@ -85,6 +89,12 @@ pub struct BenchArgs {
     /// over a 40-frame transition).
     #[arg(long, value_name = "f32|f16|bf16", default_value = "f32", value_parser = crate::parse_weights)]
     pub weights: WeightFormat,
+    /// Also time a batch job's parts on 1 to N worker threads (the bench's own pool, standing
+    /// in for an engine's) at batch 64 and 256: the JSON's `threads` gets the characters per
+    /// second for each worker count (wall clock, whatever `--clock`), measured in turn with
+    /// `step_batch` on one thread in the same run.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub threads: Option<u32>,
     /// Print nothing but errors.
     #[arg(short, long)]
     pub quiet: bool,
@@ -436,34 +446,194 @@ fn time_replan(
             }
         }
     }
-    Ok((median(&mut replan), median(&mut steady), median(&mut prepare)))
+    Ok((
+        median(&mut replan),
+        median(&mut steady),
+        median(&mut prepare),
+    ))
 }
 
-/// Allocations inside one steady-state run of the `step` graph at `batch` as the runtime runs
-/// it ([`rsmt::nets::GraphState::run`] on zeros, which writes the inputs into its own tensors
-/// and allocates nothing itself; allocation depends on shapes only): tract's.
-/// Allocations of one run of the step plan a steady batch of one style runs (the shared-style
-/// one where the model has it).
+/// Allocations inside the steady-state runs of the `step` graph that a batch of `batch`
+/// characters of one style makes (one run per part of the batch, `rsmt::parts`), as the runtime
+/// runs them ([`rsmt::nets::GraphState::run`] on zeros, which writes the inputs into its own
+/// tensors and allocates nothing itself; allocation depends on shapes only): tract's. The
+/// step plan is the one such a batch runs (the shared-style one where the model has it).
 fn tract_step_allocs(model: &Model, batch: usize, style_frames: usize) -> rsmt::error::Result<u64> {
     let nets = model.nets();
     let step = nets.step_shared.as_ref().unwrap_or(&nets.step);
-    let mut st = step.spawn()?;
-    let sizes = Sizes {
-        batch,
-        frames: 0,
-        style_frames,
-    };
-    let data = (0..step.inputs().len())
-        .map(|i| Ok(vec![0f32; step.input_len(i, &sizes)?]))
-        .collect::<rsmt::error::Result<Vec<_>>>()?;
-    let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
-    let mut counted = 0;
-    for _ in 0..3 {
-        let a0 = allocations();
-        st.run(&sizes, &refs)?;
-        counted = allocations() - a0;
+    let mut total = 0;
+    for rows in rsmt::parts::rows_per_part(batch) {
+        let mut st = step.spawn()?;
+        let sizes = Sizes {
+            batch: rows,
+            frames: 0,
+            style_frames,
+        };
+        let data = (0..step.inputs().len())
+            .map(|i| Ok(vec![0f32; step.input_len(i, &sizes)?]))
+            .collect::<rsmt::error::Result<Vec<_>>>()?;
+        let refs: Vec<&[f32]> = data.iter().map(Vec::as_slice).collect();
+        let mut counted = 0;
+        for _ in 0..3 {
+            let a0 = allocations();
+            st.run(&sizes, &refs)?;
+            counted = allocations() - a0;
+        }
+        total += counted;
     }
-    Ok(counted)
+    Ok(total)
+}
+
+/// The batch sizes of the `threads` table.
+pub const THREAD_BATCHES: [usize; 2] = [64, 256];
+
+/// A pool of `workers` threads that run a job's parts: each frame, the first `active` of them
+/// take part indices from a shared counter until none is left (an engine's parallel-for).
+struct Pool<'a> {
+    job: &'a BatchJob<Character>,
+    start: Barrier,
+    end: Barrier,
+    next: AtomicUsize,
+    parts: AtomicUsize,
+    active: AtomicUsize,
+    stop: AtomicBool,
+}
+
+impl Pool<'_> {
+    fn worker(&self, id: usize) {
+        loop {
+            self.start.wait();
+            if self.stop.load(Ordering::Acquire) {
+                return;
+            }
+            if id < self.active.load(Ordering::Acquire) {
+                let parts = self.parts.load(Ordering::Acquire);
+                loop {
+                    let k = self.next.fetch_add(1, Ordering::AcqRel);
+                    if k >= parts {
+                        break;
+                    }
+                    // A failed part is reported by finish.
+                    let _ = self.job.run_part(k);
+                }
+            }
+            self.end.wait();
+        }
+    }
+}
+
+/// Characters per second of `batch` characters of one built-in style, steady (re-targeted as
+/// they arrive, as `time_steps` does; frames that re-plan are not counted), stepped in turn by
+/// `step_batch` on this thread and by a batch job on 1 to `max_workers` threads of a pool;
+/// medians over `frames` frames each, wall clock. The same crowd goes through every
+/// configuration: they give the same bits, so the crowd's motion does not depend on the order.
+fn time_threads(
+    model: &Arc<Model>,
+    batch: usize,
+    frames: usize,
+    max_workers: usize,
+) -> Result<Value, CliError> {
+    let m = model.manifest();
+    let (chars, n) = crowd(model, batch)?;
+    let mut chars: Vec<Option<Character>> = chars.into_iter().map(Some).collect();
+    let mut target = vec![0f32; n];
+    let mut scratch = BatchScratch::new();
+    let mut outs = vec![0f32; n * batch];
+    let mut flags = vec![StepFlags(0); batch];
+    let job = BatchJob::<Character>::new();
+    let pool = Pool {
+        job: &job,
+        start: Barrier::new(max_workers + 1),
+        end: Barrier::new(max_workers + 1),
+        next: AtomicUsize::new(0),
+        parts: AtomicUsize::new(0),
+        active: AtomicUsize::new(0),
+        stop: AtomicBool::new(false),
+    };
+    // Configuration 0 is step_batch; w > 0 is the job on w workers.
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); max_workers + 1];
+    let mut parts_seen = 0;
+    let mut failure = None;
+    std::thread::scope(|s| {
+        for id in 0..max_workers {
+            let pool = &pool;
+            s.spawn(move || pool.worker(id));
+        }
+        let mut frame = 0usize;
+        while failure.is_none() && times.iter().any(|t| t.len() < frames) {
+            let config = frame % (max_workers + 1);
+            frame += 1;
+            let mut replanned = false;
+            for c in chars.iter_mut().flatten() {
+                if !c.is_in_transition() {
+                    if let Err(e) = retarget(c, &mut target, m) {
+                        failure = Some(e);
+                    }
+                    replanned = true;
+                }
+            }
+            let t = Instant::now();
+            let mut frame_parts = 0;
+            let r = if config == 0 {
+                let mut refs: Vec<&mut Character> = chars.iter_mut().flatten().collect();
+                step_batch(&mut scratch, &mut refs, &mut outs, n, &mut flags)
+            } else {
+                let items = chars
+                    .iter_mut()
+                    .map(|c| c.take().expect("back"))
+                    .enumerate();
+                match job.prepare_step(items, n) {
+                    Ok(parts) => {
+                        frame_parts = parts;
+                        pool.parts.store(parts, Ordering::Release);
+                        pool.next.store(0, Ordering::Release);
+                        pool.active.store(config, Ordering::Release);
+                        pool.start.wait();
+                        pool.end.wait();
+                        let mut bad = None;
+                        let done = job.finish(|i, c, r| {
+                            if let Err(e) = r {
+                                bad.get_or_insert(e);
+                            }
+                            chars[i] = Some(c);
+                        });
+                        done.and(bad.map_or(Ok(()), Err))
+                    }
+                    Err(e) => Err(e),
+                }
+            };
+            let dt = t.elapsed().as_secs_f64();
+            if let Err(e) = r {
+                failure = Some(CliError::fail(format!("threads, batch {batch}: {e}")));
+            } else if !replanned && times[config].len() < frames {
+                times[config].push(dt);
+                if config > 0 {
+                    parts_seen = frame_parts;
+                }
+            }
+        }
+        pool.stop.store(true, Ordering::Release);
+        pool.start.wait();
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let per_s = |t: &mut Vec<f64>| batch as f64 / median(t);
+    let serial = per_s(&mut times[0]);
+    let mut workers = serde_json::Map::new();
+    let mut speedup = serde_json::Map::new();
+    let one = per_s(&mut times[1]);
+    for (w, t) in times.iter_mut().enumerate().skip(1) {
+        let cps = per_s(t);
+        workers.insert(w.to_string(), json!(cps));
+        speedup.insert(w.to_string(), json!(cps / one));
+    }
+    Ok(json!({
+        "parts": parts_seen,
+        "step_batch_chars_per_s": serial,
+        "chars_per_s": Value::Object(workers),
+        "speedup_vs_1": Value::Object(speedup),
+    }))
 }
 
 pub fn run(a: &BenchArgs) -> Result<(), CliError> {
@@ -613,6 +783,33 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
          {allocs_rsmt_own}, tract {tract_allocs}"
     ));
 
+    let threads = match a.threads {
+        None => None,
+        Some(max) => {
+            let max = max as usize;
+            let mut batches = serde_json::Map::new();
+            for batch in THREAD_BATCHES {
+                let t = time_threads(&model, batch, frames, max)?;
+                let cps = |w: usize| t["chars_per_s"][w.to_string()].as_f64().unwrap_or(f64::NAN);
+                say(format!(
+                    "batch {batch:>3} in {} parts: step_batch {:.0} chars/s; job on 1..{max} workers {}",
+                    t["parts"],
+                    t["step_batch_chars_per_s"].as_f64().unwrap_or(f64::NAN),
+                    (1..=max)
+                        .map(|w| format!("{:.0}", cps(w)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+                batches.insert(batch.to_string(), t);
+            }
+            Some(json!({
+                "max_workers": max,
+                "clock": "wall",
+                "batch": Value::Object(batches),
+            }))
+        }
+    };
+
     let mut bundle = json!({
         "name": m.name,
         "flops_per_step": flops,
@@ -649,6 +846,10 @@ pub fn run(a: &BenchArgs) -> Result<(), CliError> {
         "load_ms": load_ms,
         "allocs_per_step": { "rsmt": allocs_rsmt_own, "tract": tract_allocs },
     });
+    let mut out = out;
+    if let Some(t) = threads {
+        out["threads"] = t;
+    }
     let text = serde_json::to_string_pretty(&out).expect("JSON of plain values") + "\n";
     std::fs::write(&a.json, text)
         .map_err(|e| CliError::fail(format!("{}: cannot write: {e}", show(&a.json))))?;
