@@ -38,7 +38,8 @@
 // THREADING
 //   As the C API: models and styles may be shared by any thread; different characters may be
 //   used concurrently from different threads; one character must not be used by two threads at
-//   once. Error messages are per thread.
+//   once. Error messages are per thread. rsmt::BatchJob runs one batch step in parts on your
+//   job system's workers (run_part from any threads at once), with the bits of BatchStepper.
 //
 // ENGINE MACROS
 //   No name here is one that Unreal (check, verify, ensure, TEXT, PI, ...) or <windows.h>
@@ -1046,40 +1047,11 @@ class Model {
 // ---------------------------------------------------------------------------------------------
 // Batch stepping
 
-/// Steps many characters one model frame each in one rsmt_step_batch call (characters of one
-/// model run the networks together), or advances them by engine time in one
-/// rsmt_advance_batch call (ABI 1.5). Owns its output buffers and reuses them from call to
-/// call, so a steady-state step allocates nothing once the batch size is stable.
-///
-/// step() and advance() return normally only when every character stepped. When some failed
-/// they throw (or return) an Error with RSMT_STATUS_PARTIAL (or the first failure's status when
-/// none stepped); the per-character results below stay readable either way: a failed
-/// character's status(i) says why, its flags(i) is 0, its pose is unchanged, and it has not
-/// advanced (advance(): not past the model frames it stepped before failing).
-class BatchStepper {
+/// The per-character results of a batch call (BatchStepper, BatchJob), in buffers reused from
+/// call to call, so a steady-state step allocates nothing once the batch size is stable.
+class BatchResults {
   public:
-    BatchStepper() = default;
-
-    /// Steps `characters` (each at most once; null ones fail alone with
-    /// RSMT_STATUS_NULL_HANDLE).
-    Ret<void> step(Span<const Character> characters) {
-        prepare(characters);
-        RSMT_HPP_CHECK_(rsmt_step_batch(handles_.data(), handles_.size(), poses_.data(), n_each_,
-                                        flags_.data(), status_.data()));
-        return detail::ok();
-    }
-
-    /// Advances `characters` by `dt_seconds` of engine time, as Character::advance would one by
-    /// one: the characters due a model frame step together, and pose(i) is character i's pose
-    /// interpolated between its last two model frames (within 1e-5 of its own advance()).
-    Ret<void> advance(Span<const Character> characters, float dt_seconds) {
-        prepare(characters);
-        RSMT_HPP_CHECK_(rsmt_advance_batch(handles_.data(), handles_.size(), dt_seconds,
-                                           poses_.data(), n_each_, flags_.data(), status_.data()));
-        return detail::ok();
-    }
-
-    /// Characters in the last step() or advance() call.
+    /// Characters in the last call.
     size_t size() const noexcept { return handles_.size(); }
     /// Character i's pose of the last call (its pose_floats floats).
     Span<const float> pose(size_t i) const noexcept {
@@ -1096,7 +1068,7 @@ class BatchStepper {
     /// Floats between consecutive poses in poses() (the largest pose_floats).
     size_t stride() const noexcept { return n_each_; }
 
-  private:
+  protected:
     /// Sizes the buffers for `characters`: flags 0 and statuses OK until the call.
     void prepare(Span<const Character> characters) {
         const size_t count = characters.size();
@@ -1122,6 +1094,155 @@ class BatchStepper {
     std::vector<uint32_t> flags_;
     std::vector<rsmt_status> status_;
     size_t n_each_ = 0;
+};
+
+/// Steps many characters one model frame each in one rsmt_step_batch call (characters of one
+/// model run the networks together), or advances them by engine time in one
+/// rsmt_advance_batch call (ABI 1.5), on the calling thread.
+///
+/// step() and advance() return normally only when every character stepped. When some failed
+/// they throw (or return) an Error with RSMT_STATUS_PARTIAL (or the first failure's status when
+/// none stepped); the per-character results (BatchResults) stay readable either way: a failed
+/// character's status(i) says why, its flags(i) is 0, its pose is unchanged, and it has not
+/// advanced (advance(): not past the model frames it stepped before failing).
+class BatchStepper : public BatchResults {
+  public:
+    BatchStepper() = default;
+
+    /// Steps `characters` (each at most once; null ones fail alone with
+    /// RSMT_STATUS_NULL_HANDLE).
+    Ret<void> step(Span<const Character> characters) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_step_batch(handles_.data(), handles_.size(), poses_.data(), n_each_,
+                                        flags_.data(), status_.data()));
+        return detail::ok();
+    }
+
+    /// Advances `characters` by `dt_seconds` of engine time, as Character::advance would one by
+    /// one: the characters due a model frame step together, and pose(i) is character i's pose
+    /// interpolated between its last two model frames (within 1e-5 of its own advance()).
+    Ret<void> advance(Span<const Character> characters, float dt_seconds) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_advance_batch(handles_.data(), handles_.size(), dt_seconds,
+                                           poses_.data(), n_each_, flags_.data(), status_.data()));
+        return detail::ok();
+    }
+};
+
+/// A batch step or advance that your job system runs in parts on its worker threads (a batch
+/// job, rsmt_batch_job, ABI 1.6), with the bits of BatchStepper::step / advance: the library
+/// cuts the batch into parts from the batch alone and starts no thread. Owns its handle;
+/// move-only. Keep one per batch you step each frame: its tract states and buffers are reused.
+///
+///   rsmt::BatchJob job = rsmt::BatchJob::create();
+///   job.step(characters, [](uint32_t parts, const auto &run) {
+///       ParallelFor(int32(parts), [&](int32 i) { run(uint32_t(i)); });   // Unreal
+///   });
+///   use job.pose(i), job.flags(i), job.status(i) as BatchStepper's.
+///
+/// Or the three calls yourself: prepare_step() (or prepare_advance()) returns the part count;
+/// run_part(i) once for each part, from any threads at once; finish() once all have returned.
+/// From prepare to finish the characters are held by the job (busy for every other call).
+class BatchJob : public BatchResults {
+  public:
+    BatchJob() noexcept = default;
+    /// A new job (rsmt_create_batch_job).
+    static Ret<BatchJob> create() {
+        rsmt_batch_job h = 0;
+        RSMT_HPP_CHECK_(rsmt_create_batch_job(&h));
+        return BatchJob(h);
+    }
+    BatchJob(BatchJob &&other) noexcept
+        : BatchResults(std::move(other)), id_(other.id_), parts_(other.parts_) {
+        other.id_ = 0;
+        other.parts_ = 0;
+    }
+    BatchJob &operator=(BatchJob &&other) noexcept {
+        if (this != &other) {
+            reset();
+            BatchResults::operator=(std::move(other));
+            id_ = other.id_;
+            parts_ = other.parts_;
+            other.id_ = 0;
+            other.parts_ = 0;
+        }
+        return *this;
+    }
+    BatchJob(const BatchJob &) = delete;
+    BatchJob &operator=(const BatchJob &) = delete;
+    ~BatchJob() { reset(); }
+
+    rsmt_batch_job id() const noexcept { return id_; }
+    explicit operator bool() const noexcept { return id_ != 0; }
+    /// Destroys the handle now, ignoring errors (a prepared job lets its characters go).
+    void reset() noexcept {
+        if (id_ != 0) rsmt_destroy_batch_job(id_);
+        id_ = 0;
+        parts_ = 0;
+    }
+
+    /// Locks `characters` and cuts one model frame of each into parts (rsmt_prepare_step_job);
+    /// returns the part count. Characters that cannot step fail alone, reported by finish().
+    Ret<uint32_t> prepare_step(Span<const Character> characters) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(
+            rsmt_prepare_step_job(id_, handles_.data(), handles_.size(), n_each_, &parts_));
+        return parts_;
+    }
+    /// As prepare_step, for an advance by `dt_seconds` of engine time
+    /// (rsmt_prepare_advance_job).
+    Ret<uint32_t> prepare_advance(Span<const Character> characters, float dt_seconds) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_prepare_advance_job(id_, handles_.data(), handles_.size(),
+                                                 dt_seconds, n_each_, &parts_));
+        return parts_;
+    }
+    /// Parts of the prepared batch.
+    uint32_t parts() const noexcept { return parts_; }
+    /// Runs part `i` on the calling thread (rsmt_run_job_part): once for each part, from any
+    /// threads at once. Never throws (a worker cannot take an exception); a part's failure is
+    /// its characters', which finish() reports again.
+    Status run_part(uint32_t i) const noexcept { return rsmt_run_job_part(id_, i); }
+    /// Ends the batch once every part has run (rsmt_finish_job): the results are readable as
+    /// BatchStepper's, and the errors are its step()'s.
+    Ret<void> finish() {
+        RSMT_HPP_CHECK_(rsmt_finish_job(id_, poses_.data(), flags_.data(), status_.data()));
+        return detail::ok();
+    }
+
+    /// prepare_step, then `parallel_for(parts, run)`, then finish. `parallel_for` must call
+    /// `run(i)` for every i in [0, parts), on any threads, and return when all have returned
+    /// (ParallelFor, a thread pool, std::for_each with an execution policy).
+    template <class ParallelFor>
+    Ret<void> step(Span<const Character> characters, ParallelFor &&parallel_for) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(
+            rsmt_prepare_step_job(id_, handles_.data(), handles_.size(), n_each_, &parts_));
+        return run_and_finish(std::forward<ParallelFor>(parallel_for));
+    }
+    /// As step, for an advance by `dt_seconds` of engine time.
+    template <class ParallelFor>
+    Ret<void> advance(Span<const Character> characters, float dt_seconds,
+                      ParallelFor &&parallel_for) {
+        prepare(characters);
+        RSMT_HPP_CHECK_(rsmt_prepare_advance_job(id_, handles_.data(), handles_.size(),
+                                                 dt_seconds, n_each_, &parts_));
+        return run_and_finish(std::forward<ParallelFor>(parallel_for));
+    }
+
+  private:
+    explicit BatchJob(rsmt_batch_job handle) noexcept : id_(handle) {}
+
+    template <class ParallelFor>
+    Ret<void> run_and_finish(ParallelFor &&parallel_for) {
+        const rsmt_batch_job id = id_;
+        const auto run = [id](uint32_t i) { rsmt_run_job_part(id, i); };
+        parallel_for(parts_, run);
+        return finish();
+    }
+
+    rsmt_batch_job id_ = 0;
+    uint32_t parts_ = 0;
 };
 
 namespace detail {

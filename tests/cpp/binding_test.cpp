@@ -4,7 +4,7 @@
 // character's, rig clips, errors), arrival on the planned frame, save/restore, move semantics (moved-from
 // objects are null; destroying them does nothing), ABI 1.4 (pose, place, arrival residuals,
 // prepare and prepare_batch, joint offsets, convert_pose), ABI 1.5 (advance and advance_batch
-// of many), and every error surfacing as rsmt::Error with
+// of many), ABI 1.6 (rsmt::BatchJob on std::threads, bit for bit BatchStepper's), and every error surfacing as rsmt::Error with
 // the library's status and message. Builds as C++17 and C++20, with exceptions (the default) or
 // with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
 // "N passed, M failed"; exits 0 only when nothing failed.
@@ -12,12 +12,14 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <optional>
 #include <string>
+#include <thread>
 #include <type_traits>
 #include <utility>
 #include <vector>
@@ -1080,6 +1082,81 @@ void test_api_1_4(const rsmt::Model &model) {
 
 } // namespace
 
+// ABI 1.6: rsmt::BatchJob against BatchStepper, bit for bit: 80 characters (every seventh
+// holding) stepped and advanced, the parts on three std::threads through step() / advance(),
+// then by hand in reverse order, the misuse errors and move semantics.
+void test_batch_job(const rsmt::Model &model) {
+    const int K = 80;
+    std::vector<rsmt::Character> serial, jobbed;
+    for (int i = 0; i < K; i++) {
+        serial.push_back(make(model, static_cast<uint64_t>(300 + i)));
+        jobbed.push_back(make(model, static_cast<uint64_t>(300 + i)));
+        std::vector<float> cur = current(serial[i]);
+        if (i % 7 == 6) continue; // holds
+        cur[2] += 1.0f + 0.01f * static_cast<float>(i);
+        rsmt::Target t;
+        t.pose = cur;
+        t.seconds = 0.6f + 0.02f * static_cast<float>(i % 20);
+        V(serial[i].set_target(t));
+        V(jobbed[i].set_target(t));
+    }
+    const auto pool = [](uint32_t parts, const auto &run) {
+        std::atomic<uint32_t> next{0};
+        std::vector<std::thread> workers;
+        for (int w = 0; w < 3; w++)
+            workers.emplace_back([&] {
+                for (uint32_t i = next++; i < parts; i = next++) run(i);
+            });
+        for (std::thread &w : workers) w.join();
+    };
+    rsmt::BatchStepper stepper;
+    rsmt::BatchJob job = V(rsmt::BatchJob::create());
+    CHECK(static_cast<bool>(job) && job.id() != 0);
+    bool same = true;
+    uint32_t most = 0;
+    for (int frame = 0; frame < 10; frame++) {
+        if (frame % 2 == 0) {
+            V(stepper.step(serial));
+            V(job.step(jobbed, pool));
+        } else {
+            const float dt = frame % 4 == 1 ? 1.0f / 30.0f : 0.05f;
+            V(stepper.advance(serial, dt));
+            V(job.advance(jobbed, dt, pool));
+        }
+        most = std::max(most, job.parts());
+        same = same && job.size() == stepper.size() && job.stride() == stepper.stride() &&
+               std::memcmp(job.poses().data(), stepper.poses().data(),
+                           stepper.poses().size() * sizeof(float)) == 0;
+        for (int i = 0; i < K; i++)
+            same = same && job.flags(i) == stepper.flags(i) && job.status(i) == stepper.status(i);
+    }
+    std::printf("BatchJob vs BatchStepper, %d characters x 10 frames, up to %u parts: %s\n", K,
+                most, same ? "the same bits" : "DIFFERENT");
+    CHECK(same && most >= 2);
+
+    // By hand, last part first; finishing early and running a part twice are errors.
+    const uint32_t parts = V(job.prepare_step(jobbed));
+    CHECK(parts == job.parts() && parts >= 2);
+    CHECK(job.run_part(parts) == RSMT_STATUS_INVALID_ARGUMENT);
+    for (uint32_t i = parts; i-- > 1;) CHECK(job.run_part(i) == RSMT_STATUS_OK);
+    EXPECT_ERROR(job.finish(), RSMT_STATUS_INVALID_ARGUMENT); // part 0 has not run
+    CHECK(job.run_part(0) == RSMT_STATUS_OK);
+    CHECK(job.run_part(0) == RSMT_STATUS_INVALID_ARGUMENT);
+    V(job.finish());
+    V(stepper.step(serial));
+    CHECK(std::memcmp(job.poses().data(), stepper.poses().data(),
+                      stepper.poses().size() * sizeof(float)) == 0);
+    EXPECT_ERROR(job.finish(), RSMT_STATUS_INVALID_ARGUMENT); // not prepared
+
+    // Move-only: the moved-from job is null, and a null job's calls fail.
+    rsmt::BatchJob moved = std::move(job);
+    CHECK(!job && static_cast<bool>(moved));
+    EXPECT_ERROR(job.prepare_step(jobbed), RSMT_STATUS_NULL_HANDLE);
+    CHECK(job.run_part(0) == RSMT_STATUS_NULL_HANDLE);
+    moved.reset();
+    CHECK(!moved);
+}
+
 int main(int argc, char **argv) {
     const char *path = argc > 1 ? argv[1] : "tests/fixtures/tiny.rsmt";
     std::printf("rsmt.hpp as C++%ld, %s, span: %s\n", static_cast<long>(__cplusplus / 100 % 100),
@@ -1118,6 +1195,7 @@ int main(int argc, char **argv) {
         test_move_semantics(path);
         test_batch(model);
         test_advance_batch(model);
+        test_batch_job(model);
         test_save_restore(model);
         test_errors(model, path);
         test_retarget(model);
