@@ -93,7 +93,8 @@ fn c_kind(ty: &str) -> Kind {
     match words.join(" ").as_str() {
         "uint32_t" => Kind::U32,
         "int32_t" => Kind::I32,
-        "uint64_t" | "rsmt_model" | "rsmt_style" | "rsmt_character" | "rsmt_retarget" => Kind::U64,
+        "uint64_t" | "rsmt_model" | "rsmt_style" | "rsmt_character" | "rsmt_retarget"
+        | "rsmt_batch_job" => Kind::U64,
         "size_t" => Kind::Usize,
         "float" => Kind::F32,
         "rsmt_status" | "enum rsmt_status" => Kind::Status,

@@ -7,8 +7,8 @@
 //     ModelInfo, ModelOptions, RigDesc, RetargetInfo, Arrival) with the same layout.
 //     tests/csharp_binding.rs checks all of it against the header, and the layouts against the
 //     C compiler's.
-//   * Idiomatic wrappers: Model, Style, Character, Retarget (IDisposable, with finalizers), Rig,
-//     BatchStepper, RsmtException; Library holds the library-wide calls (AbiVersion,
+//   * Idiomatic wrappers: Model, Style, Character, Retarget, BatchJob (IDisposable, with
+//     finalizers), Rig, BatchStepper, RsmtException; Library holds the library-wide calls (AbiVersion,
 //     ConvertPose, DestroyAll, ...). Buffers are Span<float> / ReadOnlySpan<float> (float[] converts
 //     implicitly); an empty span is passed as NULL.
 //
@@ -25,11 +25,12 @@
 //
 // Threading: models and styles may be shared by any thread; different characters may be used
 // from different threads at once; one character must not be used by two threads at once.
+// BatchJob.RunPart runs one part of a batch on any thread, distinct parts at once.
 // Error messages are per thread, and RsmtException captures the message on the failing thread.
 //
 // Finalizers run on the runtime's finalizer thread, at any time. A NativeHandle's finalizer does
 // one thing there: the destroy call of its handle (rsmt_destroy_model / _style / _character /
-// _retarget), status ignored. include/rsmt.h allows it: "Every function may be called from any
+// _retarget / _batch_job), status ignored. include/rsmt.h allows it: "Every function may be called from any
 // thread", and of rsmt_destroy_character, "The handle is invalid at once (a call running on
 // another thread finishes first)"; each destroy takes the write lock of its handle registry
 // (src/ffi/handles.rs), and the object lives on while a character or a batch in flight holds it.
@@ -302,8 +303,8 @@ namespace Rsmt
 #endif
 
         public const uint RSMT_ABI_VERSION_MAJOR = 1;
-        public const uint RSMT_ABI_VERSION_MINOR = 5;
-        public const uint RSMT_ABI_VERSION = 65541;
+        public const uint RSMT_ABI_VERSION_MINOR = 6;
+        public const uint RSMT_ABI_VERSION = 65542;
         public const uint RSMT_FLAG_IN_TRANSITION = 1;
         public const uint RSMT_FLAG_ARRIVED = 2;
         public const uint RSMT_FLAG_CLAMPED = 4;
@@ -420,6 +421,20 @@ namespace Rsmt
         public static extern Status rsmt_step_batch(ulong* characters, UIntPtr count, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         public static extern Status rsmt_advance_batch(ulong* characters, UIntPtr count, float dt_seconds, float* poses_out, UIntPtr n_each, uint* flags_out, Status* status_out);
+
+        // Batch jobs (ABI 1.6)
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_create_batch_job(ulong* result);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_destroy_batch_job(ulong job);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_prepare_step_job(ulong job, ulong* characters, UIntPtr count, UIntPtr n_each, uint* parts_out);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_prepare_advance_job(ulong job, ulong* characters, UIntPtr count, float dt_seconds, UIntPtr n_each, uint* parts_out);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_run_job_part(ulong job, uint part);
+        [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        public static extern Status rsmt_finish_job(ulong job, float* poses_out, uint* flags_out, Status* status_out);
 
         // Retargeting
         [DllImport(Lib, CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
@@ -1438,49 +1453,22 @@ namespace Rsmt
         }
     }
 
-    /// <summary>
-    /// Steps many characters one model frame each in one rsmt_step_batch call, or advances them
-    /// by engine time in one rsmt_advance_batch call (ABI 1.5), into buffers it owns and reuses.
-    /// Step and Advance throw RsmtException with Status.Partial when some characters failed (or
-    /// the first failure's status when none did); the per-character results stay readable: a
-    /// failed one's GetStatus(i) says why, GetFlags(i) is None, its pose is unchanged.
-    /// </summary>
-    public sealed unsafe class BatchStepper
+    /// <summary>The per-character results of a batch call, in buffers reused from call to call.</summary>
+    sealed class BatchBuffers
     {
-        ulong[] handles = new ulong[0];
-        int[] sizes = new int[0];
-        float[] poses = new float[0];
-        uint[] flags = new uint[0];
-        Status[] statuses = new Status[0];
-        int count;
-        int stride;
+        public ulong[] handles = new ulong[0];
+        public int[] sizes = new int[0];
+        public float[] poses = new float[0];
+        public uint[] flags = new uint[0];
+        public Status[] statuses = new Status[0];
+        public int count;
+        public int stride;
 
-        public int Count { get { return count; } }
-        /// <summary>Floats between consecutive poses in Poses (the largest PoseFloats).</summary>
-        public int Stride { get { return stride; } }
-        /// <summary>All poses of the last call; character i's at i * Stride.</summary>
         public ReadOnlySpan<float> Poses { get { return new ReadOnlySpan<float>(poses, 0, count * stride); } }
         public ReadOnlySpan<float> GetPose(int i) { return new ReadOnlySpan<float>(poses, i * stride, sizes[i]); }
-        public StepFlags GetFlags(int i) { return (StepFlags)flags[i]; }
-        public Status GetStatus(int i) { return statuses[i]; }
 
-        /// <summary>Steps every character one model frame.</summary>
-        public void Step(IReadOnlyList<Character> characters)
-        {
-            Run(characters, false, 0);
-        }
-
-        /// <summary>
-        /// Advances every character by `dtSeconds` of engine time, as Character.Advance would one
-        /// by one: the characters due a model frame step together, and each pose is interpolated
-        /// between that character's last two model frames.
-        /// </summary>
-        public void Advance(IReadOnlyList<Character> characters, float dtSeconds)
-        {
-            Run(characters, true, dtSeconds);
-        }
-
-        void Run(IReadOnlyList<Character> characters, bool advance, float dtSeconds)
+        /// <summary>Sizes the buffers for `characters`: flags 0 and statuses Ok until the call.</summary>
+        public void Size(IReadOnlyList<Character> characters)
         {
             int n = characters.Count;
             int nEach = 1;
@@ -1503,11 +1491,59 @@ namespace Rsmt
             if (poses.Length < n * nEach) poses = new float[n * nEach];
             count = n;
             stride = nEach;
+        }
+    }
+
+    /// <summary>What a batch call (BatchStepper, BatchJob) left for each character, in order.</summary>
+    public abstract class BatchResults
+    {
+        internal readonly BatchBuffers b = new BatchBuffers();
+
+        public int Count { get { return b.count; } }
+        /// <summary>Floats between consecutive poses in Poses (the largest PoseFloats).</summary>
+        public int Stride { get { return b.stride; } }
+        /// <summary>All poses of the last call; character i's at i * Stride.</summary>
+        public ReadOnlySpan<float> Poses { get { return b.Poses; } }
+        public ReadOnlySpan<float> GetPose(int i) { return b.GetPose(i); }
+        public StepFlags GetFlags(int i) { return (StepFlags)b.flags[i]; }
+        public Status GetStatus(int i) { return b.statuses[i]; }
+    }
+
+    /// <summary>
+    /// Steps many characters one model frame each in one rsmt_step_batch call, or advances them
+    /// by engine time in one rsmt_advance_batch call (ABI 1.5), into buffers it owns and reuses.
+    /// Step and Advance throw RsmtException with Status.Partial when some characters failed (or
+    /// the first failure's status when none did); the per-character results stay readable: a
+    /// failed one's GetStatus(i) says why, GetFlags(i) is None, its pose is unchanged.
+    /// </summary>
+    public sealed unsafe class BatchStepper : BatchResults
+    {
+
+        /// <summary>Steps every character one model frame.</summary>
+        public void Step(IReadOnlyList<Character> characters)
+        {
+            Run(characters, false, 0);
+        }
+
+        /// <summary>
+        /// Advances every character by `dtSeconds` of engine time, as Character.Advance would one
+        /// by one: the characters due a model frame step together, and each pose is interpolated
+        /// between that character's last two model frames.
+        /// </summary>
+        public void Advance(IReadOnlyList<Character> characters, float dtSeconds)
+        {
+            Run(characters, true, dtSeconds);
+        }
+
+        void Run(IReadOnlyList<Character> characters, bool advance, float dtSeconds)
+        {
+            b.Size(characters);
+            int n = b.count, nEach = b.stride;
             Status s;
-            fixed (ulong* h = handles)
-            fixed (float* p = poses)
-            fixed (uint* f = flags)
-            fixed (Status* st = statuses)
+            fixed (ulong* h = b.handles)
+            fixed (float* p = b.poses)
+            fixed (uint* f = b.flags)
+            fixed (Status* st = b.statuses)
             {
                 s = advance
                     ? NativeMethods.rsmt_advance_batch(h, (UIntPtr)n, dtSeconds, p, (UIntPtr)nEach, f, st)
@@ -1515,6 +1551,121 @@ namespace Rsmt
             }
             GC.KeepAlive(characters);
             Library.Check(s);
+        }
+    }
+
+    /// <summary>
+    /// A batch step or advance that your job system runs in parts on its worker threads (a batch
+    /// job, rsmt_batch_job, ABI 1.6), with the bits of BatchStepper: PrepareStep (or
+    /// PrepareAdvance) returns the part count, RunPart(i) once for each part from any threads at
+    /// once (a Unity IJobParallelFor's Execute, Parallel.For), Finish once all have returned; or
+    /// Step / Advance with your parallel-for. The library cuts the parts from the batch alone and
+    /// starts no thread. From prepare to finish the characters are held by the job (busy for
+    /// every other call). The results read as BatchStepper's; Finish throws as its Step does, and
+    /// finishing before every part ran, or running a part twice, is Status.InvalidArgument. Keep
+    /// one per batch you step each frame: its tract states and buffers are reused.
+    /// </summary>
+    public sealed unsafe class BatchJob : BatchResults, IDisposable
+    {
+        /// <summary>The job's handle: Dispose or the finalizer destroys it.</summary>
+        sealed class JobHandle : NativeHandle
+        {
+            public JobHandle(ulong handle) : base(handle) { }
+
+            protected override Status DestroyHandle(ulong handle)
+            {
+                return NativeMethods.rsmt_destroy_batch_job(handle);
+            }
+        }
+
+        readonly JobHandle handle;
+        int parts;
+
+        /// <summary>A new job (rsmt_create_batch_job).</summary>
+        public BatchJob()
+        {
+            ulong h = 0;
+            Library.Check(NativeMethods.rsmt_create_batch_job(&h));
+            handle = new JobHandle(h);
+        }
+
+        /// <summary>The raw handle (0 once disposed).</summary>
+        public ulong Id { get { return handle.Id; } }
+
+        /// <summary>Destroys the job, ignoring errors (a prepared one lets its characters go).</summary>
+        public void Dispose()
+        {
+            handle.Dispose();
+        }
+
+        /// <summary>Parts of the prepared batch.</summary>
+        public int Parts { get { return parts; } }
+
+        /// <summary>Holds the characters and cuts one model frame of each into parts; returns the part count.</summary>
+        public int PrepareStep(IReadOnlyList<Character> characters)
+        {
+            return Prepare(characters, false, 0);
+        }
+
+        /// <summary>As PrepareStep, for an advance by `dtSeconds` of engine time.</summary>
+        public int PrepareAdvance(IReadOnlyList<Character> characters, float dtSeconds)
+        {
+            return Prepare(characters, true, dtSeconds);
+        }
+
+        int Prepare(IReadOnlyList<Character> characters, bool advance, float dtSeconds)
+        {
+            b.Size(characters);
+            uint p = 0;
+            Status s;
+            fixed (ulong* h = b.handles)
+            {
+                s = advance
+                    ? NativeMethods.rsmt_prepare_advance_job(Id, h, (UIntPtr)b.count, dtSeconds, (UIntPtr)b.stride, &p)
+                    : NativeMethods.rsmt_prepare_step_job(Id, h, (UIntPtr)b.count, (UIntPtr)b.stride, &p);
+            }
+            GC.KeepAlive(characters);
+            Library.Check(s);
+            parts = (int)p;
+            return parts;
+        }
+
+        /// <summary>
+        /// Runs part `i` on the calling thread (rsmt_run_job_part), from any thread. Never throws
+        /// (a job system's worker cannot take an exception); a part's failure is its characters',
+        /// which Finish reports again.
+        /// </summary>
+        public Status RunPart(int i)
+        {
+            return NativeMethods.rsmt_run_job_part(Id, (uint)i);
+        }
+
+        /// <summary>Ends the batch once every part has run; then read the results.</summary>
+        public void Finish()
+        {
+            Status s;
+            fixed (float* p = b.poses)
+            fixed (uint* f = b.flags)
+            fixed (Status* st = b.statuses)
+            {
+                s = NativeMethods.rsmt_finish_job(Id, p, f, st);
+            }
+            GC.KeepAlive(this);
+            Library.Check(s);
+        }
+
+        /// <summary>PrepareStep, then `parallelFor(parts, RunPart)`, which must run every part and return when all have, then Finish.</summary>
+        public void Step(IReadOnlyList<Character> characters, Action<int, Func<int, Status>> parallelFor)
+        {
+            parallelFor(PrepareStep(characters), RunPart);
+            Finish();
+        }
+
+        /// <summary>As Step, for an advance by `dtSeconds` of engine time.</summary>
+        public void Advance(IReadOnlyList<Character> characters, float dtSeconds, Action<int, Func<int, Status>> parallelFor)
+        {
+            parallelFor(PrepareAdvance(characters, dtSeconds), RunPart);
+            Finish();
         }
     }
 }

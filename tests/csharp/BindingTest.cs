@@ -3,7 +3,8 @@
 // compiler's by tests/csharp_binding.rs), load, model queries, characters, built-in and clip
 // styles, targets, single, advance and batch steps (batch equal to single), arrival on the
 // planned frame, save/restore, Dispose / finalizer semantics, ABI 1.4 (GetPose, Place,
-// GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), ABI 1.5 (BatchStepper.Advance
+// GetArrival, Prepare / PrepareBatch, JointOffsets, ConvertPose), ABI 1.6 (BatchJob on
+// Parallel.For, bit for bit BatchStepper's), ABI 1.5 (BatchStepper.Advance
 // against Character.Advance), and every error path: each comes
 // back as RsmtException with the library's status and message. Raw NativeMethods calls cover
 // the NULL-pointer paths the wrappers never take. Prints "N passed, M failed"; exit code 0 only
@@ -399,6 +400,73 @@ static unsafe class BindingTest
             "advance batch per-character results");
         foreach (Character c in single) c.Dispose();
         foreach (Character c in batch) c.Dispose();
+    }
+
+    static ReadOnlySpan<uint> Bits(ReadOnlySpan<float> v) { return MemoryMarshal.Cast<float, uint>(v); }
+
+    // ABI 1.6: BatchJob against BatchStepper, bit for bit: 80 characters (every seventh holding)
+    // stepped and advanced, the parts on Parallel.For; then by hand, last part first, and the
+    // misuse errors.
+    static void TestBatchJob(Model model)
+    {
+        const int K = 80;
+        var serial = new List<Character>();
+        var jobbed = new List<Character>();
+        for (int i = 0; i < K; i++)
+        {
+            serial.Add(model.CreateCharacter((ulong)i + 300, i % 2 == 0 ? Convention.Native : Convention.Unity));
+            jobbed.Add(model.CreateCharacter((ulong)i + 300, i % 2 == 0 ? Convention.Native : Convention.Unity));
+            if (i % 7 == 6) continue; // holds
+            float[] cur = serial[i].GetPose();
+            cur[2] += 1.0f + 0.01f * i;
+            serial[i].SetTarget(cur, 0.6f + 0.02f * (i % 20));
+            jobbed[i].SetTarget(cur, 0.6f + 0.02f * (i % 20));
+        }
+        var stepper = new BatchStepper();
+        bool same = true;
+        int most = 0;
+        using (var job = new BatchJob())
+        {
+            Action<int, Func<int, Status>> parallelFor = (parts, run) =>
+                System.Threading.Tasks.Parallel.For(0, parts, i => { run(i); });
+            for (int frame = 0; frame < 10; frame++)
+            {
+                if (frame % 2 == 0)
+                {
+                    stepper.Step(serial);
+                    job.Step(jobbed, parallelFor);
+                }
+                else
+                {
+                    float dt = frame % 4 == 1 ? 1f / 30 : 0.05f;
+                    stepper.Advance(serial, dt);
+                    job.Advance(jobbed, dt, parallelFor);
+                }
+                most = Math.Max(most, job.Parts);
+                same &= job.Count == stepper.Count && job.Stride == stepper.Stride && Bits(job.Poses).SequenceEqual(Bits(stepper.Poses));
+                for (int i = 0; i < K; i++)
+                    same &= job.GetFlags(i) == stepper.GetFlags(i) && job.GetStatus(i) == stepper.GetStatus(i);
+            }
+            Console.WriteLine("BatchJob vs BatchStepper, {0} characters x 10 frames, up to {1} parts: {2}", K, most, same ? "the same bits" : "DIFFERENT");
+            Check(same && most >= 2, "BatchJob equals BatchStepper");
+
+            int n = job.PrepareStep(jobbed);
+            Check(n == job.Parts && n >= 2, "part count");
+            Is(Status.InvalidArgument, job.RunPart(n), "a part past the last");
+            for (int i = n - 1; i >= 1; i--) Is(Status.Ok, job.RunPart(i), "part " + i);
+            Fails(Status.InvalidArgument, "finish before every part ran", delegate { job.Finish(); });
+            Is(Status.Ok, job.RunPart(0), "part 0");
+            Is(Status.InvalidArgument, job.RunPart(0), "part 0 twice");
+            job.Finish();
+            stepper.Step(serial);
+            Check(Bits(job.Poses).SequenceEqual(Bits(stepper.Poses)), "by hand, the same bits");
+            Fails(Status.InvalidArgument, "finish an unprepared job", delegate { job.Finish(); });
+            Fails(Status.Busy, "a character held by a prepared job", delegate { job.PrepareStep(jobbed); serial[0].Step(new float[N]); jobbed[0].Step(new float[N]); });
+        }
+        // Disposed while prepared: the characters are free again.
+        jobbed[0].Step(new float[N]);
+        foreach (Character c in serial) c.Dispose();
+        foreach (Character c in jobbed) c.Dispose();
     }
 
     static void TestSaveRestore(Model model)
@@ -1086,6 +1154,7 @@ static unsafe class BindingTest
             TestLifetimes(path);
             TestBatch(model);
             TestAdvanceBatch(model);
+            TestBatchJob(model);
             TestSaveRestore(model);
             TestErrors(model, path);
             TestRetarget(model);

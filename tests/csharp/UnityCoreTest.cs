@@ -2,6 +2,7 @@
 // against the real librsmt (args[0]: tests/fixtures/tiny.rsmt), under mono: the math helpers,
 // the root frame (identity by default, scaled characters), a CharacterSet of retargeted
 // characters advanced in batches by engine time, compared with characters advanced one by one,
+// AdvanceParallel (a batch job's parts on worker threads) against Advance bit for bit,
 // the background model load and the skinned-mesh bone collection. Prints "N passed, M failed".
 
 using System;
@@ -233,6 +234,64 @@ static class UnityCoreTest
         rt.Dispose();
     }
 
+    /// <summary>
+    /// AdvanceParallel (a batch job's parts on Parallel.For, as RsmtWorld runs them on Unity's
+    /// job system) shows what Advance shows, to the bit: 72 retargeted characters, targets
+    /// mid-way, an uneven clock.
+    /// </summary>
+    static void TestCharacterSetParallel(Model model)
+    {
+        Retarget rt = model.CreateRetarget(TestRig(model));
+        var serial = new CharacterSet();
+        var parallel = new CharacterSet();
+        var a = new List<Character>();
+        var b = new List<Character>();
+        for (int i = 0; i < 72; i++)
+        {
+            var o = new CharacterOptions();
+            o.Convention = Convention.Unity;
+            o.Retarget = rt;
+            o.Seed = (ulong)(100 + i);
+            a.Add(model.CreateCharacter(o));
+            b.Add(model.CreateCharacter(o));
+            serial.Add(a[i]);
+            parallel.Add(b[i]);
+        }
+        int most = 0;
+        Action<BatchJob, int> runParts = (job, parts) =>
+        {
+            most = Math.Max(most, parts);
+            System.Threading.Tasks.Parallel.For(0, parts, i => { job.RunPart(i); });
+        };
+        float[] pa = a[0].NewPose(), pb = a[0].NewPose();
+        float[] dts = { 1f / 30, 1f / 60, 0.05f, 1f / 144 };
+        bool same = true;
+        for (int f = 0; f < 16; f++)
+        {
+            if (f % 8 == 1)
+                for (int i = 0; i < 72; i++)
+                {
+                    if (i % 9 == 8 || !serial.Latest(a[i], pa)) continue;
+                    pa[2] += 1.0f + 0.01f * i;
+                    a[i].SetTarget(pa, 1.2f);
+                    b[i].SetTarget(pa, 1.2f);
+                }
+            float dt = dts[f % dts.Length];
+            serial.Advance(dt);
+            parallel.AdvanceParallel(dt, runParts);
+            for (int i = 0; i < 72; i++)
+            {
+                same &= serial.Sample(a[i], pa) && parallel.Sample(b[i], pb);
+                for (int k = 0; k < pa.Length; k++) same &= BitConverter.SingleToInt32Bits(pa[k]) == BitConverter.SingleToInt32Bits(pb[k]);
+            }
+        }
+        Check(same && most >= 2, "AdvanceParallel shows Advance's bits (" + most + " parts at most)");
+        parallel.DisposeJob();
+        foreach (Character c in a) c.Dispose();
+        foreach (Character c in b) c.Dispose();
+        rt.Dispose();
+    }
+
     static int Main(string[] args)
     {
         string path = args.Length > 0 ? args[0] : "tests/fixtures/tiny.rsmt";
@@ -242,6 +301,7 @@ static class UnityCoreTest
             using (Model model = Model.Load(path))
             {
                 TestCharacterSet(model);
+                TestCharacterSetParallel(model);
                 TestScaledCharacter(model);
             }
             TestModelLoad(path);

@@ -152,3 +152,25 @@ namespace UnityEngine
         public TooltipAttribute(string tooltip) { }
     }
 }
+
+namespace Unity.Jobs
+{
+    public interface IJobParallelFor
+    {
+        void Execute(int index);
+    }
+
+    public struct JobHandle
+    {
+        public void Complete() { }
+    }
+
+    public static class IJobParallelForExtensions
+    {
+        public static JobHandle Schedule<T>(this T jobData, int arrayLength, int innerloopBatchCount,
+            JobHandle dependsOn = new JobHandle()) where T : struct, IJobParallelFor
+        {
+            throw new NotSupportedException();
+        }
+    }
+}

@@ -1,10 +1,13 @@
 // RsmtWorld: owns the rsmt model (loaded on a thread-pool thread; characters wait for it),
-// advances every RsmtCharacter by the frame's time in one batch call (the library's clock: model
-// frames at the model's fps, poses interpolated between them), and survives domain reloads
-// (rsmt_destroy_all before scripts reload and when play mode starts without a reload).
+// advances every RsmtCharacter by the frame's time in one batch (the library's clock: model
+// frames at the model's fps, poses interpolated between them), its parts on Unity's job system
+// workers (an IJobParallelFor, without Burst: each part is one call into the library) or in one
+// batch call on the main thread, and survives domain reloads (rsmt_destroy_all before scripts
+// reload and when play mode starts without a reload).
 
 using System;
 using System.Collections.Generic;
+using Unity.Jobs;
 using UnityEngine;
 
 namespace Rsmt.Unity
@@ -22,6 +25,26 @@ namespace Rsmt.Unity
                  "of few characters about twice as fast; poses stay within 1 cm of F32's over 40 frames. " +
                  "F32 is the reference.")]
         public Weights weights = Weights.F32;
+
+        [Tooltip("Advance the characters on Unity's job system workers (a batch job's parts as an " +
+                 "IJobParallelFor); off: in one batch call on the main thread. The poses are the same " +
+                 "to the bit either way.")]
+        public bool parallel = true;
+
+        /// <summary>One part of the prepared batch job per index: a managed job (no Burst), one library call each.</summary>
+        struct RunParts : IJobParallelFor
+        {
+            public ulong job;
+            public void Execute(int index)
+            {
+                // A part's failure is its characters', reported by Finish.
+                NativeMethods.rsmt_run_job_part(job, (uint)index);
+            }
+        }
+
+        // Schedules every part and waits for them: the parts are large, one per worker is enough.
+        static readonly Action<BatchJob, int> scheduleParts = (job, parts) =>
+            new RunParts { job = job.Id }.Schedule(parts, 1).Complete();
 
         static RsmtWorld instance;
         ModelLoad loading;
@@ -113,6 +136,7 @@ namespace Rsmt.Unity
             waiting.Clear();
             for (int i = members.Count - 1; i >= 0; i--) members[i].Detach();
             members.Clear();
+            characters.DisposeJob();
             if (loaded != null) loaded.Dispose();
             loaded = null;
             instance = null;
@@ -134,7 +158,9 @@ namespace Rsmt.Unity
         void Update()
         {
             if (loading != null) FinishLoad();
-            if (loaded != null) characters.Advance(Time.deltaTime);
+            if (loaded == null) return;
+            if (parallel) characters.AdvanceParallel(Time.deltaTime, scheduleParts);
+            else characters.Advance(Time.deltaTime);
         }
     }
 }

@@ -203,6 +203,7 @@ namespace Rsmt.Unity
         readonly List<Entry> entries = new List<Entry>();
         readonly List<Character> order = new List<Character>();
         readonly BatchStepper stepper = new BatchStepper();
+        BatchJob job;
 
         /// <summary>Called with a character and its status when its batch entry failed.</summary>
         public Action<Character, Status> OnFailure;
@@ -234,9 +235,7 @@ namespace Rsmt.Unity
         /// <summary>Advances every character by `dtSeconds` of engine time (a NaN, infinite or negative dt advances nothing).</summary>
         public void Advance(float dtSeconds)
         {
-            if (entries.Count == 0 || !(dtSeconds >= 0) || float.IsInfinity(dtSeconds)) return;
-            order.Clear();
-            for (int i = 0; i < entries.Count; i++) order.Add(entries[i].character);
+            if (!Order(dtSeconds)) return;
             try
             {
                 stepper.Advance(order, dtSeconds);
@@ -245,16 +244,60 @@ namespace Rsmt.Unity
             {
                 if (e.Status != Status.Partial && OnFailure == null) throw;
             }
+            Collect(stepper);
+        }
+
+        /// <summary>
+        /// Advance through a batch job whose parts run on the engine's worker threads, with the same
+        /// poses to the bit: `runParts(job, parts)` must call job.RunPart(i) for every i in
+        /// [0, parts), on any threads, and return when all have (RsmtWorld schedules an
+        /// IJobParallelFor over them and completes it).
+        /// </summary>
+        public void AdvanceParallel(float dtSeconds, Action<BatchJob, int> runParts)
+        {
+            if (!Order(dtSeconds)) return;
+            if (job == null) job = new BatchJob();
+            try
+            {
+                runParts(job, job.PrepareAdvance(order, dtSeconds));
+                job.Finish();
+            }
+            catch (RsmtException e)
+            {
+                if (e.Status != Status.Partial && OnFailure == null) throw;
+            }
+            Collect(job);
+        }
+
+        /// <summary>Disposes the batch job of AdvanceParallel, if any (a prepared one lets its characters go).</summary>
+        public void DisposeJob()
+        {
+            if (job != null) job.Dispose();
+            job = null;
+        }
+
+        /// <summary>The characters in `order`; false when there is nothing to advance.</summary>
+        bool Order(float dtSeconds)
+        {
+            if (entries.Count == 0 || !(dtSeconds >= 0) || float.IsInfinity(dtSeconds)) return false;
+            order.Clear();
+            for (int i = 0; i < entries.Count; i++) order.Add(entries[i].character);
+            return true;
+        }
+
+        /// <summary>Takes each character's shown pose from the batch's results, or reports its failure.</summary>
+        void Collect(BatchResults results)
+        {
             for (int i = 0; i < entries.Count; i++)
             {
                 Entry e = entries[i];
-                Status st = stepper.GetStatus(i);
+                Status st = results.GetStatus(i);
                 if (st != Status.Ok)
                 {
                     if (OnFailure != null) OnFailure(e.character, st);
                     continue;
                 }
-                stepper.GetPose(i).CopyTo(e.shown);
+                results.GetPose(i).CopyTo(e.shown);
                 e.advanced = true;
             }
         }
