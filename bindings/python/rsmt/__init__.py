@@ -62,6 +62,7 @@ import numpy as np
 
 __all__ = [
     "RsmtError", "Model", "ModelInfo", "Style", "Character", "Retarget", "Arrival", "step_batch", "advance_batch",
+    "BatchJob",
     "prepare_batch", "convert_pose", "library", "library_path", "bake", "BakeError", "tool_path",
     "FLAG_IN_TRANSITION", "FLAG_ARRIVED", "FLAG_CLAMPED", "FLAG_HOLDING", "FLAG_OUT_OF_RANGE",
     "CONVENTION_NATIVE", "CONVENTION_UNITY", "CONVENTION_UNREAL", "CONVENTION_GODOT", "STATUS",
@@ -94,9 +95,9 @@ STATUS = {
 _STATUS_NAMES = {v: k for k, v in STATUS.items()}
 
 _ABI_MAJOR = 1
-#: The structs and functions below are ABI 1.5's (``rsmt_advance_batch``, the ``rsmt_get_model_*``
-#: getters, ...).
-_ABI_MINOR = 5
+#: The structs and functions below are ABI 1.6's (the batch jobs; ABI 1.5's ``rsmt_advance_batch``,
+#: the ``rsmt_get_model_*`` getters, ...).
+_ABI_MINOR = 6
 
 
 class RsmtError(Exception):
@@ -275,6 +276,12 @@ def _declare(lib):
         "rsmt_restore_state": ([h, c_void_p, sz], st),
         "rsmt_step_batch": ([POINTER(h), sz, fpm, sz, POINTER(u32), POINTER(u32)], st),
         "rsmt_advance_batch": ([POINTER(h), sz, c_float, fpm, sz, POINTER(u32), POINTER(u32)], st),
+        "rsmt_create_batch_job": ([POINTER(h)], st),
+        "rsmt_destroy_batch_job": ([h], st),
+        "rsmt_prepare_step_job": ([h, POINTER(h), sz, sz, POINTER(u32)], st),
+        "rsmt_prepare_advance_job": ([h, POINTER(h), sz, c_float, sz, POINTER(u32)], st),
+        "rsmt_run_job_part": ([h, u32], st),
+        "rsmt_finish_job": ([h, fpm, POINTER(u32), POINTER(u32)], st),
         "rsmt_rig_desc_default": ([POINTER(_RigDesc)], st),
         "rsmt_create_retarget": ([h, POINTER(_RigDesc), POINTER(h)], st),
         "rsmt_destroy_retarget": ([h], st),
@@ -915,39 +922,137 @@ class Retarget(_Handle):
         return f"<rsmt.Retarget handle={self._h:#x} bones={self.bone_count} matched={self.matched_bones}>"
 
 
-def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None):
+def step_batch(characters: Iterable[Character], out: Optional[np.ndarray] = None, workers: int = 1):
     """Steps every character one model frame, one network run per model: returns
     ``(poses (k, n), flags (k,))`` with ``n`` the largest ``pose_floats``. When some characters
     fail, raises :class:`RsmtError` (``PARTIAL``, or the failure's status when none stepped) whose
-    ``statuses``, ``poses`` and ``flags`` hold the per-character results; the others stepped."""
-    return _batch("rsmt_step_batch", list(characters), out)
+    ``statuses``, ``poses`` and ``flags`` hold the per-character results; the others stepped.
+    With ``workers`` > 1 the batch runs in parts on a pool of that many threads
+    (:class:`BatchJob`), with the same bits."""
+    chars = list(characters)
+    if workers > 1:
+        with BatchJob() as job:
+            return job.step(chars, workers=workers, out=out)
+    return _batch("rsmt_step_batch", chars, out)
 
 
-def advance_batch(characters: Iterable[Character], dt: float, out: Optional[np.ndarray] = None):
+def advance_batch(characters: Iterable[Character], dt: float, out: Optional[np.ndarray] = None,
+                  workers: int = 1):
     """Advances every character by ``dt`` seconds of engine time, as :meth:`Character.advance`
     would one by one: the characters due a model frame step together, and each pose is
     interpolated between that character's last two model frames. Returns and raises as
-    :func:`step_batch`."""
-    return _batch("rsmt_advance_batch", list(characters), out, c_float(dt))
+    :func:`step_batch`, ``workers`` too."""
+    chars = list(characters)
+    if workers > 1:
+        with BatchJob() as job:
+            return job.advance(chars, dt, workers=workers, out=out)
+    return _batch("rsmt_advance_batch", chars, out, c_float(dt))
 
 
-def _batch(fn: str, chars: Sequence[Character], out: Optional[np.ndarray], *args):
-    """One batch call ``fn(handles, k, *args, poses, n, flags, statuses)``."""
+def _outputs(chars: Sequence[Character], out: Optional[np.ndarray]):
+    """The poses array of a batch of ``chars`` (``out`` checked, or a new one), its floats per
+    pose, and zeroed flags and statuses."""
     k = len(chars)
     n = max((c.pose_floats for c in chars), default=0)
-    hs = _handles(chars)
     poses = np.zeros((k, n), dtype=np.float32) if out is None else out
     if poses.dtype != np.float32 or poses.shape != (k, n) or not poses.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous float32 array of shape ({k}, {n})")
-    flags = np.zeros(k, dtype=np.uint32)
-    statuses = np.zeros(k, dtype=np.uint32)
-    s = getattr(library(), fn)(hs, k, *args, _ptr(poses), n, flags.ctypes.data_as(POINTER(c_uint32)),
-                               statuses.ctypes.data_as(POINTER(c_uint32)))
+    return poses, n, np.zeros(k, dtype=np.uint32), np.zeros(k, dtype=np.uint32)
+
+
+def _batch_result(s: int, fn: str, poses, flags, statuses):
     if s != 0:
         e = RsmtError(s, _last_error(), fn)
         e.statuses, e.poses, e.flags = statuses, poses, flags
         raise e
     return poses, flags
+
+
+def _batch(fn: str, chars: Sequence[Character], out: Optional[np.ndarray], *args):
+    """One batch call ``fn(handles, k, *args, poses, n, flags, statuses)``."""
+    poses, n, flags, statuses = _outputs(chars, out)
+    s = getattr(library(), fn)(_handles(chars), len(chars), *args, _ptr(poses), n,
+                               flags.ctypes.data_as(POINTER(c_uint32)),
+                               statuses.ctypes.data_as(POINTER(c_uint32)))
+    return _batch_result(s, fn, poses, flags, statuses)
+
+
+class BatchJob(_Handle):
+    """One batch step or advance run in parts on worker threads (``rsmt_batch_job``, ABI 1.6),
+    with the bits of :func:`step_batch` / :func:`advance_batch`: the library cuts the batch into
+    parts from the batch alone and starts no thread. :meth:`step` and :meth:`advance` run the
+    parts on a ``concurrent.futures`` executor (ctypes releases the GIL during each part, so the
+    parts run in parallel); or call :meth:`prepare_step` / :meth:`prepare_advance` (the part
+    count), :meth:`run_part` once per part from any threads, and :meth:`finish`. Between prepare
+    and finish the characters are held by the job (busy for every other call). Keep one for a
+    batch stepped frame after frame: its buffers inside the library are reused."""
+    _destroy = "rsmt_destroy_batch_job"
+
+    def __init__(self):
+        h = c_uint64(0)
+        _call("rsmt_create_batch_job", byref(h))
+        super().__init__(h.value)
+        self._chars: Sequence[Character] = []
+        self._fn = ""
+        #: Parts of the prepared batch.
+        self.parts = 0
+
+    def _prepare(self, fn: str, chars: Sequence[Character], *args) -> int:
+        n = max((c.pose_floats for c in chars), default=0)
+        parts = c_uint32(0)
+        _call(fn, self._live(), _handles(chars), len(chars), *args, n, byref(parts))
+        self._chars, self._fn, self.parts = list(chars), fn, parts.value
+        return self.parts
+
+    def prepare_step(self, characters: Iterable[Character]) -> int:
+        """Holds the characters and cuts one model frame of each into parts; returns the count."""
+        return self._prepare("rsmt_prepare_step_job", list(characters))
+
+    def prepare_advance(self, characters: Iterable[Character], dt: float) -> int:
+        """As :meth:`prepare_step`, for an advance by ``dt`` seconds of engine time."""
+        return self._prepare("rsmt_prepare_advance_job", list(characters), c_float(dt))
+
+    def run_part(self, i: int) -> int:
+        """Runs part ``i`` on the calling thread; returns its status (0: OK) and never raises: a
+        failed part's characters are reported again by :meth:`finish`."""
+        return library().rsmt_run_job_part(self._live(), i)
+
+    def finish(self, out: Optional[np.ndarray] = None):
+        """Ends the batch once every part has run: returns and raises as :func:`step_batch`.
+        Finishing before every part ran raises ``INVALID_ARGUMENT`` (the job stays prepared)."""
+        poses, _, flags, statuses = _outputs(self._chars, out)
+        s = library().rsmt_finish_job(self._live(), _ptr(poses), flags.ctypes.data_as(POINTER(c_uint32)),
+                                      statuses.ctypes.data_as(POINTER(c_uint32)))
+        if s != 0 and not statuses.any():
+            _check(s, "rsmt_finish_job")  # nothing written: misuse, the job is still prepared
+        self._chars, self.parts = [], 0
+        return _batch_result(s, self._fn, poses, flags, statuses)
+
+    def _run(self, executor, workers: Optional[int]):
+        if executor is not None:
+            list(executor.map(self.run_part, range(self.parts)))
+            return
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as ex:
+            list(ex.map(self.run_part, range(self.parts)))
+
+    def step(self, characters: Iterable[Character], executor=None, workers: Optional[int] = None,
+             out: Optional[np.ndarray] = None):
+        """:func:`step_batch` with the parts on ``executor`` (a ``concurrent.futures`` executor),
+        or on a new thread pool of ``workers`` threads (default: one per CPU)."""
+        self.prepare_step(characters)
+        self._run(executor, workers)
+        return self.finish(out)
+
+    def advance(self, characters: Iterable[Character], dt: float, executor=None,
+                workers: Optional[int] = None, out: Optional[np.ndarray] = None):
+        """:func:`advance_batch` with the parts on ``executor`` or a pool, as :meth:`step`."""
+        self.prepare_advance(characters, dt)
+        self._run(executor, workers)
+        return self.finish(out)
+
+    def __repr__(self):
+        return f"<rsmt.BatchJob handle={self._h:#x} parts={self.parts}>"
 
 
 def _handles(chars: Sequence[Character]):
