@@ -22,6 +22,7 @@ use rsmt::batch::BatchScratch;
 use rsmt::character::{Character, RootMotion, StepFlags};
 use rsmt::clock::{ClockScratch, advance_batch, check_dt};
 use rsmt::error::{Error, Result};
+use rsmt::job::BatchJob;
 use rsmt::model::Model;
 
 /// A character's id in a [`World`]: slot index and the slot's generation at insertion.
@@ -54,11 +55,21 @@ struct Slot {
 
 #[derive(Debug)]
 struct Entry {
-    ch: Character,
+    /// The character; `None` only while a parallel tick's job holds it.
+    ch: Option<Character>,
     /// The pose shown after the last tick (native convention, metres).
     shown: Vec<f32>,
     /// Flags of the last tick.
     flags: StepFlags,
+}
+
+impl Entry {
+    fn ch(&self) -> &Character {
+        self.ch.as_ref().expect("a parallel tick hands every character back")
+    }
+    fn ch_mut(&mut self) -> &mut Character {
+        self.ch.as_mut().expect("a parallel tick hands every character back")
+    }
 }
 
 /// Characters advanced together (see the module docs).
@@ -68,6 +79,10 @@ pub struct World {
     free: Vec<u32>,
     scratch: BatchScratch,
     clocks: ClockScratch,
+    /// The batch job of [`World::tick_with`], shared with the worker threads that run its parts.
+    job: Arc<BatchJob<Character>>,
+    /// The slot of each character of a parallel tick, in the order the job took them.
+    ticked: Vec<usize>,
     /// Per-tick buffers, reused: the poses and flags of the batch.
     outs: Vec<f32>,
     flags: Vec<StepFlags>,
@@ -104,7 +119,7 @@ impl World {
         let entry = Entry {
             shown: ch.current_pose().to_vec(),
             flags: ch.flags(),
-            ch,
+            ch: Some(ch),
         };
         let index = match self.free.pop() {
             Some(i) => i,
@@ -134,7 +149,7 @@ impl World {
         }
         let e = slot.entry.take()?;
         self.free.push(id.index);
-        Some(e.ch)
+        e.ch
     }
 
     fn entry(&self, id: CharacterId) -> Result<&Entry> {
@@ -154,7 +169,7 @@ impl World {
 
     /// The character, for reading its model, style and state.
     pub fn character(&self, id: CharacterId) -> Result<&Character> {
-        Ok(&self.entry(id)?.ch)
+        Ok(self.entry(id)?.ch())
     }
 
     /// Plans a transition, as [`Character::set_target`] (same arguments and errors).
@@ -167,25 +182,25 @@ impl World {
         seconds: f32,
     ) -> Result<StepFlags> {
         self.entry_mut(id)?
-            .ch
+            .ch_mut()
             .set_target(target, target_prev, root_velocity, seconds)
     }
 
     /// Attaches a style (see [`Character::set_style`]).
     pub fn set_style(&mut self, id: CharacterId, style: Arc<rsmt::style::Style>) -> Result<()> {
-        self.entry_mut(id)?.ch.set_style(style)
+        self.entry_mut(id)?.ch_mut().set_style(style)
     }
 
     /// Scales the noise of the next targets (see [`Character::set_noise_scale`]).
     pub fn set_noise_scale(&mut self, id: CharacterId, scale: f32) -> Result<()> {
-        self.entry_mut(id)?.ch.set_noise_scale(scale)
+        self.entry_mut(id)?.ch_mut().set_noise_scale(scale)
     }
 
     /// Appends a frame the engine animated (see [`Character::push_frame`]): it is shown at once,
     /// any transition ends, and the clock restarts from it.
     pub fn push_frame(&mut self, id: CharacterId, pose: &[f32]) -> Result<()> {
         let e = self.entry_mut(id)?;
-        e.ch.push_frame(pose)?;
+        e.ch_mut().push_frame(pose)?;
         e.shown.copy_from_slice(pose);
         e.flags = StepFlags::HOLDING;
         Ok(())
@@ -202,7 +217,7 @@ impl World {
     }
     /// The root's motion between the poses shown after the last two ticks.
     pub fn root_motion(&self, id: CharacterId) -> Result<RootMotion> {
-        Ok(self.entry(id)?.ch.root_motion())
+        Ok(self.entry(id)?.ch().root_motion())
     }
 
     /// Advances every character by `dt_seconds` of engine time (see the module docs). At most
@@ -214,7 +229,7 @@ impl World {
     pub fn tick(&mut self, dt_seconds: f32) -> Result<()> {
         check_dt(dt_seconds)?;
         let entries = || self.slots.iter().filter_map(|s| s.entry.as_ref());
-        let stride = entries().map(|e| e.ch.pose_floats()).max().unwrap_or(0);
+        let stride = entries().map(|e| e.ch().pose_floats()).max().unwrap_or(0);
         let n = entries().count();
         self.outs.resize(n * stride, 0.0);
         self.flags.clear();
@@ -222,7 +237,7 @@ impl World {
         let mut chars: Vec<&mut Character> = self
             .slots
             .iter_mut()
-            .filter_map(|s| s.entry.as_mut().map(|e| &mut e.ch))
+            .filter_map(|s| s.entry.as_mut().map(Entry::ch_mut))
             .collect();
         let r = advance_batch(
             &mut self.scratch,
@@ -243,6 +258,58 @@ impl World {
             }
         }
         r
+    }
+}
+
+impl World {
+    /// [`World::tick`] with the batch in parts on the engine's worker threads: the world's batch
+    /// job ([`rsmt::job`]) takes the characters, `dispatch(parts, job)` must call
+    /// `job.run_part(i)` for every `i` in `0..parts`, on any threads, and return when all have
+    /// returned (`RsmtWorld` adds a `WorkerThreadPool` group task and waits for it), then the
+    /// characters come back. The poses and flags are [`World::tick`]'s, to the bit; a part the
+    /// dispatch did not run is run here. Errors as `tick`.
+    pub fn tick_with(
+        &mut self,
+        dt_seconds: f32,
+        dispatch: impl FnOnce(usize, &Arc<BatchJob<Character>>),
+    ) -> Result<()> {
+        check_dt(dt_seconds)?;
+        let stride = self
+            .slots
+            .iter()
+            .filter_map(|s| s.entry.as_ref())
+            .map(|e| e.ch().pose_floats())
+            .max()
+            .unwrap_or(0);
+        self.ticked.clear();
+        let ticked = &mut self.ticked;
+        let items = self.slots.iter_mut().enumerate().filter_map(|(k, s)| {
+            let e = s.entry.as_mut()?;
+            ticked.push(k);
+            e.ch.take().map(|c| (ticked.len() - 1, c))
+        });
+        let parts = self.job.prepare_advance(items, dt_seconds, stride)?;
+        dispatch(parts, &self.job);
+        self.job.run_remaining()?;
+        let mut first_err = None;
+        let (slots, ticked) = (&mut self.slots, &self.ticked);
+        self.job.finish(|k, ch, r| {
+            let Some(e) = slots[ticked[k]].entry.as_mut() else {
+                return;
+            };
+            match r {
+                Ok((pose, flags)) => {
+                    e.shown.copy_from_slice(pose);
+                    e.flags = flags;
+                }
+                Err(err) => {
+                    e.flags = StepFlags::NONE;
+                    first_err.get_or_insert(err);
+                }
+            }
+            e.ch = Some(ch);
+        })?;
+        first_err.map_or(Ok(()), Err)
     }
 }
 
@@ -318,6 +385,66 @@ mod tests {
             .zip(b)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f32::max)
+    }
+
+    /// 80 characters (every seventh holding, re-targets mid-way) ticked by `tick_with` with the
+    /// parts on std threads, in the order a pool takes them, against a twin world ticked by
+    /// `tick`: the same poses and flags to the bit, frame after frame.
+    #[test]
+    fn tick_with_parts_on_threads_shows_the_bits_of_tick() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let model = tiny();
+        let (mut serial, mut parallel) = (World::new(), World::new());
+        let mut ids = Vec::new();
+        for seed in 0..80u64 {
+            let a = serial.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
+            let b = parallel.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
+            ids.push((a, b));
+        }
+        let dts = [1.0 / 30.0, 1.0 / 60.0, 0.05, 1.0 / 144.0];
+        let mut most = 0;
+        for frame in 0..14 {
+            if frame % 6 == 1 {
+                for (k, &(a, b)) in ids.iter().enumerate().filter(|(k, _)| k % 7 != 6) {
+                    let t = target_ahead(serial.character(a).unwrap(), 1.0 + 0.01 * k as f32, 0.3);
+                    serial.set_target(a, &t, None, None, 1.1).unwrap();
+                    parallel.set_target(b, &t, None, None, 1.1).unwrap();
+                }
+            }
+            let dt = dts[frame % dts.len()];
+            serial.tick(dt).unwrap();
+            parallel
+                .tick_with(dt, |parts, job| {
+                    most = most.max(parts);
+                    let next = AtomicUsize::new(0);
+                    std::thread::scope(|s| {
+                        for _ in 0..3 {
+                            s.spawn(|| {
+                                loop {
+                                    let i = next.fetch_add(1, Ordering::Relaxed);
+                                    if i >= parts {
+                                        break;
+                                    }
+                                    job.run_part(i).unwrap();
+                                }
+                            });
+                        }
+                    });
+                })
+                .unwrap();
+            for &(a, b) in &ids {
+                let bits = |w: &World, id| -> Vec<u32> {
+                    w.pose(id).unwrap().iter().map(|x| x.to_bits()).collect()
+                };
+                assert_eq!(bits(&serial, a), bits(&parallel, b), "frame {frame}");
+                assert_eq!(serial.flags(a).unwrap(), parallel.flags(b).unwrap());
+            }
+        }
+        assert!(most >= 2, "{most} parts at most");
+        // Every character is back: the world's calls work on each.
+        for &(_, b) in &ids {
+            parallel.character(b).unwrap();
+        }
     }
 
     /// Three characters with their own seeds and targets, ticked by an uneven engine clock,
