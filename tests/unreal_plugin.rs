@@ -77,6 +77,7 @@ fn sources_include_what_they_use() {
         ("FScopeLock", "Misc/ScopeLock.h"),
         ("FPaths::", "Misc/Paths.h"),
         ("Async(EAsyncExecution", "Async/Async.h"),
+        ("ParallelFor(", "Async/ParallelFor.h"),
         ("TFuture<", "Async/Future.h"),
         ("FReferenceSkeleton", "ReferenceSkeleton.h"),
         ("FBoneContainer", "BoneContainer.h"),
@@ -108,7 +109,7 @@ fn sources_include_what_they_use() {
 #[test]
 fn build_files_list_the_modules_of_included_headers() {
     // (an engine header, the modules that a module including it must depend on)
-    let needs: [(&str, &[&str]); 5] = [
+    let needs: [(&str, &[&str]); 6] = [
         (
             "AnimGraphNode_Base.h",
             &["AnimGraph", "UnrealEd", "BlueprintGraph"],
@@ -117,6 +118,7 @@ fn build_files_list_the_modules_of_included_headers() {
         ("Interfaces/IPluginManager.h", &["Projects"]),
         ("Animation/AnimNodeBase.h", &["Engine"]),
         ("rsmt.h", &["RsmtLibrary"]),
+        ("Async/ParallelFor.h", &["Core"]),
     ];
     let files = all(&[".cpp", ".h"]);
     for (rel, text) in &files {

@@ -1,13 +1,17 @@
 // The engine-free half of the Unreal plugin (samples/unreal/Rsmt/Source/Rsmt/Public/RsmtRigMath.h)
 // against the real librsmt (argv[1]: tests/fixtures/tiny.rsmt): quaternion helpers in Unreal's
 // axes, the root frame, and a CharacterSet of retargeted characters advanced in batches by an
-// uneven engine clock against the same characters advanced one by one. Prints "N passed, M
+// uneven engine clock against the same characters advanced one by one, and advance_parallel
+// (a batch job's parts on std::threads) against advance, bit for bit. Prints "N passed, M
 // failed".
 #include "RsmtRigMath.h"
 #include "check.h"
 
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <thread>
 #include <vector>
 
 namespace {
@@ -97,6 +101,54 @@ void test_character_set(const char *path) {
     CHECK(set.size() == 2);
 }
 
+// CharacterSet::advance_parallel (a batch job's parts through a parallel-for, as the subsystem
+// runs them through ParallelFor) against advance: 72 characters, the same bits every frame.
+void test_character_set_parallel(const char *path) {
+    rsmt::Model model = rsmt::Model::load(path);
+    std::vector<rsmt::Character> a, b;
+    rsmt::ue::CharacterSet serial, parallel;
+    for (uint64_t i = 0; i < 72; i++) {
+        a.push_back(model.create_character(100 + i, RSMT_CONVENTION_UNREAL));
+        b.push_back(model.create_character(100 + i, RSMT_CONVENTION_UNREAL));
+        serial.add(a.back());
+        parallel.add(b.back());
+    }
+    uint32_t most = 0;
+    const auto pool = [&most](uint32_t parts, const auto &run) {
+        most = std::max(most, parts);
+        std::atomic<uint32_t> next{0};
+        std::vector<std::thread> workers;
+        for (int w = 0; w < 3; w++)
+            workers.emplace_back([&] {
+                for (uint32_t i = next++; i < parts; i = next++) run(i);
+            });
+        for (std::thread &w : workers) w.join();
+    };
+    const float dts[] = {1.0f / 30, 1.0f / 60, 0.05f, 1.0f / 144};
+    std::vector<float> pa, pb;
+    bool same = true;
+    for (int f = 0; f < 12; f++) {
+        if (f == 1)
+            for (size_t i = 0; i < 72; i++) {
+                if (i % 9 == 8 || !serial.latest(a[i].id(), pa)) continue;
+                pa[0] += 100.0f + static_cast<float>(i); // forward, cm
+                rsmt::Target t;
+                t.pose = pa;
+                t.seconds = 1.2f;
+                a[i].set_target(t);
+                b[i].set_target(t);
+            }
+        const float dt = dts[f % 4];
+        CHECK(serial.advance(dt).empty());
+        CHECK(parallel.advance_parallel(dt, pool).empty());
+        for (size_t i = 0; i < 72; i++) {
+            same = same && serial.sample(a[i].id(), pa) && parallel.sample(b[i].id(), pb) &&
+                   std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(float)) == 0;
+        }
+    }
+    CHECK(same && most >= 2);
+}
+
 } // namespace
 
 int main(int argc, char **argv) {
@@ -104,6 +156,7 @@ int main(int argc, char **argv) {
     try {
         test_math();
         test_character_set(path);
+        test_character_set_parallel(path);
     } catch (const rsmt::Error &e) {
         std::printf("FAILED: unexpected rsmt::Error %u: %s\n", static_cast<unsigned>(e.status()), e.what());
         failed++;

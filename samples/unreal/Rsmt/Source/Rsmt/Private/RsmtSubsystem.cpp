@@ -1,6 +1,7 @@
 #include "RsmtSubsystem.h"
 
 #include "Async/Async.h"
+#include "Async/ParallelFor.h"
 #include "Engine/World.h"
 #include "RsmtCharacterComponent.h"
 #include "RsmtModule.h"
@@ -127,7 +128,14 @@ void URsmtSubsystem::Tick(float DeltaTime)
 	{
 		return;
 	}
-	const std::vector<rsmt_character> Failed = Characters.advance(DeltaTime);
+	// On the task graph's workers (a batch job's parts through ParallelFor), or on this thread;
+	// the poses are the same to the bit.
+	const std::vector<rsmt_character> Failed = GetDefault<URsmtSettings>()->bParallelStep
+		? Characters.advance_parallel(DeltaTime, [](uint32_t Parts, const auto& Run)
+			{
+				ParallelFor(static_cast<int32>(Parts), [&Run](int32 Part) { Run(static_cast<uint32_t>(Part)); });
+			})
+		: Characters.advance(DeltaTime);
 	for (rsmt_character C : Failed)
 	{
 		UE_LOG(LogRsmtWorld, Warning, TEXT("rsmt: character %llx did not advance"), static_cast<unsigned long long>(C));

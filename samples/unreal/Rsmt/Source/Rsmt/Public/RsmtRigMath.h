@@ -97,12 +97,21 @@ struct RootFrame {
     Quat from_engine(const Quat &q) const { return mul(inverse(turn), q); }
 };
 
-/// Characters advanced together by engine time, one rsmt_advance_batch call per engine frame:
-/// the library's clock steps each character's model frames at its fps (at most one second of
-/// them per call; a longer stall is dropped) and interpolates the pose shown between its last
-/// two model frames. Holds the characters by handle (they are owned elsewhere).
+/// Characters advanced together by engine time, one batch per engine frame: the library's clock
+/// steps each character's model frames at its fps (at most one second of them per call; a longer
+/// stall is dropped) and interpolates the pose shown between its last two model frames. In one
+/// rsmt_advance_batch call (advance), or as a batch job whose parts the engine's workers run
+/// (advance_parallel; the same poses to the bit). Holds the characters by handle (they are owned
+/// elsewhere) and its batch job.
 class CharacterSet {
   public:
+    CharacterSet() = default;
+    CharacterSet(const CharacterSet &) = delete;
+    CharacterSet &operator=(const CharacterSet &) = delete;
+    ~CharacterSet() {
+        if (job_ != 0) rsmt_destroy_batch_job(job_);
+    }
+
     /// Adds a character (whose poses have `pose_floats` floats); returns its slot.
     size_t add(const Character &c) {
         Entry e;
@@ -121,28 +130,36 @@ class CharacterSet {
     /// Advances every character by `dt_seconds` of engine time (a NaN, infinite or negative dt
     /// advances nothing); returns the characters that failed (their poses stay as they were).
     std::vector<rsmt_character> advance(float dt_seconds) {
-        std::vector<rsmt_character> failed;
-        const size_t n = entries_.size();
-        if (n == 0 || !(dt_seconds >= 0) || !std::isfinite(dt_seconds)) return failed;
-        size_t stride = 1;
-        for (const Entry &e : entries_) stride = (std::max)(stride, e.shown.size());
-        handles_.resize(n);
-        for (size_t i = 0; i < n; i++) handles_[i] = entries_[i].handle;
-        poses_.assign(n * stride, 0.0f);
-        // The call writes every status unless it refuses its arguments; then all have failed.
-        status_.assign(n, RSMT_STATUS_INVALID_ARGUMENT);
-        rsmt_advance_batch(handles_.data(), n, dt_seconds, poses_.data(), stride, nullptr, status_.data());
-        for (size_t i = 0; i < n; i++) {
-            Entry &e = entries_[i];
-            if (status_[i] != RSMT_STATUS_OK) {
-                failed.push_back(e.handle);
-                continue;
+        const size_t stride = begin(dt_seconds);
+        if (stride == 0) return {};
+        rsmt_advance_batch(handles_.data(), handles_.size(), dt_seconds, poses_.data(), stride,
+                           nullptr, status_.data());
+        return collect(stride);
+    }
+
+    /// advance() as a batch job (ABI 1.6): `parallel_for(parts, run)` must call `run(i)` for
+    /// every i in [0, parts), on any threads, and return when all have returned (Unreal's
+    /// ParallelFor); each run(i) is one rsmt_run_job_part call. The same poses as advance(), to
+    /// the bit: the library cuts the parts from the batch, not from the threads.
+    template <class ParallelFor>
+    std::vector<rsmt_character> advance_parallel(float dt_seconds, ParallelFor &&parallel_for) {
+        const size_t stride = begin(dt_seconds);
+        if (stride == 0) return {};
+        if (job_ == 0 && rsmt_create_batch_job(&job_) != RSMT_STATUS_OK) return collect(stride);
+        uint32_t parts = 0;
+        if (rsmt_prepare_advance_job(job_, handles_.data(), handles_.size(), dt_seconds, stride,
+                                     &parts) == RSMT_STATUS_OK) {
+            const rsmt_batch_job job = job_;
+            parallel_for(parts, [job](uint32_t i) { rsmt_run_job_part(job, i); });
+            const rsmt_status s = rsmt_finish_job(job_, poses_.data(), nullptr, status_.data());
+            if (s != RSMT_STATUS_OK && s != RSMT_STATUS_PARTIAL) {
+                // Refused (a part that did not run) or nothing stepped: a fresh job next time,
+                // and the characters let go.
+                rsmt_destroy_batch_job(job_);
+                job_ = 0;
             }
-            const auto from = poses_.begin() + static_cast<std::ptrdiff_t>(i * stride);
-            std::copy(from, from + static_cast<std::ptrdiff_t>(e.shown.size()), e.shown.begin());
-            e.advanced = true;
         }
-        return failed;
+        return collect(stride);
     }
 
     /// The newest model frame of `handle`, where a new target starts from (false before its
@@ -173,10 +190,40 @@ class CharacterSet {
             if (e.handle == h) return &e;
         return nullptr;
     }
+    /// Sizes the batch buffers for a call by `dt_seconds`; returns the pose stride, or 0 when
+    /// there is nothing to advance.
+    size_t begin(float dt_seconds) {
+        const size_t n = entries_.size();
+        if (n == 0 || !(dt_seconds >= 0) || !std::isfinite(dt_seconds)) return 0;
+        size_t stride = 1;
+        for (const Entry &e : entries_) stride = (std::max)(stride, e.shown.size());
+        handles_.resize(n);
+        for (size_t i = 0; i < n; i++) handles_[i] = entries_[i].handle;
+        poses_.assign(n * stride, 0.0f);
+        // The calls write every status unless they refuse their arguments; then all have failed.
+        status_.assign(n, RSMT_STATUS_INVALID_ARGUMENT);
+        return stride;
+    }
+    /// Takes the shown poses of the characters that advanced; returns those that failed.
+    std::vector<rsmt_character> collect(size_t stride) {
+        std::vector<rsmt_character> failed;
+        for (size_t i = 0; i < entries_.size(); i++) {
+            Entry &e = entries_[i];
+            if (status_[i] != RSMT_STATUS_OK) {
+                failed.push_back(e.handle);
+                continue;
+            }
+            const auto from = poses_.begin() + static_cast<std::ptrdiff_t>(i * stride);
+            std::copy(from, from + static_cast<std::ptrdiff_t>(e.shown.size()), e.shown.begin());
+            e.advanced = true;
+        }
+        return failed;
+    }
     std::vector<Entry> entries_;
     std::vector<rsmt_character> handles_;
     std::vector<float> poses_;
     std::vector<rsmt_status> status_;
+    rsmt_batch_job job_ = 0;
 };
 
 } // namespace ue

@@ -23,6 +23,11 @@ public:
 	UPROPERTY(Config, EditAnywhere, Category = "Model", meta = (ClampMin = 0, ClampMax = 2))
 	int32 Weights = 0;
 
+	/// Advance the characters on the task graph's worker threads (a batch job's parts through
+	/// ParallelFor); off: in one batch call on the game thread. The poses are the same to the bit.
+	UPROPERTY(Config, EditAnywhere, Category = "Stepping")
+	bool bParallelStep = true;
+
 	/// The settings' category: "Plugins" (a Config = Game class would otherwise appear under "Game").
 	virtual FName GetCategoryName() const override { return FName(TEXT("Plugins")); }
 

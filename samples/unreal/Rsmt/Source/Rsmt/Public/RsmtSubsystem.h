@@ -17,8 +17,9 @@ struct FRsmtLoadedModel
 };
 
 /// Owns the rsmt model for a game world and advances every URsmtCharacterComponent by each
-/// tick's time in one rsmt_advance_batch call (rsmt::ue::CharacterSet: the library's clock steps
-/// the model frames and interpolates between them). The model loads on a thread-pool
+/// tick's time in one batch (rsmt::ue::CharacterSet: the library's clock steps the model frames
+/// and interpolates between them): a batch job whose parts run through ParallelFor on the task
+/// graph's workers (URsmtSettings::bParallelStep, the default), or one rsmt_advance_batch call. The model loads on a thread-pool
 /// task started in Initialize; components that begin play before it is ready wait for it.
 UCLASS()
 class RSMT_API URsmtSubsystem : public UTickableWorldSubsystem
