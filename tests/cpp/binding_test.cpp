@@ -9,17 +9,16 @@
 // with -fno-exceptions -DRSMT_NO_EXCEPTIONS (errors come back in rsmt::Result). Prints
 // "N passed, M failed"; exits 0 only when nothing failed.
 #include "rsmt.hpp"
+#include "pool.h"
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <optional>
 #include <string>
-#include <thread>
 #include <type_traits>
 #include <utility>
 #include <vector>
@@ -1100,15 +1099,7 @@ void test_batch_job(const rsmt::Model &model) {
         V(serial[i].set_target(t));
         V(jobbed[i].set_target(t));
     }
-    const auto pool = [](uint32_t parts, const auto &run) {
-        std::atomic<uint32_t> next{0};
-        std::vector<std::thread> workers;
-        for (int w = 0; w < 3; w++)
-            workers.emplace_back([&] {
-                for (uint32_t i = next++; i < parts; i = next++) run(i);
-            });
-        for (std::thread &w : workers) w.join();
-    };
+    const auto pool = [](uint32_t parts, const auto &run) { test::parallel_for(parts, run); };
     rsmt::BatchStepper stepper;
     rsmt::BatchJob job = V(rsmt::BatchJob::create());
     CHECK(static_cast<bool>(job) && job.id() != 0);

@@ -6,12 +6,11 @@
 // failed".
 #include "RsmtRigMath.h"
 #include "check.h"
+#include "pool.h"
 
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <thread>
 #include <vector>
 
 namespace {
@@ -116,13 +115,7 @@ void test_character_set_parallel(const char *path) {
     uint32_t most = 0;
     const auto pool = [&most](uint32_t parts, const auto &run) {
         most = std::max(most, parts);
-        std::atomic<uint32_t> next{0};
-        std::vector<std::thread> workers;
-        for (int w = 0; w < 3; w++)
-            workers.emplace_back([&] {
-                for (uint32_t i = next++; i < parts; i = next++) run(i);
-            });
-        for (std::thread &w : workers) w.join();
+        test::parallel_for(parts, run);
     };
     const float dts[] = {1.0f / 30, 1.0f / 60, 0.05f, 1.0f / 144};
     std::vector<float> pa, pb;
