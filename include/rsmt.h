@@ -1060,7 +1060,8 @@ rsmt_status rsmt_restore_state(rsmt_character character,
 /**
  * Steps `count` characters one model frame each, as `rsmt_step` would one by one (equal
  * within 1e-5): characters of one model (and one style key length) run the networks
- * together, one run per group; holding characters skip them. Character `i`'s pose goes to
+ * together, in the parts rsmt cuts the batch into (one run per part; a batch job runs the same
+ * parts on other threads, see THREADING); holding characters skip them. Character `i`'s pose goes to
  * `poses_out + i * n_each` (its `pose_floats` floats, its own convention; `n_each` must be at
  * least the largest `pose_floats`, and floats past a character's pose are left alone), its
  * `RSMT_FLAG_*` bits to `flags_out[i]` and its status to `status_out[i]` (`flags_out` and
@@ -1068,7 +1069,7 @@ rsmt_status rsmt_restore_state(rsmt_character character,
  * is 0. A character may appear only once.
  *
  * Returns `RSMT_STATUS_OK` when every character stepped. When some fail (a stale handle, a
- * character busy on another thread, `n_each` too small, a failed network run for its group)
+ * character busy on another thread, `n_each` too small, a failed network run for its part)
  * the others still step: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's status
  * when none stepped, and a failed character's `status_out` entry says why, its `flags_out`
  * entry is 0, its pose floats are unchanged and it has not advanced. Argument errors of the
@@ -1091,8 +1092,8 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
 /**
  * Advances `count` characters by `dt_seconds` of engine time (finite, >= 0), as `rsmt_advance`
  * would one by one: each character's clock adds the time at its model's fps, the characters
- * due a model frame step together as in `rsmt_step_batch` (one network run per group of one
- * model and style key length; a character due k frames takes part in k such rounds), and
+ * due a model frame step together in the parts `rsmt_step_batch` would cut them into (one
+ * network run per part; a character due k frames takes part in k rounds of its part), and
  * each writes the pose interpolated between its last two model frames. At most one second of
  * model frames per character and call; a longer gap is dropped. The arguments and results are
  * `rsmt_step_batch`'s: character `i`'s pose goes to `poses_out + i * n_each` (its
@@ -1105,7 +1106,7 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
  * (ABI 1.5)
  *
  * Returns `RSMT_STATUS_OK` when every character advanced. When some fail (a stale handle, a
- * character busy on another thread, `n_each` too small, a failed network run for its group)
+ * character busy on another thread, `n_each` too small, a failed network run for its part)
  * the others still advance: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's
  * status when none advanced, and a failed character's `status_out` entry says why, its
  * `flags_out` entry is 0 and its pose floats are unchanged; a failure in its first model
@@ -1116,9 +1117,9 @@ rsmt_status rsmt_step_batch(const rsmt_character *characters,
  * or sizes that overflow) write nothing and advance nothing.
  *
  * Threading: concurrent batches on different threads are fine when they share no character.
- * Determinism: each round's model frames are the bits `rsmt_step_batch` gives the characters
- * due in it (in the order of `characters`); they are within 1e-5 of `rsmt_advance`'s one by
- * one.
+ * Determinism: when no character is due more than one frame, the model frames are the bits
+ * `rsmt_step_batch` gives the characters due (in the order of `characters`); they are within
+ * 1e-5 of `rsmt_advance`'s one by one. `rsmt_prepare_advance_job` gives the same bits.
  *
  * # Safety
  * As `rsmt_step_batch`.

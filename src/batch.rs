@@ -1,23 +1,25 @@
-//! Batched stepping (docs/ARCHITECTURE.md §2-3): characters grouped by model, one tract run per
-//! group.
+//! Batched stepping (docs/ARCHITECTURE.md §2-3): characters grouped by model, cut into parts,
+//! one tract run per part.
 //!
 //! A group is the characters of one model (the same `Arc<Model>`) whose styles have the same
 //! key/value length T' (the step graph's `style_frames` is one size per run; built-in styles
-//! usually share it). Per group and call: one `target` run and one `phase` run for the
-//! characters with a new plan (when any need them), 8 warm-up `step` runs for those, and one
-//! `step` run for every character in a transition. Holding characters skip the networks.
-//! One-by-one stepping is this same code at batch 1, so the two agree to tract's batch
-//! arithmetic (within 1e-5).
+//! usually share it). A group is cut into parts ([`crate::parts`]: from the batch alone, never
+//! from the threads), each with an [`Engine`] of its own; [`step_batch`] runs them one after
+//! the other, [`crate::job::BatchJob`] on the host's threads, with the same bits. Per part and
+//! call: one `target` run and one `phase` run for the characters with a new plan (when any need
+//! them), 8 warm-up `step` runs for those, and one `step` run for every character in a
+//! transition. Holding characters skip the networks. One-by-one stepping is this same code at
+//! batch 1, so the two agree to tract's batch arithmetic (within 1e-5).
 //!
 //! The `step` runs use two plans of the same graph. Each style with `SHARED_MIN_ROWS` (12) or
-//! more rows in the group (5 for the group's only style) runs its rows through
+//! more rows in the part (5 for the part's only style) runs its rows through
 //! [`crate::nets::Nets::step_shared`], in a run of its own whose style caches are one row
 //! broadcast over the batch (tract packs its keys and values once per run); the other rows run
 //! together through the per-row plan, one cache row each. Every run finishes before any
 //! character is committed.
 //!
 //! The caller keeps a [`BatchScratch`] and passes it to every call: it holds the tract states
-//! and input buffers per group, grown on demand and reused, so steady-state calls allocate
+//! and input buffers per part, grown on demand and reused, so steady-state calls allocate
 //! nothing in rsmt's own code.
 
 use std::sync::{Arc, Weak};

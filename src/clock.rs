@@ -23,10 +23,13 @@
 //!   failing in its first frame leaves it as it was, in a later frame keeps the frames stepped
 //!   before it (and their elapsed time).
 //!
-//! [`advance_batch`] steps the characters due a frame together through [`step_batch`] (grouped
-//! by model and style length as it groups them; a character due k frames takes part in k
-//! batched rounds), so its poses equal per-character [`Character::advance`] within the batch
-//! tolerance (1e-5, `crate::batch`) and [`step_batch`]'s to the bit.
+//! [`advance_batch`] cuts the characters due a frame into parts as
+//! [`crate::batch::step_batch`] cuts a batch ([`crate::parts`]), and steps each part's
+//! characters due a frame together (a character due k frames takes part in k batched rounds of
+//! its part), so its poses equal per-character [`Character::advance`] within the batch
+//! tolerance (1e-5, `crate::batch`); when no character is due more than one frame they are
+//! `step_batch`'s of the characters due, to the bit. [`crate::job::BatchJob`] runs the same
+//! parts on the host's threads, with the same bits.
 //!
 //! [`Character::advance`]: crate::character::Character::advance
 

@@ -653,3 +653,31 @@ fn a_steady_job_frame_allocates_nothing_in_rsmt() {
         ok(rsmt_destroy_character(c));
     }
 }
+
+/// When no character is due more than one frame, `advance_batch` steps the model frames that
+/// `step_batch` gives the characters due (the header's DETERMINISM): the newest model frame of
+/// each advanced character against the step of its twin, bit for bit, with holding characters,
+/// re-targets mid-way and mixed styles.
+#[test]
+fn an_advance_of_one_frame_steps_the_bits_of_step_batch() {
+    let m = model();
+    let st = styles(&m);
+    let fps = m.manifest().fps;
+    let wrap = |v: Vec<Character>| v.into_iter().map(Some).collect::<Vec<_>>();
+    let (mut stepped, mut advanced) = (wrap(crowd(&m, &st, 70)), wrap(crowd(&m, &st, 70)));
+    let (mut scratch, mut clocks) = (BatchScratch::new(), ClockScratch::new());
+    let (mut scratch2, mut clocks2) = (BatchScratch::new(), ClockScratch::new());
+    for f in 0..12 {
+        drive(&mut stepped, &st, f);
+        drive(&mut advanced, &st, f);
+        let (want, _) = serial_frame(&mut scratch, &mut clocks, &mut stepped, None, false);
+        serial_frame(&mut scratch2, &mut clocks2, &mut advanced, Some(1.0 / fps), false);
+        let n = m.manifest().pose_floats();
+        for (i, c) in advanced.iter().enumerate() {
+            let got: Vec<u32> = c.as_ref().unwrap().current_pose().iter().map(|x| x.to_bits()).collect();
+            let want: Vec<u32> = want[i * n..(i + 1) * n].iter().map(|x| x.to_bits()).collect();
+            assert_eq!(got, want, "frame {f}, character {i}");
+        }
+    }
+    let _ = (clocks, clocks2);
+}

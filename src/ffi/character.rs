@@ -926,7 +926,8 @@ impl Failures<'_> {
 
 /// Steps `count` characters one model frame each, as `rsmt_step` would one by one (equal
 /// within 1e-5): characters of one model (and one style key length) run the networks
-/// together, one run per group; holding characters skip them. Character `i`'s pose goes to
+/// together, in the parts rsmt cuts the batch into (one run per part; a batch job runs the same
+/// parts on other threads, see THREADING); holding characters skip them. Character `i`'s pose goes to
 /// `poses_out + i * n_each` (its `pose_floats` floats, its own convention; `n_each` must be at
 /// least the largest `pose_floats`, and floats past a character's pose are left alone), its
 /// `RSMT_FLAG_*` bits to `flags_out[i]` and its status to `status_out[i]` (`flags_out` and
@@ -934,7 +935,7 @@ impl Failures<'_> {
 /// is 0. A character may appear only once.
 ///
 /// Returns `RSMT_STATUS_OK` when every character stepped. When some fail (a stale handle, a
-/// character busy on another thread, `n_each` too small, a failed network run for its group)
+/// character busy on another thread, `n_each` too small, a failed network run for its part)
 /// the others still step: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's status
 /// when none stepped, and a failed character's `status_out` entry says why, its `flags_out`
 /// entry is 0, its pose floats are unchanged and it has not advanced. Argument errors of the

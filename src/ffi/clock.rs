@@ -10,8 +10,8 @@ use crate::error::Error;
 
 /// Advances `count` characters by `dt_seconds` of engine time (finite, >= 0), as `rsmt_advance`
 /// would one by one: each character's clock adds the time at its model's fps, the characters
-/// due a model frame step together as in `rsmt_step_batch` (one network run per group of one
-/// model and style key length; a character due k frames takes part in k such rounds), and
+/// due a model frame step together in the parts `rsmt_step_batch` would cut them into (one
+/// network run per part; a character due k frames takes part in k rounds of its part), and
 /// each writes the pose interpolated between its last two model frames. At most one second of
 /// model frames per character and call; a longer gap is dropped. The arguments and results are
 /// `rsmt_step_batch`'s: character `i`'s pose goes to `poses_out + i * n_each` (its
@@ -24,7 +24,7 @@ use crate::error::Error;
 /// (ABI 1.5)
 ///
 /// Returns `RSMT_STATUS_OK` when every character advanced. When some fail (a stale handle, a
-/// character busy on another thread, `n_each` too small, a failed network run for its group)
+/// character busy on another thread, `n_each` too small, a failed network run for its part)
 /// the others still advance: the call returns `RSMT_STATUS_PARTIAL`, or the first failure's
 /// status when none advanced, and a failed character's `status_out` entry says why, its
 /// `flags_out` entry is 0 and its pose floats are unchanged; a failure in its first model
@@ -35,9 +35,9 @@ use crate::error::Error;
 /// or sizes that overflow) write nothing and advance nothing.
 ///
 /// Threading: concurrent batches on different threads are fine when they share no character.
-/// Determinism: each round's model frames are the bits `rsmt_step_batch` gives the characters
-/// due in it (in the order of `characters`); they are within 1e-5 of `rsmt_advance`'s one by
-/// one.
+/// Determinism: when no character is due more than one frame, the model frames are the bits
+/// `rsmt_step_batch` gives the characters due (in the order of `characters`); they are within
+/// 1e-5 of `rsmt_advance`'s one by one. `rsmt_prepare_advance_job` gives the same bits.
 ///
 /// # Safety
 /// As `rsmt_step_batch`.
