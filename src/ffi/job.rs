@@ -112,8 +112,9 @@ pub unsafe extern "C" fn rsmt_create_batch_job(out: *mut RsmtBatchJob) -> RsmtSt
 /// Destroys a batch job. The handle is invalid at once. A prepared job that is destroyed
 /// releases its characters without writing anything: the parts that ran have stepped their
 /// characters (their poses are lost), the others have not. A part running on another thread
-/// finishes first, and the job is freed when it returns. The null handle (0) is accepted and
-/// ignored; a stale or foreign handle returns `RSMT_STATUS_STALE_HANDLE`. (ABI 1.6)
+/// meanwhile runs to its end; the job, and its hold on the characters, go when it returns. The
+/// null handle (0) is accepted and ignored; a stale or foreign handle returns
+/// `RSMT_STATUS_STALE_HANDLE`. (ABI 1.6)
 #[unsafe(no_mangle)]
 pub extern "C" fn rsmt_destroy_batch_job(job: RsmtBatchJob) -> RsmtStatus {
     ffi_boundary!({
