@@ -16,6 +16,8 @@ use std::sync::Arc;
 use tract_onnx::tract_core::ops::einsum::EinSum;
 use tract_onnx::tract_hir::internal::*;
 
+use super::ops::Elu;
+
 /// How a model holds its weight matrices in memory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum WeightFormat {
@@ -108,6 +110,24 @@ impl Kernel {
             .rev()
             .find(|k| k.is_available())
             .unwrap_or(&Kernel::Portable)
+    }
+}
+
+/// [`Elu::apply`] on every element of `xs`. With AVX-512 the same scalar code is compiled
+/// for it and vectorised 16 lanes wide; lanes compute exactly the scalar operations (no
+/// contraction into FMAs, no reassociation), so the bits are the scalar loop's.
+pub(super) fn elu_in_place(elu: &Elu, xs: &mut [f32]) {
+    match Kernel::best() {
+        // SAFETY: the AVX-512 kernel's CPU features are present.
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 => unsafe { x86::elu_avx512(elu, xs) },
+        _ => elu_portable(elu, xs),
+    }
+}
+
+fn elu_portable(elu: &Elu, xs: &mut [f32]) {
+    for x in xs {
+        *x = elu.apply(*x);
     }
 }
 
@@ -210,7 +230,7 @@ impl CompactWeights {
 /// column blocks at once.
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{CompactWeights, LANES, WeightFormat};
+    use super::{CompactWeights, Elu, LANES, WeightFormat};
     use std::arch::x86_64::*;
 
     /// Eight f32 from eight 16-bit weights at `p`: IEEE halves when `HALF`, else bfloat16.
@@ -412,6 +432,14 @@ mod x86 {
         }
     }
 
+    /// The portable ELU loop, vectorised for AVX-512 by the compiler.
+    #[target_feature(enable = "avx512f,avx2,fma,f16c")]
+    pub(super) fn elu_avx512(elu: &Elu, xs: &mut [f32]) {
+        for x in xs {
+            *x = elu.apply(*x);
+        }
+    }
+
     #[target_feature(enable = "avx512f,avx2,fma,f16c")]
     pub(super) unsafe fn product_avx512(
         w: &CompactWeights,
@@ -449,6 +477,9 @@ pub struct CompactProduct {
     /// Added to every row (`n` values, as f32 bits: the op is `Hash`): the `Add` that
     /// followed the product, folded in.
     bias: Option<Arc<Vec<u32>>>,
+    /// The ELU that followed (the product, or its folded bias), folded in: its `alpha` as f32
+    /// bits. Applied to each output after the bias, as the ELU node did.
+    elu: Option<u32>,
 }
 
 #[cfg(test)]
@@ -456,6 +487,11 @@ impl CompactProduct {
     /// Whether the `Add` after the product was folded in.
     pub fn has_bias(&self) -> bool {
         self.bias.is_some()
+    }
+
+    /// Whether the ELU after the product (or its bias) was folded in.
+    pub fn has_elu(&self) -> bool {
+        self.elu.is_some()
     }
 
     /// Where its weights are (graphs of one model share equal ones).
@@ -513,12 +549,18 @@ impl EvalOp for CompactProduct {
             let os = ov.as_slice_mut::<f32>()?;
             ensure!(os.len() == rows * n, "CompactProduct: output {dims:?}");
             self.weights.product(xs, rows, os);
+            let elu = self.elu.map(|a| Elu {
+                alpha: f32::from_bits(a),
+            });
             if let Some(bias) = &self.bias {
                 for row in os.chunks_exact_mut(n) {
                     for (o, b) in row.iter_mut().zip(bias.iter()) {
                         *o += f32::from_bits(*b);
                     }
                 }
+            }
+            if let Some(elu) = elu {
+                elu.apply_in_place(os);
             }
         }
         Ok(tvec!(out.into_tvalue()))
@@ -649,12 +691,49 @@ pub fn use_compact_weights(
             weights,
             out_axes,
             bias: None,
+            elu: None,
         };
         let patch = TypedModelPatch::replace_single_op(model, model.node(id), &[x], op)?;
         patch.apply(model)?;
     }
     fold_biases(model)?;
+    fold_elus(model)?;
     Ok(report)
+}
+
+/// Folds an [`Elu`] that alone reads a [`CompactProduct`] (after [`fold_biases`]) into it: one
+/// node and one pass over its output fewer, the same bits.
+fn fold_elus(model: &mut TypedModel) -> TractResult<()> {
+    use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(product) = node.op_as::<CompactProduct>() else {
+            continue;
+        };
+        if product.elu.is_some()
+            || node.outputs[0].successors.len() != 1
+            || model.outputs.contains(&OutletId::new(id, 0))
+        {
+            continue;
+        }
+        let elu_id = node.outputs[0].successors[0].node;
+        let Some(elu) = model
+            .node(elu_id)
+            .op_as::<ElementWiseOp>()
+            .filter(|e| e.1.is_none())
+            .and_then(|e| e.0.downcast_ref::<Elu>())
+        else {
+            continue;
+        };
+        let op = CompactProduct {
+            elu: Some(elu.alpha.to_bits()),
+            ..product.clone()
+        };
+        let x = node.inputs[0];
+        let patch = TypedModelPatch::replace_single_op(model, model.node(elu_id), &[x], op)?;
+        patch.apply(model)?;
+    }
+    Ok(())
 }
 
 /// Folds a constant `Add` of `n` values along the columns, that alone reads a
@@ -855,6 +934,126 @@ mod tests {
         assert!(WeightFormat::Bf16.holds(1e30) && !WeightFormat::Bf16.holds(f32::NAN));
         for f in WeightFormat::ALL {
             assert_eq!(WeightFormat::from_name(f.name()), Some(f));
+        }
+    }
+
+    /// The AVX-512 ELU loop gives the portable loop's bits: special values, every
+    /// exponent (random bit patterns), lengths around the 16 lanes.
+    #[test]
+    fn the_vectorised_elu_gives_the_scalar_bits() {
+        let mut xs: Vec<f32> = vec![
+            f32::NAN,
+            -0.0,
+            0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -87.0,
+            -87.5,
+            -1e-40,
+            1e-40,
+            -1e30,
+            -f32::MIN_POSITIVE,
+        ];
+        xs.extend((0..100_000u32).map(|i| f32::from_bits(i.wrapping_mul(2_654_435_761))));
+        xs.extend((0..2000).map(|i| (i as f32 - 1500.0) * 0.01));
+        for alpha in [1.0f32, 0.3] {
+            let elu = Elu { alpha };
+            for len in [0usize, 1, 15, 16, 17, 33, xs.len()] {
+                let mut want = xs[..len].to_vec();
+                elu_portable(&elu, &mut want);
+                let mut got = xs[..len].to_vec();
+                elu_in_place(&elu, &mut got);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "alpha {alpha}, {len} values");
+            }
+        }
+    }
+
+    /// `x · Wᵀ + b`, then ELU: the bias and the ELU fold into the product, with the bits of
+    /// the product, the bias `Add` and the ELU node run apart.
+    #[test]
+    fn bias_and_elu_fold_into_the_product_with_the_same_bits() {
+        use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+        use tract_onnx::tract_core::ops::math::add;
+        let (rows, k, n) = (19usize, 40usize, 37usize);
+        let graph = || -> TypedModel {
+            let mut m = TypedModel::default();
+            let x = m.add_source("x", f32::fact([rows, k])).unwrap();
+            let wv: Vec<f32> = (0..n * k).map(val).collect();
+            let w = m
+                .add_const("w", tensor1(&wv).into_shape(&[n, k]).unwrap())
+                .unwrap();
+            let bv: Vec<f32> = (0..n).map(|i| val(i + 77)).collect();
+            let b = m
+                .add_const("b", tensor1(&bv).into_shape(&[1, n]).unwrap())
+                .unwrap();
+            let axes: tract_onnx::tract_core::axes::AxesMapping = "mk,nk->mn".parse().unwrap();
+            let y = m
+                .wire_node("mm", EinSum::new(axes, f32::datum_type()), &[x, w])
+                .unwrap()[0];
+            let z = m.wire_node("bias", add(), &[y, b]).unwrap()[0];
+            let elu = ElementWiseOp(Box::new(Elu { alpha: 0.7 }), None);
+            let e = m.wire_node("elu", elu, &[z]).unwrap()[0];
+            m.select_output_outlets(&[e]).unwrap();
+            m
+        };
+        let input: Vec<f32> = (0..rows * k).map(|i| val(i + 300) * 3.0).collect();
+        let run = |m: &TypedModel| -> Vec<u32> {
+            let x = tensor1(&input).into_shape(&[rows, k]).unwrap();
+            let out = m
+                .clone()
+                .into_runnable()
+                .unwrap()
+                .run(tvec!(x.into_tvalue()))
+                .unwrap();
+            let v = out[0].try_as_plain_ram().unwrap();
+            v.as_slice::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+        };
+        for format in [WeightFormat::F16, WeightFormat::Bf16] {
+            let mut m = graph();
+            use_compact_weights(&mut m, &WeightStore::new(format)).unwrap();
+            let ops: Vec<String> = m
+                .eval_order()
+                .unwrap()
+                .iter()
+                .map(|&i| m.node(i).op().name().to_string())
+                .collect();
+            assert_eq!(ops, ["Source", "CompactProduct"], "{format}");
+            let id = m.eval_order().unwrap()[1];
+            let p = m.node(id).op_as::<CompactProduct>().unwrap();
+            assert!(p.has_bias() && p.has_elu(), "{format}");
+            // The same product unfused: bias and ELU as tract nodes after it.
+            let mut apart = graph();
+            for id in apart.eval_order().unwrap() {
+                if apart.node(id).op_is::<EinSum>() {
+                    let op = CompactProduct {
+                        bias: None,
+                        elu: None,
+                        ..p.clone()
+                    };
+                    let x = apart.node(id).inputs[0];
+                    let patch =
+                        TypedModelPatch::replace_single_op(&apart, apart.node(id), &[x], op)
+                            .unwrap();
+                    patch.apply(&mut apart).unwrap();
+                }
+            }
+            let ops: Vec<String> = apart
+                .eval_order()
+                .unwrap()
+                .iter()
+                .map(|&i| apart.node(i).op().name().to_string())
+                .collect();
+            assert!(
+                ops.iter().any(|o| o == "Elu") && ops.iter().any(|o| o == "Add"),
+                "{format}: {ops:?}"
+            );
+            let fused = run(&m);
+            assert!(
+                fused.iter().any(|b| (f32::from_bits(*b)) < 0.0),
+                "some outputs go through the ELU's negative side"
+            );
+            assert_eq!(fused, run(&apart), "{format}");
         }
     }
 

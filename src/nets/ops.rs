@@ -42,14 +42,17 @@ pub struct Elu {
 impl Eq for Elu {}
 
 impl Elu {
+    /// Branch-free (both sides computed, one selected), so that a loop of it vectorises.
     #[inline(always)]
-    fn apply(&self, x: f32) -> f32 {
+    pub(super) fn apply(&self, x: f32) -> f32 {
+        let negative = self.alpha * expm1_nonpositive(if x > 0.0 { 0.0 } else { x });
         // NaN is returned as it is.
-        if x > 0.0 || x.is_nan() {
-            x
-        } else {
-            self.alpha * expm1_nonpositive(x)
-        }
+        if x > 0.0 || x.is_nan() { x } else { negative }
+    }
+
+    /// [`Elu::apply`] on every element, 16 lanes at a time where the CPU has AVX-512.
+    pub(super) fn apply_in_place(&self, xs: &mut [f32]) {
+        super::compact::elu_in_place(self, xs)
     }
 }
 
@@ -90,9 +93,7 @@ impl ElementWiseMiniOp for Elu {
         let dt = out_dt.unwrap_or(t.datum_type());
         let mut plain = t.try_as_plain_ram_mut()?;
         if dt == f32::datum_type() {
-            for x in plain.as_slice_mut::<f32>()? {
-                *x = self.apply(*x);
-            }
+            self.apply_in_place(plain.as_slice_mut::<f32>()?);
         } else if dt == f64::datum_type() {
             let alpha = f64::from(self.alpha);
             for x in plain.as_slice_mut::<f64>()? {
