@@ -261,6 +261,7 @@ impl Graph {
         ops::use_row_products(&mut optimized).map_err(|e| tract_err(name, "row products", e))?;
         let compact = compact::use_compact_weights(&mut optimized, weights)
             .map_err(|e| tract_err(name, "compact weights", e))?;
+        ops::use_expert_blends(&mut optimized).map_err(|e| tract_err(name, "expert blends", e))?;
         optimized
             .optimize()
             .map_err(|e| tract_err(name, "optimisation", e))?;
@@ -1005,6 +1006,10 @@ mod tests {
                     products.iter().all(|p| p.has_bias()),
                     "{weights}: a bias left out"
                 );
+                // The ELUs right after a product: two in the sampler's head, two in the
+                // decoder's gate network.
+                let elus = products.iter().filter(|p| p.has_elu()).count();
+                assert_eq!(elus, 4, "{weights}");
                 for node in m.nodes() {
                     let name = node.op().name();
                     if name.contains("MatMul") {
@@ -1041,6 +1046,10 @@ mod tests {
                 .map(|n| n.op().name().to_string())
                 .collect();
             assert!(ops.iter().any(|o| o == "Elu"), "{ops:?}");
+            // The manifold decoder's three mixture-of-experts blends, the first two with
+            // their ELU.
+            let blends = ops.iter().filter(|o| *o == "ExpertBlend").count();
+            assert_eq!(blends, 3, "{ops:?}");
             assert!(
                 !ops.iter().any(|o| o == "Iff"),
                 "ELU left expanded: {ops:?}"

@@ -103,6 +103,14 @@ impl Kernel {
         }
     }
 
+    /// The row groups of the kernel's calls for four or more rows, largest first.
+    fn row_groups(self) -> &'static [usize] {
+        match self {
+            Kernel::Avx512 => &[16, 8, 4],
+            _ => &[4],
+        }
+    }
+
     /// The widest available (the detection is cached by std).
     fn best() -> Kernel {
         *Self::ALL
@@ -129,6 +137,48 @@ fn elu_portable(elu: &Elu, xs: &mut [f32]) {
     for x in xs {
         *x = elu.apply(*x);
     }
+}
+
+thread_local! {
+    /// The rows of the product running on this thread, packed for its kernel
+    /// ([`pack_row_groups`]); grown to the largest product seen, then reused.
+    static PANEL: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Calls `f(first row, rows)` for each group of rows the x86 kernels take together: as many
+/// groups of `sizes[0]` rows as fit, then of `sizes[1]`, and so on, then single rows.
+fn for_row_groups(rows: usize, sizes: &[usize], mut f: impl FnMut(usize, usize)) {
+    let mut r = 0;
+    for &g in sizes {
+        while r + g <= rows {
+            f(r, g);
+            r += g;
+        }
+    }
+    for r in r..rows {
+        f(r, 1);
+    }
+}
+
+/// `x` (`rows × k`, row-major) as the x86 kernels read it: each group of `g` rows
+/// ([`for_row_groups`]) starting at row `r` takes `panel[r·k .. (r + g)·k]`, `k`-major
+/// (`[k][g]`), so that a kernel's `g` broadcasts for one `k` read one contiguous run
+/// instead of `g` rows `k` floats apart (a power-of-two stride, such as the LSTM's
+/// `k` = 512, puts all of them in a few L1 sets). A single row stays as it is.
+fn pack_row_groups(x: &[f32], rows: usize, k: usize, sizes: &[usize], panel: &mut [f32]) {
+    for_row_groups(rows, sizes, |r, g| {
+        let src = &x[r * k..(r + g) * k];
+        let dst = &mut panel[r * k..(r + g) * k];
+        if g == 1 {
+            dst.copy_from_slice(src);
+            return;
+        }
+        for (i, row) in src.chunks_exact(k).enumerate() {
+            for (kk, v) in row.iter().enumerate() {
+                dst[kk * g + i] = *v;
+            }
+        }
+    });
 }
 
 /// A `k × n` weight matrix in 16-bit column blocks (module docs).
@@ -192,13 +242,28 @@ impl CompactWeights {
     fn product_with(&self, kernel: Kernel, x: &[f32], rows: usize, out: &mut [f32]) {
         assert!(x.len() >= rows * self.k && out.len() >= rows * self.n);
         assert!(kernel.is_available());
+        let k = self.k;
+        let simd = |panel: &[f32], out: &mut [f32]| match kernel {
+            // SAFETY: the kernel's CPU features are present; the slices' lengths were checked
+            // (`panel` holds `rows × k` values, as `x` does).
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { x86::product_avx512(self, panel, rows, out) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { x86::product(self, panel, rows, out) },
+            _ => unreachable!(),
+        };
         match kernel {
-            // SAFETY: the kernel's CPU features are present; the slices' lengths were checked.
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { x86::product_avx512(self, x, rows, out) },
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { x86::product(self, x, rows, out) },
-            _ => self.product_portable(x, rows, out),
+            Kernel::Portable => self.product_portable(x, rows, out),
+            // Fewer rows than the smallest group: the kernels read `x` as it is.
+            _ if rows < 4 => simd(x, out),
+            _ => PANEL.with_borrow_mut(|panel| {
+                if panel.len() < rows * k {
+                    panel.resize(rows * k, 0.0);
+                }
+                let panel = &mut panel[..rows * k];
+                pack_row_groups(x, rows, k, kernel.row_groups(), panel);
+                simd(panel, out)
+            }),
         }
     }
 
@@ -259,9 +324,10 @@ mod x86 {
         }
     }
 
-    /// Where one kernel call works: `R` rows from `x` (row stride `k`) and `B` column blocks
-    /// from `w` (the first block's weights; block stride `k · LANES`), written at `out` (row
-    /// stride `n`); the last block keeps `cols` of its 16 columns.
+    /// Where one kernel call works: `R` rows from `x` (packed `[k][R]`, [`pack_row_groups`]:
+    /// row `r`'s value for `kk` at `kk · R + r`) and `B` column blocks from `w` (the first
+    /// block's weights; block stride `k · LANES`), written at `out` (row stride `n`); the last
+    /// block keeps `cols` of its 16 columns.
     #[derive(Clone, Copy)]
     struct Tile {
         x: *const f32,
@@ -289,7 +355,7 @@ mod x86 {
                     let wp = t.w.add(b * t.k * LANES + kk * LANES);
                     let (w0, w1) = (widen8::<HALF>(wp), widen8::<HALF>(wp.add(8)));
                     for (r, a) in acc.iter_mut().enumerate() {
-                        let xv = _mm256_broadcast_ss(&*t.x.add(r * t.k + kk));
+                        let xv = _mm256_broadcast_ss(&*t.x.add(kk * R + r));
                         a[b][0] = _mm256_fmadd_ps(xv, w0, a[b][0]);
                         a[b][1] = _mm256_fmadd_ps(xv, w1, a[b][1]);
                     }
@@ -317,7 +383,7 @@ mod x86 {
                 for b in 0..B {
                     let wv = widen16::<HALF>(t.w.add(b * t.k * LANES + kk * LANES));
                     for (r, a) in acc.iter_mut().enumerate() {
-                        let xv = _mm512_set1_ps(*t.x.add(r * t.k + kk));
+                        let xv = _mm512_set1_ps(*t.x.add(kk * R + r));
                         a[b] = _mm512_fmadd_ps(xv, wv, a[b]);
                     }
                 }
@@ -363,8 +429,9 @@ mod x86 {
 
     /// The loop of [`product8`] and [`product16`]: column blocks outside, rows inside (a
     /// block stays in L1 while every row reads it). Four or more rows: one block at a time,
-    /// the rows in groups of the sizes listed (then one by one). Fewer: one row, four blocks
-    /// per call.
+    /// the rows in groups of the sizes listed (then one by one), as
+    /// [`super::for_row_groups`] cuts them for [`super::Kernel::row_groups`], `x` packed by
+    /// [`super::pack_row_groups`]. Fewer: one row, four blocks per call, `x` as it is.
     macro_rules! tiles {
         ($kernel:ident, $half:ident, $w:expr, $x:expr, $rows:expr, $out:expr, [$($group:literal),*]) => {{
             let (w, x, rows, out) = ($w, $x, $rows, $out);
@@ -701,78 +768,79 @@ pub fn use_compact_weights(
     Ok(report)
 }
 
-/// Folds an [`Elu`] that alone reads a [`CompactProduct`] (after [`fold_biases`]) into it: one
-/// node and one pass over its output fewer, the same bits.
-fn fold_elus(model: &mut TypedModel) -> TractResult<()> {
-    use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+/// Folds into each [`CompactProduct`] the node that alone reads it: `fold` is given the
+/// product and that reader's id, and returns the product doing the reader's work too (or
+/// `None`), which then takes the reader's place, wired from the product's input.
+fn fold_readers(
+    model: &mut TypedModel,
+    fold: impl Fn(&TypedModel, &CompactProduct, usize) -> TractResult<Option<CompactProduct>>,
+) -> TractResult<()> {
     for id in model.eval_order()? {
         let node = model.node(id);
         let Some(product) = node.op_as::<CompactProduct>() else {
             continue;
         };
-        if product.elu.is_some()
-            || node.outputs[0].successors.len() != 1
-            || model.outputs.contains(&OutletId::new(id, 0))
+        if node.outputs[0].successors.len() != 1 || model.outputs.contains(&OutletId::new(id, 0))
         {
             continue;
         }
-        let elu_id = node.outputs[0].successors[0].node;
-        let Some(elu) = model
-            .node(elu_id)
-            .op_as::<ElementWiseOp>()
-            .filter(|e| e.1.is_none())
-            .and_then(|e| e.0.downcast_ref::<Elu>())
-        else {
+        let reader = node.outputs[0].successors[0].node;
+        let Some(op) = fold(model, product, reader)? else {
             continue;
         };
-        let op = CompactProduct {
-            elu: Some(elu.alpha.to_bits()),
-            ..product.clone()
-        };
         let x = node.inputs[0];
-        let patch = TypedModelPatch::replace_single_op(model, model.node(elu_id), &[x], op)?;
+        let patch = TypedModelPatch::replace_single_op(model, model.node(reader), &[x], op)?;
         patch.apply(model)?;
     }
     Ok(())
 }
 
+/// Folds an [`Elu`] that alone reads a [`CompactProduct`] (after [`fold_biases`]) into it: one
+/// node and one pass over its output fewer, the same bits.
+fn fold_elus(model: &mut TypedModel) -> TractResult<()> {
+    use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+    fold_readers(model, |model, product, reader| {
+        let elu = model
+            .node(reader)
+            .op_as::<ElementWiseOp>()
+            .filter(|e| e.1.is_none())
+            .and_then(|e| e.0.downcast_ref::<Elu>());
+        Ok(match elu {
+            Some(elu) if product.elu.is_none() => Some(CompactProduct {
+                elu: Some(elu.alpha.to_bits()),
+                ..product.clone()
+            }),
+            _ => None,
+        })
+    })
+}
+
 /// Folds a constant `Add` of `n` values along the columns, that alone reads a
-/// [`CompactProduct`], into it (tract's own products fuse theirs the same way).
+/// [`CompactProduct`] (with no ELU folded yet), into it (tract's own products fuse theirs
+/// the same way).
 fn fold_biases(model: &mut TypedModel) -> TractResult<()> {
     use tract_onnx::tract_core::ops::binary::TypedBinOp;
     use tract_onnx::tract_core::ops::math::Add;
-    for id in model.eval_order()? {
-        let node = model.node(id);
-        let Some(product) = node.op_as::<CompactProduct>() else {
-            continue;
-        };
-        if product.bias.is_some()
-            || node.outputs[0].successors.len() != 1
-            || model.outputs.contains(&OutletId::new(id, 0))
-        {
-            continue;
-        }
-        let add_id = node.outputs[0].successors[0].node;
+    fold_readers(model, |model, product, add_id| {
         let add = model.node(add_id);
-        let Some(bin) = add.op_as::<TypedBinOp>() else {
-            continue;
-        };
-        if !bin.0.is::<Add>() || add.inputs.len() != 2 {
-            continue;
+        let is_add = add
+            .op_as::<TypedBinOp>()
+            .is_some_and(|bin| bin.0.is::<Add>() && add.inputs.len() == 2);
+        if !is_add || product.bias.is_some() || product.elu.is_some() {
+            return Ok(None);
         }
         let facts = model.node_input_facts(add_id)?;
         let Some(ci) = facts.iter().position(|f| f.konst.is_some()) else {
-            continue;
+            return Ok(None);
         };
-        if add.inputs[1 - ci].node != id {
-            continue;
+        if facts[1 - ci].konst.is_some() {
+            return Ok(None);
         }
         let c = facts[ci].konst.clone().unwrap();
-        drop(facts);
         let n = product.weights.n;
         let out_rank = product.out_axes.len();
         let Some(cols) = product.out_axes.iter().position(|a| *a == OutAxis::Columns) else {
-            continue;
+            return Ok(None);
         };
         // Broadcast right-aligned: the constant must be 1 everywhere but the column axis.
         let shape = c.shape();
@@ -784,19 +852,15 @@ fn fold_biases(model: &mut TypedModel) -> TractResult<()> {
                 d == if axis == cols { n } else { 1 }
             });
         if !fits {
-            continue;
+            return Ok(None);
         }
         let cv = c.try_as_plain_ram()?;
         let bias: Vec<u32> = cv.as_slice::<f32>()?.iter().map(|b| b.to_bits()).collect();
-        let op = CompactProduct {
+        Ok(Some(CompactProduct {
             bias: Some(Arc::new(bias)),
             ..product.clone()
-        };
-        let x = node.inputs[0];
-        let patch = TypedModelPatch::replace_single_op(model, model.node(add_id), &[x], op)?;
-        patch.apply(model)?;
-    }
-    Ok(())
+        }))
+    })
 }
 
 /// The output axes of `axes` as a [`CompactProduct`], and the weight's contraction-axis
@@ -1012,12 +1076,7 @@ mod tests {
         for format in [WeightFormat::F16, WeightFormat::Bf16] {
             let mut m = graph();
             use_compact_weights(&mut m, &WeightStore::new(format)).unwrap();
-            let ops: Vec<String> = m
-                .eval_order()
-                .unwrap()
-                .iter()
-                .map(|&i| m.node(i).op().name().to_string())
-                .collect();
+            let ops = super::super::ops::op_names(&m);
             assert_eq!(ops, ["Source", "CompactProduct"], "{format}");
             let id = m.eval_order().unwrap()[1];
             let p = m.node(id).op_as::<CompactProduct>().unwrap();
@@ -1038,12 +1097,7 @@ mod tests {
                     patch.apply(&mut apart).unwrap();
                 }
             }
-            let ops: Vec<String> = apart
-                .eval_order()
-                .unwrap()
-                .iter()
-                .map(|&i| apart.node(i).op().name().to_string())
-                .collect();
+            let ops = super::super::ops::op_names(&apart);
             assert!(
                 ops.iter().any(|o| o == "Elu") && ops.iter().any(|o| o == "Add"),
                 "{format}: {ops:?}"
@@ -1109,12 +1163,7 @@ mod tests {
             let mut m = graph(false);
             let report = use_compact_weights(&mut m, &WeightStore::new(format)).unwrap();
             assert_eq!((report.products, report.kept_f32), (1, 0), "{format}");
-            let ops: Vec<String> = m
-                .eval_order()
-                .unwrap()
-                .iter()
-                .map(|&i| m.node(i).op().name().to_string())
-                .collect();
+            let ops = super::super::ops::op_names(&m);
             assert_eq!(
                 ops,
                 ["Source", "CompactProduct"],

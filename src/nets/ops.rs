@@ -158,6 +158,141 @@ pub fn use_row_products(model: &mut TypedModel) -> TractResult<usize> {
     Ok(replaced)
 }
 
+/// Replaces each mixture-of-experts blend of the decluttered model, `Σₑ y[r, e, :] · g[r, e]`
+/// written as a `Mul` of the experts' outputs `y` (`rows × E × n`) by the gate `g`
+/// (`rows × E × 1`) and a `Reduce<Sum>` over the experts' axis, by one [`ExpertBlend`]
+/// (which also takes an [`Elu`] that alone reads the sum). Returns how many were replaced.
+pub fn use_expert_blends(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::tract_core::ops::binary::TypedBinOp;
+    use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+    use tract_onnx::tract_core::ops::math::Mul;
+    use tract_onnx::tract_core::ops::nn::{Reduce, Reducer};
+    let mut replaced = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(reduce) = node.op_as::<Reduce>() else {
+            continue;
+        };
+        if reduce.reducer != Reducer::Sum || reduce.axes.as_slice() != [1] {
+            continue;
+        }
+        let mul = model.node(node.inputs[0].node);
+        let is_mul = mul.op_as::<TypedBinOp>().is_some_and(|b| b.0.is::<Mul>() && b.1.is_none());
+        if !is_mul
+            || mul.inputs.len() != 2
+            || mul.outputs[0].successors.len() != 1
+            || model.outputs.contains(&node.inputs[0])
+        {
+            continue;
+        }
+        let facts: TVec<TypedFact> = model.node_input_facts(mul.id)?.into_iter().cloned().collect();
+        let one = 1.to_dim();
+        let is_gate = |g: &TypedFact, y: &TypedFact| {
+            g.rank() == 3
+                && y.rank() == 3
+                && g.shape[0] == y.shape[0]
+                && g.shape[1] == y.shape[1]
+                && g.shape[2] == one
+                && y.shape[2] != one
+                && y.shape[1].to_usize().is_ok()
+                && y.shape[2].to_usize().is_ok()
+        };
+        let gi = if is_gate(&facts[1], &facts[0]) {
+            1
+        } else if is_gate(&facts[0], &facts[1]) {
+            0
+        } else {
+            continue;
+        };
+        if facts.iter().any(|f| f.datum_type != f32::datum_type()) {
+            continue;
+        }
+        let inputs = [mul.inputs[1 - gi], mul.inputs[gi]];
+        // The ELU reading the sum, if it alone does.
+        let elu = (node.outputs[0].successors.len() == 1
+            && !model.outputs.contains(&OutletId::new(id, 0)))
+        .then(|| node.outputs[0].successors[0].node)
+        .and_then(|reader| {
+            let e = model.node(reader).op_as::<ElementWiseOp>()?;
+            let elu = e.0.downcast_ref::<Elu>().filter(|_| e.1.is_none())?;
+            Some((reader, elu.alpha.to_bits()))
+        });
+        let op = ExpertBlend {
+            elu: elu.map(|e| e.1),
+        };
+        let target = elu.map_or(id, |e| e.0);
+        let patch = TypedModelPatch::replace_single_op(model, model.node(target), &inputs, op)?;
+        patch.apply(model)?;
+        replaced += 1;
+    }
+    Ok(replaced)
+}
+
+/// `out[r, 0, j] = Σₑ y[r, e, j] · g[r, e, 0]`, the experts summed in order from zero (each
+/// term rounded, then added): the bits of the `Mul` and `Reduce<Sum>` it replaces. Then the
+/// folded ELU, if any (its `alpha` as f32 bits).
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct ExpertBlend {
+    elu: Option<u32>,
+}
+
+impl Op for ExpertBlend {
+    fn name(&self) -> StaticName {
+        "ExpertBlend".into()
+    }
+    op_as_typed_op!();
+}
+
+impl EvalOp for ExpertBlend {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let (y, g) = (&inputs[0], &inputs[1]);
+        let (sy, sg) = (y.shape(), g.shape());
+        ensure!(
+            sy.len() == 3 && sg == [sy[0], sy[1], 1],
+            "ExpertBlend: experts of shape {sy:?} and gate of shape {sg:?}"
+        );
+        let (rows, experts, n) = (sy[0], sy[1], sy[2]);
+        let (yv, gv) = (y.try_as_plain_ram()?, g.try_as_plain_ram()?);
+        let (ys, gs) = (yv.as_slice::<f32>()?, gv.as_slice::<f32>()?);
+        let mut out = Tensor::zero::<f32>(&[rows, 1, n])?;
+        {
+            let mut ov = out.try_as_plain_ram_mut()?;
+            let os = ov.as_slice_mut::<f32>()?;
+            for (r, o) in os.chunks_exact_mut(n).enumerate() {
+                for e in 0..experts {
+                    let ge = gs[r * experts + e];
+                    let ye = &ys[(r * experts + e) * n..][..n];
+                    for (o, v) in o.iter_mut().zip(ye) {
+                        *o += v * ge;
+                    }
+                }
+            }
+            if let Some(alpha) = self.elu {
+                Elu {
+                    alpha: f32::from_bits(alpha),
+                }
+                .apply_in_place(os);
+            }
+        }
+        Ok(tvec!(out.into_tvalue()))
+    }
+}
+
+impl TypedOp for ExpertBlend {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let s = &inputs[0].shape;
+        Ok(tvec!(f32::fact(tvec![s[0].clone(), 1.to_dim(), s[2].clone()])))
+    }
+
+    fn cost(&self, inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
+        Ok(tvec!((Cost::FMA(f32::datum_type()), inputs[0].shape.volume())))
+    }
+
+    as_op!();
+}
+
 /// `axes` written with its letters renamed `a`, `b`, ... in order of first use, so a pattern is
 /// matched whatever letters tract picked: `amk,ak->am` becomes `abc,ac->ab`.
 fn canonical_axes(axes: &tract_onnx::tract_core::axes::AxesMapping) -> String {
@@ -297,6 +432,13 @@ impl TypedOp for RowProduct {
     as_op!();
 }
 
+/// The ops of `model` in evaluation order, by name (for tests of the rewrites).
+#[cfg(test)]
+pub(super) fn op_names(model: &TypedModel) -> Vec<String> {
+    let order = model.eval_order().unwrap();
+    order.iter().map(|&i| model.node(i).op().name().to_string()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -383,6 +525,58 @@ mod tests {
                     "vecmat {r} {j}"
                 );
             }
+        }
+    }
+
+    /// A blend of `Mul` and `Reduce<Sum>` (then ELU, or not) becomes one [`ExpertBlend`] with
+    /// the bits of the nodes it replaces.
+    #[test]
+    fn expert_blends_replace_mul_and_sum_with_the_same_bits() {
+        use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
+        use tract_onnx::tract_core::ops::math::mul;
+        use tract_onnx::tract_core::ops::nn::{Reduce, Reducer};
+        let (rows, experts, n) = (7usize, 8usize, 37usize);
+        let graph = |elu: bool| -> TypedModel {
+            let mut m = TypedModel::default();
+            let y = m.add_source("y", f32::fact([rows, experts, n])).unwrap();
+            let g = m.add_source("g", f32::fact([rows, experts, 1])).unwrap();
+            let p = m.wire_node("mul", mul(), &[g, y]).unwrap()[0];
+            let s = m
+                .wire_node("sum", Reduce::new(tvec![1], Reducer::Sum), &[p])
+                .unwrap()[0];
+            let out = if elu {
+                let op = ElementWiseOp(Box::new(Elu { alpha: 1.0 }), None);
+                m.wire_node("elu", op, &[s]).unwrap()[0]
+            } else {
+                s
+            };
+            m.select_output_outlets(&[out]).unwrap();
+            m
+        };
+        let val = |i: usize| ((i * 7919) % 1013) as f32 * 0.0137 - 6.9;
+        let yv: Vec<f32> = (0..rows * experts * n).map(val).collect();
+        let gv: Vec<f32> = (0..rows * experts).map(|i| val(i + 99) * 0.1).collect();
+        let run = |m: &TypedModel| -> Vec<u32> {
+            let y = Tensor::from_shape(&[rows, experts, n], &yv).unwrap();
+            let g = Tensor::from_shape(&[rows, experts, 1], &gv).unwrap();
+            let out = m
+                .clone()
+                .into_optimized()
+                .unwrap()
+                .into_runnable()
+                .unwrap()
+                .run(tvec!(y.into_tvalue(), g.into_tvalue()))
+                .unwrap();
+            let v = out[0].try_as_plain_ram().unwrap();
+            v.as_slice::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+        };
+        for elu in [false, true] {
+            let want = run(&graph(elu));
+            let mut m = graph(elu);
+            assert_eq!(use_expert_blends(&mut m).unwrap(), 1);
+            let ops = op_names(&m);
+            assert_eq!(ops, ["Source", "Source", "ExpertBlend"], "elu {elu}");
+            assert_eq!(run(&m), want, "elu {elu}");
         }
     }
 
