@@ -262,6 +262,8 @@ impl Graph {
         let compact = compact::use_compact_weights(&mut optimized, weights)
             .map_err(|e| tract_err(name, "compact weights", e))?;
         ops::use_expert_blends(&mut optimized).map_err(|e| tract_err(name, "expert blends", e))?;
+        ops::use_narrow_binaries(&mut optimized)
+            .map_err(|e| tract_err(name, "narrow binary ops", e))?;
         optimized
             .optimize()
             .map_err(|e| tract_err(name, "optimisation", e))?;
@@ -1050,6 +1052,9 @@ mod tests {
             // their ELU.
             let blends = ops.iter().filter(|o| *o == "ExpertBlend").count();
             assert_eq!(blends, 3, "{ops:?}");
+            // The phase update's broadcasting products and clamps (13), and more in f32.
+            let narrow = ops.iter().filter(|o| *o == "NarrowBinary").count();
+            assert!(narrow >= 13, "{narrow}: {ops:?}");
             assert!(
                 !ops.iter().any(|o| o == "Iff"),
                 "ELU left expanded: {ops:?}"

@@ -103,14 +103,6 @@ impl Kernel {
         }
     }
 
-    /// The row groups of the kernel's calls for four or more rows, largest first.
-    fn row_groups(self) -> &'static [usize] {
-        match self {
-            Kernel::Avx512 => &[16, 8, 4],
-            _ => &[4],
-        }
-    }
-
     /// The widest available (the detection is cached by std).
     fn best() -> Kernel {
         *Self::ALL
@@ -137,48 +129,6 @@ fn elu_portable(elu: &Elu, xs: &mut [f32]) {
     for x in xs {
         *x = elu.apply(*x);
     }
-}
-
-thread_local! {
-    /// The rows of the product running on this thread, packed for its kernel
-    /// ([`pack_row_groups`]); grown to the largest product seen, then reused.
-    static PANEL: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
-/// Calls `f(first row, rows)` for each group of rows the x86 kernels take together: as many
-/// groups of `sizes[0]` rows as fit, then of `sizes[1]`, and so on, then single rows.
-fn for_row_groups(rows: usize, sizes: &[usize], mut f: impl FnMut(usize, usize)) {
-    let mut r = 0;
-    for &g in sizes {
-        while r + g <= rows {
-            f(r, g);
-            r += g;
-        }
-    }
-    for r in r..rows {
-        f(r, 1);
-    }
-}
-
-/// `x` (`rows × k`, row-major) as the x86 kernels read it: each group of `g` rows
-/// ([`for_row_groups`]) starting at row `r` takes `panel[r·k .. (r + g)·k]`, `k`-major
-/// (`[k][g]`), so that a kernel's `g` broadcasts for one `k` read one contiguous run
-/// instead of `g` rows `k` floats apart (a power-of-two stride, such as the LSTM's
-/// `k` = 512, puts all of them in a few L1 sets). A single row stays as it is.
-fn pack_row_groups(x: &[f32], rows: usize, k: usize, sizes: &[usize], panel: &mut [f32]) {
-    for_row_groups(rows, sizes, |r, g| {
-        let src = &x[r * k..(r + g) * k];
-        let dst = &mut panel[r * k..(r + g) * k];
-        if g == 1 {
-            dst.copy_from_slice(src);
-            return;
-        }
-        for (i, row) in src.chunks_exact(k).enumerate() {
-            for (kk, v) in row.iter().enumerate() {
-                dst[kk * g + i] = *v;
-            }
-        }
-    });
 }
 
 /// A `k × n` weight matrix in 16-bit column blocks (module docs).
@@ -242,28 +192,13 @@ impl CompactWeights {
     fn product_with(&self, kernel: Kernel, x: &[f32], rows: usize, out: &mut [f32]) {
         assert!(x.len() >= rows * self.k && out.len() >= rows * self.n);
         assert!(kernel.is_available());
-        let k = self.k;
-        let simd = |panel: &[f32], out: &mut [f32]| match kernel {
-            // SAFETY: the kernel's CPU features are present; the slices' lengths were checked
-            // (`panel` holds `rows × k` values, as `x` does).
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => unsafe { x86::product_avx512(self, panel, rows, out) },
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => unsafe { x86::product(self, panel, rows, out) },
-            _ => unreachable!(),
-        };
         match kernel {
-            Kernel::Portable => self.product_portable(x, rows, out),
-            // Fewer rows than the smallest group: the kernels read `x` as it is.
-            _ if rows < 4 => simd(x, out),
-            _ => PANEL.with_borrow_mut(|panel| {
-                if panel.len() < rows * k {
-                    panel.resize(rows * k, 0.0);
-                }
-                let panel = &mut panel[..rows * k];
-                pack_row_groups(x, rows, k, kernel.row_groups(), panel);
-                simd(panel, out)
-            }),
+            // SAFETY: the kernel's CPU features are present; the slices' lengths were checked.
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { x86::product_avx512(self, x, rows, out) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { x86::product(self, x, rows, out) },
+            _ => self.product_portable(x, rows, out),
         }
     }
 
@@ -324,10 +259,9 @@ mod x86 {
         }
     }
 
-    /// Where one kernel call works: `R` rows from `x` (packed `[k][R]`, [`pack_row_groups`]:
-    /// row `r`'s value for `kk` at `kk · R + r`) and `B` column blocks from `w` (the first
-    /// block's weights; block stride `k · LANES`), written at `out` (row stride `n`); the last
-    /// block keeps `cols` of its 16 columns.
+    /// Where one kernel call works: `R` rows from `x` (row stride `k`) and `B` column blocks
+    /// from `w` (the first block's weights; block stride `k · LANES`), written at `out` (row
+    /// stride `n`); the last block keeps `cols` of its 16 columns.
     #[derive(Clone, Copy)]
     struct Tile {
         x: *const f32,
@@ -355,7 +289,7 @@ mod x86 {
                     let wp = t.w.add(b * t.k * LANES + kk * LANES);
                     let (w0, w1) = (widen8::<HALF>(wp), widen8::<HALF>(wp.add(8)));
                     for (r, a) in acc.iter_mut().enumerate() {
-                        let xv = _mm256_broadcast_ss(&*t.x.add(kk * R + r));
+                        let xv = _mm256_broadcast_ss(&*t.x.add(r * t.k + kk));
                         a[b][0] = _mm256_fmadd_ps(xv, w0, a[b][0]);
                         a[b][1] = _mm256_fmadd_ps(xv, w1, a[b][1]);
                     }
@@ -383,7 +317,7 @@ mod x86 {
                 for b in 0..B {
                     let wv = widen16::<HALF>(t.w.add(b * t.k * LANES + kk * LANES));
                     for (r, a) in acc.iter_mut().enumerate() {
-                        let xv = _mm512_set1_ps(*t.x.add(kk * R + r));
+                        let xv = _mm512_set1_ps(*t.x.add(r * t.k + kk));
                         a[b] = _mm512_fmadd_ps(xv, wv, a[b]);
                     }
                 }
@@ -429,9 +363,8 @@ mod x86 {
 
     /// The loop of [`product8`] and [`product16`]: column blocks outside, rows inside (a
     /// block stays in L1 while every row reads it). Four or more rows: one block at a time,
-    /// the rows in groups of the sizes listed (then one by one), as
-    /// [`super::for_row_groups`] cuts them for [`super::Kernel::row_groups`], `x` packed by
-    /// [`super::pack_row_groups`]. Fewer: one row, four blocks per call, `x` as it is.
+    /// the rows in groups of the sizes listed (then one by one). Fewer: one row, four blocks
+    /// per call.
     macro_rules! tiles {
         ($kernel:ident, $half:ident, $w:expr, $x:expr, $rows:expr, $out:expr, [$($group:literal),*]) => {{
             let (w, x, rows, out) = ($w, $x, $rows, $out);
@@ -780,8 +713,7 @@ fn fold_readers(
         let Some(product) = node.op_as::<CompactProduct>() else {
             continue;
         };
-        if node.outputs[0].successors.len() != 1 || model.outputs.contains(&OutletId::new(id, 0))
-        {
+        if node.outputs[0].successors.len() != 1 || model.outputs.contains(&OutletId::new(id, 0)) {
             continue;
         }
         let reader = node.outputs[0].successors[0].node;
@@ -1071,7 +1003,11 @@ mod tests {
                 .run(tvec!(x.into_tvalue()))
                 .unwrap();
             let v = out[0].try_as_plain_ram().unwrap();
-            v.as_slice::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+            v.as_slice::<f32>()
+                .unwrap()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
         };
         for format in [WeightFormat::F16, WeightFormat::Bf16] {
             let mut m = graph();

@@ -116,46 +116,74 @@ impl ElementWiseMiniOp for Elu {
     }
 }
 
+/// tract's `Op` and `EvalOp` for one of rsmt's typed ops: named as its type, evaluated by its
+/// `run` (inputs to the one output).
+macro_rules! named_op {
+    ($op:ident) => {
+        impl Op for $op {
+            fn name(&self) -> StaticName {
+                stringify!($op).into()
+            }
+            op_as_typed_op!();
+        }
+
+        impl EvalOp for $op {
+            op_out_of_plan!();
+
+            fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+                Ok(tvec!(self.run(inputs)?.into_tvalue()))
+            }
+        }
+    };
+}
+
+/// A replacement of one node: the node whose outputs it takes over, its inputs, its op.
+type Rewrite<O> = Option<(usize, Vec<OutletId>, O)>;
+
+/// Runs `rewrite` on every node whose op is an `O`, in evaluation order, and applies the
+/// replacements it returns. Returns how many.
+fn rewrite_each<O: Op, N: TypedOp>(
+    model: &mut TypedModel,
+    rewrite: impl Fn(&TypedModel, &TypedNode, &O) -> TractResult<Rewrite<N>>,
+) -> TractResult<usize> {
+    let mut replaced = 0;
+    for id in model.eval_order()? {
+        let node = model.node(id);
+        let Some(op) = node.op_as::<O>() else {
+            continue;
+        };
+        let Some((target, inputs, new)) = rewrite(model, node, op)? else {
+            continue;
+        };
+        let patch = TypedModelPatch::replace_single_op(model, model.node(target), &inputs, new)?;
+        patch.apply(model)?;
+        replaced += 1;
+    }
+    Ok(replaced)
+}
+
 /// Replaces the decluttered model's per-row matrix-vector products (`EinSum` `amk,ak->am` and
 /// `ak,akn->an`, both operands computed, both with the same `a` axis) by [`RowProduct`].
 /// Products whose operands broadcast over `a` (the shared-style plan's caches) are left to
 /// tract, which packs the shared operand once. Returns how many were replaced.
 pub fn use_row_products(model: &mut TypedModel) -> TractResult<usize> {
     use tract_onnx::tract_core::ops::einsum::EinSum;
-    let mut replaced = 0;
-    for id in model.eval_order()? {
-        let node = model.node(id);
-        let Some(einsum) = node.op_as::<EinSum>() else {
-            continue;
-        };
+    rewrite_each(model, |model, node, einsum: &EinSum| {
         if einsum.q_params.is_some() || einsum.operating_dt != f32::datum_type() {
-            continue;
+            return Ok(None);
         }
         let kind = match canonical_axes(&einsum.axes).as_str() {
             "abc,ac->ab" => RowKind::MatVec,
             "ab,abc->ac" => RowKind::VecMat,
-            _ => continue,
+            _ => return Ok(None),
         };
-        let fits = {
-            let f = model.node_input_facts(id)?;
-            f.iter()
-                .all(|f| f.datum_type == f32::datum_type() && f.konst.is_none())
-                && f[0].shape[0] == f[1].shape[0]
-        };
-        if !fits {
-            continue;
-        }
-        let inputs = node.inputs.clone();
-        let patch = TypedModelPatch::replace_single_op(
-            model,
-            model.node(id),
-            &inputs,
-            RowProduct { kind },
-        )?;
-        patch.apply(model)?;
-        replaced += 1;
-    }
-    Ok(replaced)
+        let f = model.node_input_facts(node.id)?;
+        let fits = f
+            .iter()
+            .all(|f| f.datum_type == f32::datum_type() && f.konst.is_none())
+            && f[0].shape[0] == f[1].shape[0];
+        Ok(fits.then(|| (node.id, node.inputs.clone(), RowProduct { kind })))
+    })
 }
 
 /// Replaces each mixture-of-experts blend of the decluttered model, `Σₑ y[r, e, :] · g[r, e]`
@@ -167,25 +195,27 @@ pub fn use_expert_blends(model: &mut TypedModel) -> TractResult<usize> {
     use tract_onnx::tract_core::ops::element_wise::ElementWiseOp;
     use tract_onnx::tract_core::ops::math::Mul;
     use tract_onnx::tract_core::ops::nn::{Reduce, Reducer};
-    let mut replaced = 0;
-    for id in model.eval_order()? {
-        let node = model.node(id);
-        let Some(reduce) = node.op_as::<Reduce>() else {
-            continue;
-        };
+    rewrite_each(model, |model, node, reduce: &Reduce| {
+        let id = node.id;
         if reduce.reducer != Reducer::Sum || reduce.axes.as_slice() != [1] {
-            continue;
+            return Ok(None);
         }
         let mul = model.node(node.inputs[0].node);
-        let is_mul = mul.op_as::<TypedBinOp>().is_some_and(|b| b.0.is::<Mul>() && b.1.is_none());
+        let is_mul = mul
+            .op_as::<TypedBinOp>()
+            .is_some_and(|b| b.0.is::<Mul>() && b.1.is_none());
         if !is_mul
             || mul.inputs.len() != 2
             || mul.outputs[0].successors.len() != 1
             || model.outputs.contains(&node.inputs[0])
         {
-            continue;
+            return Ok(None);
         }
-        let facts: TVec<TypedFact> = model.node_input_facts(mul.id)?.into_iter().cloned().collect();
+        let facts: TVec<TypedFact> = model
+            .node_input_facts(mul.id)?
+            .into_iter()
+            .cloned()
+            .collect();
         let one = 1.to_dim();
         let is_gate = |g: &TypedFact, y: &TypedFact| {
             g.rank() == 3
@@ -202,12 +232,12 @@ pub fn use_expert_blends(model: &mut TypedModel) -> TractResult<usize> {
         } else if is_gate(&facts[0], &facts[1]) {
             0
         } else {
-            continue;
+            return Ok(None);
         };
         if facts.iter().any(|f| f.datum_type != f32::datum_type()) {
-            continue;
+            return Ok(None);
         }
-        let inputs = [mul.inputs[1 - gi], mul.inputs[gi]];
+        let inputs = vec![mul.inputs[1 - gi], mul.inputs[gi]];
         // The ELU reading the sum, if it alone does.
         let elu = (node.outputs[0].successors.len() == 1
             && !model.outputs.contains(&OutletId::new(id, 0)))
@@ -220,12 +250,8 @@ pub fn use_expert_blends(model: &mut TypedModel) -> TractResult<usize> {
         let op = ExpertBlend {
             elu: elu.map(|e| e.1),
         };
-        let target = elu.map_or(id, |e| e.0);
-        let patch = TypedModelPatch::replace_single_op(model, model.node(target), &inputs, op)?;
-        patch.apply(model)?;
-        replaced += 1;
-    }
-    Ok(replaced)
+        Ok(Some((elu.map_or(id, |e| e.0), inputs, op)))
+    })
 }
 
 /// `out[r, 0, j] = Σₑ y[r, e, j] · g[r, e, 0]`, the experts summed in order from zero (each
@@ -236,24 +262,23 @@ pub struct ExpertBlend {
     elu: Option<u32>,
 }
 
-impl Op for ExpertBlend {
-    fn name(&self) -> StaticName {
-        "ExpertBlend".into()
-    }
-    op_as_typed_op!();
-}
+named_op!(ExpertBlend);
 
-impl EvalOp for ExpertBlend {
-    op_out_of_plan!();
-
-    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
-        let (y, g) = (&inputs[0], &inputs[1]);
-        let (sy, sg) = (y.shape(), g.shape());
+impl ExpertBlend {
+    fn run(&self, inputs: TVec<TValue>) -> TractResult<Tensor> {
+        // The experts' outputs and the gate.
+        let [y, g] = &inputs[..] else {
+            bail!("ExpertBlend takes two inputs, not {}", inputs.len());
+        };
+        let &[rows, experts, n] = y.shape() else {
+            bail!("ExpertBlend: experts of shape {:?}", y.shape());
+        };
         ensure!(
-            sy.len() == 3 && sg == [sy[0], sy[1], 1],
-            "ExpertBlend: experts of shape {sy:?} and gate of shape {sg:?}"
+            g.shape() == [rows, experts, 1],
+            "ExpertBlend: gate of shape {:?} for experts of shape {:?}",
+            g.shape(),
+            y.shape()
         );
-        let (rows, experts, n) = (sy[0], sy[1], sy[2]);
         let (yv, gv) = (y.try_as_plain_ram()?, g.try_as_plain_ram()?);
         let (ys, gs) = (yv.as_slice::<f32>()?, gv.as_slice::<f32>()?);
         let mut out = Tensor::zero::<f32>(&[rows, 1, n])?;
@@ -276,18 +301,178 @@ impl EvalOp for ExpertBlend {
                 .apply_in_place(os);
             }
         }
-        Ok(tvec!(out.into_tvalue()))
+        Ok(out)
     }
 }
 
 impl TypedOp for ExpertBlend {
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
         let s = &inputs[0].shape;
-        Ok(tvec!(f32::fact(tvec![s[0].clone(), 1.to_dim(), s[2].clone()])))
+        Ok(tvec!(f32::fact(tvec![
+            s[0].clone(),
+            1.to_dim(),
+            s[2].clone()
+        ])))
     }
 
     fn cost(&self, inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
-        Ok(tvec!((Cost::FMA(f32::datum_type()), inputs[0].shape.volume())))
+        Ok(tvec!((
+            Cost::FMA(f32::datum_type()),
+            inputs[0].shape.volume()
+        )))
+    }
+
+    as_op!();
+}
+
+/// Replaces each f32 `Add`, `Sub`, `Mul`, `Min` or `Max` of the decluttered model that
+/// broadcasts one operand into a narrow output (last axis under 32 values, where tract keeps
+/// its generic, per-element broadcasting form: 8-10 µs for 640 values in the step's phase
+/// update) by a [`NarrowBinary`]. Returns how many were replaced.
+pub fn use_narrow_binaries(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::tract_core::ops::binary::TypedBinOp;
+    use tract_onnx::tract_core::ops::math::{Add, Max, Min, Mul, Sub};
+    rewrite_each(model, |model, node, bin: &TypedBinOp| {
+        let id = node.id;
+        let op = &bin.0;
+        let kind = if op.is::<Add>() {
+            BinaryKind::Add
+        } else if op.is::<Sub>() {
+            BinaryKind::Sub
+        } else if op.is::<Mul>() {
+            BinaryKind::Mul
+        } else if op.is::<Min>() {
+            BinaryKind::Min
+        } else if op.is::<Max>() {
+            BinaryKind::Max
+        } else {
+            return Ok(None);
+        };
+        if bin.1.is_some() || node.inputs.len() != 2 {
+            return Ok(None);
+        }
+        let facts = model.node_input_facts(id)?;
+        let out = &model.outlet_fact(OutletId::new(id, 0))?.shape;
+        let narrow = out
+            .last()
+            .and_then(|d| d.to_usize().ok())
+            .is_some_and(|d| d < 32);
+        let fits = narrow
+            && facts.iter().all(|f| f.datum_type == f32::datum_type())
+            && facts[0].rank() == facts[1].rank()
+            && facts[0].shape != facts[1].shape;
+        Ok(fits.then(|| (id, node.inputs.clone(), NarrowBinary { kind })))
+    })
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum BinaryKind {
+    Add,
+    Sub,
+    Mul,
+    Min,
+    Max,
+}
+
+/// `a ∘ b` on f32 operands of one rank, each axis of size 1 broadcast (numpy's rule), in one
+/// loop over the output: the same IEEE operation per element as tract's op (`f32::min` and
+/// `f32::max` for `Min` and `Max`), so the same bits.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct NarrowBinary {
+    kind: BinaryKind,
+}
+
+impl NarrowBinary {
+    fn apply<F: Fn(f32, f32) -> f32>(
+        f: F,
+        (a, sa): (&[f32], &[usize]),
+        (b, sb): (&[f32], &[usize]),
+        shape: &[usize],
+        out: &mut [f32],
+    ) {
+        let rank = shape.len();
+        let inner = shape[rank - 1];
+        let (ia, ib) = (sa[rank - 1], sb[rank - 1]);
+        let mut index: TVec<usize> = tvec![0; rank - 1];
+        for row in out.chunks_exact_mut(inner) {
+            let (mut pa, mut pb) = (0, 0);
+            for (d, &i) in index.iter().enumerate() {
+                pa += i * sa[d];
+                pb += i * sb[d];
+            }
+            for (j, o) in row.iter_mut().enumerate() {
+                *o = f(a[pa + j * ia], b[pb + j * ib]);
+            }
+            // The next index over the outer axes, last fastest.
+            for d in (0..rank - 1).rev() {
+                index[d] += 1;
+                if index[d] < shape[d] {
+                    break;
+                }
+                index[d] = 0;
+            }
+        }
+    }
+}
+
+named_op!(NarrowBinary);
+
+impl NarrowBinary {
+    fn run(&self, inputs: TVec<TValue>) -> TractResult<Tensor> {
+        let [a, b] = &inputs[..] else {
+            bail!("NarrowBinary takes two inputs, not {}", inputs.len());
+        };
+        let (sa, sb) = (a.shape(), b.shape());
+        ensure!(
+            sa.len() == sb.len() && !sa.is_empty(),
+            "NarrowBinary: operands of shapes {sa:?} and {sb:?}"
+        );
+        let mut shape: TVec<usize> = tvec![];
+        for (&x, &y) in sa.iter().zip(sb) {
+            ensure!(
+                x == y || x == 1 || y == 1,
+                "NarrowBinary: shapes {sa:?} and {sb:?} do not broadcast"
+            );
+            shape.push(if x == 1 { y } else { x });
+        }
+        // Element strides, 0 along broadcast axes.
+        let strides = |s: &[usize]| -> TVec<usize> {
+            let mut st: TVec<usize> = tvec![0; s.len()];
+            let mut step = 1;
+            for d in (0..s.len()).rev() {
+                st[d] = if s[d] == 1 { 0 } else { step };
+                step *= s[d];
+            }
+            st
+        };
+        let (sta, stb) = (strides(sa), strides(sb));
+        let (av, bv) = (a.try_as_plain_ram()?, b.try_as_plain_ram()?);
+        let (xa, xb) = (av.as_slice::<f32>()?, bv.as_slice::<f32>()?);
+        // SAFETY: f32 has no invalid bit patterns, and `apply` writes every element.
+        let mut out = unsafe { Tensor::uninitialized::<f32>(&shape)? };
+        if out.len() > 0 {
+            let mut ov = out.try_as_plain_ram_mut()?;
+            let o = ov.as_slice_mut::<f32>()?;
+            let (a, b) = ((xa, &sta[..]), (xb, &stb[..]));
+            match self.kind {
+                BinaryKind::Add => Self::apply(|x, y| x + y, a, b, &shape, o),
+                BinaryKind::Sub => Self::apply(|x, y| x - y, a, b, &shape, o),
+                BinaryKind::Mul => Self::apply(|x, y| x * y, a, b, &shape, o),
+                BinaryKind::Min => Self::apply(f32::min, a, b, &shape, o),
+                BinaryKind::Max => Self::apply(f32::max, a, b, &shape, o),
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl TypedOp for NarrowBinary {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let shape = tract_onnx::tract_core::broadcast::multi_broadcast(&[
+            &*inputs[0].shape,
+            &*inputs[1].shape,
+        ])?;
+        Ok(tvec!(f32::fact(shape)))
     }
 
     as_op!();
@@ -326,17 +511,10 @@ pub struct RowProduct {
     kind: RowKind,
 }
 
-impl Op for RowProduct {
-    fn name(&self) -> StaticName {
-        "RowProduct".into()
-    }
-    op_as_typed_op!();
-}
+named_op!(RowProduct);
 
-impl EvalOp for RowProduct {
-    op_out_of_plan!();
-
-    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+impl RowProduct {
+    fn run(&self, inputs: TVec<TValue>) -> TractResult<Tensor> {
         let (a, b) = (&inputs[0], &inputs[1]);
         let (sa, sb) = (a.shape(), b.shape());
         let ranks = match self.kind {
@@ -388,7 +566,7 @@ impl EvalOp for RowProduct {
                 out
             }
         };
-        Ok(tvec!(out.into_tvalue()))
+        Ok(out)
     }
 }
 
@@ -436,7 +614,10 @@ impl TypedOp for RowProduct {
 #[cfg(test)]
 pub(super) fn op_names(model: &TypedModel) -> Vec<String> {
     let order = model.eval_order().unwrap();
-    order.iter().map(|&i| model.node(i).op().name().to_string()).collect()
+    order
+        .iter()
+        .map(|&i| model.node(i).op().name().to_string())
+        .collect()
 }
 
 #[cfg(test)]
@@ -528,6 +709,18 @@ mod tests {
         }
     }
 
+    /// The bits of `m`'s first output, `m` optimised by tract and run on `inputs`.
+    fn optimized_bits(m: &TypedModel, inputs: TVec<TValue>) -> Vec<u32> {
+        let plan = m.clone().into_optimized().unwrap().into_runnable().unwrap();
+        let out = plan.run(inputs).unwrap();
+        let v = out[0].try_as_plain_ram().unwrap();
+        v.as_slice::<f32>()
+            .unwrap()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect()
+    }
+
     /// A blend of `Mul` and `Reduce<Sum>` (then ELU, or not) becomes one [`ExpertBlend`] with
     /// the bits of the nodes it replaces.
     #[test]
@@ -559,16 +752,7 @@ mod tests {
         let run = |m: &TypedModel| -> Vec<u32> {
             let y = Tensor::from_shape(&[rows, experts, n], &yv).unwrap();
             let g = Tensor::from_shape(&[rows, experts, 1], &gv).unwrap();
-            let out = m
-                .clone()
-                .into_optimized()
-                .unwrap()
-                .into_runnable()
-                .unwrap()
-                .run(tvec!(y.into_tvalue(), g.into_tvalue()))
-                .unwrap();
-            let v = out[0].try_as_plain_ram().unwrap();
-            v.as_slice::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+            optimized_bits(m, tvec!(y.into_tvalue(), g.into_tvalue()))
         };
         for elu in [false, true] {
             let want = run(&graph(elu));
@@ -577,6 +761,61 @@ mod tests {
             let ops = op_names(&m);
             assert_eq!(ops, ["Source", "Source", "ExpertBlend"], "elu {elu}");
             assert_eq!(run(&m), want, "elu {elu}");
+        }
+    }
+
+    /// Each narrow broadcasting op, against tract's own, bit for bit (NaN and infinities
+    /// among the values, a constant operand, broadcasts on either side and on several axes).
+    #[test]
+    fn narrow_binaries_give_tracts_bits() {
+        use tract_onnx::tract_core::ops::binary::TypedBinOp;
+        use tract_onnx::tract_core::ops::math::{add, max, min, mul, sub};
+        let val = |i: usize| match i % 29 {
+            0 => f32::NAN,
+            1 => f32::INFINITY,
+            2 => -0.0,
+            _ => ((i * 7919) % 1013) as f32 * 0.0137 - 6.9,
+        };
+        let ops: [(&str, fn() -> TypedBinOp); 5] = [
+            ("add", add),
+            ("sub", sub),
+            ("mul", mul),
+            ("min", min),
+            ("max", max),
+        ];
+        let cases: [(&[usize], &[usize]); 4] = [
+            (&[5, 10, 2], &[5, 10, 1]),
+            (&[5, 10, 1], &[1, 1, 1]),
+            (&[1, 10], &[5, 10]),
+            (&[5, 1, 3], &[1, 4, 1]),
+        ];
+        for (name, op) in ops {
+            for (sa, sb) in cases {
+                let data = |s: &[usize], off: usize| {
+                    let v: Vec<f32> = (0..s.iter().product()).map(|i| val(i + off)).collect();
+                    Tensor::from_shape(s, &v).unwrap()
+                };
+                let graph = || -> TypedModel {
+                    let mut m = TypedModel::default();
+                    let a = m.add_source("a", f32::fact(sa)).unwrap();
+                    let b = m.add_const("b", data(sb, 7)).unwrap();
+                    let c = m.wire_node("op", op(), &[a, b]).unwrap()[0];
+                    m.select_output_outlets(&[c]).unwrap();
+                    m
+                };
+                let run = |m: &TypedModel| -> Vec<u32> {
+                    optimized_bits(m, tvec!(data(sa, 0).into_tvalue()))
+                };
+                let want = run(&graph());
+                let mut m = graph();
+                assert_eq!(
+                    use_narrow_binaries(&mut m).unwrap(),
+                    1,
+                    "{name} {sa:?} {sb:?}"
+                );
+                assert!(op_names(&m).iter().any(|o| o == "NarrowBinary"));
+                assert_eq!(run(&m), want, "{name} {sa:?} {sb:?}");
+            }
         }
     }
 
