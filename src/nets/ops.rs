@@ -7,6 +7,10 @@
 //!   attention, where every row has its own keys and values (`batch × T' × style` each).
 //!   tract's matrix product packs those operands on every run (30 MB a run at batch 64, most
 //!   of that plan's cost); this reads them in place, once.
+//! - `ExpertBlend`: the mixture-of-experts blend (a `Mul` by the gate and a `Reduce<Sum>` over
+//!   the experts, then its ELU) as one pass, with the bits of the nodes it replaces.
+//! - `NarrowBinary`: broadcasting f32 binary ops on narrow tensors, which tract keeps in its
+//!   generic per-element form, as one plain loop with the same bits.
 use tract_onnx::model::ParsingContext;
 use tract_onnx::pb::NodeProto;
 use tract_onnx::tract_core::ops::element_wise::{ElementWiseMiniOp, ElementWiseOp};
