@@ -780,7 +780,8 @@ mod tests {
             2 => -0.0,
             _ => ((i * 7919) % 1013) as f32 * 0.0137 - 6.9,
         };
-        let ops: [(&str, fn() -> TypedBinOp); 5] = [
+        type MakeOp = fn() -> TypedBinOp;
+        let ops: [(&str, MakeOp); 5] = [
             ("add", add),
             ("sub", sub),
             ("mul", mul),
