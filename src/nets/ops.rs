@@ -452,8 +452,9 @@ impl NarrowBinary {
         let (sta, stb) = (strides(sa), strides(sb));
         let (av, bv) = (a.try_as_plain_ram()?, b.try_as_plain_ram()?);
         let (xa, xb) = (av.as_slice::<f32>()?, bv.as_slice::<f32>()?);
-        // SAFETY: f32 has no invalid bit patterns, and `apply` writes every element.
-        let mut out = unsafe { Tensor::uninitialized::<f32>(&shape)? };
+        // Zeroed rather than uninitialised (no unsafe outside ffi/ and the kernels): these
+        // tensors are narrow, so the fill is a few hundred floats; `apply` writes every element.
+        let mut out = Tensor::zero::<f32>(&shape)?;
         if out.len() > 0 {
             let mut ov = out.try_as_plain_ram_mut()?;
             let o = ov.as_slice_mut::<f32>()?;
