@@ -100,6 +100,7 @@ pub fn release_job_engines() {
 pub unsafe extern "C" fn rsmt_create_batch_job(out: *mut RsmtBatchJob) -> RsmtStatus {
     ffi_boundary!({
         let out = ptr::out_ptr(out, "out")?;
+        super::pool::on_release(release_job_engines);
         let h = JOBS.insert(Job {
             core: BatchJob::new(),
             front: Mutex::new(Front::default()),

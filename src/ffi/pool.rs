@@ -50,12 +50,23 @@ pub fn recycle<T, U>(mut v: Vec<T>) -> Vec<U> {
 /// destroying a model frees its engines at once ([`release_batch_engines`]).
 static BATCH_POOL: parking_lot::Mutex<Vec<BatchCtx>> = parking_lot::Mutex::new(Vec::new());
 
+/// What frees the engines kept outside the pool (batch jobs' parts): set by the first
+/// `rsmt_create_batch_job` ([`on_release`]), so that the pool needs nothing of the jobs.
+static RELEASE_ELSEWHERE: std::sync::OnceLock<fn()> = std::sync::OnceLock::new();
+
+/// Makes [`release_batch_engines`] call `release` too (the first call's function stays).
+pub fn on_release(release: fn()) {
+    let _ = RELEASE_ELSEWHERE.set(release);
+}
+
 /// Frees the pooled batch engines of models that are gone (every engine with `all`), and those
 /// kept by batch jobs: called after anything that may drop a model's last reference, and by
 /// `rsmt_destroy_all`. Engines in use by a batch on another thread, or by a job's running
 /// parts, are freed when it returns them.
 pub fn release_batch_engines(all: bool) {
-    super::job::release_job_engines();
+    if let Some(release_elsewhere) = RELEASE_ELSEWHERE.get() {
+        release_elsewhere();
+    }
     let dropped: Vec<BatchCtx> = {
         let mut pool = BATCH_POOL.lock();
         if all {

@@ -17,6 +17,8 @@ use tract_onnx::tract_core::ops::element_wise::{ElementWiseMiniOp, ElementWiseOp
 use tract_onnx::tract_hir::internal::*;
 use tract_onnx::tract_hir::ops::element_wise::ElementWiseIntoHir;
 
+pub use super::compact::Elu;
+
 /// tract-onnx with rsmt's operators registered.
 pub fn onnx() -> tract_onnx::Onnx {
     let mut onnx = tract_onnx::onnx();
@@ -33,59 +35,6 @@ fn elu(
         ElementWiseOp(Box::new(Elu { alpha }), None).into_hir(),
         vec![],
     ))
-}
-
-/// ELU, as ONNX defines it: `x` where `x > 0`, else `alpha · (eˣ − 1)`; NaN stays NaN.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Elu {
-    pub alpha: f32,
-}
-
-// tract compares ops (to merge duplicates) through `Eq`; as its own element-wise ops do, a
-// float field is compared with `==`.
-impl Eq for Elu {}
-
-impl Elu {
-    /// Branch-free (both sides computed, one selected), so that a loop of it vectorises.
-    #[inline(always)]
-    pub(super) fn apply(&self, x: f32) -> f32 {
-        let negative = self.alpha * expm1_nonpositive(if x > 0.0 { 0.0 } else { x });
-        // NaN is returned as it is.
-        if x > 0.0 || x.is_nan() { x } else { negative }
-    }
-
-    /// [`Elu::apply`] on every element, 16 lanes at a time where the CPU has AVX-512.
-    pub(super) fn apply_in_place(&self, xs: &mut [f32]) {
-        super::compact::elu_in_place(self, xs)
-    }
-}
-
-/// `eˣ − 1` for `x ≤ 0`, within 2 ulp of the exact value (tested against f64 `exp_m1`), in
-/// branch-free f32 arithmetic the compiler vectorises (libm's scalar `expm1f` was 7% of a
-/// batched step). `x = n·ln2 + r` with `|r| ≤ ln2/2`; `eʳ − 1` by its Taylor series to `r⁷`
-/// (truncation below 2e-8 relative); then `eˣ − 1 = 2ⁿ·(eʳ − 1) + (2ⁿ − 1)`, which keeps the
-/// relative accuracy of small `x` (`n = 0`). Below −87, `eˣ` is under f32's smallest normal
-/// and the result is −1.
-#[inline(always)]
-fn expm1_nonpositive(x: f32) -> f32 {
-    const LN2_HI: f32 = 0.693_145_75; // ln 2 split in two for an exact `n·LN2_HI`
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    const ROUND: f32 = 12_582_912.0; // 1.5·2²³: adding and subtracting it rounds to an integer
-    let x = if x < -87.0 { -87.0 } else { x };
-    let t = x * std::f32::consts::LOG2_E + ROUND;
-    let n = t - ROUND;
-    // n as an integer, read off `t`'s low mantissa bits (no float-to-int conversion, which
-    // does not vectorise).
-    let n_int = t.to_bits().wrapping_sub(ROUND.to_bits()) as i32;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let q = r + r
-        * r
-        * (1.0 / 2.0
-            + r * (1.0 / 6.0
-                + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0))))));
-    // 2ⁿ from its exponent bits; n ∈ [−126, 0] here.
-    let two_n = f32::from_bits(((n_int + 127) as u32) << 23);
-    two_n * q + (two_n - 1.0)
 }
 
 impl ElementWiseMiniOp for Elu {
@@ -627,6 +576,7 @@ pub(super) fn op_names(model: &TypedModel) -> Vec<String> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::compact::expm1_nonpositive;
     use super::*;
 
     fn run(op: &Elu, xs: &[f32]) -> Vec<f32> {
