@@ -316,7 +316,10 @@ mod tests {
     }
 
     fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
     }
 
     #[test]
@@ -393,7 +396,11 @@ mod tests {
         assert!(outside.set_target(&bad, None, None, 1.0).is_err());
         assert!(outside.push_frame(&b[1..]).is_err());
         assert!(outside.step(&mut a_out[1..]).is_err());
-        assert!(outside.place(Vec3::ZERO, Quat::from_xyzw(0.0, 0.0, 0.0, 0.0)).is_err());
+        assert!(
+            outside
+                .place(Vec3::ZERO, Quat::from_xyzw(0.0, 0.0, 0.0, 0.0))
+                .is_err()
+        );
         assert_eq!(outside.character().save_state(), blob);
     }
 

@@ -87,7 +87,12 @@ mod tests {
         assert_eq!(j, 0);
         assert!((a.to_degrees() - 50.0).abs() < 1e-3);
         // Sign and length do not matter.
-        let scaled = [-2.0 * within.x, -2.0 * within.y, -2.0 * within.z, -2.0 * within.w];
+        let scaled = [
+            -2.0 * within.x,
+            -2.0 * within.y,
+            -2.0 * within.z,
+            -2.0 * within.w,
+        ];
         assert_eq!(r.outside(&pose(Quat::from_slice(&scaled), bend)), None);
         let far = bend * Quat::from_rotation_x(110f32.to_radians());
         assert_eq!(r.outside(&pose(Quat::IDENTITY, far)).map(|o| o.0), Some(1));

@@ -391,7 +391,12 @@ unsafe fn convert(
     }
     if dst.is_null() {
         return Err(Error::NullArgument(
-            (if to_rig { "rig_pose_out" } else { "model_pose_out" }).into(),
+            (if to_rig {
+                "rig_pose_out"
+            } else {
+                "model_pose_out"
+            })
+            .into(),
         ));
     }
     let r = get_retarget(retarget)?;

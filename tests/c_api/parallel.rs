@@ -674,11 +674,26 @@ fn an_advance_of_one_frame_steps_the_bits_of_step_batch() {
         drive(&mut stepped, &st, f);
         drive(&mut advanced, &st, f);
         let (want, _) = serial_frame(&mut scratch, &mut clocks, &mut stepped, None, false);
-        serial_frame(&mut scratch2, &mut clocks2, &mut advanced, Some(1.0 / fps), false);
+        serial_frame(
+            &mut scratch2,
+            &mut clocks2,
+            &mut advanced,
+            Some(1.0 / fps),
+            false,
+        );
         let n = m.manifest().pose_floats();
         for (i, c) in advanced.iter().enumerate() {
-            let got: Vec<u32> = c.as_ref().unwrap().current_pose().iter().map(|x| x.to_bits()).collect();
-            let want: Vec<u32> = want[i * n..(i + 1) * n].iter().map(|x| x.to_bits()).collect();
+            let got: Vec<u32> = c
+                .as_ref()
+                .unwrap()
+                .current_pose()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
+            let want: Vec<u32> = want[i * n..(i + 1) * n]
+                .iter()
+                .map(|x| x.to_bits())
+                .collect();
             assert_eq!(got, want, "frame {f}, character {i}");
         }
     }

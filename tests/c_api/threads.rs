@@ -77,7 +77,9 @@ fn destroying_everything_frees_what_pool_threads_built() {
         let n = model_info(m).pose_floats as usize;
         let before_batches = live();
         for (w, tx) in senders.iter().enumerate() {
-            let chars: Vec<u64> = (0..4).map(|i| character(m, (10 * w + i) as u64, 0)).collect();
+            let chars: Vec<u64> = (0..4)
+                .map(|i| character(m, (10 * w + i) as u64, 0))
+                .collect();
             tx.send((chars, n)).unwrap();
         }
         // The calling thread batches too.

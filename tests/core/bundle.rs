@@ -1496,8 +1496,9 @@ mod c_api {
         // A short buffer: truncated, NUL-terminated, BUFFER_TOO_SMALL with the size needed.
         let mut buf = [0x55u8; 3];
         let mut needed = 0usize;
-        let s =
-            unsafe { rsmt_get_model_joint_name(a, 0, buf.as_mut_ptr() as *mut c_char, 3, &mut needed) };
+        let s = unsafe {
+            rsmt_get_model_joint_name(a, 0, buf.as_mut_ptr() as *mut c_char, 3, &mut needed)
+        };
         assert_eq!(s, S::BufferTooSmall);
         assert_eq!(needed, man.skeleton.joints[0].len() + 1);
         assert_eq!(
@@ -1511,7 +1512,9 @@ mod c_api {
         let mut needed = 0usize;
         let mut nbuf = [0u8; 256];
         assert_eq!(
-            unsafe { rsmt_get_model_licence(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed) },
+            unsafe {
+                rsmt_get_model_licence(a, nbuf.as_mut_ptr() as *mut c_char, 256, &mut needed)
+            },
             S::Ok
         );
         assert_eq!(&nbuf[..needed - 1], man.licence.as_bytes());

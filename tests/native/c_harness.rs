@@ -85,8 +85,12 @@ fn c_threads_under_address_sanitizer() {
     let probe_src = tmp().join("asan_probe.c");
     std::fs::write(&probe_src, "int main(void) { return 0; }\n").unwrap();
     let mut cmd = compiler().to_command();
-    cmd.args(["-fsanitize=address"]).arg(&probe_src).arg("-o").arg(&probe);
-    if !output(&mut cmd, "probing for ASan").0 || !output(&mut Command::new(&probe), "ASan probe").0 {
+    cmd.args(["-fsanitize=address"])
+        .arg(&probe_src)
+        .arg("-o")
+        .arg(&probe);
+    if !output(&mut cmd, "probing for ASan").0 || !output(&mut Command::new(&probe), "ASan probe").0
+    {
         eprintln!("SKIPPED: this C compiler cannot build AddressSanitizer programs");
         return;
     }
@@ -98,8 +102,10 @@ fn c_threads_under_address_sanitizer() {
         &["-pthread", "-fsanitize=address", "-fno-omit-frame-pointer"],
     );
     let mut cmd = Command::new(&exe);
-    cmd.arg(root().join("tests/fixtures/tiny.rsmt"))
-        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:exitcode=23");
+    cmd.arg(root().join("tests/fixtures/tiny.rsmt")).env(
+        "ASAN_OPTIONS",
+        "detect_leaks=1:abort_on_error=0:exitcode=23",
+    );
     let (ok, text) = output(&mut cmd, "running tests/c/threads.c under ASan");
     println!("{text}");
     assert!(ok, "tests/c/threads.c under ASan failed:\n{text}");

@@ -65,10 +65,14 @@ struct Entry {
 
 impl Entry {
     fn ch(&self) -> &Character {
-        self.ch.as_ref().expect("a parallel tick hands every character back")
+        self.ch
+            .as_ref()
+            .expect("a parallel tick hands every character back")
     }
     fn ch_mut(&mut self) -> &mut Character {
-        self.ch.as_mut().expect("a parallel tick hands every character back")
+        self.ch
+            .as_mut()
+            .expect("a parallel tick hands every character back")
     }
 }
 
@@ -254,7 +258,8 @@ impl World {
             e.flags = self.flags[k];
             if e.flags != StepFlags::NONE {
                 let m = e.shown.len();
-                e.shown.copy_from_slice(&self.outs[k * stride..k * stride + m]);
+                e.shown
+                    .copy_from_slice(&self.outs[k * stride..k * stride + m]);
             }
         }
         r
@@ -397,8 +402,10 @@ mod tests {
         let (mut serial, mut parallel) = (World::new(), World::new());
         let mut ids = Vec::new();
         for seed in 0..80u64 {
-            let a = serial.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
-            let b = parallel.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
+            let a =
+                serial.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
+            let b =
+                parallel.add(Character::new(model.clone(), Start::Builtin("walk"), seed).unwrap());
             ids.push((a, b));
         }
         let dts = [1.0 / 30.0, 1.0 / 60.0, 0.05, 1.0 / 144.0];

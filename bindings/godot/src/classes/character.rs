@@ -379,10 +379,7 @@ impl RsmtCharacter {
             self.live = None;
             return;
         }
-        if live
-            .io
-            .from_model(&live.pose, &mut live.rig_pose)
-            .is_err()
+        if live.io.from_model(&live.pose, &mut live.rig_pose).is_err()
             || rig::bone_poses(
                 &live.skel,
                 live.map.rig_hips(),
