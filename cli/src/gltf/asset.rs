@@ -47,15 +47,22 @@ fn gltf_error(e: ::gltf::Error) -> GltfError {
     }
 }
 
-/// `root` validated by the `gltf` crate, after the index checks its validation (1.4) skips or
-/// makes too late: an animation channel's target node, and a primitive's attribute accessors
-/// (its POSITION accessor is read before its index is checked).
+/// `root` validated by the `gltf` crate, after the checks its validation (1.4) skips or makes
+/// too late: an animation channel's target (its node index, and its path, which the crate
+/// unwraps when read), and a primitive's attribute accessors (its POSITION accessor is read
+/// before its index is checked).
 fn validated(root: json::Root) -> Result<::gltf::Document, GltfError> {
     let bad = |what: String| Err(err(format!("invalid glTF: {what} is out of range")));
     for (a, anim) in root.animations.iter().enumerate() {
         for (c, ch) in anim.channels.iter().enumerate() {
             if ch.target.node.value() >= root.nodes.len() {
                 return bad(format!("animations[{a}].channels[{c}].target.node"));
+            }
+            if !matches!(ch.target.path, Valid(_)) {
+                return Err(err(format!(
+                    "invalid glTF: animations[{a}].channels[{c}].target.path is not one of \
+                     translation, rotation, scale, weights"
+                )));
             }
         }
     }
