@@ -78,8 +78,9 @@ pub const RSMT_WEIGHTS_F32: u32 = 0;
 /// step reads half the bytes (about twice as fast at batch 1); joints stay within 1 cm of f32's
 /// over 40 frames (0.03 cm measured for an f32-stored bundle).
 pub const RSMT_WEIGHTS_F16: u32 = 1;
-/// Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision
-/// (up to 0.9 cm measured). Prefer `RSMT_WEIGHTS_F16`.
+/// Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision:
+/// joints within 2 cm of f32's over 40 frames (1.45 cm measured on the default model). Prefer
+/// `RSMT_WEIGHTS_F16`.
 pub const RSMT_WEIGHTS_BF16: u32 = 2;
 
 const WEIGHTS: [(u32, WeightFormat); 3] = [
