@@ -207,8 +207,9 @@
 #define RSMT_WEIGHTS_F16 1
 
 /**
- * Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision
- * (up to 0.9 cm measured). Prefer `RSMT_WEIGHTS_F16`.
+ * Weight matrices as bfloat16: as `RSMT_WEIGHTS_F16`, with f32's range and less precision:
+ * joints within 2 cm of f32's over 40 frames (1.45 cm measured on the default model). Prefer
+ * `RSMT_WEIGHTS_F16`.
  */
 #define RSMT_WEIGHTS_BF16 2
 
