@@ -380,14 +380,7 @@ impl NarrowBinary {
             sa.len() == sb.len() && !sa.is_empty(),
             "NarrowBinary: operands of shapes {sa:?} and {sb:?}"
         );
-        let mut shape: TVec<usize> = tvec![];
-        for (&x, &y) in sa.iter().zip(sb) {
-            ensure!(
-                x == y || x == 1 || y == 1,
-                "NarrowBinary: shapes {sa:?} and {sb:?} do not broadcast"
-            );
-            shape.push(if x == 1 { y } else { x });
-        }
+        let shape: TVec<usize> = tract_onnx::tract_core::broadcast::multi_broadcast(&[sa, sb])?;
         // Element strides, 0 along broadcast axes.
         let strides = |s: &[usize]| -> TVec<usize> {
             let mut st: TVec<usize> = tvec![0; s.len()];
