@@ -110,8 +110,15 @@ fn compact_weights_drift_under_a_centimetre_over_forty_frames() {
             }
         }
         eprintln!("{format}: worst joint drift over {FRAMES} frames {worst:.4} cm");
-        let bound = if format == WeightFormat::Bf16 { 2.0 } else { 1.0 };
-        assert!(worst <= bound, "{format}: drift {worst} cm, over {bound} cm");
+        let bound = if format == WeightFormat::Bf16 {
+            2.0
+        } else {
+            1.0
+        };
+        assert!(
+            worst <= bound,
+            "{format}: drift {worst} cm, over {bound} cm"
+        );
     }
 }
 
